@@ -1,0 +1,48 @@
+# sugarl_ros: `make demo` and `make test` set everything up from a fresh clone.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMPS := $(VENV)/.stamps
+STEP := tools/setup_step.sh
+MSG_SOURCES := $(wildcard msg_defs/msg/*.msg msg_defs/srv/*.srv) msg_defs/CMakeLists.txt msg_defs/package.xml
+export MUJOCO_GL ?= egl
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+
+.PHONY: setup test demo bench clean
+setup: $(STAMPS)/package
+
+$(STAMPS)/system: tools/check_system.sh
+	@$(STEP) system tools/check_system.sh $(PYTHON)
+	@mkdir -p $(STAMPS) && touch $@
+
+$(STAMPS)/venv: $(STAMPS)/system
+	@$(STEP) venv $(PYTHON) -m venv $(VENV)
+	@touch $@
+
+$(STAMPS)/deps: $(STAMPS)/venv requirements.txt requirements-build.txt
+	@$(STEP) python-dependencies $(PY) -m pip install -r requirements.txt -r requirements-build.txt
+	@touch $@
+
+$(STAMPS)/msgs: $(STAMPS)/deps $(MSG_SOURCES)
+	@rm -rf build/msg_defs
+	@$(STEP) configure-sugarl_msgs cmake -S msg_defs -B build/msg_defs -DCMAKE_PREFIX_PATH=$(abspath $(VENV)) \
+		-DCMAKE_INSTALL_PREFIX=$(abspath $(VENV)) -DPython3_EXECUTABLE=$(abspath $(PY)) -DBUILD_TESTING=OFF
+	@$(STEP) build-sugarl_msgs cmake --build build/msg_defs --target install -j2
+	@$(STEP) import-sugarl_msgs $(PY) -c "import sugarl_msgs.msg, sugarl_msgs.srv"
+	@touch $@
+
+$(STAMPS)/package: $(STAMPS)/msgs setup.py package.xml
+	@$(STEP) install-sugarl_ros $(PY) -m pip install --no-deps --no-build-isolation -e .
+	@touch $@
+
+test: setup
+	$(PY) -m pytest test
+
+demo: setup
+	$(PY) -m sugarl_ros.demo --out demo_output
+
+bench: setup
+	$(PY) bench/sim_step.py
+
+clean:
+	rm -rf build $(VENV) demo_output

@@ -1,0 +1,26 @@
+from setuptools import setup
+
+package_name = "sugarl_ros"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=[package_name, "sim_bridge"],
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
+        (f"share/{package_name}", ["package.xml"]),
+        (f"share/{package_name}/config", ["config/sim_bridge.yaml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="sugarl_ros maintainers",
+    maintainer_email="maintainers@sugarl-ros.dev",
+    description="SUGARL active-vision reinforcement learning on ROS 2 with a Robosuite movable camera",
+    license="MIT",
+    entry_points={
+        "console_scripts": [
+            "sim_bridge = sim_bridge.node:main",
+            "sugarl-teleop = sugarl_ros.teleop:main",
+        ],
+    },
+)

@@ -1,0 +1,248 @@
+"""Active-camera Robosuite env: a gymnasium.Env whose only observation is a movable camera.
+
+The agent acts on the arm (motor action, the robosuite controller's action) and
+on a 5-DoF camera `active_view` (sensory action), both normalised to [-1, 1].
+The camera starts at Robosuite's `sideview` pose. One agent step applies the
+camera motion, then repeats the motor action `action_repeat` times.
+"""
+from __future__ import annotations
+
+import math
+import os
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+
+from sim_bridge.camera import SENSORY_DIM, CameraLimits, CameraPose, apply_sensory_action, intrinsics  # noqa: E402
+from sim_bridge.render import CameraRenderer, RenderSettings  # noqa: E402
+
+ACTIVE_CAMERA = "active_view"
+INITIAL_CAMERA = "sideview"
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything that defines an active-camera episode; defaults are the paper's Robosuite setting."""
+
+    task: str = "Lift"
+    robot: str = "Panda"
+    controller: str = "OSC_POSE"
+    image_width: int = 84
+    image_height: int = 84
+    action_repeat: int = 2
+    control_freq: float = 20.0
+    horizon: int = 500  # simulator control steps per episode (robosuite's convention)
+    reward_shaping: bool = True
+    camera: CameraLimits = field(default_factory=CameraLimits)
+    render: RenderSettings = field(default_factory=RenderSettings)
+    depth: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("image_width", "image_height", "action_repeat", "horizon"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if not (8 <= self.image_width <= 4096 and 8 <= self.image_height <= 4096):
+            raise ValueError(f"image size must be within 8..4096 pixels, got {self.image_width}x{self.image_height}")
+        if not (math.isfinite(self.control_freq) and self.control_freq > 0):
+            raise ValueError(f"control_freq must be a positive number of Hz, got {self.control_freq!r}")
+
+    @property
+    def step_duration(self) -> float:
+        """Sim seconds per agent step."""
+        return self.action_repeat / self.control_freq
+
+
+def single_arm_tasks() -> list[str]:
+    """Names of the registered robosuite tasks with one robot arm."""
+    from robosuite.environments.base import REGISTERED_ENVS
+    from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
+
+    names = []
+    for name, cls in REGISTERED_ENVS.items():
+        if name.startswith("_") or not issubclass(cls, ManipulationEnv) or name.startswith("TwoArm"):
+            continue
+        names.append(name)
+    return sorted(names)
+
+
+def _robosuite_env_class(task: str, camera_pose: CameraPose | None) -> type:
+    """A subclass of the robosuite task that adds the active camera to the model before it compiles."""
+    from robosuite.environments.base import REGISTERED_ENVS
+
+    tasks = single_arm_tasks()
+    if task not in tasks:
+        raise ValueError(f"unknown task {task!r}: choose one of the single-arm robosuite tasks {', '.join(tasks)}")
+    base = REGISTERED_ENVS[task]
+
+    def _load_model(self: Any) -> None:
+        base._load_model(self)
+        source = self.model.worldbody.find(f"./camera[@name='{INITIAL_CAMERA}']")
+        attrib = dict(source.attrib) if source is not None else {"pos": "0 1.3 1.5", "quat": "0 0 0.6 0.8"}
+        attrib.update(name=ACTIVE_CAMERA, mode="fixed")
+        self.model.worldbody.append(ET.Element("camera", attrib=attrib))
+
+    name = f"_ActiveCamera{task}"
+    cls = type(name, (base,), {"_load_model": _load_model})
+    REGISTERED_ENVS.pop(name, None)  # robosuite's metaclass registers every subclass
+    return cls
+
+
+class ActiveCameraEnv(gym.Env):
+    """Robosuite task seen only through a movable camera (gymnasium API).
+
+    Action: concat(motor action (robosuite's, e.g. 7 for Panda OSC_POSE), sensory
+    action (5: x, y, z, yaw, pitch in the camera body frame)), all in [-1, 1].
+    Observation: {"rgb": HxWx3 uint8 top row first, "depth": HxW float32 metres,
+    "pose": 4x4 world_from_optical}. `intrinsics` holds K.
+    """
+
+    metadata = {"render_modes": ["rgb_array"]}
+
+    def __init__(self, config: EnvConfig = EnvConfig()) -> None:
+        import robosuite
+        from robosuite.controllers import load_composite_controller_config
+
+        self.config = config
+        try:
+            controller = load_composite_controller_config(controller="BASIC", robot=config.robot)
+        except Exception as exc:  # robosuite raises bare Exceptions for unknown names
+            raise ValueError(f"unknown robot {config.robot!r}: {exc}") from exc
+        if config.controller != "OSC_POSE":
+            for part in controller.get("body_parts", {}).values():
+                if "type" in part and part["type"].startswith("OSC"):
+                    part["type"] = config.controller
+        cls = _robosuite_env_class(config.task, None)
+        try:
+            self._env = cls(
+                robots=config.robot,
+                controller_configs=controller,
+                has_renderer=False,
+                has_offscreen_renderer=False,
+                use_camera_obs=False,
+                reward_shaping=config.reward_shaping,
+                control_freq=config.control_freq,
+                horizon=config.horizon,
+                ignore_done=True,
+                hard_reset=False,
+            )
+        except Exception as exc:
+            if "robot" in str(exc).lower() or isinstance(exc, (KeyError, AssertionError)):
+                raise ValueError(f"cannot build task {config.task!r} with robot {config.robot!r}: {exc}") from exc
+            raise
+        self._sim = self._env.sim
+        self._model = self._sim.model._model
+        self._data = self._sim.data._data
+        self._camera_id = self._sim.model.camera_name2id(ACTIVE_CAMERA)
+        self._initial_pose = CameraPose.from_mujoco(self._model.cam_pos[self._camera_id].copy(),
+                                                    self._model.cam_quat[self._camera_id].copy())
+        self.camera_pose = self._initial_pose.copy()
+        self._renderer = CameraRenderer(self._model, self._camera_id, config.image_width, config.image_height, config.render)
+        fovy = float(self._model.cam_fovy[self._camera_id])
+        self.intrinsics = intrinsics(fovy, config.image_width, config.image_height)
+        low, high = self._env.action_spec
+        self.motor_dim = int(len(low))
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (self.motor_dim + SENSORY_DIM,), np.float32)
+        h, w = config.image_height, config.image_width
+        self.observation_space = gym.spaces.Dict({
+            "rgb": gym.spaces.Box(0, 255, (h, w, 3), np.uint8),
+            "depth": gym.spaces.Box(0.0, np.inf, (h, w), np.float32),
+            "pose": gym.spaces.Box(-np.inf, np.inf, (4, 4), np.float64),
+        })
+        self._control_steps = 0
+        self._needs_reset = True
+
+    @property
+    def control_steps(self) -> int:
+        """Simulator control steps taken in the current episode."""
+        return self._control_steps
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        """Start an episode; a seed makes object placement and robot noise reproducible."""
+        super().reset(seed=seed)
+        if seed is not None:
+            self._env.rng.bit_generator.state = np.random.default_rng(seed).bit_generator.state
+        self._env.reset()
+        self._control_steps = 0
+        self._needs_reset = False
+        self.camera_pose = self._initial_pose.copy()
+        self._place_camera()
+        zeros = np.zeros(SENSORY_DIM)
+        return self._observe(), self._info(zeros, zeros, np.zeros(self.motor_dim))
+
+    def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:
+        """One agent step: move the camera, then apply the motor action action_repeat times."""
+        if self._needs_reset:
+            raise RuntimeError("step() called before reset() or after the episode ended")
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != self.action_space.shape:
+            raise ValueError(f"action must have shape {self.action_space.shape}, got {action.shape}")
+        if not np.all(np.isfinite(action)):
+            raise ValueError("action contains NaN or inf")
+        motor = np.clip(action[: self.motor_dim], -1.0, 1.0)
+        self.camera_pose, applied = apply_sensory_action(self.camera_pose, action[self.motor_dim:], self.config.camera)
+        self._place_camera()
+        reward = 0.0
+        for _ in range(self.config.action_repeat):
+            _, r, _, _ = self._env.step(motor)
+            reward += float(r)
+            self._control_steps += 1
+        terminated = False
+        truncated = self._control_steps >= self.config.horizon
+        self._needs_reset = terminated or truncated
+        normalised = applied / self.config.camera.step_limits
+        return self._observe(), reward, terminated, truncated, self._info(applied, normalised, motor)
+
+    def render_camera(self, pose: CameraPose) -> dict:
+        """Render the current scene from another camera pose without changing the env (for tests and tools)."""
+        current = self.camera_pose
+        self.camera_pose = pose
+        self._place_camera()
+        try:
+            return self._observe()
+        finally:
+            self.camera_pose = current
+            self._place_camera()
+
+    def close(self) -> None:
+        self._renderer.close()
+        self._env.close()
+
+    def _place_camera(self) -> None:
+        """Write the camera pose into the model, and into the data so it renders without a forward pass."""
+        cid = self._camera_id
+        quat = self.camera_pose.mujoco_quat
+        self._model.cam_pos[cid] = self.camera_pose.position
+        self._model.cam_quat[cid] = quat
+        self._data.cam_xpos[cid] = self.camera_pose.position
+        self._data.cam_xmat[cid] = (self.camera_pose.world_from_body @ np.array(
+            [[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])).reshape(-1)
+
+    def _observe(self) -> dict:
+        rgb, depth = self._renderer.render(self._data, depth=self.config.depth)
+        if depth is None:
+            depth = np.zeros(rgb.shape[:2], np.float32)
+        return {"rgb": rgb, "depth": depth, "pose": self.camera_pose.world_from_optical}
+
+    def _info(self, applied: np.ndarray, normalised: np.ndarray, motor: np.ndarray) -> dict:
+        return {
+            "success": bool(self._env._check_success()),
+            "camera_delta": applied,
+            "sensory_action": normalised,
+            "motor_action": motor,
+            "control_steps": self._control_steps,
+        }
+
+
+def make_env(**overrides: Any) -> ActiveCameraEnv:
+    """Build the env from EnvConfig field overrides (camera/render accept dicts)."""
+    if isinstance(overrides.get("camera"), dict):
+        overrides["camera"] = CameraLimits(**overrides["camera"])
+    if isinstance(overrides.get("render"), dict):
+        overrides["render"] = RenderSettings(**overrides["render"])
+    return ActiveCameraEnv(replace(EnvConfig(), **overrides))

@@ -1,0 +1,252 @@
+"""sim_bridge ROS 2 node: the active-camera Robosuite env on DESIGN.md's topics.
+
+Thin shell: parameters -> EnvConfig, messages -> plain arrays, BridgeCore does the rest.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Twist
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import ParameterException
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CameraInfo, Image
+from geometry_msgs.msg import PoseStamped
+from sugarl_msgs.msg import MotorCommand, StepInfo
+from sugarl_msgs.srv import Reset
+
+from sim_bridge.bridge import BridgeCore, InputRejected, Observation
+from sim_bridge.camera import CameraLimits
+from sim_bridge.env import ActiveCameraEnv, EnvConfig
+from sim_bridge.render import RenderSettings
+from sugarl_ros import ros_io
+
+MODES = ("lockstep", "free_run")
+READ_ONLY = ParameterDescriptor(read_only=True, dynamic_typing=True)  # types are checked by EnvConfig
+DEFAULTS = EnvConfig()
+LIMITS = CameraLimits()
+
+PARAMETERS = {
+    "task": DEFAULTS.task, "robot": DEFAULTS.robot, "controller": DEFAULTS.controller,
+    "image_width": DEFAULTS.image_width, "image_height": DEFAULTS.image_height,
+    "action_repeat": DEFAULTS.action_repeat, "control_freq": DEFAULTS.control_freq, "horizon": DEFAULTS.horizon,
+    "seed": 0, "mode": "lockstep", "auto_reset": True, "publish_depth": True,
+    "camera_max_translation": LIMITS.max_translation, "camera_max_rotation_deg": LIMITS.max_rotation_deg,
+    "workspace_min": list(LIMITS.workspace_min), "workspace_max": list(LIMITS.workspace_max),
+    "pitch_min_deg": LIMITS.pitch_min_deg, "pitch_max_deg": LIMITS.pitch_max_deg,
+    "render_shadows": False, "render_reflections": False, "render_skybox": False, "render_msaa": False,
+}
+RUNTIME_PARAMETERS = {"cmd_timeout": 0.5}
+
+
+def config_from_parameters(p: dict) -> EnvConfig:
+    """EnvConfig of the node's parameter values; ValueError names the bad parameter."""
+    if p["mode"] not in MODES:
+        raise ValueError(f"parameter mode must be one of {MODES}, got {p['mode']!r}")
+    camera = CameraLimits(
+        max_translation=p["camera_max_translation"], max_rotation_deg=p["camera_max_rotation_deg"],
+        workspace_min=tuple(p["workspace_min"]), workspace_max=tuple(p["workspace_max"]),
+        pitch_min_deg=p["pitch_min_deg"], pitch_max_deg=p["pitch_max_deg"])
+    render = RenderSettings(shadows=p["render_shadows"], reflections=p["render_reflections"],
+                            skybox=p["render_skybox"], msaa=p["render_msaa"])
+    return EnvConfig(task=p["task"], robot=p["robot"], controller=p["controller"],
+                     image_width=p["image_width"], image_height=p["image_height"],
+                     action_repeat=p["action_repeat"], control_freq=float(p["control_freq"]),
+                     horizon=p["horizon"], camera=camera, render=render, depth=p["publish_depth"])
+
+
+class SimBridgeNode(Node):
+    """Publishes camera/*, sim/step_info and /clock; steps on motor/command and camera/cmd_vel."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("sim_bridge", **kwargs)
+        for name, value in PARAMETERS.items():
+            self.declare_parameter(name, value, READ_ONLY)
+        for name, value in RUNTIME_PARAMETERS.items():
+            self.declare_parameter(name, value)
+        self.add_on_set_parameters_callback(self._check_runtime_parameters)
+        params = {name: self.get_parameter(name).value for name in PARAMETERS}
+        config = config_from_parameters(params)
+        self._check_cmd_timeout(self.get_parameter("cmd_timeout").value)
+        self.mode = params["mode"]
+        self.auto_reset = params["auto_reset"]
+        self.publish_depth = params["publish_depth"]
+        self.get_logger().info(f"building {config.task} with {config.robot} ({config.image_width}x{config.image_height}, {self.mode})")
+        self.core = BridgeCore(ActiveCameraEnv(config))
+
+        qos = ros_io.RELIABLE
+        self.pub_image = self.create_publisher(Image, "camera/image_raw", qos)
+        self.pub_depth = self.create_publisher(Image, "camera/depth", qos)
+        self.pub_info = self.create_publisher(CameraInfo, "camera/camera_info", qos)
+        self.pub_pose = self.create_publisher(PoseStamped, "camera/pose", qos)
+        self.pub_step = self.create_publisher(StepInfo, "sim/step_info", qos)
+        self.pub_clock = self.create_publisher(Clock, "/clock", qos)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos)
+        self.sub_motor = self.create_subscription(MotorCommand, "motor/command", self._on_motor, qos)
+        self.sub_twist = self.create_subscription(Twist, "camera/cmd_vel", self._on_twist, qos)
+        self.create_service(Reset, "sim/reset", self._on_reset)
+
+        self._twist: np.ndarray | None = None  # normalised sensory action of the latest valid Twist
+        self._twist_wall = 0.0
+        self._motor: np.ndarray | None = None
+        self._motor_wall = 0.0
+        self._steps_since_diag = 0
+        self._diag_wall = time.monotonic()
+        self.create_timer(1.0, self._publish_diagnostics)
+        if self.mode == "free_run":
+            self.create_timer(self.core.step_duration, self._free_run_step)
+        self._publish(self.core.reset(seed=params["seed"] if params["seed"] >= 0 else None))
+
+    # --- inputs -------------------------------------------------------------------------------
+    def _on_twist(self, msg: Twist) -> None:
+        try:
+            self._twist = self.core.validate_twist((msg.linear.x, msg.linear.y, msg.linear.z),
+                                                   (msg.angular.x, msg.angular.y, msg.angular.z))
+            self._twist_wall = time.monotonic()
+        except InputRejected as exc:
+            self._log_rejection(exc)
+
+    def _on_motor(self, msg: MotorCommand) -> None:
+        try:
+            action = self.core.validate_motor(np.array(msg.action, dtype=np.float64))
+            if self.core.counters.first("motor_out_of_range") and np.any(np.abs(np.array(msg.action)) > 1):
+                self.get_logger().warning("motor/command values outside [-1, 1] are clipped (counted in sim/step_info)")
+        except InputRejected as exc:
+            self._log_rejection(exc)
+            return
+        if self.mode == "free_run":
+            self._motor, self._motor_wall = action, time.monotonic()
+            return
+        stamp_ns = ros_io.from_time(msg.header.stamp)
+        if self.core.last is None or stamp_ns != self.core.last.stamp_ns:
+            self._log_rejection(self.core.reject_stale_motor(stamp_ns))
+            return
+        self._drain_twists()  # a Twist sent just before this command must count for this step
+        sensory = self._twist if self._twist is not None else self.core.zero_sensory()
+        self._advance(action, sensory)
+
+    def _on_reset(self, request: Reset.Request, response: Reset.Response) -> Reset.Response:
+        obs = self.core.reset(seed=request.seed if request.seed >= 0 else None)
+        self._drain_twists(discard=True)
+        self._twist = None
+        self._publish(obs)
+        response.success, response.episode_id = True, obs.episode_id
+        response.message = f"episode {obs.episode_id} started"
+        return response
+
+    def _check_runtime_parameters(self, params) -> SetParametersResult:
+        for p in params:
+            if p.name == "cmd_timeout":
+                try:
+                    self._check_cmd_timeout(p.value)
+                except ValueError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    @staticmethod
+    def _check_cmd_timeout(value) -> None:
+        if not isinstance(value, (int, float)) or isinstance(value, bool) or not (0 < value < 3600):
+            raise ValueError(f"parameter cmd_timeout must be a number of seconds in (0, 3600), got {value!r}")
+
+    # --- stepping -------------------------------------------------------------------------------
+    def _free_run_step(self) -> None:
+        now = time.monotonic()
+        timeout = self.get_parameter("cmd_timeout").value
+        fresh_twist = self._twist is not None and now - self._twist_wall <= timeout
+        fresh_motor = self._motor is not None and now - self._motor_wall <= timeout
+        self._advance(self._motor if fresh_motor else self.core.zero_motor(),
+                      self._twist if fresh_twist else self.core.zero_sensory())
+
+    def _advance(self, motor: np.ndarray, sensory: np.ndarray) -> None:
+        obs = self.core.step(motor, sensory)
+        self._steps_since_diag += 1
+        if self.mode == "lockstep":
+            self._drain_twists(discard=True)  # sent before this observation existed: not an answer to it
+            self._twist = None
+        self._publish(obs)
+        if obs.episode_over and self.auto_reset:
+            self._publish(self.core.reset())
+
+    def _drain_twists(self, discard: bool = False) -> None:
+        """Take the Twists already delivered to the subscription without waiting for the executor."""
+        while True:
+            with self.sub_twist.handle:
+                taken = self.sub_twist.handle.take_message(self.sub_twist.msg_type, self.sub_twist.raw)
+            if taken is None:
+                return
+            if not discard:
+                self._on_twist(taken[0])
+
+    # --- outputs ------------------------------------------------------------------------------
+    def _publish(self, obs: Observation) -> None:
+        stamp = obs.stamp_ns
+        self.pub_clock.publish(Clock(clock=ros_io.to_time(stamp)))
+        cfg = self.core.env.config
+        self.pub_info.publish(ros_io.camera_info(self.core.env.intrinsics, cfg.image_width, cfg.image_height, stamp))
+        self.pub_pose.publish(ros_io.pose_stamped(obs.world_from_optical, stamp))
+        if self.publish_depth:
+            self.pub_depth.publish(ros_io.depth_to_image(obs.depth, stamp))
+        self.pub_image.publish(ros_io.rgb_to_image(obs.rgb, stamp))
+        counters = self.core.counters
+        info = StepInfo(episode_id=obs.episode_id, step=obs.step, reward=obs.reward, terminated=obs.terminated,
+                        truncated=obs.truncated, success=obs.success,
+                        motor_action=[float(v) for v in obs.motor_action] if obs.step > 0 else [],
+                        rejected_motor_commands=counters.rejected_motor_commands,
+                        clipped_motor_commands=counters.clipped_motor_commands,
+                        rejected_cmd_vel=counters.rejected_cmd_vel)
+        info.sensory_action = np.asarray(obs.sensory_action, np.float32)
+        info.camera_delta = np.asarray(obs.camera_delta, np.float64)
+        info.header.stamp = ros_io.to_time(stamp)
+        self.pub_step.publish(info)
+
+    def _publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        rate = self._steps_since_diag / max(now - self._diag_wall, 1e-9)
+        self._steps_since_diag, self._diag_wall = 0, now
+        c = self.core.counters
+        values = {"mode": self.mode, "step_rate_hz": f"{rate:.2f}", "episode_id": str(self.core.episode_id),
+                  "rejected_motor_commands": str(c.rejected_motor_commands),
+                  "clipped_motor_commands": str(c.clipped_motor_commands), "rejected_cmd_vel": str(c.rejected_cmd_vel)}
+        values.update({f"rejected.{k}": str(v) for k, v in c.reasons.items()})
+        status = DiagnosticStatus(level=DiagnosticStatus.OK, name="sim_bridge", hardware_id="robosuite",
+                                  message="stepping" if rate > 0 else "waiting for motor/command",
+                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(msg)
+
+    def _log_rejection(self, exc: InputRejected) -> None:
+        if self.core.counters.first(exc.kind):
+            self.get_logger().warning(f"rejected: {exc} (further '{exc.kind}' rejections are only counted)")
+
+    def destroy_node(self) -> None:
+        self.core.env.close()
+        super().destroy_node()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the `sim_bridge` executable."""
+    rclpy.init(args=ros_io.ros_argv(argv))
+    try:
+        node = SimBridgeNode()
+    except (ValueError, TypeError, ParameterException) as exc:
+        rclpy.logging.get_logger("sim_bridge").fatal(f"bad configuration: {exc}")
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

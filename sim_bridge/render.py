@@ -1,0 +1,85 @@
+"""One-camera offscreen MuJoCo renderer: RGB and metric depth from a single pass.
+
+Robosuite's own camera observations render with shadows, reflections, skybox
+and 4x MSAA and read back upside down (OpenGL rows). This renderer draws only
+the requested camera, with those effects switchable (off by default for
+learning), and returns images top row first (the ROS convention).
+"""
+from __future__ import annotations
+
+import atexit
+import os
+from dataclasses import dataclass
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    """Visual effects of the learning camera; all off is cheapest and is the default."""
+
+    shadows: bool = False
+    reflections: bool = False
+    skybox: bool = False
+    msaa: bool = False
+
+
+class CameraRenderer:
+    """Renders one MuJoCo camera of a model to uint8 RGB and float32 depth (metres along the optical axis)."""
+
+    def __init__(self, model: mujoco.MjModel, camera_id: int, width: int, height: int,
+                 settings: RenderSettings = RenderSettings()) -> None:
+        if not (0 <= camera_id < model.ncam):
+            raise ValueError(f"camera id {camera_id} is not a camera of the model (ncam={model.ncam})")
+        self.width, self.height = int(width), int(height)
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, self.width)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, self.height)
+        model.vis.quality.offsamples = 4 if settings.msaa else 0
+        self._model = model
+        self._gl = mujoco.GLContext(self.width, self.height)
+        self._gl.make_current()
+        self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
+        self._scene = mujoco.MjvScene(model, maxgeom=10000)
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = settings.shadows
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = settings.reflections
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = settings.skybox
+        self._option = mujoco.MjvOption()
+        self._option.geomgroup[0] = 0  # robosuite's collision geoms; its cameras hide them too
+        self._camera = mujoco.MjvCamera()
+        self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._camera.fixedcamid = camera_id
+        self._rect = mujoco.MjrRect(0, 0, self.width, self.height)
+        self._rgb = np.empty((self.height, self.width, 3), np.uint8)
+        self._zbuf = np.empty((self.height, self.width), np.float32)
+        extent = model.stat.extent
+        near, far = model.vis.map.znear * extent, model.vis.map.zfar * extent
+        self._near, self._far = near, far
+        atexit.register(self.close)
+
+    def render(self, data: mujoco.MjData, depth: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """Draw the camera; returns (rgb HxWx3 uint8, depth HxW float32 metres or None), top row first."""
+        self._gl.make_current()
+        mujoco.mjv_updateScene(self._model, data, self._option, None, self._camera,
+                               mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        mujoco.mjr_render(self._rect, self._scene, self._context)
+        mujoco.mjr_readPixels(self._rgb, self._zbuf if depth else None, self._rect, self._context)
+        rgb = np.ascontiguousarray(self._rgb[::-1])
+        if not depth:
+            return rgb, None
+        # Window depth d in [0, 1] of a perspective projection -> metric depth along the axis.
+        d = self._zbuf[::-1].astype(np.float64)
+        metric = self._near * self._far / (self._far - d * (self._far - self._near))
+        return rgb, metric.astype(np.float32)
+
+    def close(self) -> None:
+        if self._gl is not None:
+            atexit.unregister(self.close)
+            self._gl.make_current()
+            self._context.free()
+            self._gl.free()
+            self._gl = None
+

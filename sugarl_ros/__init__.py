@@ -1,0 +1,1 @@
+"""sugarl_ros: SUGARL active-vision reinforcement learning on ROS 2."""

@@ -1,0 +1,118 @@
+"""Conversions between numpy values and ROS messages, QoS profiles and argv handling shared by the nodes."""
+from __future__ import annotations
+
+import array
+import sys
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Pose, PoseStamped
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, Image
+
+from sim_bridge.camera import matrix_to_quat_wxyz, quat_wxyz_to_matrix
+
+OPTICAL_FRAME = "active_camera_optical_frame"
+WORLD_FRAME = "world"
+NS_PER_S = 1_000_000_000
+
+# REP 2003: drivers publish reliable; lockstep loses no step, so the stack's subscribers are reliable too.
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+
+
+def to_time(stamp_ns: int) -> Time:
+    return Time(sec=int(stamp_ns // NS_PER_S), nanosec=int(stamp_ns % NS_PER_S))
+
+
+def from_time(stamp: Time) -> int:
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def _byte_array(values: np.ndarray) -> array.array:
+    buf = array.array("B")
+    buf.frombytes(np.ascontiguousarray(values).tobytes())
+    return buf
+
+
+def rgb_to_image(rgb: np.ndarray, stamp_ns: int, frame_id: str = OPTICAL_FRAME) -> Image:
+    """rgb8 Image of an HxWx3 uint8 array (top row first)."""
+    h, w, _ = rgb.shape
+    msg = Image(height=h, width=w, encoding="rgb8", is_bigendian=0, step=w * 3)
+    msg.header.stamp = to_time(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.data = _byte_array(rgb.astype(np.uint8, copy=False))
+    return msg
+
+
+def depth_to_image(depth: np.ndarray, stamp_ns: int, frame_id: str = OPTICAL_FRAME) -> Image:
+    """32FC1 Image (little-endian metres) of an HxW float array."""
+    h, w = depth.shape
+    msg = Image(height=h, width=w, encoding="32FC1", is_bigendian=0, step=w * 4)
+    msg.header.stamp = to_time(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.data = _byte_array(depth.astype("<f4", copy=False))
+    return msg
+
+
+def image_to_numpy(msg: Image) -> np.ndarray:
+    """HxWx3 uint8 for rgb8/bgr8 (as RGB) or HxW float32 for 32FC1; ValueError for anything else."""
+    if msg.encoding in ("rgb8", "bgr8"):
+        if msg.step != msg.width * 3 or len(msg.data) != msg.height * msg.step:
+            raise ValueError(f"{msg.encoding} image of {msg.width}x{msg.height} has step {msg.step} and {len(msg.data)} bytes")
+        out = np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.width, 3)
+        return out[..., ::-1].copy() if msg.encoding == "bgr8" else out
+    if msg.encoding == "32FC1":
+        if msg.step != msg.width * 4 or len(msg.data) != msg.height * msg.step:
+            raise ValueError(f"32FC1 image of {msg.width}x{msg.height} has step {msg.step} and {len(msg.data)} bytes")
+        dtype = ">f4" if msg.is_bigendian else "<f4"
+        return np.frombuffer(bytes(msg.data), dtype).astype(np.float32).reshape(msg.height, msg.width)
+    raise ValueError(f"unsupported image encoding {msg.encoding!r} (expected rgb8, bgr8 or 32FC1)")
+
+
+def camera_info(k: np.ndarray, width: int, height: int, stamp_ns: int, frame_id: str = OPTICAL_FRAME) -> CameraInfo:
+    """Distortion-free pinhole CameraInfo of intrinsics K."""
+    msg = CameraInfo(width=width, height=height, distortion_model="plumb_bob")
+    msg.header.stamp = to_time(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.d = [0.0] * 5
+    msg.k = [float(v) for v in k.reshape(-1)]
+    msg.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    p = np.zeros((3, 4))
+    p[:, :3] = k
+    msg.p = [float(v) for v in p.reshape(-1)]
+    return msg
+
+
+def matrix_to_pose(t: np.ndarray) -> Pose:
+    q = matrix_to_quat_wxyz(t[:3, :3])
+    pose = Pose()
+    pose.position.x, pose.position.y, pose.position.z = (float(v) for v in t[:3, 3])
+    pose.orientation.w, pose.orientation.x, pose.orientation.y, pose.orientation.z = (float(v) for v in q)
+    return pose
+
+
+def pose_to_matrix(pose: Pose) -> np.ndarray:
+    t = np.eye(4)
+    o = pose.orientation
+    t[:3, :3] = quat_wxyz_to_matrix(np.array([o.w, o.x, o.y, o.z]))
+    t[:3, 3] = [pose.position.x, pose.position.y, pose.position.z]
+    return t
+
+
+def pose_stamped(t: np.ndarray, stamp_ns: int, frame_id: str = WORLD_FRAME) -> PoseStamped:
+    msg = PoseStamped(pose=matrix_to_pose(t))
+    msg.header.stamp = to_time(stamp_ns)
+    msg.header.frame_id = frame_id
+    return msg
+
+
+def ros_argv(argv: list[str] | None = None) -> list[str]:
+    """argv with a bare `--params-file F` moved behind `--ros-args`, as `ros2 run ... --ros-args --params-file F` would pass it."""
+    argv = list(sys.argv if argv is None else argv)
+    if "--ros-args" in argv or "--params-file" not in argv:
+        return argv
+    i = argv.index("--params-file")
+    if i + 1 >= len(argv):
+        raise SystemExit("--params-file needs a YAML file path")
+    path = argv[i + 1]
+    return argv[:i] + argv[i + 2:] + ["--ros-args", "--params-file", path]
