@@ -41,6 +41,7 @@ class EnvConfig:
     camera: CameraLimits = field(default_factory=CameraLimits)
     render: RenderSettings = field(default_factory=RenderSettings)
     depth: bool = True
+    model_seed: int = 0  # seeds what robosuite randomises once at construction (e.g. Lift's cube size)
 
     def __post_init__(self) -> None:
         for name in ("image_width", "image_height", "action_repeat", "horizon"):
@@ -130,6 +131,7 @@ class ActiveCameraEnv(gym.Env):
                 horizon=config.horizon,
                 ignore_done=True,
                 hard_reset=False,
+                seed=config.model_seed,
             )
         except Exception as exc:
             if "robot" in str(exc).lower() or isinstance(exc, (KeyError, AssertionError)):

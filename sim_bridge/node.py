@@ -41,7 +41,7 @@ PARAMETERS = {
     "pitch_min_deg": LIMITS.pitch_min_deg, "pitch_max_deg": LIMITS.pitch_max_deg,
     "render_shadows": False, "render_reflections": False, "render_skybox": False, "render_msaa": False,
 }
-RUNTIME_PARAMETERS = {"cmd_timeout": 0.5}
+RUNTIME_PARAMETERS = {"cmd_timeout": 0.5, "republish_period": 1.0}
 
 
 def config_from_parameters(p: dict) -> EnvConfig:
@@ -72,7 +72,8 @@ class SimBridgeNode(Node):
         self.add_on_set_parameters_callback(self._check_runtime_parameters)
         params = {name: self.get_parameter(name).value for name in PARAMETERS}
         config = config_from_parameters(params)
-        self._check_cmd_timeout(self.get_parameter("cmd_timeout").value)
+        for name in RUNTIME_PARAMETERS:
+            self._check_period(name, self.get_parameter(name).value)
         self.mode = params["mode"]
         self.auto_reset = params["auto_reset"]
         self.publish_depth = params["publish_depth"]
@@ -97,7 +98,9 @@ class SimBridgeNode(Node):
         self._motor_wall = 0.0
         self._steps_since_diag = 0
         self._diag_wall = time.monotonic()
+        self._published_wall = 0.0
         self.create_timer(1.0, self._publish_diagnostics)
+        self.create_timer(0.05, self._republish_if_waiting)
         if self.mode == "free_run":
             self.create_timer(self.core.step_duration, self._free_run_step)
         self._publish(self.core.reset(seed=params["seed"] if params["seed"] >= 0 else None))
@@ -141,17 +144,17 @@ class SimBridgeNode(Node):
 
     def _check_runtime_parameters(self, params) -> SetParametersResult:
         for p in params:
-            if p.name == "cmd_timeout":
+            if p.name in RUNTIME_PARAMETERS:
                 try:
-                    self._check_cmd_timeout(p.value)
+                    self._check_period(p.name, p.value)
                 except ValueError as exc:
                     return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
 
     @staticmethod
-    def _check_cmd_timeout(value) -> None:
+    def _check_period(name: str, value) -> None:
         if not isinstance(value, (int, float)) or isinstance(value, bool) or not (0 < value < 3600):
-            raise ValueError(f"parameter cmd_timeout must be a number of seconds in (0, 3600), got {value!r}")
+            raise ValueError(f"parameter {name} must be a number of seconds in (0, 3600), got {value!r}")
 
     # --- stepping -------------------------------------------------------------------------------
     def _free_run_step(self) -> None:
@@ -183,7 +186,14 @@ class SimBridgeNode(Node):
                 self._on_twist(taken[0])
 
     # --- outputs ------------------------------------------------------------------------------
+    def _republish_if_waiting(self) -> None:
+        """Lockstep: repeat the pending observation set (same stamp) for subscribers that joined late."""
+        if self.mode == "lockstep" and self.core.last is not None and \
+                time.monotonic() - self._published_wall > self.get_parameter("republish_period").value:
+            self._publish(self.core.last)
+
     def _publish(self, obs: Observation) -> None:
+        self._published_wall = time.monotonic()
         stamp = obs.stamp_ns
         self.pub_clock.publish(Clock(clock=ros_io.to_time(stamp)))
         cfg = self.core.env.config

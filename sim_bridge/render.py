@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import atexit
 import os
+import threading
 from dataclasses import dataclass
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -58,15 +59,21 @@ class CameraRenderer:
         extent = model.stat.extent
         near, far = model.vis.map.znear * extent, model.vis.map.zfar * extent
         self._near, self._far = near, far
+        self._lock = threading.Lock()  # one GL context: renders and close never overlap across threads
+        self._release()
         atexit.register(self.close)
 
     def render(self, data: mujoco.MjData, depth: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """Draw the camera; returns (rgb HxWx3 uint8, depth HxW float32 metres or None), top row first."""
-        self._gl.make_current()
-        mujoco.mjv_updateScene(self._model, data, self._option, None, self._camera,
-                               mujoco.mjtCatBit.mjCAT_ALL, self._scene)
-        mujoco.mjr_render(self._rect, self._scene, self._context)
-        mujoco.mjr_readPixels(self._rgb, self._zbuf if depth else None, self._rect, self._context)
+        with self._lock:
+            if self._gl is None:
+                raise RuntimeError("render() after close()")
+            self._gl.make_current()
+            mujoco.mjv_updateScene(self._model, data, self._option, None, self._camera,
+                                   mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+            mujoco.mjr_render(self._rect, self._scene, self._context)
+            mujoco.mjr_readPixels(self._rgb, self._zbuf if depth else None, self._rect, self._context)
+            self._release()
         rgb = np.ascontiguousarray(self._rgb[::-1])
         if not depth:
             return rgb, None
@@ -75,11 +82,23 @@ class CameraRenderer:
         metric = self._near * self._far / (self._far - d * (self._far - self._near))
         return rgb, metric.astype(np.float32)
 
+    def _release(self) -> None:
+        """Un-current the GL context so the next render may come from another thread (ROS executors)."""
+        if type(self._gl).__module__ == "mujoco.egl":
+            import mujoco.egl as egl
+
+            egl.EGL.eglMakeCurrent(egl.EGL_DISPLAY, egl.EGL.EGL_NO_SURFACE, egl.EGL.EGL_NO_SURFACE, egl.EGL.EGL_NO_CONTEXT)
+        elif type(self._gl).__module__ == "mujoco.glfw":
+            import glfw
+
+            glfw.make_context_current(None)
+
     def close(self) -> None:
-        if self._gl is not None:
-            atexit.unregister(self.close)
-            self._gl.make_current()
-            self._context.free()
-            self._gl.free()
-            self._gl = None
+        with self._lock:
+            if self._gl is not None:
+                atexit.unregister(self.close)
+                self._gl.make_current()
+                self._context.free()
+                self._gl.free()
+                self._gl = None
 

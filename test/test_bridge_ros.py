@@ -1,0 +1,173 @@
+"""sim_bridge through a real ROS graph: motion, stamps, lockstep determinism, reset, free-run, bad input."""
+import math
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import Twist
+from rclpy.parameter import Parameter
+from sugarl_msgs.srv import Reset
+
+from conftest import wait_until
+from ros_client import GraphClient
+from sim_bridge.camera import CameraLimits
+from sim_bridge.env import make_env
+from sim_bridge.node import SimBridgeNode
+from teleop_twist import twist
+
+ZERO = np.zeros(7)
+
+
+def start(ros_context, **params):
+    params.setdefault("republish_period", 0.2)
+    overrides = [Parameter(k, value=v) for k, v in params.items()]
+    bridge = ros_context["add"](SimBridgeNode(context=ros_context["context"], parameter_overrides=overrides))
+    client = ros_context["add"](GraphClient(ros_context["context"]))
+    return bridge, client
+
+
+def test_twist_moves_camera_by_the_clamped_amount_in_the_body_frame(ros_context):
+    bridge, client = start(ros_context, seed=1)
+    s0 = client.wait_first()
+    s1 = client.step(s0, ZERO, twist(linear_x=1.0))  # 1 m/s for 0.1 s is clamped to 0.01 m
+    p0, p1 = client.pose(s0), client.pose(s1)
+    np.testing.assert_allclose(p1[:3, 3] - p0[:3, 3], 0.01 * p0[:3, 2], atol=1e-6)  # along the optical axis
+    np.testing.assert_allclose(client.info(s1).sensory_action, [1, 0, 0, 0, 0], atol=1e-6)
+    s2 = client.step(s1, ZERO, twist(linear_y=0.05, yaw_rate=5.0))  # 5 mm left, yaw clamped to 5 deg
+    p2 = client.pose(s2)
+    np.testing.assert_allclose(p2[:3, 3] - p1[:3, 3], -0.005 * p1[:3, 0], atol=1e-6)  # left = -optical x
+    yaw = lambda p: math.atan2(p[1, 2], p[0, 2])  # noqa: E731
+    assert yaw(p2) - yaw(p1) == pytest.approx(math.radians(5), abs=1e-6)
+    np.testing.assert_allclose(client.info(s2).camera_delta, [0, 0.005, 0, math.radians(5), 0], atol=1e-9)
+    s3 = client.step(s2, ZERO)  # no Twist since the observation: the camera holds still
+    np.testing.assert_allclose(client.pose(s3), p2, atol=1e-9)
+
+
+def test_one_stamp_per_observation_set_and_clock_never_goes_back(ros_context):
+    bridge, client = start(ros_context, seed=2)
+    stamp = client.wait_first()
+    stamps = [stamp]
+    for _ in range(3):
+        stamps.append(client.step(stamps[-1], ZERO))
+    for s in stamps:
+        assert client.complete(s), "image, depth, camera_info, pose and step_info must share each stamp"
+        assert client.by_topic["camera/image_raw"][s].header.frame_id == "active_camera_optical_frame"
+        assert client.by_topic["camera/pose"][s].header.frame_id == "world"
+    assert stamps == sorted(set(stamps))
+    np.testing.assert_allclose(np.diff(stamps), 100_000_000)  # action_repeat 2 / 20 Hz
+    k = client.by_topic["camera/camera_info"][stamps[0]].k
+    assert k[0] == pytest.approx(0.5 * 84 / math.tan(math.radians(45) / 2)) and k[2] == pytest.approx(41.5)
+
+
+def test_lockstep_through_ros_is_bit_identical_to_the_env(ros_context):
+    rng = np.random.default_rng(5)
+    motors = rng.uniform(-1, 1, (6, 7))
+    twists = [dict(linear_x=rng.uniform(-0.1, 0.1), linear_z=rng.uniform(-0.1, 0.1), yaw_rate=rng.uniform(-0.8, 0.8),
+                   pitch_rate=rng.uniform(-0.8, 0.8)) for _ in motors]
+    bridge, client = start(ros_context, seed=9)
+    stamps = [client.wait_first()]
+    for m, t in zip(motors, twists):
+        stamps.append(client.step(stamps[-1], m, twist(**t)))
+    through_ros = [client.rgb(s) for s in stamps]
+
+    env = make_env()
+    try:
+        obs, _ = env.reset(seed=9)
+        direct = [obs["rgb"]]
+        limits, dt = CameraLimits(), 0.1
+        for m, t in zip(motors, twists):
+            delta = np.array([t["linear_x"], 0, t["linear_z"], t["yaw_rate"], t["pitch_rate"]]) * dt
+            motor = m.astype(np.float32)  # MotorCommand.action is float32[]
+            obs, *_ = env.step(np.concatenate([motor, np.clip(delta / limits.step_limits, -1, 1)]))
+            direct.append(obs["rgb"])
+    finally:
+        env.close()
+    for i, (a, b) in enumerate(zip(through_ros, direct)):
+        assert np.array_equal(a, b), f"step {i}: image through ROS differs from the env"
+
+
+def test_reset_service_starts_a_reproducible_episode(ros_context):
+    bridge, client = start(ros_context, seed=4)
+    s0 = client.wait_first()
+    first = client.rgb(s0)
+    s1 = client.step(s0, np.ones(7), twist(linear_x=0.1))
+    assert client.reset_client.wait_for_service(timeout_sec=10)
+    count = len(client.step_infos)
+    future = client.reset_client.call_async(Reset.Request(seed=4))
+    wait_until(lambda: future.done() and len(client.step_infos) > count, 20, "the reset response and observation")
+    assert future.result().success and future.result().episode_id == 1
+    s2 = client.latest_stamp()
+    wait_until(lambda: client.complete(s2), 10, "the full first observation set")
+    info = client.info(s2)
+    assert (info.episode_id, info.step, info.reward) == (1, 0, 0.0)
+    assert s2 > s1, "sim time never goes back at a reset"
+    assert np.array_equal(client.rgb(s2), first), "the same seed gives the same first image"
+    client.step(s2, ZERO)  # the new episode accepts commands answering its observation
+
+
+def test_episode_end_auto_resets(ros_context):
+    bridge, client = start(ros_context, seed=0, horizon=4)
+    s = client.wait_first()
+    s = client.step(s, ZERO)
+    client.send(s, ZERO)
+    wait_until(lambda: any(i.episode_id == 1 for i in client.step_infos), 20, "the next episode's first observation")
+    with client.lock:
+        last = [i for i in client.step_infos if i.episode_id == 0][-1]
+        first = [i for i in client.step_infos if i.episode_id == 1][0]
+    assert last.truncated and not last.terminated and last.step == 2
+    assert (first.step, first.truncated) == (0, False)
+    assert client.info(s).truncated is False
+
+
+def test_bad_input_is_rejected_counted_and_the_node_keeps_stepping(ros_context):
+    bridge, client = start(ros_context, seed=3)
+    s = client.wait_first()
+    pose = client.pose(s)
+    client.send(s, np.zeros(3))                   # wrong length
+    client.send(s, [np.nan] + [0.0] * 6)           # NaN
+    client.send(s + 1, ZERO)                       # stale stamp
+    client.twist.publish(twist(linear_x=float("inf")))
+    bad_roll = twist(linear_x=0.1)
+    bad_roll.angular.x = 0.3
+    client.twist.publish(bad_roll)
+    wait_until(lambda: bridge.core.counters.rejected_motor_commands == 3 and bridge.core.counters.rejected_cmd_vel == 2,
+               10, "the bridge to count the rejections")
+    assert client.latest_stamp() == s, "no rejected command may step the env"
+    s2 = client.step(s, np.full(7, 3.0))           # out of range: clipped and applied
+    info = client.info(s2)
+    np.testing.assert_allclose(info.motor_action, np.ones(7))
+    assert (info.rejected_motor_commands, info.clipped_motor_commands, info.rejected_cmd_vel) == (3, 1, 2)
+    np.testing.assert_allclose(client.pose(s2), pose, atol=1e-9), "rejected Twists never move the camera"
+
+
+def test_free_run_steps_on_its_own_and_honours_cmd_timeout(ros_context):
+    bridge, client = start(ros_context, mode="free_run", cmd_timeout=0.3, seed=0)
+    client.wait_first()
+    client.twist.publish(twist(linear_x=0.1))
+    sent = time.monotonic()
+    wait_until(lambda: time.monotonic() - sent > 1.5, 5, "free-run steps")
+    with client.lock:
+        infos = [i for i in client.step_infos if i.step > 0]
+    moving = [i.sensory_action[0] for i in infos]
+    assert len(infos) >= 5, "free-run steps without motor commands"
+    assert max(moving) == pytest.approx(1.0), "a fresh Twist moves the camera"
+    assert moving[-1] == 0.0 and moving[-3:] == [0.0] * 3, "after cmd_timeout the Twist counts as zero"
+
+
+@pytest.mark.parametrize("params, word", [(dict(mode="bogus"), "mode"), (dict(task="NoSuchTask"), "NoSuchTask"),
+                                          (dict(image_width=-5), "image_width"), (dict(workspace_min=[0.0, 0.0]), "workspace")])
+def test_bad_parameters_fail_with_a_clear_error(ros_context, params, word):
+    overrides = [Parameter(k, value=v) for k, v in params.items()]
+    with pytest.raises(ValueError, match=word):
+        SimBridgeNode(context=ros_context["context"], parameter_overrides=overrides)
+
+
+def test_params_file_is_read_and_a_bad_value_exits_with_its_name(tmp_path, ros_domain):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("sim_bridge:\n  ros__parameters:\n    mode: sideways\n")
+    proc = subprocess.run([sys.executable, "-m", "sim_bridge.node", "--params-file", str(bad)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert "mode" in proc.stderr + proc.stdout and "sideways" in proc.stderr + proc.stdout

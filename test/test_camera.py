@@ -1,0 +1,72 @@
+"""Camera kinematics: clamped 5-DoF motion in the body frame, workspace and pitch limits, pose conversions."""
+import math
+
+import numpy as np
+import pytest
+
+from sim_bridge.camera import (CameraLimits, CameraPose, apply_sensory_action, matrix_to_quat_wxyz,
+                               quat_wxyz_to_matrix, twist_to_sensory_action)
+
+LIMITS = CameraLimits()
+START = CameraPose(np.array([0.0, 1.0, 1.4]), yaw=-math.pi / 2, pitch=math.radians(20))
+
+
+def test_full_forward_action_moves_exactly_the_limit_along_the_optical_axis():
+    pose, applied = apply_sensory_action(START, np.array([1.0, 0, 0, 0, 0]), LIMITS)
+    optical_z = START.world_from_optical[:3, 2]
+    np.testing.assert_allclose(pose.position - START.position, 0.01 * optical_z, atol=1e-12)
+    np.testing.assert_allclose(applied, [0.01, 0, 0, 0, 0], atol=1e-12)
+
+
+def test_left_and_up_follow_rep103_body_axes():
+    left, _ = apply_sensory_action(START, np.array([0, 1.0, 0, 0, 0]), LIMITS)
+    optical_x = START.world_from_optical[:3, 0]  # right
+    np.testing.assert_allclose(left.position - START.position, -0.01 * optical_x, atol=1e-12)
+    up, _ = apply_sensory_action(START, np.array([0, 0, 1.0, 0, 0]), LIMITS)
+    optical_y = START.world_from_optical[:3, 1]  # down
+    assert np.dot(up.position - START.position, -optical_y) > 0.0099 * math.cos(START.pitch) - 1e-9
+
+
+def test_rotation_is_clamped_to_five_degrees_and_positive_pitch_looks_down():
+    pose, applied = apply_sensory_action(START, np.array([0, 0, 0, 3.0, 1.0]), LIMITS)
+    assert pose.yaw - START.yaw == pytest.approx(math.radians(5))
+    assert pose.pitch - START.pitch == pytest.approx(math.radians(5))
+    assert pose.world_from_optical[2, 2] < START.world_from_optical[2, 2]  # optical axis tilted further down
+    np.testing.assert_allclose(applied[3:], [math.radians(5)] * 2)
+
+
+def test_twist_is_integrated_over_the_step_and_clamped():
+    a = twist_to_sensory_action(np.array([0.05, -0.5, 0.0]), yaw_rate=0.2, pitch_rate=-10.0, dt=0.1, limits=LIMITS)
+    np.testing.assert_allclose(a, [0.5, -1.0, 0.0, 0.2 * 0.1 / math.radians(5), -1.0])
+
+
+def test_workspace_and_pitch_range_are_never_left():
+    pose = START.copy()
+    for _ in range(1000):
+        pose, _ = apply_sensory_action(pose, np.array([1.0, 1.0, 1.0, 0.3, 1.0]), LIMITS)
+        assert np.all(pose.position >= np.array(LIMITS.workspace_min) - 1e-12)
+        assert np.all(pose.position <= np.array(LIMITS.workspace_max) + 1e-12)
+        assert pose.pitch <= math.radians(LIMITS.pitch_max_deg) + 1e-12
+    assert pose.pitch == pytest.approx(math.radians(LIMITS.pitch_max_deg))
+    _, applied = apply_sensory_action(pose, np.array([0, 0, 0, 0, 1.0]), LIMITS)
+    assert applied[4] == 0.0  # the applied motion reports the clamp
+
+
+def test_pose_conversions_round_trip_without_roll():
+    q = START.mujoco_quat
+    np.testing.assert_allclose(quat_wxyz_to_matrix(q), START.world_from_body @ np.array(
+        [[0, 0, -1], [-1, 0, 0], [0, 1, 0]]), atol=1e-12)
+    back = CameraPose.from_mujoco(START.position, q)
+    assert back.yaw == pytest.approx(START.yaw) and back.pitch == pytest.approx(START.pitch)
+    r = START.world_from_optical[:3, :3]
+    np.testing.assert_allclose(quat_wxyz_to_matrix(matrix_to_quat_wxyz(r)), r, atol=1e-12)
+    assert abs(r[2, 0]) < 1e-12  # optical x (right) stays horizontal: no roll
+
+
+@pytest.mark.parametrize("kwargs", [dict(max_translation=0), dict(max_rotation_deg=float("nan")),
+                                    dict(workspace_min=(0, 0, 2), workspace_max=(1, 1, 1)),
+                                    dict(pitch_min_deg=10, pitch_max_deg=-10), dict(workspace_min=(0, 0))])
+def test_bad_limits_are_refused_with_the_field_named(kwargs):
+    with pytest.raises(ValueError) as err:
+        CameraLimits(**kwargs)
+    assert any(word in str(err.value) for word in ("max_translation", "max_rotation", "workspace", "pitch"))

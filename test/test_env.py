@@ -1,0 +1,117 @@
+"""The active-camera env called directly: upright images, metric depth, K and pose agree, seeding, bad input."""
+import math
+
+import numpy as np
+import pytest
+
+from sim_bridge.camera import CameraPose
+from sim_bridge.env import ACTIVE_CAMERA, EnvConfig, make_env
+
+
+def cube_pixel(env):
+    """Project the cube centre with the published K and world_from_optical pose."""
+    sim = env._env.sim
+    world = sim.data.body_xpos[sim.model.body_name2id(env._env.cube.root_body)]
+    optical = np.linalg.inv(env.camera_pose.world_from_optical) @ np.append(world, 1.0)
+    uvw = env.intrinsics @ optical[:3]
+    return uvw[0] / uvw[2], uvw[1] / uvw[2], optical[2]
+
+
+def red_mask(rgb):
+    r, g, b = (rgb[..., i].astype(int) for i in range(3))
+    return (r > 60) & (r > 2 * g) & (r > 2 * b)
+
+
+def look_at_cube(env):
+    """A pose 0.4 m from the cube aimed 8 cm below it, so the cube is large and in the upper half of the image."""
+    sim = env._env.sim
+    cube = sim.data.body_xpos[sim.model.body_name2id(env._env.cube.root_body)].copy()
+    position = cube + np.array([0.0, 0.3, 0.25])
+    forward = cube - np.array([0.0, 0.0, 0.08]) - position
+    return CameraPose(position, math.atan2(forward[1], forward[0]), -math.asin(forward[2] / np.linalg.norm(forward)))
+
+
+def test_image_is_upright_and_matches_pose_and_intrinsics(lift_env):
+    obs, _ = lift_env.reset(seed=3)
+    obs = lift_env.render_camera(look_at_cube(lift_env))
+    lift_env.camera_pose, saved = look_at_cube(lift_env), lift_env.camera_pose
+    u, v, z = cube_pixel(lift_env)
+    lift_env.camera_pose = saved
+    mask = red_mask(obs["rgb"])
+    assert mask.sum() > 40, "the red cube must be visible"
+    rows, cols = np.nonzero(mask)
+    assert abs(rows.mean() - v) < 2.5 and abs(cols.mean() - u) < 2.5
+    h = obs["rgb"].shape[0]
+    assert abs((h - 1 - rows.mean()) - v) > 10, "an OpenGL-flipped image would put the cube here"
+    # Depth is metres along the optical axis: the cube's front face is ~2 cm nearer than its centre.
+    assert obs["depth"][int(round(v)), int(round(u))] == pytest.approx(z - 0.02, abs=0.015)
+
+
+def test_observation_layout_and_camera_starts_at_sideview(lift_env):
+    obs, info = lift_env.reset(seed=0)
+    assert obs["rgb"].shape == (84, 84, 3) and obs["rgb"].dtype == np.uint8
+    assert obs["depth"].shape == (84, 84) and obs["depth"].dtype == np.float32
+    model = lift_env._env.sim.model
+    side = model.camera_name2id("sideview")
+    expected = CameraPose.from_mujoco(model._model.cam_pos[side], model._model.cam_quat[side])
+    np.testing.assert_allclose(obs["pose"], expected.world_from_optical, atol=1e-9)
+    assert ACTIVE_CAMERA in [model.camera_id2name(i) for i in range(model.ncam)]
+    assert lift_env.action_space.shape == (12,) and lift_env.motor_dim == 7
+    assert info["success"] is False
+
+
+def test_same_seed_and_actions_give_identical_episodes(lift_env):
+    rng = np.random.default_rng(7)
+    actions = rng.uniform(-1, 1, (6, 12))
+
+    def rollout(seed):
+        obs, _ = lift_env.reset(seed=seed)
+        frames, rewards = [obs["rgb"]], []
+        for a in actions:
+            obs, r, *_ = lift_env.step(a)
+            frames.append(obs["rgb"])
+            rewards.append(r)
+        return np.stack(frames), rewards
+
+    a1, r1 = rollout(11)
+    a2, r2 = rollout(11)
+    b, _ = rollout(12)
+    assert np.array_equal(a1, a2) and r1 == r2
+    assert not np.array_equal(a1[0], b[0]), "another seed places the cube elsewhere"
+
+
+def test_horizon_truncates_and_step_after_end_is_refused():
+    env = make_env(horizon=6, action_repeat=2)
+    try:
+        env.reset(seed=0)
+        flags = [env.step(np.zeros(12))[3] for _ in range(3)]
+        assert flags == [False, False, True] and env.control_steps == 6
+        with pytest.raises(RuntimeError):
+            env.step(np.zeros(12))
+    finally:
+        env.close()
+
+
+def test_bad_actions_are_refused(lift_env):
+    lift_env.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        lift_env.step(np.zeros(7))
+    with pytest.raises(ValueError, match="NaN"):
+        lift_env.step(np.full(12, np.nan))
+
+
+@pytest.mark.parametrize("overrides, word", [
+    (dict(task="NoSuchTask"), "NoSuchTask"),
+    (dict(task="TwoArmLift"), "TwoArmLift"),
+    (dict(robot="NoSuchRobot"), "NoSuchRobot"),
+])
+def test_unknown_task_or_robot_names_the_name(overrides, word):
+    with pytest.raises(ValueError, match=word):
+        make_env(**overrides)
+
+
+@pytest.mark.parametrize("field, value", [("image_width", 0), ("action_repeat", 1.5), ("horizon", -3),
+                                          ("control_freq", float("inf"))])
+def test_bad_config_values_name_the_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        EnvConfig(**{field: value})
