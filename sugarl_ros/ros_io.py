@@ -116,3 +116,4 @@ def ros_argv(argv: list[str] | None = None) -> list[str]:
         raise SystemExit("--params-file needs a YAML file path")
     path = argv[i + 1]
     return argv[:i] + argv[i + 2:] + ["--ros-args", "--params-file", path]
+

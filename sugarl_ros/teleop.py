@@ -55,6 +55,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--speed", type=float, default=0.1, help="keyboard linear speed, m/s")
     p.add_argument("--turn-rate", type=float, default=0.87, help="keyboard turn rate, rad/s")
     p.add_argument("--topic", default="camera/cmd_vel")
+    p.add_argument("--wait", type=float, default=5.0, help="seconds to wait for a subscriber before sending")
     args, _ = p.parse_known_args(argv)
     if args.rate <= 0 or (args.duration is not None and args.duration < 0):
         p.error("--rate must be positive and --duration non-negative")
@@ -76,6 +77,11 @@ def main(argv: list[str] | None = None) -> int:
     velocity = [args.linear_x, args.linear_y, args.linear_z, args.yaw_rate, args.pitch_rate]
     period = 1.0 / args.rate
     try:
+        deadline = time.monotonic() + args.wait
+        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        if pub.get_subscription_count() == 0:
+            node.get_logger().warning(f"nobody subscribes to {pub.topic_name} yet (is sim_bridge running?); sending anyway")
         if args.duration is not None:
             end = time.monotonic() + args.duration
             while time.monotonic() < end:

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import os
 import threading
-import time
 from typing import Callable
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -24,14 +23,14 @@ def ros_domain():
 
 @pytest.fixture
 def ros_context(ros_domain):
-    """A private rclpy context (and a multi-threaded executor spinning it) for one test."""
+    """A private rclpy context (and an executor spinning it in a thread) for one test."""
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
 
     context = Context()
     rclpy.init(context=context, domain_id=ros_domain)
-    executor = MultiThreadedExecutor(num_threads=3, context=context)
+    executor = SingleThreadedExecutor(context=context)
     thread = threading.Thread(target=executor.spin, daemon=True)
     holder = {"context": context, "executor": executor, "nodes": []}
 
@@ -52,12 +51,9 @@ def ros_context(ros_domain):
 
 def wait_until(predicate: Callable[[], bool], timeout: float = 20.0, what: str = "condition") -> None:
     """Poll until predicate() holds; fail the test naming what did not happen."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return
-        time.sleep(0.005)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+    from sugarl_ros.sim_client import wait_until as poll
+
+    poll(predicate, timeout, what)
 
 
 @pytest.fixture(scope="session")

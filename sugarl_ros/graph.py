@@ -1,0 +1,65 @@
+"""Start a sim_bridge process and a SimClient beside it: the small graph the demo and benchmarks drive."""
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import threading
+from typing import Iterator
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.context import Context
+
+from sugarl_ros.sim_client import SimClient
+
+
+@contextlib.contextmanager
+def ros_domain() -> Iterator[int]:
+    """The caller's ROS_DOMAIN_ID, or a free one from domain_coordinator when none is set."""
+    if "ROS_DOMAIN_ID" in os.environ:
+        yield int(os.environ["ROS_DOMAIN_ID"])
+        return
+    from domain_coordinator import domain_id
+
+    # Entered by hand: domain_id() is a generator that must not see our exceptions (it would retry).
+    claim = domain_id()
+    did = claim.__enter__()
+    os.environ["ROS_DOMAIN_ID"] = str(did)
+    try:
+        yield did
+    finally:
+        del os.environ["ROS_DOMAIN_ID"]
+        claim.__exit__(None, None, None)
+
+
+@contextlib.contextmanager
+def bridge_and_client(params: dict, quiet: bool = False, topics: dict | None = None) -> Iterator[SimClient]:
+    """sim_bridge in its own process with `params`, and a spinning SimClient (of `topics`) in this one."""
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    with ros_domain() as did:
+        args = [sys.executable, "-m", "sim_bridge.node", "--ros-args"]
+        for key, value in params.items():
+            args += ["-p", f"{key}:={str(value).lower() if isinstance(value, bool) else value}"]
+        out = subprocess.DEVNULL if quiet else None
+        bridge = subprocess.Popen(args, stdout=out, stderr=out)
+        context = Context()
+        rclpy.init(context=context, domain_id=did)
+        executor = SingleThreadedExecutor(context=context)  # spins beside other Python threads
+        client = SimClient(context=context, topics=topics)
+        executor.add_node(client)
+        spinner = threading.Thread(target=executor.spin, daemon=True)
+        spinner.start()
+        try:
+            yield client
+        finally:
+            executor.shutdown(timeout_sec=2)
+            client.destroy_node()
+            rclpy.try_shutdown(context=context)
+            bridge.send_signal(signal.SIGINT)
+            try:
+                bridge.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                bridge.kill()
