@@ -1,0 +1,174 @@
+"""Replay of uint8 single frames; PVM stacks and n-step targets are rebuilt at sample time.
+
+Observation i of the stream is stored once, with what happened after it: the motor and sensory
+action taken at i, the env reward of step i -> i+1, and whether that step terminated or truncated
+the episode. A 100k buffer of 84x84 RGB takes ~2.1 GB (the reference code's float32 stacks: ~51 GB).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Batch:
+    """A sampled batch (numpy). B = frame_stack, n = n_step, N = batch size."""
+
+    obs: np.ndarray            # (N, B, 3, H, W) uint8 frames t-B+1..t, zero before the episode start
+    next_obs: np.ndarray       # (N, B, 3, H, W) uint8 frames ending at t+n' (n' = steps actually taken)
+    motor: np.ndarray          # (N, m) motor action at t
+    sensory: np.ndarray        # (N, 5) sensory action at t
+    rewards: np.ndarray        # (N, n) env rewards r_t..r_{t+n-1}, zero past the episode end
+    step_mask: np.ndarray      # (N, n) 1 where step t+k exists in the episode
+    seq_frames: np.ndarray     # (N, n+1, 3, H, W) single frames o_t..o_{t+n} (zero past the end), for r_sugarl
+    seq_motor: np.ndarray      # (N, n, m) motor actions a_t..a_{t+n-1}
+    discount: np.ndarray       # (N,) gamma^n' if the target bootstraps, else 0 (terminated inside the n steps)
+    obs_depth: np.ndarray | None = None       # (N, B, H, W) for reproject
+    obs_pose: np.ndarray | None = None        # (N, B, 4, 4)
+    next_depth: np.ndarray | None = None
+    next_pose: np.ndarray | None = None
+
+
+class ReplayBuffer:
+    """Ring buffer of single frames with episode bookkeeping."""
+
+    def __init__(self, capacity: int, frame_shape: tuple[int, int], motor_dim: int, sensory_dim: int = 5,
+                 frame_stack: int = 3, n_step: int = 3, gamma: float = 0.99, store_geometry: bool = False,
+                 seed: int | None = None) -> None:
+        if capacity <= frame_stack + n_step:
+            raise ValueError(f"replay capacity {capacity} must exceed frame_stack + n_step")
+        h, w = frame_shape
+        self.capacity, self.frame_stack, self.n_step, self.gamma = capacity, frame_stack, n_step, gamma
+        self.frames = np.zeros((capacity, 3, h, w), np.uint8)
+        self.motor = np.zeros((capacity, motor_dim), np.float32)
+        self.sensory = np.zeros((capacity, sensory_dim), np.float32)
+        self.reward = np.zeros(capacity, np.float32)
+        self.terminated = np.zeros(capacity, bool)   # step i -> i+1 ended the episode in a true terminal
+        self.truncated = np.zeros(capacity, bool)    # step i -> i+1 hit the time limit
+        self.has_action = np.zeros(capacity, bool)   # an action was taken at i (false for a last obs)
+        self.episode = np.full(capacity, -1, np.int64)
+        self.depth = np.zeros((capacity, h, w), np.float16) if store_geometry else None
+        self.pose = np.zeros((capacity, 4, 4), np.float32) if store_geometry else None
+        self.total = 0          # observations ever added; slot = index % capacity
+        self._episode = -1
+        self._open = False
+        self.rng = np.random.default_rng(seed)
+
+    @property
+    def nbytes(self) -> int:
+        arrays = [self.frames, self.motor, self.sensory, self.reward, self.terminated, self.truncated,
+                  self.has_action, self.episode, self.depth, self.pose]
+        return sum(a.nbytes for a in arrays if a is not None)
+
+    def __len__(self) -> int:
+        return min(self.total, self.capacity)
+
+    def add_first(self, frame: np.ndarray, depth: np.ndarray | None = None, pose: np.ndarray | None = None) -> None:
+        """First observation of an episode (HxWx3 uint8)."""
+        self._episode += 1
+        self._open = True
+        self._write(frame, depth, pose)
+
+    def add_step(self, motor: np.ndarray, sensory: np.ndarray, reward: float, next_frame: np.ndarray,
+                 terminated: bool, truncated: bool, depth: np.ndarray | None = None, pose: np.ndarray | None = None) -> None:
+        """The action taken at the latest observation, its outcome, and the next observation."""
+        if not self._open:
+            raise RuntimeError("add_step() needs add_first() of an open episode")
+        i = (self.total - 1) % self.capacity
+        self.motor[i], self.sensory[i], self.reward[i] = motor, sensory, reward
+        self.terminated[i], self.truncated[i], self.has_action[i] = terminated, truncated, True
+        self._write(next_frame, depth, pose)
+        self._open = not (terminated or truncated)
+
+    def _write(self, frame, depth, pose) -> None:
+        i = self.total % self.capacity
+        self.frames[i] = np.asarray(frame, np.uint8).transpose(2, 0, 1)
+        self.has_action[i] = self.terminated[i] = self.truncated[i] = False
+        self.reward[i] = 0.0
+        self.episode[i] = self._episode
+        if self.depth is not None:
+            self.depth[i] = 0 if depth is None else depth
+            self.pose[i] = np.eye(4) if pose is None else pose
+        self.total += 1
+
+    def valid_indices(self) -> np.ndarray:
+        """Stream indices t whose n-step future is stored: n observations ahead, or the episode's end before that."""
+        first = max(0, self.total - self.capacity)
+        t = np.arange(first, self.total)
+        ok = self.has_action[t % self.capacity].copy()
+        for k in range(self.n_step):
+            ahead = t + k + 1
+            inside = ahead < self.total
+            slot = np.minimum(ahead, self.total - 1) % self.capacity
+            same = inside & (self.episode[slot] == self.episode[t % self.capacity])
+            # step t+k must have its next observation stored, unless the episode ended at an earlier step
+            ended_before = self._ended_within(t, k)
+            ok &= same | ended_before
+        return t[ok]
+
+    def _ended_within(self, t: np.ndarray, k: int) -> np.ndarray:
+        """The episode ended at one of the steps t..t+k-1 (so step t+k is not needed)."""
+        ended = np.zeros(t.shape, bool)
+        for j in range(k):
+            slot = np.minimum(t + j, self.total - 1) % self.capacity
+            ended |= (t + j < self.total) & (self.terminated[slot] | self.truncated[slot])
+        return ended
+
+    def sample(self, batch_size: int) -> Batch:
+        valid = self.valid_indices()
+        if len(valid) == 0:
+            raise RuntimeError("replay has no transition with a stored n-step future yet")
+        return self.gather(self.rng.choice(valid, batch_size))
+
+    def gather(self, t: np.ndarray) -> Batch:
+        """Build the batch of stream indices t (all valid)."""
+        n, cap = self.n_step, self.capacity
+        rewards = np.zeros((len(t), n), np.float32)
+        mask = np.zeros((len(t), n), np.float32)
+        seq_motor = np.zeros((len(t), n, self.motor.shape[1]), np.float32)
+        alive = np.ones(len(t), bool)       # step t+k still inside the episode
+        boot = np.ones(len(t), bool)         # the target bootstraps (no true terminal inside)
+        steps = np.zeros(len(t), np.int64)   # n' = steps actually taken
+        for k in range(n):
+            slot = (t + k) % cap
+            rewards[:, k] = np.where(alive, self.reward[slot], 0.0)
+            seq_motor[:, k] = np.where(alive[:, None], self.motor[slot], 0.0)
+            mask[:, k] = alive
+            steps += alive
+            boot &= ~(alive & self.terminated[slot])
+            alive &= ~(self.terminated[slot] | self.truncated[slot])
+        seq = np.stack([self._frames_at(t + k, (t + k) <= t + steps) for k in range(n + 1)], axis=1)
+        discount = np.where(boot, self.gamma ** steps, 0.0).astype(np.float32)
+        batch = Batch(obs=self._stack(t), next_obs=self._stack(t + steps), motor=self.motor[t % cap],
+                      sensory=self.sensory[t % cap], rewards=rewards, step_mask=mask, seq_frames=seq,
+                      seq_motor=seq_motor, discount=discount)
+        if self.depth is not None:
+            batch.obs_depth, batch.obs_pose = self._geometry(t)
+            batch.next_depth, batch.next_pose = self._geometry(t + steps)
+        return batch
+
+    def _frames_at(self, idx: np.ndarray, keep: np.ndarray) -> np.ndarray:
+        out = self.frames[np.minimum(idx, self.total - 1) % self.capacity]
+        out[~keep] = 0
+        return out
+
+    def _history(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Stream indices t-B+1..t (N,B) and whether each is in t's episode."""
+        idx = t[:, None] + np.arange(-self.frame_stack + 1, 1)[None]
+        same = (idx >= max(0, self.total - self.capacity)) & \
+               (self.episode[np.maximum(idx, 0) % self.capacity] == self.episode[t % self.capacity][:, None])
+        return np.maximum(idx, 0) % self.capacity, same
+
+    def _stack(self, t: np.ndarray) -> np.ndarray:
+        slots, same = self._history(t)
+        frames = self.frames[slots]
+        frames[~same] = 0
+        return frames
+
+    def _geometry(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        slots, same = self._history(t)
+        depth = self.depth[slots].astype(np.float32)
+        depth[~same] = 0.0
+        pose = self.pose[slots]
+        return depth, pose
