@@ -100,7 +100,9 @@ class SimBridgeNode(Node):
         self._diag_wall = time.monotonic()
         self._published_wall = 0.0
         self.create_timer(1.0, self._publish_diagnostics)
-        self.create_timer(0.05, self._republish_if_waiting)
+        self.create_timer(0.1, self._republish_if_waiting)
+        cfg = self.core.env.config
+        self._camera_info = ros_io.camera_info(self.core.env.intrinsics, cfg.image_width, cfg.image_height, 0)
         if self.mode == "free_run":
             self.create_timer(self.core.step_duration, self._free_run_step)
         self._publish(self.core.reset(seed=params["seed"] if params["seed"] >= 0 else None))
@@ -196,8 +198,8 @@ class SimBridgeNode(Node):
         self._published_wall = time.monotonic()
         stamp = obs.stamp_ns
         self.pub_clock.publish(Clock(clock=ros_io.to_time(stamp)))
-        cfg = self.core.env.config
-        self.pub_info.publish(ros_io.camera_info(self.core.env.intrinsics, cfg.image_width, cfg.image_height, stamp))
+        self._camera_info.header.stamp = ros_io.to_time(stamp)  # K never changes: only the stamp does
+        self.pub_info.publish(self._camera_info)
         self.pub_pose.publish(ros_io.pose_stamped(obs.world_from_optical, stamp))
         if self.publish_depth:
             self.pub_depth.publish(ros_io.depth_to_image(obs.depth, stamp))
