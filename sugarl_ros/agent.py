@@ -176,13 +176,13 @@ class SugarlAgent:
     def __init__(self, motor_dim: int, image_size: int, cfg: AgentConfig = AgentConfig(), task: str = "Lift",
                  device: str | None = None, intrinsics: np.ndarray | None = None) -> None:
         self.cfg, self.task, self.motor_dim, self.image_size = cfg, task, motor_dim, image_size
-        if cfg.pvm_mode == "reproject" and intrinsics is None:
+        if cfg.pvm_mode.startswith("reproject") and intrinsics is None:
             raise ValueError("pvm_mode reproject needs the camera intrinsics K")
         self.intrinsics = None if intrinsics is None else np.asarray(intrinsics, np.float64)
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
         self.beta = cfg.beta_for(task)
         frames = cfg.frame_stack
-        if cfg.pvm_mode == "lstm":
+        if cfg.pvm_mode.endswith("lstm"):
             make = lambda: LSTMEncoder(frames, image_size, cfg.lstm_hidden)  # noqa: E731
         else:
             channels = 3 if cfg.pvm_mode == "max" else 3 * frames
@@ -251,7 +251,7 @@ class SugarlAgent:
         k = None if self.intrinsics is None else torch.as_tensor(self.intrinsics)
         obs = fuse(t(batch.obs), self.cfg.pvm_mode, t(batch.obs_depth), t(batch.obs_pose), k)
         nxt = fuse(t(batch.next_obs), self.cfg.pvm_mode, t(batch.next_depth), t(batch.next_pose), k)
-        if self.cfg.pvm_mode == "lstm":
+        if self.cfg.pvm_mode.endswith("lstm"):
             return obs.float().to(self.device), nxt.float().to(self.device)
         return self._prep(obs), self._prep(nxt)
 

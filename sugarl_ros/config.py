@@ -8,7 +8,7 @@ from typing import Any
 
 import yaml
 
-PVM_MODES = ("stack", "max", "reproject", "lstm")
+PVM_MODES = ("stack", "max", "reproject", "lstm", "reproject_lstm")
 SENSORY_POLICIES = ("learned", "fixed", "random", "raster")
 SUGARL_REWARDS = ("negative", "positive", "none")
 TASK_BETA = {"Lift": 0.3}  # average env return per step of a reference agent; other robosuite tasks 0.2
@@ -35,7 +35,8 @@ class AgentConfig:
     std_clip: float = 0.3
     # augmentation
     shift_pad: int = 4
-    # PVM: mode and memory length B; frame_stack 1 is the "no PVM" ablation
+    # PVM: mode (reproject_lstm: reprojected frames fed to the LSTM) and memory length B;
+    # frame_stack 1 is the "no PVM" ablation
     pvm_mode: str = "stack"
     frame_stack: int = 3
     lstm_hidden: int = 256

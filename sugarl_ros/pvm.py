@@ -53,8 +53,9 @@ def fuse(frames: torch.Tensor, mode: str, depths: torch.Tensor | None = None, po
          k: torch.Tensor | None = None) -> torch.Tensor:
     """Fuse frames (N,B,3,H,W), oldest first, zero-filled slots allowed.
 
-    Returns (N,3B,H,W) for stack/reproject, (N,3,H,W) for max, (N,B,3,H,W) for lstm.
-    reproject needs depths (N,B,H,W), poses (N,B,4,4) and k (3,3).
+    Returns (N,3B,H,W) for stack/reproject, (N,3,H,W) for max, (N,B,3,H,W) for lstm and
+    reproject_lstm (reprojected frames as the LSTM's sequence). The reproject modes need depths
+    (N,B,H,W), poses (N,B,4,4) and k (3,3).
     """
     n, b, c, h, w = frames.shape
     if mode == "stack":
@@ -63,13 +64,13 @@ def fuse(frames: torch.Tensor, mode: str, depths: torch.Tensor | None = None, po
         return frames.max(dim=1).values
     if mode == "lstm":
         return frames
-    if mode == "reproject":
+    if mode in ("reproject", "reproject_lstm"):
         if depths is None or poses is None or k is None:
-            raise ValueError("reproject PVM needs depths, poses and intrinsics k")
+            raise ValueError(f"{mode} PVM needs depths, poses and intrinsics k")
         newest = poses[:, -1]
         warped = [frames[:, i] if i == b - 1 else
                   reproject(frames[:, i], depths[:, i], poses[:, i], newest, k)[0] for i in range(b)]
-        return torch.cat(warped, dim=1)
+        return torch.stack(warped, dim=1) if mode == "reproject_lstm" else torch.cat(warped, dim=1)
     raise ValueError(f"unknown PVM mode {mode!r}")
 
 

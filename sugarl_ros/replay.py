@@ -24,7 +24,7 @@ class Batch:
     seq_frames: np.ndarray     # (N, n+1, 3, H, W) single frames o_t..o_{t+n} (zero past the end), for r_sugarl
     seq_motor: np.ndarray      # (N, n, m) motor actions a_t..a_{t+n-1}
     discount: np.ndarray       # (N,) gamma^n' if the target bootstraps, else 0 (terminated inside the n steps)
-    obs_depth: np.ndarray | None = None       # (N, B, H, W) for reproject
+    obs_depth: np.ndarray | None = None       # (N, B, H, W) for the reproject PVM modes
     obs_pose: np.ndarray | None = None        # (N, B, 4, 4)
     next_depth: np.ndarray | None = None
     next_pose: np.ndarray | None = None

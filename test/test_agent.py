@@ -135,3 +135,27 @@ def test_config_yaml_overrides_defaults_and_names_bad_keys(tmp_path):
         load_config(bad)
     with pytest.raises(ValueError, match="pvm_mode"):
         load_config(pvm_mode="sideways")
+
+
+@pytest.mark.parametrize("mode", ["reproject", "reproject_lstm"])
+def test_reprojecting_pvm_trains_from_a_replay_with_geometry(mode):
+    from sugarl_ros.replay import ReplayBuffer
+
+    rng = np.random.default_rng(0)
+    k = np.array([[40.0, 0, 17.5], [0, 40.0, 17.5], [0, 0, 1]])
+    rb = ReplayBuffer(64, (36, 36), motor_dim=7, store_geometry=True, seed=0)
+    pose = np.eye(4)
+    rb.add_first(rng.integers(0, 255, (36, 36, 3), dtype=np.uint8), np.ones((36, 36)), pose)
+    for t in range(20):
+        pose = pose.copy()
+        pose[0, 3] += 0.01
+        rb.add_step(rng.uniform(-1, 1, 7), rng.uniform(-1, 1, 5), 1.0, rng.integers(0, 255, (36, 36, 3), dtype=np.uint8),
+                    False, False, np.ones((36, 36)), pose)
+    b = rb.sample(4)
+    assert b.obs_depth.shape == (4, 3, 36, 36) and b.obs_pose.shape == (4, 3, 4, 4)
+    with pytest.raises(ValueError, match="intrinsics"):
+        SugarlAgent(7, 36, AgentConfig(**SMALL, pvm_mode=mode, lstm_hidden=16))
+    agent = SugarlAgent(7, 36, AgentConfig(**SMALL, pvm_mode=mode, lstm_hidden=16), intrinsics=k)
+    obs, _ = agent.observations(b)
+    assert obs.shape == ((4, 9, 36, 36) if mode == "reproject" else (4, 3, 3, 36, 36))
+    assert np.isfinite(agent.update(b)["critic_loss"])

@@ -1,6 +1,7 @@
 """The sensorimotor reward really learns: the inverse model recovers the motor action from what moved,
 and it scores views that show the moving object higher than views that do not."""
 import numpy as np
+import pytest
 import torch
 
 from sugarl_ros.agent import InverseModel, sugarl_reward
@@ -23,14 +24,18 @@ def pairs(n, rng, visible=True):
     return torch.from_numpy(before).float(), torch.from_numpy(after).float(), torch.from_numpy(actions)
 
 
-def test_inverse_model_learns_the_action_and_prefers_views_of_the_moving_object():
+@pytest.mark.parametrize("bf16", [False, True], ids=["fp32", "bf16"])
+def test_inverse_model_learns_the_action_and_prefers_views_of_the_moving_object(bf16):
+    """Also checks that learning under bfloat16 autocast (the fast CPU path) is unchanged."""
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
     model = InverseModel(2, SIZE, AgentConfig(hidden_dim=128, feature_dim=32))
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
     for _ in range(400):
         f, g, a = pairs(64, rng)
-        loss = torch.nn.functional.mse_loss(model(f, g), a)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            predicted = model(f, g).float()
+        loss = torch.nn.functional.mse_loss(predicted, a)
         opt.zero_grad()
         loss.backward()
         opt.step()
