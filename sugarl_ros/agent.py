@@ -60,17 +60,23 @@ class Encoder(nn.Module):
 
     def __init__(self, channels: int, image_size: int) -> None:
         super().__init__()
-        self.net = nn.Sequential(nn.Conv2d(channels, 32, 3, stride=2), nn.ReLU(inplace=True),
-                                 nn.Conv2d(32, 32, 3, stride=1), nn.ReLU(inplace=True),
-                                 nn.Conv2d(32, 32, 3, stride=1), nn.ReLU(inplace=True),
-                                 nn.Conv2d(32, 32, 3, stride=1), nn.ReLU(inplace=True))
+        self.first = nn.Conv2d(channels, 32, 3, stride=2)
+        self.rest = nn.Sequential(nn.ReLU(), nn.Conv2d(32, 32, 3, stride=1), nn.ReLU(),
+                                  nn.Conv2d(32, 32, 3, stride=1), nn.ReLU(),
+                                  nn.Conv2d(32, 32, 3, stride=1), nn.ReLU())
         side = (image_size - 3) // 2 + 1 - 6
         self.repr_dim = 32 * side * side
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """uint8 (or float 0..255) pixels -> features; scaled in the autocast dtype to save copies."""
+        """uint8 (or float 0..255) pixels -> features.
+
+        The scaling x / 255 - 0.5 is folded into the first (unpadded) convolution's weights and bias:
+        the same function, without two full-size elementwise passes over the input.
+        """
         dtype = torch.get_autocast_dtype(obs.device.type) if torch.is_autocast_enabled(obs.device.type) else torch.float32
-        return self.net(obs.to(dtype) * (1.0 / 255.0) - 0.5).flatten(1)
+        w, b = self.first.weight, self.first.bias
+        x = F.conv2d(obs.to(dtype), w * (1.0 / 255.0), b - 0.5 * w.sum(dim=(1, 2, 3)), stride=2)
+        return self.rest(x).flatten(1)
 
 
 class LSTMEncoder(nn.Module):
@@ -91,8 +97,8 @@ class LSTMEncoder(nn.Module):
 
 
 def mlp(inp: int, hidden: int, out: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(inp, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, hidden),
-                         nn.ReLU(inplace=True), nn.Linear(hidden, out))
+    return nn.Sequential(nn.Linear(inp, hidden), nn.ReLU(), nn.Linear(hidden, hidden),
+                         nn.ReLU(), nn.Linear(hidden, out))
 
 
 def trunk(repr_dim: int, feature_dim: int) -> nn.Sequential:
@@ -106,8 +112,8 @@ class Actor(nn.Module):
         super().__init__()
         self.motor_dim = motor_dim
         self.trunk = trunk(repr_dim, cfg.feature_dim)
-        self.body = nn.Sequential(nn.Linear(cfg.feature_dim, cfg.hidden_dim), nn.ReLU(inplace=True),
-                                  nn.Linear(cfg.hidden_dim, cfg.hidden_dim), nn.ReLU(inplace=True))
+        self.body = nn.Sequential(nn.Linear(cfg.feature_dim, cfg.hidden_dim), nn.ReLU(),
+                                  nn.Linear(cfg.hidden_dim, cfg.hidden_dim), nn.ReLU())
         if cfg.single_policy:
             self.heads = nn.ModuleList([nn.Linear(cfg.hidden_dim, motor_dim + SENSORY_DIM)])
         else:

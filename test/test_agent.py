@@ -159,3 +159,12 @@ def test_reprojecting_pvm_trains_from_a_replay_with_geometry(mode):
     obs, _ = agent.observations(b)
     assert obs.shape == ((4, 9, 36, 36) if mode == "reproject" else (4, 3, 3, 36, 36))
     assert np.isfinite(agent.update(b)["critic_loss"])
+
+
+def test_encoder_folds_pixel_scaling_into_its_first_convolution_exactly():
+    from sugarl_ros.agent import Encoder
+
+    enc = Encoder(9, 36)
+    x = torch.randint(0, 256, (3, 9, 36, 36), dtype=torch.uint8)
+    reference = enc.rest(enc.first(x.float() / 255.0 - 0.5)).flatten(1)
+    torch.testing.assert_close(enc(x), reference, rtol=1e-5, atol=1e-5)
