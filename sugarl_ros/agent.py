@@ -75,8 +75,9 @@ class Encoder(nn.Module):
         """
         dtype = torch.get_autocast_dtype(obs.device.type) if torch.is_autocast_enabled(obs.device.type) else torch.float32
         w, b = self.first.weight, self.first.bias
-        x = F.conv2d(obs.to(dtype), w * (1.0 / 255.0), b - 0.5 * w.sum(dim=(1, 2, 3)), stride=2)
-        return self.rest(x).flatten(1)
+        x = self.rest(F.conv2d(obs.to(dtype), w * (1.0 / 255.0), b - 0.5 * w.sum(dim=(1, 2, 3)), stride=2))
+        # Flatten in (H, W, C) order: a view for channels_last maps (no copy), and just as good a feature order.
+        return x.permute(0, 2, 3, 1).flatten(1)
 
 
 class LSTMEncoder(nn.Module):
