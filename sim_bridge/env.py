@@ -72,7 +72,7 @@ def single_arm_tasks() -> list[str]:
     return sorted(names)
 
 
-def _robosuite_env_class(task: str, camera_pose: CameraPose | None) -> type:
+def _robosuite_env_class(task: str) -> type:
     """A subclass of the robosuite task that adds the active camera to the model before it compiles."""
     from robosuite.environments.base import REGISTERED_ENVS
 
@@ -94,6 +94,25 @@ def _robosuite_env_class(task: str, camera_pose: CameraPose | None) -> type:
     return cls
 
 
+def _arm_controller_config(robot: str, controller: str) -> dict:
+    """Robosuite composite config driving only the single arm ("right") with the named part controller."""
+    from robosuite.controllers import ALL_PART_CONTROLLERS, load_composite_controller_config, load_part_controller_config
+
+    if controller not in ALL_PART_CONTROLLERS:
+        raise ValueError(f"unknown controller {controller!r}: choose one of {', '.join(ALL_PART_CONTROLLERS)}")
+    try:
+        composite = load_composite_controller_config(controller="BASIC", robot=robot)
+    except Exception as exc:  # robosuite raises bare Exceptions for unknown names
+        raise ValueError(f"unknown robot {robot!r}: {exc}") from exc
+    arm = composite["body_parts"]["right"]
+    if controller != arm["type"]:
+        arm = dict(load_part_controller_config(default_controller=controller), gripper=arm.get("gripper", {"type": "GRIP"}))
+    # Only the arm: the other parts of the BASIC config (left, torso, head, base, legs) do not exist on
+    # a single-arm robot, and robosuite warns about each of them at every construction.
+    composite["body_parts"] = {"right": arm}
+    return composite
+
+
 class ActiveCameraEnv(gym.Env):
     """Robosuite task seen only through a movable camera (gymnasium API).
 
@@ -106,19 +125,9 @@ class ActiveCameraEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"]}
 
     def __init__(self, config: EnvConfig = EnvConfig()) -> None:
-        import robosuite
-        from robosuite.controllers import load_composite_controller_config
-
         self.config = config
-        try:
-            controller = load_composite_controller_config(controller="BASIC", robot=config.robot)
-        except Exception as exc:  # robosuite raises bare Exceptions for unknown names
-            raise ValueError(f"unknown robot {config.robot!r}: {exc}") from exc
-        if config.controller != "OSC_POSE":
-            for part in controller.get("body_parts", {}).values():
-                if "type" in part and part["type"].startswith("OSC"):
-                    part["type"] = config.controller
-        cls = _robosuite_env_class(config.task, None)
+        controller = _arm_controller_config(config.robot, config.controller)
+        cls = _robosuite_env_class(config.task)
         try:
             self._env = cls(
                 robots=config.robot,

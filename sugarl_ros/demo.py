@@ -40,23 +40,24 @@ def run(out: Path, steps: int, seed: int) -> dict:
     with bridge_and_client(params) as client:
         stamp = client.wait_for_bridge(timeout=120)
         frames.append(client.rgb(stamp))
-        start = time.monotonic()
+        start = None
         for _ in tqdm(range(steps), desc="demo episode", unit="step"):
             motor = rng.uniform(-1, 1, 7)
             velocity = [*rng.uniform(-0.1, 0.1, 3), *rng.uniform(-0.87, 0.87, 2)]
-            stamp = client.step(stamp, motor, make_twist(velocity))
+            stamp = client.step(stamp, motor, make_twist(velocity), timeout=120)
             frames.append(client.rgb(stamp))
             rewards.append(client.info(stamp).reward)
+            start = start or time.monotonic()  # the bridge's first step includes robosuite's numba JIT
         elapsed = time.monotonic() - start
         last = client.info(stamp)
     PILImage.fromarray(frame_strip(frames)).save(out / "camera_strip.png")
     report = {"steps": steps, "return": float(np.sum(rewards)), "truncated": bool(last.truncated),
-              "steps_per_s": steps / elapsed, "strip": str(out / "camera_strip.png")}
+              "steps_per_s": (steps - 1) / elapsed if steps > 1 else float("nan"), "strip": str(out / "camera_strip.png")}
     (out / "report.md").write_text(
         "# sugarl_ros demo: random policy, one Lift episode through ROS\n\n"
         f"- agent steps: {steps} (episode truncated at the horizon: {report['truncated']})\n"
         f"- env return: {report['return']:.4f}\n"
-        f"- lockstep rate through the ROS graph: {report['steps_per_s']:.1f} steps/s\n"
+        f"- lockstep rate through the ROS graph (after the first step): {report['steps_per_s']:.1f} steps/s\n"
         f"- what the camera saw: ![strip](camera_strip.png)\n")
     return report
 

@@ -122,7 +122,11 @@ def test_episode_end_auto_resets(ros_context):
 
 
 def test_bad_input_is_rejected_counted_and_the_node_keeps_stepping(ros_context):
+    from diagnostic_msgs.msg import DiagnosticArray
+
     bridge, client = start(ros_context, seed=3)
+    diagnostics = []
+    client.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 10)
     s = client.wait_first()
     pose = client.pose(s)
     client.send(s, np.zeros(3))                   # wrong length
@@ -139,7 +143,11 @@ def test_bad_input_is_rejected_counted_and_the_node_keeps_stepping(ros_context):
     info = client.info(s2)
     np.testing.assert_allclose(info.motor_action, np.ones(7))
     assert (info.rejected_motor_commands, info.clipped_motor_commands, info.rejected_cmd_vel) == (3, 1, 2)
-    np.testing.assert_allclose(client.pose(s2), pose, atol=1e-9), "rejected Twists never move the camera"
+    np.testing.assert_allclose(client.pose(s2), pose, atol=1e-9, err_msg="rejected Twists never move the camera")
+    counters = lambda: {kv.key: kv.value for d in diagnostics[-1:] for st in d.status for kv in st.values}  # noqa: E731
+    wait_until(lambda: counters().get("rejected_motor_commands") == "3", 5, "/diagnostics to report the counters")
+    c = counters()
+    assert c["rejected.motor_stale_stamp"] == "1" and c["rejected.cmd_vel_roll"] == "1" and c["clipped_motor_commands"] == "1"
 
 
 def test_free_run_steps_on_its_own_and_honours_cmd_timeout(ros_context):

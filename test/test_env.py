@@ -115,3 +115,19 @@ def test_unknown_task_or_robot_names_the_name(overrides, word):
 def test_bad_config_values_name_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         EnvConfig(**{field: value})
+
+
+def test_other_tasks_and_controllers_build_and_resets_never_recompile():
+    env = make_env(task="Stack", controller="OSC_POSITION", horizon=10)
+    try:
+        assert env.motor_dim == 4  # 3 position deltas + gripper
+        obs, _ = env.reset(seed=0)
+        model = env._env.sim.model._model
+        env.step(np.zeros(9))
+        env.reset(seed=1)
+        assert env._env.sim.model._model is model, "a reset must not rebuild the MuJoCo model"
+        assert obs["rgb"].shape == (84, 84, 3)
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="NO_SUCH_CONTROLLER"):
+        make_env(controller="NO_SUCH_CONTROLLER")
