@@ -342,19 +342,26 @@ class SugarlAgent:
         metrics["reward_env"] = float(batch.rewards[:, 0].mean())
         return metrics
 
-    def _update_actor(self, h: torch.Tensor) -> float:
+    def actor_loss(self, h: torch.Tensor) -> torch.Tensor:
+        """-Q of freshly sampled actions: joint Q^o + Q^s, or each head on its own critic without joint learning."""
         std = std_schedule(self.step, self.cfg)
         with self._autocast():
             motor, sensory = self.actor(h)
             motor = truncated_normal_sample(motor.float(), std, self.cfg.std_clip)
             sensory = truncated_normal_sample(sensory.float(), std, self.cfg.std_clip)
-            q = [v.float() for v in self.critic(h, motor, sensory)]
+            if self.cfg.joint_learning or self.cfg.single_policy:
+                q = [v.float() for v in self.critic(h, motor, sensory)]
+            else:  # separate policies: the motor head climbs only Q^o, the sensory head only Q^s
+                q_motor = [v.float() for v in self.critic(h, motor, sensory.detach())]
+                q_sensory = [v.float() for v in self.critic(h, motor.detach(), sensory)]
         if self.cfg.single_policy:
-            loss = -torch.min(q[0], q[1]).mean()
-        elif self.cfg.joint_learning:
-            loss = -torch.min(q[0] + q[2], q[1] + q[3]).mean()
-        else:
-            loss = -(torch.min(q[0], q[1]) + torch.min(q[2], q[3])).mean()
+            return -torch.min(q[0], q[1]).mean()
+        if self.cfg.joint_learning:
+            return -torch.min(q[0] + q[2], q[1] + q[3]).mean()
+        return -(torch.min(q_motor[0], q_motor[1]) + torch.min(q_sensory[2], q_sensory[3])).mean()
+
+    def _update_actor(self, h: torch.Tensor) -> float:
+        loss = self.actor_loss(h)
         self.actor_opt.zero_grad(set_to_none=True)
         loss.backward()
         self.actor_opt.step()

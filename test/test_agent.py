@@ -174,3 +174,20 @@ def test_shipped_agent_yaml_lists_exactly_the_defaults():
     from pathlib import Path
 
     assert load_config(Path(__file__).resolve().parents[1] / "config" / "agent.yaml") == AgentConfig()
+
+
+@pytest.mark.parametrize("joint", [True, False])
+def test_motor_head_follows_q_sensory_only_with_joint_learning(joint):
+    def motor_head_grad(scale_qs):
+        torch.manual_seed(0)
+        agent = SugarlAgent(7, 36, AgentConfig(**SMALL, joint_learning=joint, bf16=False))
+        for head in agent.critic.q[2:]:            # the Q^s heads
+            for p in head.parameters():
+                p.data.mul_(scale_qs)
+        h = agent.encoder(torch.as_tensor(batch().obs).reshape(2, 9, 36, 36)).detach()
+        torch.manual_seed(1)
+        agent.actor_loss(h).backward()
+        return agent.actor.heads[0].weight.grad.clone()
+
+    same = torch.allclose(motor_head_grad(1.0), motor_head_grad(3.0))
+    assert same != joint, "joint learning couples the motor head to Q^s; separate learning does not"
