@@ -8,7 +8,6 @@ per-sample error gives r_sugarl = -mean squared error. Ablations are switches of
 from __future__ import annotations
 
 import contextlib
-import math
 import os
 from dataclasses import asdict
 

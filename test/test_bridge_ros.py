@@ -6,7 +6,6 @@ import time
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import Twist
 from rclpy.parameter import Parameter
 from sugarl_msgs.srv import Reset
 

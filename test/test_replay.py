@@ -83,7 +83,7 @@ def test_stacks_are_rebuilt_from_single_frames_with_zero_fill_at_episode_start()
 
 def test_ring_buffer_overwrites_old_episodes_safely():
     rb = ReplayBuffer(12, (4, 4), motor_dim=2, frame_stack=B, n_step=N, gamma=GAMMA, seed=0)
-    for ep in range(4):
+    for _ in range(4):
         rb.add_first(frame(0))
         for k in range(4):
             rb.add_step(np.zeros(2), np.zeros(5), 1.0, frame(k + 1), False, k == 3)

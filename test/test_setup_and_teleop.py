@@ -4,7 +4,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 
@@ -44,7 +43,7 @@ def test_keys_map_to_body_frame_velocities():
 
 def test_teleop_with_arguments_moves_the_camera_in_free_run(ros_context, ros_domain):
     overrides = [Parameter("mode", value="free_run"), Parameter("cmd_timeout", value=0.3)]
-    bridge = ros_context["add"](SimBridgeNode(context=ros_context["context"], parameter_overrides=overrides))
+    ros_context["add"](SimBridgeNode(context=ros_context["context"], parameter_overrides=overrides))
     client = ros_context["add"](GraphClient(ros_context["context"]))
     start = client.wait_first()
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain))
