@@ -32,7 +32,7 @@ def filled_replay(steps: int = 2000, seed: int = 0) -> ReplayBuffer:
 
 
 def time_updates(cfg: AgentConfig, replay: ReplayBuffer, updates: int, batch: int) -> tuple[float, float]:
-    """(updates per second, fraction of the time spent sampling)."""
+    """(agent.update calls per second, fraction of sample + update time spent sampling)."""
     torch.manual_seed(0)
     agent = SugarlAgent(7, 84, cfg)
     agent.update(replay.sample(batch))  # warm-up
@@ -45,7 +45,7 @@ def time_updates(cfg: AgentConfig, replay: ReplayBuffer, updates: int, batch: in
         t2 = time.perf_counter()
         sampling += t1 - t0
         total += t2 - t0
-    return updates / total, sampling / total
+    return updates / (total - sampling), sampling / total
 
 
 def main() -> None:

@@ -32,20 +32,16 @@ def std_schedule(step: int, cfg: AgentConfig) -> float:
 def random_shift(x: torch.Tensor, pad: int) -> torch.Tensor:
     """DrQ random-shift augmentation: replicate-pad by `pad`, crop back at a random integer offset per sample.
 
-    DrQ-v2 does this with bilinear grid_sample at integer offsets, which is exactly this crop;
-    gathering indices is cheaper and works on uint8 as well.
+    DrQ-v2 does this with bilinear grid_sample at integer offsets, which is exactly this crop; slicing
+    a padded copy is cheaper and works on uint8 too. Returns a contiguous (N,C,H,W) tensor.
     """
     if pad == 0:
         return x
-    n, c, h, w = x.shape
-    shift = torch.randint(0, 2 * pad + 1, (n, 2), device=x.device)
-    rows = (torch.arange(h, device=x.device)[None] + shift[:, :1] - pad).clamp(0, h - 1)      # (N,H)
-    cols = (torch.arange(w, device=x.device)[None] + shift[:, 1:] - pad).clamp(0, w - 1)      # (N,W)
-    batch = torch.arange(n, device=x.device)[:, None, None]
-    out = x.permute(0, 2, 3, 1)[batch, rows[:, :, None], cols[:, None, :]]                   # (N,H,W,C)
-    out = out.permute(0, 3, 1, 2)
-    return out.contiguous(memory_format=torch.channels_last) if x.is_contiguous(memory_format=torch.channels_last) \
-        else out.contiguous()
+    n, _, h, w = x.shape
+    padded = torch.cat([x[:, :, :1].expand(-1, -1, pad, -1), x, x[:, :, -1:].expand(-1, -1, pad, -1)], dim=2)
+    padded = torch.cat([padded[..., :1].expand(-1, -1, -1, pad), padded, padded[..., -1:].expand(-1, -1, -1, pad)], dim=3)
+    offsets = torch.randint(0, 2 * pad + 1, (n, 2)).tolist()
+    return torch.stack([padded[i, :, dy:dy + h, dx:dx + w] for i, (dy, dx) in enumerate(offsets)])
 
 
 def truncated_normal_sample(mean: torch.Tensor, std: float, clip: float) -> torch.Tensor:
@@ -251,14 +247,16 @@ class SugarlAgent:
         return out
 
     # --- learning ---------------------------------------------------------------------------
-    def observations(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
-        """Fused PVM observations (obs, next_obs) of a replay batch, as float tensors on the device."""
+    def observations(self, batch: Batch, augment: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+        """Fused PVM observations (obs, next_obs) of a replay batch on the device, random-shifted if `augment`."""
         t = lambda a: None if a is None else torch.as_tensor(a)  # noqa: E731
         k = None if self.intrinsics is None else torch.as_tensor(self.intrinsics)
         obs = fuse(t(batch.obs), self.cfg.pvm_mode, t(batch.obs_depth), t(batch.obs_pose), k)
         nxt = fuse(t(batch.next_obs), self.cfg.pvm_mode, t(batch.next_depth), t(batch.next_pose), k)
         if self.cfg.pvm_mode.endswith("lstm"):
             return obs.float().to(self.device), nxt.float().to(self.device)
+        if augment:  # on the contiguous uint8 maps, before the channels_last copy
+            obs, nxt = random_shift(obs, self.cfg.shift_pad), random_shift(nxt, self.cfg.shift_pad)
         return self._prep(obs), self._prep(nxt)
 
     def intrinsic_rewards(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
@@ -305,9 +303,7 @@ class SugarlAgent:
     def update(self, batch: Batch) -> dict[str, float]:
         """One SUGARL-DrQ update on a replay batch; returns the losses and mean rewards."""
         cfg = self.cfg
-        obs, next_obs = self.observations(batch)
-        if obs.dim() == 4:
-            obs, next_obs = random_shift(obs, cfg.shift_pad), random_shift(next_obs, cfg.shift_pad)
+        obs, next_obs = self.observations(batch, augment=True)
         metrics: dict[str, float] = {}
         r_sugarl = torch.zeros(batch.rewards.shape, device=self.device)
         if cfg.uses_sugarl:
