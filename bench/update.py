@@ -2,7 +2,7 @@
 
 Also prints the share of an update's wall time spent sampling the replay (stack and n-step rebuild).
 
-    .venv/bin/python bench/update.py [--updates 5] [--batch 256]
+    .venv/bin/python bench/update.py [--updates 10] [--batch 256]
 """
 from __future__ import annotations
 
@@ -50,7 +50,7 @@ def time_updates(cfg: AgentConfig, replay: ReplayBuffer, updates: int, batch: in
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--updates", type=int, default=5)
+    p.add_argument("--updates", type=int, default=10)
     p.add_argument("--batch", type=int, default=256)
     args = p.parse_args()
     replay = filled_replay()

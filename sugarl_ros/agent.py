@@ -21,6 +21,9 @@ from sugarl_ros.pvm import fuse
 from sugarl_ros.replay import Batch
 
 SENSORY_DIM = 5
+# oneDNN's fused convolution + ReLU (inference only); absent in builds without mkldnn.
+_FUSED_CONV_RELU = getattr(getattr(torch.ops, "mkldnn", None), "_convolution_pointwise", None) \
+    if torch.backends.mkldnn.is_available() else None
 
 
 def std_schedule(step: int, cfg: AgentConfig) -> float:
@@ -66,11 +69,19 @@ class Encoder(nn.Module):
         """uint8 (or float 0..255) pixels -> features.
 
         The scaling x / 255 - 0.5 is folded into the first (unpadded) convolution's weights and bias:
-        the same function, without two full-size elementwise passes over the input.
+        the same function, without two full-size elementwise passes over the input. Without autograd
+        on the CPU, oneDNN's fused conv+ReLU runs each layer in one pass (same result).
         """
         dtype = torch.get_autocast_dtype(obs.device.type) if torch.is_autocast_enabled(obs.device.type) else torch.float32
-        w, b = self.first.weight, self.first.bias
-        x = self.rest(F.conv2d(obs.to(dtype), w * (1.0 / 255.0), b - 0.5 * w.sum(dim=(1, 2, 3)), stride=2))
+        w, b = self.first.weight * (1.0 / 255.0), self.first.bias - 0.5 * self.first.weight.sum(dim=(1, 2, 3))
+        x = obs.to(dtype)
+        if not torch.is_grad_enabled() and x.device.type == "cpu" and _FUSED_CONV_RELU is not None:
+            convs = [(w, b, 2)] + [(m.weight, m.bias, 1) for m in self.rest if isinstance(m, nn.Conv2d)]
+            x = x.contiguous(memory_format=torch.channels_last)
+            for weight, bias, stride in convs:
+                x = _FUSED_CONV_RELU(x, weight.to(dtype), bias.to(dtype), [0, 0], [stride, stride], [1, 1], 1, "relu", [], "")
+        else:
+            x = self.rest(F.conv2d(x, w, b, stride=2))
         # Flatten in (H, W, C) order: a view for channels_last maps (no copy), and just as good a feature order.
         return x.permute(0, 2, 3, 1).flatten(1)
 

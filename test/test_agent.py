@@ -168,6 +168,8 @@ def test_encoder_folds_pixel_scaling_into_its_first_convolution_exactly():
     x = torch.randint(0, 256, (3, 9, 36, 36), dtype=torch.uint8)
     reference = enc.rest(enc.first(x.float() / 255.0 - 0.5)).permute(0, 2, 3, 1).flatten(1)
     torch.testing.assert_close(enc(x), reference, rtol=1e-5, atol=1e-5)
+    with torch.no_grad():  # the fused conv+ReLU inference path computes the same features
+        torch.testing.assert_close(enc(x), reference.detach(), rtol=1e-4, atol=1e-4)
 
 
 def test_shipped_agent_yaml_lists_exactly_the_defaults():
