@@ -43,6 +43,7 @@ demo: setup
 
 bench: setup
 	$(PY) bench/sim_step.py
+	$(PY) bench/update.py
 
 clean:
 	rm -rf build $(VENV) demo_output
