@@ -35,6 +35,37 @@ def ros_domain() -> Iterator[int]:
         claim.__exit__(None, None, None)
 
 
+class SpinningContext:
+    """A private rclpy context whose executor spins in a background thread; nodes join with add()."""
+
+    def __init__(self, context: Context, executor: SingleThreadedExecutor) -> None:
+        self.context, self.executor, self.nodes = context, executor, []
+
+    def add(self, node):
+        self.executor.add_node(node)
+        self.nodes.append(node)
+        return node
+
+
+@contextlib.contextmanager
+def spinning_context(domain_id: int) -> Iterator[SpinningContext]:
+    """Init a private context on `domain_id`, spin it in a thread; on exit destroy its nodes and shut down."""
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    executor = SingleThreadedExecutor(context=context)  # spins beside other Python threads
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    holder = SpinningContext(context, executor)
+    try:
+        yield holder
+    finally:
+        executor.shutdown(timeout_sec=2)
+        for node in holder.nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        spinner.join(timeout=2)
+
+
 @contextlib.contextmanager
 def bridge_and_client(params: dict, quiet: bool = False, topics: dict | None = None) -> Iterator[SimClient]:
     """sim_bridge in its own process with `params`, and a spinning SimClient (of `topics`) in this one."""
@@ -45,19 +76,10 @@ def bridge_and_client(params: dict, quiet: bool = False, topics: dict | None = N
             args += ["-p", f"{key}:={str(value).lower() if isinstance(value, bool) else value}"]
         out = subprocess.DEVNULL if quiet else None
         bridge = subprocess.Popen(args, stdout=out, stderr=out)
-        context = Context()
-        rclpy.init(context=context, domain_id=did)
-        executor = SingleThreadedExecutor(context=context)  # spins beside other Python threads
-        client = SimClient(context=context, topics=topics)
-        executor.add_node(client)
-        spinner = threading.Thread(target=executor.spin, daemon=True)
-        spinner.start()
         try:
-            yield client
+            with spinning_context(did) as ros:
+                yield ros.add(SimClient(context=ros.context, topics=topics))
         finally:
-            executor.shutdown(timeout_sec=2)
-            client.destroy_node()
-            rclpy.try_shutdown(context=context)
             bridge.send_signal(signal.SIGINT)
             try:
                 bridge.wait(timeout=10)

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import os
-import threading
 from typing import Callable
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -24,29 +23,10 @@ def ros_domain():
 @pytest.fixture
 def ros_context(ros_domain):
     """A private rclpy context (and an executor spinning it in a thread) for one test."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
+    from sugarl_ros.graph import spinning_context
 
-    context = Context()
-    rclpy.init(context=context, domain_id=ros_domain)
-    executor = SingleThreadedExecutor(context=context)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    holder = {"context": context, "executor": executor, "nodes": []}
-
-    def add(node):
-        executor.add_node(node)
-        holder["nodes"].append(node)
-        return node
-
-    holder["add"] = add
-    thread.start()
-    yield holder
-    executor.shutdown(timeout_sec=2)
-    for node in holder["nodes"]:
-        node.destroy_node()
-    rclpy.try_shutdown(context=context)
-    thread.join(timeout=2)
+    with spinning_context(ros_domain) as ros:
+        yield ros
 
 
 def wait_until(predicate: Callable[[], bool], timeout: float = 20.0, what: str = "condition") -> None:

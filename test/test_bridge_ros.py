@@ -22,8 +22,8 @@ ZERO = np.zeros(7)
 def start(ros_context, **params):
     params.setdefault("republish_period", 0.2)
     overrides = [Parameter(k, value=v) for k, v in params.items()]
-    bridge = ros_context["add"](SimBridgeNode(context=ros_context["context"], parameter_overrides=overrides))
-    client = ros_context["add"](GraphClient(ros_context["context"]))
+    bridge = ros_context.add(SimBridgeNode(context=ros_context.context, parameter_overrides=overrides))
+    client = ros_context.add(GraphClient(ros_context.context))
     return bridge, client
 
 
@@ -168,7 +168,7 @@ def test_free_run_steps_on_its_own_and_honours_cmd_timeout(ros_context):
 def test_bad_parameters_fail_with_a_clear_error(ros_context, params, word):
     overrides = [Parameter(k, value=v) for k, v in params.items()]
     with pytest.raises(ValueError, match=word):
-        SimBridgeNode(context=ros_context["context"], parameter_overrides=overrides)
+        SimBridgeNode(context=ros_context.context, parameter_overrides=overrides)
 
 
 def test_params_file_is_read_and_a_bad_value_exits_with_its_name(tmp_path, ros_domain):

@@ -43,8 +43,8 @@ def test_keys_map_to_body_frame_velocities():
 
 def test_teleop_with_arguments_moves_the_camera_in_free_run(ros_context, ros_domain):
     overrides = [Parameter("mode", value="free_run"), Parameter("cmd_timeout", value=0.3)]
-    ros_context["add"](SimBridgeNode(context=ros_context["context"], parameter_overrides=overrides))
-    client = ros_context["add"](GraphClient(ros_context["context"]))
+    ros_context.add(SimBridgeNode(context=ros_context.context, parameter_overrides=overrides))
+    client = ros_context.add(GraphClient(ros_context.context))
     start = client.wait_first()
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain))
     teleop = ROOT / ".venv" / "bin" / "sugarl-teleop"
