@@ -16,11 +16,11 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from sim_bridge.camera import SENSORY_DIM
 from sugarl_ros.config import AgentConfig
 from sugarl_ros.pvm import fuse
 from sugarl_ros.replay import Batch
 
-SENSORY_DIM = 5
 # oneDNN's fused convolution + ReLU (inference only); absent in builds without mkldnn.
 _FUSED_CONV_RELU = getattr(getattr(torch.ops, "mkldnn", None), "_convolution_pointwise", None) \
     if torch.backends.mkldnn.is_available() else None
@@ -194,13 +194,11 @@ class SugarlAgent:
         self.intrinsics = None if intrinsics is None else np.asarray(intrinsics, np.float64)
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
         self.beta = cfg.beta_for(task)
-        frames = cfg.frame_stack
         if cfg.pvm_mode.endswith("lstm"):
-            make = lambda: LSTMEncoder(frames, image_size, cfg.lstm_hidden)  # noqa: E731
+            encoder = LSTMEncoder(cfg.frame_stack, image_size, cfg.lstm_hidden)
         else:
-            channels = 3 if cfg.pvm_mode == "max" else 3 * frames
-            make = lambda: Encoder(channels, image_size)  # noqa: E731
-        self.encoder = make().to(self.device)
+            encoder = Encoder(3 if cfg.pvm_mode == "max" else 3 * cfg.frame_stack, image_size)
+        self.encoder = encoder.to(self.device)
         repr_dim = self.encoder.repr_dim
         self.actor = Actor(repr_dim, motor_dim, cfg).to(self.device)
         self.critic = Critic(repr_dim, motor_dim, cfg).to(self.device)
@@ -239,10 +237,14 @@ class SugarlAgent:
             motor, sensory = self.actor(self.encoder(x))
         motor, sensory = motor.float(), sensory.float()
         if explore:
-            std = std_schedule(self.step, self.cfg)
-            motor = truncated_normal_sample(motor, std, self.cfg.std_clip)
-            sensory = truncated_normal_sample(sensory, std, self.cfg.std_clip)
+            motor, sensory = self._explore(motor, sensory)
         return motor[0].cpu().numpy(), self._sensory_policy(sensory[0].cpu().numpy())
+
+    def _explore(self, motor: torch.Tensor, sensory: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Both actions with truncated-normal noise at the scheduled std (float32)."""
+        std = std_schedule(self.step, self.cfg)
+        return (truncated_normal_sample(motor.float(), std, self.cfg.std_clip),
+                truncated_normal_sample(sensory.float(), std, self.cfg.std_clip))
 
     def _sensory_policy(self, learned: np.ndarray) -> np.ndarray:
         kind = self.cfg.sensory_policy
@@ -300,10 +302,7 @@ class SugarlAgent:
         r_int = nstep_target(self.beta * r_sugarl, mask, self.cfg.gamma) if self.cfg.uses_sugarl else torch.zeros_like(r_env)
         with torch.no_grad(), self._autocast():
             h = self.encoder(next_obs)
-            motor, sensory = self.actor(h)
-            std = std_schedule(self.step, self.cfg)
-            motor = truncated_normal_sample(motor.float(), std, self.cfg.std_clip)
-            sensory = truncated_normal_sample(sensory.float(), std, self.cfg.std_clip)
+            motor, sensory = self._explore(*self.actor(h))
             q = [v.float() for v in self.critic_target(h, motor, sensory)]
         if self.cfg.single_policy:
             return (r_env + disc * torch.min(q[0], q[1]),)
@@ -350,11 +349,8 @@ class SugarlAgent:
 
     def actor_loss(self, h: torch.Tensor) -> torch.Tensor:
         """-Q of freshly sampled actions: joint Q^o + Q^s, or each head on its own critic without joint learning."""
-        std = std_schedule(self.step, self.cfg)
         with self._autocast():
-            motor, sensory = self.actor(h)
-            motor = truncated_normal_sample(motor.float(), std, self.cfg.std_clip)
-            sensory = truncated_normal_sample(sensory.float(), std, self.cfg.std_clip)
+            motor, sensory = self._explore(*self.actor(h))
             if self.cfg.joint_learning or self.cfg.single_policy:
                 q = [v.float() for v in self.critic(h, motor, sensory)]
             else:  # separate policies: the motor head climbs only Q^o, the sensory head only Q^s
