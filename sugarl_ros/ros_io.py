@@ -34,24 +34,23 @@ def _byte_array(values: np.ndarray) -> array.array:
     return buf
 
 
-def rgb_to_image(rgb: np.ndarray, stamp_ns: int, frame_id: str = OPTICAL_FRAME) -> Image:
-    """rgb8 Image of an HxWx3 uint8 array (top row first)."""
-    h, w, _ = rgb.shape
-    msg = Image(height=h, width=w, encoding="rgb8", is_bigendian=0, step=w * 3)
+def _image(values: np.ndarray, encoding: str, stamp_ns: int, frame_id: str) -> Image:
+    h, w = values.shape[:2]
+    msg = Image(height=h, width=w, encoding=encoding, is_bigendian=0, step=w * values[0, 0].nbytes)
     msg.header.stamp = to_time(stamp_ns)
     msg.header.frame_id = frame_id
-    msg.data = _byte_array(rgb.astype(np.uint8, copy=False))
+    msg.data = _byte_array(values)
     return msg
+
+
+def rgb_to_image(rgb: np.ndarray, stamp_ns: int, frame_id: str = OPTICAL_FRAME) -> Image:
+    """rgb8 Image of an HxWx3 uint8 array (top row first)."""
+    return _image(rgb.astype(np.uint8, copy=False), "rgb8", stamp_ns, frame_id)
 
 
 def depth_to_image(depth: np.ndarray, stamp_ns: int, frame_id: str = OPTICAL_FRAME) -> Image:
     """32FC1 Image (little-endian metres) of an HxW float array."""
-    h, w = depth.shape
-    msg = Image(height=h, width=w, encoding="32FC1", is_bigendian=0, step=w * 4)
-    msg.header.stamp = to_time(stamp_ns)
-    msg.header.frame_id = frame_id
-    msg.data = _byte_array(depth.astype("<f4", copy=False))
-    return msg
+    return _image(depth.astype("<f4", copy=False), "32FC1", stamp_ns, frame_id)
 
 
 def image_to_numpy(msg: Image) -> np.ndarray:
