@@ -1,8 +1,10 @@
-"""SUGARL-DrQ update speed at batch 256: fp32 vs bfloat16 autocast (both channels_last), side by side.
+"""SUGARL-DrQ update speed at batch 256: fp32 vs bfloat16 convolutions, for both inverse-model inputs.
 
-Also prints the share of an update's wall time spent sampling the replay (stack and n-step rebuild).
+Prints, side by side in one run, the update time of fp32 and bf16 (both channels_last) with the
+inverse model on the shared encoder's detached features (`inverse_input: shared_features`, the
+default) and on its own conv encoder (`own_encoder`), and the share of time spent sampling the replay.
 
-    .venv/bin/python bench/update.py [--updates 10] [--batch 256]
+    .venv/bin/python bench/update.py [--updates 10] [--batch 256] [--profile]
 """
 from __future__ import annotations
 
@@ -17,10 +19,10 @@ from sugarl_ros.config import AgentConfig
 from sugarl_ros.replay import ReplayBuffer
 
 
-def filled_replay(steps: int = 2000, seed: int = 0) -> ReplayBuffer:
-    """A replay of random 84x84 frames in episodes of 250 steps."""
+def filled_replay(cfg: AgentConfig, steps: int = 2000, seed: int = 0) -> ReplayBuffer:
+    """A replay (built from the agent config) of random 84x84 frames in episodes of 250 steps."""
     rng = np.random.default_rng(seed)
-    replay = ReplayBuffer(steps + 10, (84, 84), motor_dim=7, seed=seed)
+    replay = ReplayBuffer(steps + 10, (84, 84), motor_dim=7, frame_stack=cfg.frame_stack, n_step=cfg.n_step, seed=seed)
     frame = lambda: rng.integers(0, 256, (84, 84, 3), dtype=np.uint8)  # noqa: E731
     replay.add_first(frame())
     for t in range(steps):
@@ -31,9 +33,9 @@ def filled_replay(steps: int = 2000, seed: int = 0) -> ReplayBuffer:
     return replay
 
 
-def time_updates(cfg: AgentConfig, replay: ReplayBuffer, updates: int, batch: int) -> tuple[float, float]:
-    """(agent.update calls per second, fraction of sample + update time spent sampling)."""
-    torch.manual_seed(0)
+def time_updates(cfg: AgentConfig, replay: ReplayBuffer, updates: int, batch: int, profile: bool = False
+                 ) -> tuple[float, float]:
+    """(seconds per agent.update call, fraction of sample + update time spent sampling)."""
     agent = SugarlAgent(7, 84, cfg)
     agent.update(replay.sample(batch))  # warm-up
     sampling = total = 0.0
@@ -45,21 +47,34 @@ def time_updates(cfg: AgentConfig, replay: ReplayBuffer, updates: int, batch: in
         t2 = time.perf_counter()
         sampling += t1 - t0
         total += t2 - t0
-    return updates / (total - sampling), sampling / total
+    if profile:
+        with torch.profiler.profile() as prof:
+            agent.update(replay.sample(batch))
+        print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=15))
+    return (total - sampling) / updates, sampling / total
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--updates", type=int, default=10)
     p.add_argument("--batch", type=int, default=256)
+    p.add_argument("--profile", action="store_true", help="print a torch profile of one update of each path")
     args = p.parse_args()
-    replay = filled_replay()
-    fp32, share32 = time_updates(AgentConfig(bf16=False, channels_last=True), replay, args.updates, args.batch)
-    bf16, share16 = time_updates(AgentConfig(bf16=True, channels_last=True), replay, args.updates, args.batch)
-    print(f"\nSUGARL-DrQ update, batch {args.batch}, 3x84x84 stack, {torch.get_num_threads()} threads, {args.updates} updates each")
-    print(f"  fp32 channels_last : {fp32:6.2f} updates/s ({1 / fp32:.2f} s each), sampling {100 * share32:4.1f}% of the time")
-    print(f"  bf16 channels_last : {bf16:6.2f} updates/s ({1 / bf16:.2f} s each), sampling {100 * share16:4.1f}% of the time")
-    print(f"  bf16 / fp32        : {bf16 / fp32:.2f}x (target >= 3)")
+    replay = filled_replay(AgentConfig())
+    rows = {}
+    for inverse in ("shared_features", "own_encoder"):
+        for bf16 in (False, True):
+            cfg = AgentConfig(bf16=bf16, channels_last=True, inverse_input=inverse)
+            rows[inverse, bf16] = time_updates(cfg, replay, args.updates, args.batch, args.profile)
+    print(f"\nSUGARL-DrQ update, batch {args.batch}, 3x84x84 stack, {torch.get_num_threads()} threads, "
+          f"{args.updates} updates each (channels_last)")
+    for (inverse, bf16), (seconds, share) in rows.items():
+        print(f"  {inverse:15s} {'bf16' if bf16 else 'fp32'} : {seconds:5.2f} s/update, sampling {100 * share:4.1f}% of the time")
+    for inverse in ("shared_features", "own_encoder"):
+        print(f"  {inverse:15s} bf16 / fp32 speed-up : {rows[inverse, False][0] / rows[inverse, True][0]:.2f}x "
+              "(target >= 3, aim 4)")
+    print(f"  bf16 own_encoder / shared_features time : "
+          f"{rows['own_encoder', True][0] / rows['shared_features', True][0]:.2f}x")
 
 
 if __name__ == "__main__":

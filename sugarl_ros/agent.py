@@ -1,15 +1,25 @@
-"""SUGARL-DrQ: DrQ-v2 with a motor and a sensory policy and the sensorimotor reward.
+"""SUGARL-DrQ: DrQ-v2 with a motor and a sensory policy, a factored critic and the sensorimotor reward.
 
-Shared conv encoder; actor with a motor head and a sensory head (tanh means, truncated-normal
-exploration, linear std schedule); critic with twin Q^s and twin Q^o heads trained jointly on
-Q = Q^s + Q^o against one target; an inverse-dynamics model u(o_t, o_{t+1}) -> a^motor_t whose
-per-sample error gives r_sugarl = -mean squared error. Ablations are switches of AgentConfig.
+- Encoder: DrQ-v2's conv stack shared by the actor and the critic (trained by the critic's loss).
+- Actor: one trunk, a motor head and a sensory head (each its own MLP, tanh means).
+- Critic: the paper's factored Q(o, a^o, a^s) = Q^o(o, a^o) + Q^s(o, a^s), twin copies of each head,
+  one target network (tau). Joint learning fits Q^o + Q^s to one target r_env + beta r_sugarl + ...;
+  without it Q^o fits r_env and Q^s fits beta r_sugarl, and each policy climbs only its own head.
+- Sensorimotor reward: an inverse-dynamics model u(o_t, o_{t+1}) -> a^o_t trained by L2; per sample
+  r_sugarl = -mean squared prediction error.
+- Exploration exactly as DrQ-v2: uniform actions before `learning_starts`, then mean + N(0, std^2)
+  unclipped when acting; the std_clip applies to the target-policy noise in the TD target and the
+  actor loss; the clamp to [-1, 1] passes gradients straight through.
+
+Numerics: the convolutions run in bfloat16 when `bf16` is on; trunks, heads, Q values and losses
+are float32 (bf16 cannot resolve a 0.01 reward difference at |Q| ~ 60).
 """
 from __future__ import annotations
 
 import contextlib
 import os
 from dataclasses import asdict
+from functools import lru_cache
 
 import numpy as np
 import torch
@@ -21,145 +31,100 @@ from sugarl_ros.config import AgentConfig
 from sugarl_ros.pvm import fuse
 from sugarl_ros.replay import Batch
 
+CHECKPOINT_FORMAT = "sugarl_ros.agent/2"
+
 # oneDNN's fused convolution + ReLU (inference only); absent in builds without mkldnn.
 _FUSED_CONV_RELU = getattr(getattr(torch.ops, "mkldnn", None), "_convolution_pointwise", None) \
     if torch.backends.mkldnn.is_available() else None
 
 
+# --- pure functions ------------------------------------------------------------------------------
+def weight_init(m: nn.Module) -> None:
+    """DrQ-v2's init: orthogonal weights (ReLU gain for convolutions), zero biases."""
+    if isinstance(m, nn.Linear):
+        nn.init.orthogonal_(m.weight.data)
+        if m.bias is not None:
+            m.bias.data.fill_(0.0)
+    elif isinstance(m, nn.Conv2d):
+        nn.init.orthogonal_(m.weight.data, nn.init.calculate_gain("relu"))
+        if m.bias is not None:
+            m.bias.data.fill_(0.0)
+
+
 def std_schedule(step: int, cfg: AgentConfig) -> float:
-    """Linear exploration std from std_start to std_end over std_steps agent steps."""
+    """Exploration std: linear from std_start at step 0 to std_end at std_steps (DrQ-v2's schedule, which
+    also counts the uniform warm-up steps)."""
     mix = min(max(step / cfg.std_steps, 0.0), 1.0)
     return cfg.std_start + mix * (cfg.std_end - cfg.std_start)
 
 
-def random_shift(x: torch.Tensor, pad: int) -> torch.Tensor:
-    """DrQ random-shift augmentation: replicate-pad by `pad`, crop back at a random integer offset per sample.
+def random_shift(x: torch.Tensor, pad: int, generator: torch.Generator | None = None) -> torch.Tensor:
+    """DrQ random shift: replicate-pad by `pad`, crop back at a random integer offset per sample.
 
-    DrQ-v2 does this with bilinear grid_sample at integer offsets, which is exactly this crop; slicing
-    a padded copy is cheaper and works on uint8 too. Returns a contiguous (N,C,H,W) tensor.
+    x (N,C,H,W), or (K,N,C,H,W) for K observations of each of N samples that share the sample's shift
+    (e.g. the observations of an n-step window); any dtype. DrQ-v2 does this with bilinear grid_sample
+    at integer offsets, which is exactly this crop. It is one gather (no padded copy) whose result is
+    channels_last: in memory (K,N,H,W,C), so x[k] and x[1:].flatten(0, 1) are channels_last views.
     """
-    if pad == 0:
-        return x
-    n, _, h, w = x.shape
-    padded = torch.cat([x[:, :, :1].expand(-1, -1, pad, -1), x, x[:, :, -1:].expand(-1, -1, pad, -1)], dim=2)
-    padded = torch.cat([padded[..., :1].expand(-1, -1, -1, pad), padded, padded[..., -1:].expand(-1, -1, -1, pad)], dim=3)
-    offsets = torch.randint(0, 2 * pad + 1, (n, 2)).tolist()
-    return torch.stack([padded[i, :, dy:dy + h, dx:dx + w] for i, (dy, dx) in enumerate(offsets)])
+    single = x.dim() == 4
+    if single:
+        x = x[None]
+    k, n, _, h, w = x.shape
+    offsets = torch.randint(-pad, pad + 1, (n, 2), generator=generator).to(x.device)
+    rows = (torch.arange(h, device=x.device)[None] + offsets[:, :1]).clamp_(0, h - 1)   # (N,H)
+    cols = (torch.arange(w, device=x.device)[None] + offsets[:, 1:]).clamp_(0, w - 1)   # (N,W)
+    knhwc = x.permute(0, 1, 3, 4, 2)
+    out = knhwc[torch.arange(k, device=x.device)[:, None, None, None], torch.arange(n, device=x.device)[None, :, None, None],
+                rows[None, :, :, None], cols[None, :, None, :]].permute(0, 1, 4, 2, 3)
+    return out[0] if single else out
 
 
-def truncated_normal_sample(mean: torch.Tensor, std: float, clip: float) -> torch.Tensor:
-    """mean + clipped Gaussian noise, kept inside [-1, 1] (DrQ-v2's TruncatedNormal sample)."""
-    noise = (torch.randn_like(mean) * std).clamp(-clip, clip)
-    return (mean + noise).clamp(-1.0 + 1e-6, 1.0 - 1e-6)
+def clamp_straight_through(x: torch.Tensor, low: float = -1.0, high: float = 1.0) -> torch.Tensor:
+    """Clamp values; the gradient passes straight through (DrQ-v2's TruncatedNormal._clamp)."""
+    return x - x.detach() + x.detach().clamp(low, high)
 
 
-class Encoder(nn.Module):
-    """DrQ-v2 conv encoder: 4 conv layers of 32 filters (first stride 2) on pixels scaled to [-0.5, 0.5]."""
-
-    def __init__(self, channels: int, image_size: int) -> None:
-        super().__init__()
-        self.first = nn.Conv2d(channels, 32, 3, stride=2)
-        self.rest = nn.Sequential(nn.ReLU(), nn.Conv2d(32, 32, 3, stride=1), nn.ReLU(),
-                                  nn.Conv2d(32, 32, 3, stride=1), nn.ReLU(),
-                                  nn.Conv2d(32, 32, 3, stride=1), nn.ReLU())
-        side = (image_size - 3) // 2 + 1 - 6
-        self.repr_dim = 32 * side * side
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """uint8 (or float 0..255) pixels -> features.
-
-        The scaling x / 255 - 0.5 is folded into the first (unpadded) convolution's weights and bias:
-        the same function, without two full-size elementwise passes over the input. Without autograd
-        on the CPU, oneDNN's fused conv+ReLU runs each layer in one pass (same result).
-        """
-        dtype = torch.get_autocast_dtype(obs.device.type) if torch.is_autocast_enabled(obs.device.type) else torch.float32
-        w, b = self.first.weight * (1.0 / 255.0), self.first.bias - 0.5 * self.first.weight.sum(dim=(1, 2, 3))
-        x = obs.to(dtype)
-        if not torch.is_grad_enabled() and x.device.type == "cpu" and _FUSED_CONV_RELU is not None:
-            convs = [(w, b, 2)] + [(m.weight, m.bias, 1) for m in self.rest if isinstance(m, nn.Conv2d)]
-            x = x.contiguous(memory_format=torch.channels_last)
-            for weight, bias, stride in convs:
-                x = _FUSED_CONV_RELU(x, weight.to(dtype), bias.to(dtype), [0, 0], [stride, stride], [1, 1], 1, "relu", [], "")
-        else:
-            x = self.rest(F.conv2d(x, w, b, stride=2))
-        # Flatten in (H, W, C) order: a view for channels_last maps (no copy), and just as good a feature order.
-        return x.permute(0, 2, 3, 1).flatten(1)
+def noisy_action(mean: torch.Tensor, std: float, clip: float | None, generator: torch.Generator | None = None,
+                 ) -> torch.Tensor:
+    """mean + N(0, std^2) noise (clipped to +-clip when given), clamped into [-1, 1] straight-through."""
+    noise = torch.randn(mean.shape, generator=generator).to(mean.device) * std
+    if clip is not None:
+        noise = noise.clamp(-clip, clip)
+    return clamp_straight_through(mean + noise, -1.0 + 1e-6, 1.0 - 1e-6)
 
 
-class LSTMEncoder(nn.Module):
-    """PVM `lstm`: the conv encoder on each frame, then an LSTM over the B frames (oldest first)."""
-
-    def __init__(self, frames: int, image_size: int, hidden: int) -> None:
-        super().__init__()
-        self.frames = frames
-        self.conv = Encoder(3, image_size)
-        self.lstm = nn.LSTM(self.conv.repr_dim, hidden, batch_first=True)
-        self.repr_dim = hidden
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        n = obs.shape[0]
-        per_frame = self.conv(obs.reshape(n * self.frames, 3, *obs.shape[-2:])).reshape(n, self.frames, -1)
-        out, _ = self.lstm(per_frame.float())
-        return out[:, -1]
+RASTER_YAW_CELLS, RASTER_PITCH_CELLS = 5, 3   # grid of camera poses swept by the raster policy
+RASTER_CELL_STEPS = 2                         # agent steps at full speed between neighbouring cells (10 deg)
+RASTER_DWELL = 2                              # steps the camera holds still at each cell
 
 
-def mlp(inp: int, hidden: int, out: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(inp, hidden), nn.ReLU(), nn.Linear(hidden, hidden),
-                         nn.ReLU(), nn.Linear(hidden, out))
+@lru_cache(maxsize=1)
+def _raster_cycle() -> np.ndarray:
+    """One period of the raster sweep, (T, 5) sensory actions: from the start view to the first cell,
+    a serpentine over the yaw x pitch grid (holding RASTER_DWELL steps at each cell), back to the start."""
+    half_yaw, half_pitch = RASTER_YAW_CELLS // 2, RASTER_PITCH_CELLS // 2
+    cells = []
+    for row, pitch in enumerate(range(-half_pitch, half_pitch + 1)):
+        yaws = list(range(-half_yaw, half_yaw + 1))
+        cells += [(yaw, pitch) for yaw in (yaws if row % 2 == 0 else yaws[::-1])]
+    actions, here = [], np.zeros(2, int)
+    for i, target in enumerate([*cells, (0, 0)]):
+        goal = np.array(target) * RASTER_CELL_STEPS
+        while np.any(here != goal):
+            move = np.zeros(SENSORY_DIM, np.float32)
+            axis = 0 if here[0] != goal[0] else 1
+            move[3 + axis] = np.sign(goal[axis] - here[axis])
+            here[axis] += int(move[3 + axis])
+            actions.append(move)
+        actions += [np.zeros(SENSORY_DIM, np.float32)] * (RASTER_DWELL if i < len(cells) else 0)
+    return np.stack(actions)
 
 
-def trunk(repr_dim: int, feature_dim: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(repr_dim, feature_dim), nn.LayerNorm(feature_dim), nn.Tanh())
-
-
-class Actor(nn.Module):
-    """Motor and sensory heads on one trunk (or one joint head for the single-policy ablation)."""
-
-    def __init__(self, repr_dim: int, motor_dim: int, cfg: AgentConfig) -> None:
-        super().__init__()
-        self.motor_dim = motor_dim
-        self.trunk = trunk(repr_dim, cfg.feature_dim)
-        self.body = nn.Sequential(nn.Linear(cfg.feature_dim, cfg.hidden_dim), nn.ReLU(),
-                                  nn.Linear(cfg.hidden_dim, cfg.hidden_dim), nn.ReLU())
-        if cfg.single_policy:
-            self.heads = nn.ModuleList([nn.Linear(cfg.hidden_dim, motor_dim + SENSORY_DIM)])
-        else:
-            self.heads = nn.ModuleList([nn.Linear(cfg.hidden_dim, motor_dim), nn.Linear(cfg.hidden_dim, SENSORY_DIM)])
-
-    def forward(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """tanh means (motor (N,m), sensory (N,5))."""
-        z = self.body(self.trunk(h))
-        mean = torch.tanh(torch.cat([head(z) for head in self.heads], dim=-1))
-        return mean[:, : self.motor_dim], mean[:, self.motor_dim:]
-
-
-class Critic(nn.Module):
-    """Twin Q^o (motor) and twin Q^s (sensory) heads on concat(features, motor, sensory)."""
-
-    def __init__(self, repr_dim: int, motor_dim: int, cfg: AgentConfig) -> None:
-        super().__init__()
-        self.trunk = trunk(repr_dim, cfg.feature_dim)
-        inp = cfg.feature_dim + motor_dim + SENSORY_DIM
-        n_heads = 2 if cfg.single_policy else 4
-        self.q = nn.ModuleList([mlp(inp, cfg.hidden_dim, 1) for _ in range(n_heads)])
-        self.split = not cfg.single_policy
-
-    def forward(self, h: torch.Tensor, motor: torch.Tensor, sensory: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """(Q1^o, Q2^o, Q1^s, Q2^s) each (N,), or (Q1, Q2) in the single-policy ablation."""
-        x = torch.cat([self.trunk(h), motor.to(h.dtype), sensory.to(h.dtype)], dim=-1)
-        return tuple(q(x).squeeze(-1) for q in self.q)
-
-
-class InverseModel(nn.Module):
-    """u(o_t, o_{t+1}) -> motor action a_t (tanh), on two consecutive single frames."""
-
-    def __init__(self, motor_dim: int, image_size: int, cfg: AgentConfig) -> None:
-        super().__init__()
-        self.encoder = Encoder(6, image_size)
-        self.head = nn.Sequential(trunk(self.encoder.repr_dim, cfg.feature_dim), mlp(cfg.feature_dim, cfg.hidden_dim, motor_dim))
-
-    def forward(self, frame: torch.Tensor, next_frame: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.head(self.encoder(torch.cat([frame, next_frame], dim=1))))
+def raster_action(episode_step: np.ndarray | int) -> np.ndarray:
+    """The raster policy's sensory action at an agent step of an episode ((5,) or (N,5)); it restarts
+    at every episode from the start view and repeats its sweep if the episode is longer."""
+    cycle = _raster_cycle()
+    return cycle[np.asarray(episode_step) % len(cycle)]
 
 
 def sugarl_reward(predicted: torch.Tensor, motor: torch.Tensor, kind: str = "negative") -> torch.Tensor:
@@ -177,50 +142,231 @@ def sugarl_reward_discrete(logits: torch.Tensor, actions: torch.Tensor) -> torch
     return -(1.0 - torch.softmax(logits.float(), dim=-1).gather(-1, actions.long().unsqueeze(-1)).squeeze(-1))
 
 
-def nstep_target(rewards: torch.Tensor, mask: torch.Tensor, gamma: float) -> torch.Tensor:
+def nstep_return(rewards: torch.Tensor, mask: torch.Tensor, gamma: float) -> torch.Tensor:
     """sum_k gamma^k r_{t+k} over the steps inside the episode; rewards and mask (N, n)."""
     powers = gamma ** torch.arange(rewards.shape[1], device=rewards.device, dtype=torch.float32)
     return (rewards.float() * mask.float() * powers).sum(dim=1)
 
 
+# --- networks ------------------------------------------------------------------------------------
+@contextlib.contextmanager
+def frozen(module: nn.Module):
+    """Parameters of `module` need no gradient inside the block (restored after)."""
+    flags = [p.requires_grad for p in module.parameters()]
+    module.requires_grad_(False)
+    try:
+        yield module
+    finally:
+        for p, flag in zip(module.parameters(), flags):
+            p.requires_grad_(flag)
+
+
+def mlp(inp: int, hidden: int, out: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(inp, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, out))
+
+
+def trunk(repr_dim: int, feature_dim: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(repr_dim, feature_dim), nn.LayerNorm(feature_dim), nn.Tanh())
+
+
+class Encoder(nn.Module):
+    """DrQ-v2 conv encoder: 4 conv layers of 32 filters (first stride 2) on pixels scaled to [-0.5, 0.5].
+
+    uint8 (or float 0..255) pixels (N,C,H,W) -> float32 features (N, repr_dim). With `bf16` the
+    convolutions run in bfloat16 (autocast); the features come out float32.
+    """
+
+    def __init__(self, channels: int, image_size: int, bf16: bool = False) -> None:
+        super().__init__()
+        self.bf16 = bf16
+        self.first = nn.Conv2d(channels, 32, 3, stride=2)
+        self.rest = nn.Sequential(nn.ReLU(), nn.Conv2d(32, 32, 3, stride=1), nn.ReLU(),
+                                  nn.Conv2d(32, 32, 3, stride=1), nn.ReLU(),
+                                  nn.Conv2d(32, 32, 3, stride=1), nn.ReLU())
+        side = (image_size - 3) // 2 + 1 - 6
+        if side < 1:
+            raise ValueError(f"image size {image_size} is too small for the encoder (at least 17 pixels)")
+        self.repr_dim = 32 * side * side
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """The scaling x / 255 - 0.5 is folded into the first (unpadded) convolution's weights and bias:
+        the same function, without two full-size elementwise passes over the input. Without autograd
+        on the CPU, oneDNN's fused conv+ReLU runs each layer in one pass (same result)."""
+        dtype = torch.bfloat16 if self.bf16 else torch.float32
+        w, b = self.first.weight * (1.0 / 255.0), self.first.bias - 0.5 * self.first.weight.sum(dim=(1, 2, 3))
+        x = obs.to(dtype, memory_format=torch.channels_last)
+        if not torch.is_grad_enabled() and x.device.type == "cpu" and _FUSED_CONV_RELU is not None:
+            convs = [(w, b, 2)] + [(m.weight, m.bias, 1) for m in self.rest if isinstance(m, nn.Conv2d)]
+            for weight, bias, stride in convs:
+                x = _FUSED_CONV_RELU(x, weight.to(dtype), bias.to(dtype), [0, 0], [stride, stride], [1, 1], 1, "relu", [], "")
+        else:
+            with torch.autocast(x.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+                x = self.rest(F.conv2d(x, w, b, stride=2))
+        # Flatten in (H, W, C) order: a view for channels_last maps (no copy), and just as good a feature order.
+        return x.permute(0, 2, 3, 1).flatten(1).float()
+
+
+class LSTMEncoder(nn.Module):
+    """PVM `lstm`: the conv encoder on each frame, a small neck (Linear + LayerNorm + tanh to `neck`
+    features per frame), then an LSTM over the B frames (oldest first); its last output is the feature."""
+
+    def __init__(self, frames: int, image_size: int, neck: int, hidden: int, bf16: bool = False) -> None:
+        super().__init__()
+        self.frames = frames
+        self.conv = Encoder(3, image_size, bf16)
+        self.neck = trunk(self.conv.repr_dim, neck)
+        self.lstm = nn.LSTM(neck, hidden, batch_first=True)
+        self.repr_dim = hidden
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """obs (N, 3B, H, W): the B frames' channels, oldest first."""
+        n = obs.shape[0]
+        per_frame = self.neck(self.conv(obs.reshape(n * self.frames, 3, *obs.shape[-2:])))
+        out, _ = self.lstm(per_frame.reshape(n, self.frames, -1))
+        return out[:, -1]
+
+
+class Actor(nn.Module):
+    """One trunk; a motor head and a sensory head, each its own MLP (or one MLP over both actions for
+    the single-policy ablation). Returns the tanh means (motor (N,m), sensory (N,5))."""
+
+    def __init__(self, repr_dim: int, motor_dim: int, cfg: AgentConfig) -> None:
+        super().__init__()
+        self.motor_dim = motor_dim
+        self.trunk = trunk(repr_dim, cfg.feature_dim)
+        if cfg.single_policy:
+            self.heads = nn.ModuleList([mlp(cfg.feature_dim, cfg.hidden_dim, motor_dim + SENSORY_DIM)])
+        else:
+            self.heads = nn.ModuleList([mlp(cfg.feature_dim, cfg.hidden_dim, motor_dim),
+                                        mlp(cfg.feature_dim, cfg.hidden_dim, SENSORY_DIM)])
+
+    def forward(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        z = self.trunk(h)
+        mean = torch.tanh(torch.cat([head(z) for head in self.heads], dim=-1))
+        return mean[:, : self.motor_dim], mean[:, self.motor_dim:]
+
+
+class Critic(nn.Module):
+    """Factored twin critic on one trunk: Q^o_i(z, a^o) and Q^s_i(z, a^s), i = 1, 2 (Q^o never sees the
+    sensory action, Q^s never the motor action); single-policy ablation: Q_i(z, a^o, a^s).
+
+    forward returns the *groups* the losses work on, each a twin pair (Q_1, Q_2) of (N,) tensors fit to
+    one target: joint learning [(Q^o_1 + Q^s_1, Q^o_2 + Q^s_2)]; separate [(Q^o_1, Q^o_2), (Q^s_1, Q^s_2)];
+    single policy [(Q_1, Q_2)].
+    """
+
+    def __init__(self, repr_dim: int, motor_dim: int, cfg: AgentConfig) -> None:
+        super().__init__()
+        self.trunk = trunk(repr_dim, cfg.feature_dim)
+        self.single, self.joint = cfg.single_policy, cfg.joint_learning
+        f, hid = cfg.feature_dim, cfg.hidden_dim
+        if self.single:
+            self.q_joint = nn.ModuleList([mlp(f + motor_dim + SENSORY_DIM, hid, 1) for _ in range(2)])
+        else:
+            self.q_motor = nn.ModuleList([mlp(f + motor_dim, hid, 1) for _ in range(2)])
+            self.q_sensory = nn.ModuleList([mlp(f + SENSORY_DIM, hid, 1) for _ in range(2)])
+
+    def heads(self, h: torch.Tensor, motor: torch.Tensor, sensory: torch.Tensor) -> dict[str, tuple[torch.Tensor, ...]]:
+        """The raw twin heads: {"motor": (Q^o_1, Q^o_2), "sensory": (Q^s_1, Q^s_2)} or {"joint": (Q_1, Q_2)}."""
+        z = self.trunk(h)
+        run = lambda qs, *a: tuple(q(torch.cat([z, *a], dim=-1)).squeeze(-1) for q in qs)  # noqa: E731
+        if self.single:
+            return {"joint": run(self.q_joint, motor, sensory)}
+        return {"motor": run(self.q_motor, motor), "sensory": run(self.q_sensory, sensory)}
+
+    def forward(self, h: torch.Tensor, motor: torch.Tensor, sensory: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        q = self.heads(h, motor, sensory)
+        if self.single:
+            return [q["joint"]]
+        if self.joint:
+            return [(q["motor"][0] + q["sensory"][0], q["motor"][1] + q["sensory"][1])]
+        return [q["motor"], q["sensory"]]
+
+
+class InverseModel(nn.Module):
+    """u(o_t, o_{t+1}) -> motor action a_t (tanh).
+
+    own_encoder (the paper's text): its own conv encoder on the two consecutive single frames (6
+    channels), a trunk and an MLP. shared_features (the reference code): an MLP on the trunked,
+    *detached* features of the shared encoder for the PVM observations o_t and o_{t+1}.
+    """
+
+    def __init__(self, motor_dim: int, image_size: int, repr_dim: int, cfg: AgentConfig) -> None:
+        super().__init__()
+        self.own_encoder = cfg.inverse_input == "own_encoder"
+        if self.own_encoder:
+            self.encoder = Encoder(6, image_size, cfg.bf16)
+            self.trunk = trunk(self.encoder.repr_dim, cfg.feature_dim)
+            self.head = mlp(cfg.feature_dim, cfg.hidden_dim, motor_dim)
+        else:
+            self.trunk = trunk(repr_dim, cfg.feature_dim)
+            self.head = mlp(2 * cfg.feature_dim, cfg.hidden_dim, motor_dim)
+
+    def forward(self, first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
+        """own_encoder: frames (N,3,H,W) uint8; shared_features: trunked features (N, feature_dim)
+        of the shared encoder (`self.trunk(h.detach())`)."""
+        if self.own_encoder:
+            pair = torch.cat([first, second], dim=1).contiguous(memory_format=torch.channels_last)
+            return torch.tanh(self.head(self.trunk(self.encoder(pair))))
+        return torch.tanh(self.head(torch.cat([first, second], dim=-1)))
+
+
+# --- the agent -----------------------------------------------------------------------------------
 class SugarlAgent:
-    """Acts and learns; all hyperparameters in AgentConfig."""
+    """Acts and learns; every hyperparameter in AgentConfig.
+
+    `act` (explore=True) is one agent step: it advances `step`, which drives the warm-up, the std
+    schedule and the update schedule (`updates_due`). `update(batch)` is one SUGARL-DrQ update:
+    `update_inverse`, `update_critic`, `update_actor`, then the soft target update.
+    """
+
+    MODULES = ("encoder", "actor", "critic", "critic_target", "inverse")
+    OPTIMISERS = ("encoder_opt", "actor_opt", "critic_opt", "inverse_opt")
 
     def __init__(self, motor_dim: int, image_size: int, cfg: AgentConfig = AgentConfig(), task: str = "Lift",
-                 device: str | None = None, intrinsics: np.ndarray | None = None) -> None:
+                 device: str | None = None, intrinsics: np.ndarray | None = None, action_repeat: int = 2,
+                 seed: int = 0) -> None:
         self.cfg, self.task, self.motor_dim, self.image_size = cfg, task, motor_dim, image_size
+        self.action_repeat, self.seed = action_repeat, seed
         if cfg.pvm_mode.startswith("reproject") and intrinsics is None:
             raise ValueError("pvm_mode reproject needs the camera intrinsics K")
         self.intrinsics = None if intrinsics is None else np.asarray(intrinsics, np.float64)
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
-        self.beta = cfg.beta_for(task)
-        if cfg.pvm_mode.endswith("lstm"):
-            encoder = LSTMEncoder(cfg.frame_stack, image_size, cfg.lstm_hidden)
-        else:
-            encoder = Encoder(3 if cfg.pvm_mode == "max" else 3 * cfg.frame_stack, image_size)
-        self.encoder = encoder.to(self.device)
-        repr_dim = self.encoder.repr_dim
-        self.actor = Actor(repr_dim, motor_dim, cfg).to(self.device)
-        self.critic = Critic(repr_dim, motor_dim, cfg).to(self.device)
-        self.critic_target = Critic(repr_dim, motor_dim, cfg).to(self.device)
-        self.critic_target.load_state_dict(self.critic.state_dict())
-        self.inverse = InverseModel(motor_dim, image_size, cfg).to(self.device)
-        if cfg.channels_last:
-            for m in (self.encoder, self.actor, self.critic, self.critic_target, self.inverse):
-                m.to(memory_format=torch.channels_last)
-        self.encoder_opt = torch.optim.Adam(self.encoder.parameters(), lr=cfg.lr)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr)
-        self.inverse_opt = torch.optim.Adam(self.inverse.parameters(), lr=cfg.lr)
-        self.step = 0          # agent (env) steps seen, drives the std schedule
+        self.beta = cfg.beta_for(task, action_repeat)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            self._build()
+        self.generator = torch.Generator().manual_seed(seed + 1)   # exploration noise, shifts
+        self.rng = np.random.default_rng(seed + 2)                  # uniform warm-up, random camera
+        self.step = 0          # agent steps taken (explore=True acts)
         self.updates = 0
-        self._raster_phase = 0
+
+    def _build(self) -> None:
+        cfg = self.cfg
+        if cfg.pvm_mode.endswith("lstm"):
+            encoder = LSTMEncoder(cfg.frame_stack, self.image_size, cfg.lstm_neck, cfg.lstm_hidden, cfg.bf16)
+        else:
+            encoder = Encoder(3 if cfg.pvm_mode == "max" else 3 * cfg.frame_stack, self.image_size, cfg.bf16)
+        self.encoder = encoder
+        self.actor = Actor(encoder.repr_dim, self.motor_dim, cfg)
+        self.critic = Critic(encoder.repr_dim, self.motor_dim, cfg)
+        self.critic_target = Critic(encoder.repr_dim, self.motor_dim, cfg)
+        self.inverse = InverseModel(self.motor_dim, self.image_size, encoder.repr_dim, cfg)
+        for name in ("encoder", "actor", "critic", "inverse"):
+            getattr(self, name).apply(weight_init)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        for name in self.MODULES:
+            module = getattr(self, name).to(self.device)
+            if cfg.channels_last:
+                module.to(memory_format=torch.channels_last)
+        for name in self.OPTIMISERS:   # fused Adam: one kernel per step instead of a loop of elementwise ops
+            params = getattr(self, name.removesuffix("_opt")).parameters()
+            setattr(self, name, torch.optim.Adam(params, lr=cfg.lr, fused=True))
 
     # --- acting -------------------------------------------------------------------------------
-    def _autocast(self):
-        if not self.cfg.bf16:
-            return contextlib.nullcontext()
-        return torch.autocast(self.device.type, dtype=torch.bfloat16)
+    @property
+    def std(self) -> float:
+        return std_schedule(self.step, self.cfg)
 
     def _prep(self, obs: torch.Tensor) -> torch.Tensor:
         """Pixels on the device in the configured memory format (dtype kept: the encoder scales them)."""
@@ -230,144 +376,199 @@ class SugarlAgent:
         return obs
 
     @torch.no_grad()
-    def act(self, obs: np.ndarray, explore: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """Motor (m,) and sensory (5,) actions in [-1, 1] for one fused PVM observation."""
-        x = self._prep(torch.as_tensor(obs)[None])
-        with self._autocast():
-            motor, sensory = self.actor(self.encoder(x))
-        motor, sensory = motor.float(), sensory.float()
+    def act(self, obs: np.ndarray, explore: bool = True, episode_step: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """Motor (m,) and sensory (5,) actions in [-1, 1] for one fused PVM observation.
+
+        explore=True is one agent step of training (and advances `step`): uniform random actions before
+        `learning_starts`, then the means plus unclipped N(0, std^2) noise, clamped to [-1, 1].
+        explore=False: the means. A scripted sensory policy replaces the sensory action either way;
+        `episode_step` (the agent step inside the episode) drives the raster sweep.
+        """
+        if explore and self.step < self.cfg.learning_starts:
+            motor = self.rng.uniform(-1, 1, self.motor_dim).astype(np.float32)
+            sensory = self.rng.uniform(-1, 1, SENSORY_DIM).astype(np.float32)
+        else:
+            x = torch.as_tensor(obs)
+            x = self._prep(x.reshape(1, -1, *x.shape[-2:]))   # LSTM sequences (B,3,H,W) flattened too
+            motor_t, sensory_t = self.actor(self.encoder(x))
+            if explore:
+                motor_t = noisy_action(motor_t, self.std, None, self.generator)
+                sensory_t = noisy_action(sensory_t, self.std, None, self.generator)
+            motor, sensory = motor_t[0].cpu().numpy(), sensory_t[0].cpu().numpy()
         if explore:
-            motor, sensory = self._explore(motor, sensory)
-        return motor[0].cpu().numpy(), self._sensory_policy(sensory[0].cpu().numpy())
+            self.step += 1
+        scripted = self.scripted_sensory(np.array([episode_step]))
+        return motor, sensory if scripted is None else scripted[0]
 
-    def _explore(self, motor: torch.Tensor, sensory: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Both actions with truncated-normal noise at the scheduled std (float32)."""
-        std = std_schedule(self.step, self.cfg)
-        return (truncated_normal_sample(motor.float(), std, self.cfg.std_clip),
-                truncated_normal_sample(sensory.float(), std, self.cfg.std_clip))
-
-    def _sensory_policy(self, learned: np.ndarray) -> np.ndarray:
-        kind = self.cfg.sensory_policy
-        if kind == "learned":
-            return learned
+    def scripted_sensory(self, episode_steps: np.ndarray) -> np.ndarray | None:
+        """The scripted camera policy's actions (N,5) at these episode steps; None for the learned one."""
+        kind, n = self.cfg.sensory_policy, len(episode_steps)
         if kind == "fixed":
-            return np.zeros(SENSORY_DIM, np.float32)
+            return np.zeros((n, SENSORY_DIM), np.float32)
         if kind == "random":
-            return np.random.uniform(-1, 1, SENSORY_DIM).astype(np.float32)
-        self._raster_phase += 1  # raster: pan one way for 20 steps, then back
-        out = np.zeros(SENSORY_DIM, np.float32)
-        out[3] = 1.0 if (self._raster_phase // 20) % 2 == 0 else -1.0
-        return out
+            return self.rng.uniform(-1, 1, (n, SENSORY_DIM)).astype(np.float32)
+        if kind == "raster":
+            return raster_action(episode_steps).astype(np.float32)
+        return None
+
+    def updates_due(self) -> int:
+        """Updates owed at the current step: one at learning_starts, then one every update_every steps."""
+        if self.step < self.cfg.learning_starts:
+            return 0
+        return max(0, (self.step - self.cfg.learning_starts) // self.cfg.update_every + 1 - self.updates)
 
     # --- learning ---------------------------------------------------------------------------
-    def observations(self, batch: Batch, augment: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
-        """Fused PVM observations (obs, next_obs) of a replay batch on the device, random-shifted if `augment`."""
-        t = lambda a: None if a is None else torch.as_tensor(a)  # noqa: E731
-        k = None if self.intrinsics is None else torch.as_tensor(self.intrinsics)
-        obs = fuse(t(batch.obs), self.cfg.pvm_mode, t(batch.obs_depth), t(batch.obs_pose), k)
-        nxt = fuse(t(batch.next_obs), self.cfg.pvm_mode, t(batch.next_depth), t(batch.next_pose), k)
-        if self.cfg.pvm_mode.endswith("lstm"):
-            return obs.float().to(self.device), nxt.float().to(self.device)
-        if augment:  # on the contiguous uint8 maps, before the channels_last copy
-            obs, nxt = random_shift(obs, self.cfg.shift_pad), random_shift(nxt, self.cfg.shift_pad)
-        return self._prep(obs), self._prep(nxt)
+    def _check(self, batch: Batch) -> None:
+        cfg = self.cfg
+        if batch.rewards.shape[1] != cfg.n_step or batch.obs.shape[1] != cfg.frame_stack:
+            raise ValueError(f"batch has n={batch.rewards.shape[1]}, B={batch.obs.shape[1]} but the agent's config "
+                             f"has n_step={cfg.n_step}, frame_stack={cfg.frame_stack}: build the replay with "
+                             "ReplayBuffer.for_agent(cfg, ...)")
 
-    def intrinsic_rewards(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
-        """(r_sugarl (N, n) for every step of the n-step window, inverse-model L2 loss on step t).
+    def training_windows(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+        """Random-shifted encoder inputs of the observations a batch needs, (K, N, C, H, W) on the device
+        (window 0 is o_t), and the index (N,) of o_{t+n'} among the K.
 
-        Only step t's prediction needs a gradient; the later steps of the window are scored without one.
+        Each is the PVM observation (fused with `pvm.fuse`) of a window of B frames rebuilt from the
+        batch's history frames and the single frames o_t..o_{t+n}: K = n+1 windows (every step of the
+        n-step window) for shared_features, else K = 2 (o_t and o_{t+n'}). One random shift per sample
+        for all its windows, so consecutive observations stay aligned for the inverse model (DrQ-v2
+        draws the shifts of o_t and o_{t+n'} independently; the shift is the same augmentation).
         """
-        seq = torch.as_tensor(batch.seq_frames).to(self.device)
+        b, n, size = self.cfg.frame_stack, self.cfg.n_step, len(batch.obs)
+        steps = np.asarray(batch.steps, np.int64)
+        ends = np.broadcast_to(np.arange(n + 1), (size, n + 1)) if self.cfg.inverse_input == "shared_features" \
+            else np.stack([np.zeros(size, np.int64), steps], axis=1)
+        frame_index = ends[:, :, None] + np.arange(b)[None, None]                # (N, K, B) into history + window
+        rows = np.arange(size)[:, None, None]
+
+        def pick(past, seq):
+            return None if past is None else np.concatenate([past[:, : b - 1], seq], axis=1)[rows, frame_index]
+
+        frames, depths, poses = (pick(batch.obs, batch.seq_frames), pick(batch.obs_depth, batch.seq_depth),
+                                 pick(batch.obs_pose, batch.seq_pose))
+        flat = lambda a: None if a is None else torch.as_tensor(a.reshape(-1, *a.shape[2:]))  # noqa: E731
+        k = None if self.intrinsics is None else torch.as_tensor(self.intrinsics)
+        fused = fuse(flat(frames), self.cfg.pvm_mode, flat(depths), flat(poses), k)
+        fused = fused.reshape(size, ends.shape[1], -1, *fused.shape[-2:]).transpose(0, 1).to(self.device)
+        index = steps if ends.shape[1] == n + 1 else np.ones(size, np.int64)
+        return random_shift(fused, self.cfg.shift_pad, self.generator), torch.as_tensor(index, device=self.device)
+
+    def intrinsic_rewards(self, batch: Batch, h: torch.Tensor, later: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(r_sugarl (N, n) for every step of the n-step window, the inverse model's L2 loss).
+
+        h (N, repr) are the shared features of o_t and later (K-1, N, repr) those of the other
+        training windows (see `training_windows`); shared_features uses them detached (no gradient to
+        the encoder), own_encoder runs its own encoder on the single frames instead. The loss is on
+        step t; the later steps of the window are scored without a gradient.
+        """
         motor = torch.as_tensor(batch.seq_motor).to(self.device).float()
         n, steps = motor.shape[:2]
-        with self._autocast():
-            first = self.inverse(self._prep(seq[:, 0]), self._prep(seq[:, 1])).float()
-        loss = F.mse_loss(first, motor[:, 0])
-        with torch.no_grad():
-            rewards = [sugarl_reward(first.detach(), motor[:, 0], self.cfg.sugarl_reward)]
-            if steps > 1:
-                frames = seq[:, 1:-1].reshape(n * (steps - 1), *seq.shape[2:])
-                nexts = seq[:, 2:].reshape(n * (steps - 1), *seq.shape[2:])
-                with self._autocast():
-                    later = self.inverse(self._prep(frames), self._prep(nexts)).float().reshape(n, steps - 1, -1)
-                rewards.append(sugarl_reward(later, motor[:, 1:], self.cfg.sugarl_reward).reshape(n, steps - 1))
-        return torch.cat([rewards[0][:, None], *rewards[1:]], dim=1), loss
-
-    def targets(self, batch: Batch, r_sugarl: torch.Tensor, next_obs: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """TD targets: joint y = R_env + beta R_sugarl + disc * min Q'(o_{t+n'}); or (y^o, y^s) separately."""
-        rewards = torch.as_tensor(batch.rewards).to(self.device)
-        mask = torch.as_tensor(batch.step_mask).to(self.device)
-        disc = torch.as_tensor(batch.discount).to(self.device)
-        r_env = nstep_target(rewards, mask, self.cfg.gamma)
-        r_int = nstep_target(self.beta * r_sugarl, mask, self.cfg.gamma) if self.cfg.uses_sugarl else torch.zeros_like(r_env)
-        with torch.no_grad(), self._autocast():
-            h = self.encoder(next_obs)
-            motor, sensory = self._explore(*self.actor(h))
-            q = [v.float() for v in self.critic_target(h, motor, sensory)]
-        if self.cfg.single_policy:
-            return (r_env + disc * torch.min(q[0], q[1]),)
-        if self.cfg.joint_learning:
-            return (r_env + r_int + disc * torch.min(q[0] + q[2], q[1] + q[3]),)
-        return r_env + disc * torch.min(q[0], q[1]), r_int + disc * torch.min(q[2], q[3])
-
-    def update(self, batch: Batch) -> dict[str, float]:
-        """One SUGARL-DrQ update on a replay batch; returns the losses and mean rewards."""
-        cfg = self.cfg
-        obs, next_obs = self.observations(batch, augment=True)
-        metrics: dict[str, float] = {}
-        r_sugarl = torch.zeros(batch.rewards.shape, device=self.device)
-        if cfg.uses_sugarl:
-            r_sugarl, inv_loss = self.intrinsic_rewards(batch)
-            self.inverse_opt.zero_grad(set_to_none=True)
-            inv_loss.backward()
-            self.inverse_opt.step()
-            metrics["inverse_loss"] = float(inv_loss.detach())
-            metrics["r_sugarl"] = float(r_sugarl[:, 0].mean())
-        targets = self.targets(batch, r_sugarl, next_obs)
-        motor = torch.as_tensor(batch.motor).to(self.device)
-        sensory = torch.as_tensor(batch.sensory).to(self.device)
-        with self._autocast():
-            h = self.encoder(obs)
-            q = [v.float() for v in self.critic(h, motor, sensory)]
-        if cfg.single_policy:
-            critic_loss = F.mse_loss(q[0], targets[0]) + F.mse_loss(q[1], targets[0])
-        elif cfg.joint_learning:
-            critic_loss = F.mse_loss(q[0] + q[2], targets[0]) + F.mse_loss(q[1] + q[3], targets[0])
+        if self.inverse.own_encoder:
+            seq = torch.as_tensor(batch.seq_frames).to(self.device)
+            pairs = (seq[:, 0], seq[:, 1]), (seq[:, 1:-1].flatten(0, 1), seq[:, 2:].flatten(0, 1))
         else:
-            critic_loss = sum(F.mse_loss(q[i], targets[i // 2]) for i in range(4))
+            z = torch.cat([self.inverse.trunk(h.detach())[None], self.inverse.trunk(later.detach())]).transpose(0, 1)
+            pairs = (z[:, 0], z[:, 1]), (z[:, 1:-1].flatten(0, 1), z[:, 2:].flatten(0, 1))
+        first = self.inverse(*pairs[0])
+        loss = F.mse_loss(first, motor[:, 0])
+        predicted = first.detach()[:, None]
+        if steps > 1:
+            with torch.no_grad():
+                predicted = torch.cat([predicted, self.inverse(*pairs[1]).reshape(n, steps - 1, -1)], dim=1)
+        return sugarl_reward(predicted, motor, self.cfg.sugarl_reward), loss
+
+    def update_inverse(self, batch: Batch, h: torch.Tensor, later: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
+        """Train the inverse model on the batch; returns r_sugarl (N, n) (zeros without SUGARL) and metrics."""
+        if not self.cfg.uses_sugarl:
+            return torch.zeros(batch.rewards.shape, device=self.device), {}
+        r_sugarl, loss = self.intrinsic_rewards(batch, h, later)
+        self.inverse_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.inverse_opt.step()
+        return r_sugarl, {"inverse_loss": float(loss.detach()), "r_sugarl": float(r_sugarl[:, 0].mean())}
+
+    def _policy_actions(self, h: torch.Tensor, episode_steps: np.ndarray | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Target-policy actions (clipped noise) for the TD target and the actor loss; a scripted camera
+        policy's own action where one is configured (the camera never takes the learned head's)."""
+        motor, sensory = self.actor(h)
+        motor = noisy_action(motor, self.std, self.cfg.std_clip, self.generator)
+        scripted = None if episode_steps is None else self.scripted_sensory(np.asarray(episode_steps))
+        if scripted is None:
+            return motor, noisy_action(sensory, self.std, self.cfg.std_clip, self.generator)
+        return motor, torch.as_tensor(scripted, device=self.device)
+
+    def _episode_steps(self, steps: np.ndarray | None, n: int) -> np.ndarray:
+        return np.zeros(n, np.int64) if steps is None else steps
+
+    def _group_rewards(self, r_env: torch.Tensor, r_int: torch.Tensor) -> list[torch.Tensor]:
+        """The n-step reward of each critic group (see Critic.forward)."""
+        if self.cfg.single_policy:
+            return [r_env]
+        return [r_env + r_int] if self.cfg.joint_learning else [r_env, r_int]
+
+    def targets(self, batch: Batch, r_sugarl: torch.Tensor, next_h: torch.Tensor) -> list[torch.Tensor]:
+        """TD target of each critic group: R + gamma^n' min_i Q'_i(o_{t+n'}, a'), with R the n-step env
+        return, plus beta x the n-step r_sugarl return in the joint target (or as Q^s's own target)."""
+        cfg = self.cfg
+        mask = torch.as_tensor(batch.step_mask).to(self.device)
+        steps = torch.as_tensor(batch.steps).to(self.device)
+        discount = torch.where(torch.as_tensor(batch.bootstrap).to(self.device), cfg.gamma ** steps.double(), 0.0).float()
+        r_env = nstep_return(torch.as_tensor(batch.rewards).to(self.device), mask, cfg.gamma)
+        r_int = nstep_return(self.beta * r_sugarl, mask, cfg.gamma) if cfg.uses_sugarl else torch.zeros_like(r_env)
+        with torch.no_grad():
+            motor, sensory = self._policy_actions(next_h, self._episode_steps(batch.next_step_index, len(r_env)))
+            groups = self.critic_target(next_h, motor, sensory)
+            return [r + discount * torch.min(q1, q2) for r, (q1, q2) in zip(self._group_rewards(r_env, r_int), groups)]
+
+    def update_critic(self, h: torch.Tensor, batch: Batch, targets: list[torch.Tensor]) -> dict[str, float]:
+        """Fit every critic group's twins to its target; the encoder learns from this loss only."""
+        motor = torch.as_tensor(batch.motor).to(self.device).float()
+        sensory = torch.as_tensor(batch.sensory).to(self.device).float()
+        groups = self.critic(h, motor, sensory)
+        loss = sum(F.mse_loss(q1, y) + F.mse_loss(q2, y) for (q1, q2), y in zip(groups, targets))
         self.encoder_opt.zero_grad(set_to_none=True)
         self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
+        loss.backward()
         self.critic_opt.step()
         self.encoder_opt.step()
-        metrics["critic_loss"] = float(critic_loss)
-        metrics["actor_loss"] = self._update_actor(h.detach())
+        return {"critic_loss": float(loss.detach()), "q": float(groups[0][0].detach().mean())}
+
+    def actor_loss(self, h: torch.Tensor, episode_steps: np.ndarray | None = None) -> torch.Tensor:
+        """-sum over critic groups of min_i Q_i at freshly sampled (clipped-noise) actions. With the
+        factored critic and separate learning the motor head climbs only Q^o and the sensory head only Q^s."""
+        motor, sensory = self._policy_actions(h, self._episode_steps(episode_steps, len(h)))
+        with frozen(self.critic):   # the gradient goes to the actions only, not into the critic's weights
+            return -sum(torch.min(q1, q2).mean() for q1, q2 in self.critic(h, motor, sensory))
+
+    def update_actor(self, h: torch.Tensor, batch: Batch) -> dict[str, float]:
+        loss = self.actor_loss(h, batch.step_index)
+        self.actor_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.actor_opt.step()
+        return {"actor_loss": float(loss.detach()), "std": self.std}
+
+    def encode(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Shared-encoder features of a batch's training windows: o_t (with gradient, for the critic),
+        the other windows (K-1, N, repr) and o_{t+n'} (N, repr), both without gradient."""
+        windows, next_index = self.training_windows(batch)
+        h = self.encoder(windows[0])
+        with torch.no_grad():
+            later = self.encoder(windows[1:].flatten(0, 1)).reshape(len(windows) - 1, len(h), -1)
+        next_h = later.flatten(0, 1).index_select(0, (next_index - 1) * len(h) + torch.arange(len(h), device=self.device))
+        return h, later, next_h
+
+    def update(self, batch: Batch) -> dict[str, float]:
+        """One SUGARL-DrQ update on a replay batch; returns its metrics."""
+        self._check(batch)
+        h, later, next_h = self.encode(batch)
+        r_sugarl, metrics = self.update_inverse(batch, h, later)
+        metrics.update(self.update_critic(h, batch, self.targets(batch, r_sugarl, next_h)))
+        metrics.update(self.update_actor(h.detach(), batch))
         self._soft_update()
         self.updates += 1
         metrics["reward_env"] = float(batch.rewards[:, 0].mean())
         return metrics
-
-    def actor_loss(self, h: torch.Tensor) -> torch.Tensor:
-        """-Q of freshly sampled actions: joint Q^o + Q^s, or each head on its own critic without joint learning."""
-        with self._autocast():
-            motor, sensory = self._explore(*self.actor(h))
-            if self.cfg.joint_learning or self.cfg.single_policy:
-                q = [v.float() for v in self.critic(h, motor, sensory)]
-            else:  # separate policies: the motor head climbs only Q^o, the sensory head only Q^s
-                q_motor = [v.float() for v in self.critic(h, motor, sensory.detach())]
-                q_sensory = [v.float() for v in self.critic(h, motor.detach(), sensory)]
-        if self.cfg.single_policy:
-            return -torch.min(q[0], q[1]).mean()
-        if self.cfg.joint_learning:
-            return -torch.min(q[0] + q[2], q[1] + q[3]).mean()
-        return -(torch.min(q_motor[0], q_motor[1]) + torch.min(q_sensory[2], q_sensory[3])).mean()
-
-    def _update_actor(self, h: torch.Tensor) -> float:
-        loss = self.actor_loss(h)
-        self.actor_opt.zero_grad(set_to_none=True)
-        loss.backward()
-        self.actor_opt.step()
-        return float(loss)
 
     @torch.no_grad()
     def _soft_update(self) -> None:
@@ -375,30 +576,45 @@ class SugarlAgent:
             tp.lerp_(p, self.cfg.tau)
 
     # --- checkpoints ----------------------------------------------------------------------------
-    MODULES = ("encoder", "actor", "critic", "critic_target", "inverse")
-    OPTIMISERS = ("encoder_opt", "actor_opt", "critic_opt", "inverse_opt")
-
     def state_dict(self) -> dict:
+        """Everything a resumed run needs: modules, optimisers, counters, config and RNG states."""
         state = {name: getattr(self, name).state_dict() for name in self.MODULES + self.OPTIMISERS}
         state.update(config=asdict(self.cfg), task=self.task, motor_dim=self.motor_dim, image_size=self.image_size,
                      intrinsics=None if self.intrinsics is None else torch.as_tensor(self.intrinsics),
-                     step=self.step, updates=self.updates, format="sugarl_ros.agent/1")
+                     action_repeat=self.action_repeat, seed=self.seed, step=self.step, updates=self.updates,
+                     rng={"torch": self.generator.get_state(), "numpy": self.rng.bit_generator.state},
+                     format=CHECKPOINT_FORMAT)
         return state
 
-    def save(self, path: str | os.PathLike) -> None:
-        """Write a checkpoint atomically (temp file + rename): readers never see a half-written file."""
+    def save(self, path: str | os.PathLike, replay=None) -> None:
+        """Write a checkpoint atomically (temp file, fsync, rename, fsync of the directory): readers
+        never see a half-written file, and a crash leaves the old or the new one. With `replay`, its
+        sampling RNG state is saved too (the frames are rebuilt from the bags)."""
         path = os.fspath(path)
+        state = self.state_dict()
+        if replay is not None:
+            state["replay_rng"] = replay.rng.bit_generator.state
         tmp = f"{path}.tmp-{os.getpid()}"
-        torch.save(self.state_dict(), tmp)
+        with open(tmp, "wb") as f:
+            torch.save(state, f)
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, path)
+        with contextlib.suppress(OSError):
+            fd = os.open(os.path.dirname(os.path.abspath(path)), os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
 
 
 class CheckpointError(ValueError):
     """A checkpoint that cannot be loaded; the message names the file and the reason."""
 
 
-def load_agent(path: str | os.PathLike, device: str | None = None) -> SugarlAgent:
-    """Rebuild an agent (weights, optimisers, counters, config) from a checkpoint (weights_only load)."""
+def load_agent(path: str | os.PathLike, device: str | None = None, replay=None) -> SugarlAgent:
+    """Rebuild an agent (weights, optimisers, counters, config, RNG states) from a checkpoint
+    (weights_only load). With `replay`, its sampling RNG state is restored too."""
     path = os.fspath(path)
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
@@ -406,15 +622,20 @@ def load_agent(path: str | os.PathLike, device: str | None = None) -> SugarlAgen
         raise CheckpointError(f"checkpoint {path}: no such file") from exc
     except Exception as exc:
         raise CheckpointError(f"checkpoint {path} is damaged or not a torch checkpoint: {exc}") from exc
-    if not isinstance(state, dict) or state.get("format") != "sugarl_ros.agent/1":
-        raise CheckpointError(f"checkpoint {path} is not a sugarl_ros agent checkpoint")
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        found = state.get("format") if isinstance(state, dict) else None
+        raise CheckpointError(f"checkpoint {path} is not a {CHECKPOINT_FORMAT} checkpoint (format {found!r})")
     try:
         cfg = AgentConfig(**state["config"])
         k = state.get("intrinsics")
         agent = SugarlAgent(state["motor_dim"], state["image_size"], cfg, state["task"], device,
-                            None if k is None else k.numpy())
+                            None if k is None else k.numpy(), state["action_repeat"], state["seed"])
         for name in SugarlAgent.MODULES + SugarlAgent.OPTIMISERS:
             getattr(agent, name).load_state_dict(state[name])
+        agent.generator.set_state(state["rng"]["torch"])
+        agent.rng.bit_generator.state = state["rng"]["numpy"]
+        if replay is not None and "replay_rng" in state:
+            replay.rng.bit_generator.state = state["replay_rng"]
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
         raise CheckpointError(f"checkpoint {path} does not match the agent: {exc}") from exc
     agent.step, agent.updates = int(state["step"]), int(state["updates"])

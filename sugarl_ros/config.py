@@ -11,7 +11,10 @@ import yaml
 PVM_MODES = ("stack", "max", "reproject", "lstm", "reproject_lstm")
 SENSORY_POLICIES = ("learned", "fixed", "random", "raster")
 SUGARL_REWARDS = ("negative", "positive", "none")
-TASK_BETA = {"Lift": 0.3}  # average env return per step of a reference agent; other robosuite tasks 0.2
+INVERSE_INPUTS = ("shared_features", "own_encoder")
+# beta: the average env return per *simulator control step* of a reference agent (the paper's tables,
+# action repeat 1): Lift 0.3, the other robosuite tasks 0.2. Scaled by action_repeat per agent step.
+TASK_BETA = {"Lift": 0.3}
 DEFAULT_BETA = 0.2
 
 
@@ -20,38 +23,43 @@ class AgentConfig:
     """SUGARL-DrQ (after DrQ-v2) with its ablation switches; defaults follow the paper."""
 
     # optimisation
-    lr: float = 1e-4
-    batch_size: int = 256
-    gamma: float = 0.99
-    n_step: int = 3
-    tau: float = 0.01
+    lr: float = 1e-4                   # Adam learning rate of every module
+    batch_size: int = 256              # transitions per update
+    gamma: float = 0.99                # discount; the replay's n-step targets use this one value
+    n_step: int = 3                    # n-step returns, bootstrapped from the observation n' <= n steps ahead
+    tau: float = 0.01                  # soft update rate of the target critic
+    replay_size: int = 100_000         # replay capacity in agent steps (single uint8 frames)
+    learning_starts: int = 8_000       # agent steps of uniform random actions before learning (paper, Robosuite)
+    update_every: int = 2              # agent steps per update once learning has started (paper)
     # networks
-    feature_dim: int = 50
-    hidden_dim: int = 1024
-    # exploration: linear std schedule std_start -> std_end over std_steps, clipped samples
-    std_start: float = 1.0
-    std_end: float = 0.1
-    std_steps: int = 50_000
-    std_clip: float = 0.3
+    feature_dim: int = 50              # trunk output (Linear + LayerNorm + tanh on the conv features)
+    hidden_dim: int = 1024             # width of every MLP (actor heads, Q heads, inverse model)
+    # exploration (DrQ-v2): uniform before learning_starts, then mean + N(0, std^2), unclipped when acting
+    std_start: float = 1.0             # acting noise std at step 0 ...
+    std_end: float = 0.1               # ... falling linearly to this ...
+    std_steps: int = 50_000            # ... over this many agent steps
+    std_clip: float = 0.3              # clip of the noise in the TD target and the actor loss only
     # augmentation
-    shift_pad: int = 4
-    # PVM: mode (reproject_lstm: reprojected frames fed to the LSTM) and memory length B;
-    # frame_stack 1 is the "no PVM" ablation
-    pvm_mode: str = "stack"
-    frame_stack: int = 3
-    lstm_hidden: int = 256
+    shift_pad: int = 4                 # random-shift augmentation: pad and crop back by up to this many pixels
+    # PVM (reproject_lstm: reprojected frames fed to the LSTM)
+    pvm_mode: str = "stack"            # stack | max | reproject | lstm | reproject_lstm
+    frame_stack: int = 3               # PVM memory length B (1: the no-PVM ablation)
+    lstm_neck: int = 128               # LSTM modes: per-frame Linear+LayerNorm+tanh from conv features to this
+    lstm_hidden: int = 256             # LSTM modes: hidden size of the LSTM over the B frames
     # SUGARL: sensorimotor reward r = -mean squared inverse-model error, weighted by beta
     sugarl_reward: str = "negative"   # negative | positive (naive ablation) | none (no r_sugarl)
-    beta: float | None = None          # None: per task (Lift 0.3, others 0.2)
-    joint_learning: bool = True        # False: separate TD targets for the motor and sensory critics
+    beta: float | None = None          # per agent step; None: the task's per-control-step value x action_repeat
+    inverse_input: str = "own_encoder" # own_encoder: its own conv on frame pairs | shared_features: MLP on detached shared features
+    joint_learning: bool = True        # Q^o + Q^s on one target; False: each head its own target
     single_policy: bool = False        # one head over concat(motor, sensory), env reward only
-    sensory_policy: str = "learned"    # learned | fixed | random | raster (paired with the motor policy)
+    sensory_policy: str = "learned"    # learned | fixed (camera holds still) | random | raster (yaw x pitch sweep)
     # speed
-    bf16: bool = True                  # autocast updates to bfloat16 (CPU with AMX, or CUDA)
-    channels_last: bool = True
+    bf16: bool = True                  # bfloat16 convolutions (CPU with AMX, or CUDA); heads, Q and losses fp32
+    channels_last: bool = True         # channels_last memory format for the convolutions
 
     def __post_init__(self) -> None:
-        positive = ("lr", "batch_size", "n_step", "feature_dim", "hidden_dim", "std_steps", "frame_stack", "lstm_hidden")
+        positive = ("lr", "batch_size", "n_step", "replay_size", "update_every", "feature_dim", "hidden_dim",
+                    "std_steps", "frame_stack", "lstm_neck", "lstm_hidden")
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
@@ -60,17 +68,27 @@ class AgentConfig:
                 raise ValueError(f"{name} must be in ({low}, {high}], got {getattr(self, name)!r}")
         if not 0 < self.std_end <= self.std_start:
             raise ValueError(f"std schedule needs 0 < std_end <= std_start, got {self.std_start} -> {self.std_end}")
-        if self.shift_pad < 0:
-            raise ValueError(f"shift_pad must be >= 0, got {self.shift_pad}")
-        for name, allowed in (("pvm_mode", PVM_MODES), ("sugarl_reward", SUGARL_REWARDS), ("sensory_policy", SENSORY_POLICIES)):
+        for name in ("shift_pad", "learning_starts"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.replay_size <= self.frame_stack + self.n_step:
+            raise ValueError(f"replay_size {self.replay_size} must exceed frame_stack + n_step")
+        for name, allowed in (("pvm_mode", PVM_MODES), ("sugarl_reward", SUGARL_REWARDS),
+                              ("sensory_policy", SENSORY_POLICIES), ("inverse_input", INVERSE_INPUTS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.beta is not None and not self.beta >= 0:
             raise ValueError(f"beta must be >= 0, got {self.beta!r}")
 
-    def beta_for(self, task: str) -> float:
-        """beta of a task: the configured value, else Lift 0.3 and other robosuite tasks 0.2."""
-        return self.beta if self.beta is not None else TASK_BETA.get(task, DEFAULT_BETA)
+    def beta_for(self, task: str, action_repeat: int) -> float:
+        """beta per agent step: the configured value, else the paper's per-control-step value of the task
+        (Lift 0.3, other robosuite tasks 0.2) times action_repeat, since an agent step's env reward sums
+        action_repeat control steps."""
+        if self.beta is not None:
+            return self.beta
+        if action_repeat < 1:
+            raise ValueError(f"action_repeat must be >= 1, got {action_repeat}")
+        return TASK_BETA.get(task, DEFAULT_BETA) * action_repeat
 
     @property
     def uses_sugarl(self) -> bool:
@@ -95,3 +113,31 @@ def load_config(path: str | Path | None = None, **overrides: Any) -> AgentConfig
     if unknown:
         raise ValueError(f"unknown config keys {unknown} in {path or 'overrides'}; known keys: {sorted(known)}")
     return AgentConfig(**values)
+
+
+def field_comments(cls: type = AgentConfig) -> dict[str, str]:
+    """The comment written beside each field of a config dataclass (its one description)."""
+    import inspect
+    import re
+
+    comments = {}
+    for line in inspect.getsource(cls).splitlines():
+        match = re.match(r"\s+(\w+): [^=]+=.*?#\s*(.*)$", line)
+        if match:
+            comments[match.group(1)] = match.group(2).strip()
+    return comments
+
+
+def defaults_yaml(cls: type = AgentConfig) -> str:
+    """A YAML file of a config dataclass's defaults, each with its comment (what config/agent.yaml holds)."""
+    comments = field_comments(cls)
+    lines = [f"# Defaults of sugarl_ros.config.{cls.__name__}, generated by `python -m sugarl_ros.config`;",
+             "# copy it, edit and pass the copy to load_config."]
+    for f in dataclasses.fields(cls):
+        value = yaml.safe_dump(getattr(cls(), f.name), default_flow_style=True).strip().removesuffix("...").strip()
+        lines.append(f"{f.name}: {value}".ljust(28) + (f"  # {comments[f.name]}" if f.name in comments else ""))
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    print(defaults_yaml(), end="")

@@ -1,164 +1,105 @@
-"""SUGARL-DrQ agent: shapes and ranges, schedules, augmentation, per-sample r_sugarl targets, ablations, checkpoints."""
+"""SUGARL-DrQ agent: networks (factored critic, per-action heads, init, numerics), exploration and its
+schedules, augmentation, TD targets by hand in every learning mode, scripted cameras, checkpoints."""
+import dataclasses
+import math
+
 import numpy as np
 import pytest
 import torch
 
-from sugarl_ros.agent import (CheckpointError, SugarlAgent, load_agent, random_shift, std_schedule, sugarl_reward,
-                              sugarl_reward_discrete)
+from sugarl_ros.agent import (CheckpointError, LSTMEncoder, SugarlAgent, load_agent, noisy_action, random_shift,
+                              raster_action, std_schedule, sugarl_reward, sugarl_reward_discrete)
 from sugarl_ros.config import AgentConfig, load_config
-from sugarl_ros.replay import Batch
+from sugarl_ros.replay import ReplayBuffer
 
-SMALL = dict(hidden_dim=32, feature_dim=16, batch_size=4)
+SIZE = 20
+SMALL = dict(hidden_dim=32, feature_dim=16, batch_size=8, replay_size=200, learning_starts=0)
 
 
-def batch(n=2, size=36, steps=3, terminal=False, seed=0) -> Batch:
+def filled_replay(cfg: AgentConfig, seed: int = 0, geometry: bool = False) -> ReplayBuffer:
+    """Episodes that end terminated (after 5 steps), truncated (after 4) and one still open (6 so far)."""
     rng = np.random.default_rng(seed)
-    frames = lambda *s: rng.integers(0, 256, s, dtype=np.uint8)  # noqa: E731
-    mask = np.ones((n, steps), np.float32)
-    if terminal:
-        mask[:, 1:] = 0
-    return Batch(obs=frames(n, 3, 3, size, size), next_obs=frames(n, 3, 3, size, size),
-                 motor=rng.uniform(-1, 1, (n, 7)).astype(np.float32), sensory=rng.uniform(-1, 1, (n, 5)).astype(np.float32),
-                 rewards=rng.normal(size=(n, steps)).astype(np.float32), step_mask=mask,
-                 seq_frames=frames(n, steps + 1, 3, size, size), seq_motor=rng.uniform(-1, 1, (n, steps, 7)).astype(np.float32),
-                 discount=np.zeros(n, np.float32) if terminal else np.full(n, 0.99 ** steps, np.float32))
+    replay = ReplayBuffer.for_agent(cfg, (SIZE, SIZE), 7, seed=seed)
+    frame = lambda: rng.integers(0, 256, (SIZE, SIZE, 3), dtype=np.uint8)  # noqa: E731
+    geo = lambda: (rng.uniform(0.5, 2.0, (SIZE, SIZE)), np.eye(4)) if geometry else (None, None)  # noqa: E731
+    for length, end in ((5, "terminated"), (4, "truncated"), (6, "open")):
+        replay.add_first(frame(), *geo())
+        for k in range(length):
+            last = k == length - 1
+            replay.add_step(rng.uniform(-1, 1, 7), rng.uniform(-1, 1, 5), rng.normal(), frame(),
+                            last and end == "terminated", last and end == "truncated", *geo())
+    return replay
 
 
-def test_actor_outputs_bounded_motor_and_sensory_actions():
-    agent = SugarlAgent(7, 36, AgentConfig(**SMALL))
-    motor, sensory = agent.act(np.random.randint(0, 255, (9, 36, 36), dtype=np.uint8))
-    assert motor.shape == (7,) and sensory.shape == (5,)
-    assert np.all(np.abs(motor) <= 1) and np.all(np.abs(sensory) <= 1)
-    h = agent.encoder(torch.zeros(4, 9, 36, 36))
-    assert len(agent.critic(h, torch.zeros(4, 7), torch.zeros(4, 5))) == 4  # twin Q^o, twin Q^s
+def obs(agent: SugarlAgent) -> np.ndarray:
+    return np.random.default_rng(0).integers(0, 255, (3 * agent.cfg.frame_stack, SIZE, SIZE), dtype=np.uint8)
 
 
-def test_std_schedule_is_linear_from_1_to_0_1_over_50k_steps():
-    cfg = AgentConfig()
-    assert std_schedule(0, cfg) == 1.0 and std_schedule(25_000, cfg) == pytest.approx(0.55)
-    assert std_schedule(50_000, cfg) == pytest.approx(0.1) and std_schedule(10**6, cfg) == pytest.approx(0.1)
+# --- networks ------------------------------------------------------------------------------------------
+def test_motor_and_sensory_heads_are_each_an_mlp_and_single_policy_is_one_mlp_over_both():
+    agent = SugarlAgent(7, SIZE, AgentConfig(**SMALL))
+    motor_head, sensory_head = agent.actor.heads
+    linear = lambda head: [m for m in head if isinstance(m, torch.nn.Linear)]  # noqa: E731
+    assert len(linear(motor_head)) == len(linear(sensory_head)) == 3
+    assert linear(motor_head)[-1].out_features == 7 and linear(sensory_head)[-1].out_features == 5
+    single = SugarlAgent(7, SIZE, AgentConfig(**SMALL, single_policy=True))
+    (head,) = single.actor.heads
+    assert len(linear(head)) == 3 and linear(head)[-1].out_features == 12
+    motor, sensory = agent.act(obs(agent))
+    assert motor.shape == (7,) and sensory.shape == (5,) and np.all(np.abs(motor) <= 1) and np.all(np.abs(sensory) <= 1)
 
 
-def test_random_shift_keeps_shape_and_moves_at_most_4_pixels():
-    x = torch.arange(2 * 3 * 20 * 20, dtype=torch.float32).reshape(2, 3, 20, 20)
-    y = random_shift(x, 4)
-    assert y.shape == x.shape
-    padded = torch.nn.functional.pad(x, (4, 4, 4, 4), mode="replicate")
+def test_critic_is_factored_q_motor_never_sees_the_sensory_action_and_vice_versa():
+    agent = SugarlAgent(7, SIZE, AgentConfig(**SMALL))
+    h = torch.randn(6, agent.encoder.repr_dim)
+    motor, sensory = torch.rand(6, 7) * 2 - 1, torch.rand(6, 5) * 2 - 1
+    base = agent.critic.heads(h, motor, sensory)
+    other_sensory = agent.critic.heads(h, motor, -sensory)
+    other_motor = agent.critic.heads(h, -motor, sensory)
     for i in range(2):
-        matches = [(dy, dx) for dy in range(9) for dx in range(9) if torch.equal(padded[i, :, dy:dy + 20, dx:dx + 20], y[i])]
-        assert matches, "each sample is the padded image cropped at an offset within 4 px"
+        assert torch.equal(base["motor"][i], other_sensory["motor"][i]), "Q^o must not depend on a^s"
+        assert not torch.allclose(base["sensory"][i], other_sensory["sensory"][i])
+        assert torch.equal(base["sensory"][i], other_motor["sensory"][i]), "Q^s must not depend on a^o"
+        assert not torch.allclose(base["motor"][i], other_motor["motor"][i])
+    (joint,) = agent.critic(h, motor, sensory)
+    torch.testing.assert_close(joint[1], base["motor"][1] + base["sensory"][1])
 
 
-def test_each_sample_regresses_to_its_own_sugarl_reward_not_the_batch_mean():
-    agent = SugarlAgent(7, 36, AgentConfig(**SMALL, beta=0.3))
-    b = batch(terminal=True)  # one step, no bootstrap: y = r + beta * r_sugarl
-    r_sugarl, _ = agent.intrinsic_rewards(b)
-    (y,) = agent.targets(b, r_sugarl, agent._prep(torch.as_tensor(b.next_obs).reshape(2, 9, 36, 36)))
-    with torch.no_grad(), agent._autocast():
-        pred = agent.inverse(agent._prep(torch.as_tensor(b.seq_frames[:, 0])), agent._prep(torch.as_tensor(b.seq_frames[:, 1])))
-    mse = ((pred.float().numpy() - b.seq_motor[:, 0]) ** 2).mean(axis=1)
-    hand = b.rewards[:, 0] - 0.3 * mse
-    assert y.shape == (2,), "targets are per sample (no (B,1)+(B,) broadcast to (B,B))"
-    np.testing.assert_allclose(y.numpy(), hand, rtol=1e-4, atol=1e-5)
-    assert abs(mse[0] - mse[1]) > 1e-4 and abs(y[0] - y[1]) > 1e-4
+def test_weights_are_initialised_orthogonally_with_zero_biases():
+    agent = SugarlAgent(7, SIZE, AgentConfig(**SMALL))
+    for module in (agent.encoder, agent.actor, agent.critic, agent.inverse):
+        for m in module.modules():
+            if isinstance(m, (torch.nn.Linear, torch.nn.Conv2d)):
+                w = m.weight.detach().flatten(1).double()
+                gain = math.sqrt(2.0) if isinstance(m, torch.nn.Conv2d) else 1.0
+                gram = w @ w.T if w.shape[0] <= w.shape[1] else w.T @ w
+                torch.testing.assert_close(gram, gain ** 2 * torch.eye(len(gram), dtype=torch.double), atol=1e-4, rtol=0)
+                assert torch.all(m.bias == 0)
 
 
-def test_sugarl_reward_variants():
-    pred, act = torch.tensor([[0.0, 0.0], [1.0, 1.0]]), torch.zeros(2, 2)
-    np.testing.assert_allclose(sugarl_reward(pred, act), [0.0, -1.0])
-    np.testing.assert_allclose(sugarl_reward(pred, act, "positive"), [1.0, np.exp(-1.0)], rtol=1e-6)
-    logits = torch.log(torch.tensor([[0.7, 0.3], [0.2, 0.8]]))
-    np.testing.assert_allclose(sugarl_reward_discrete(logits, torch.tensor([0, 0])), [-0.3, -0.8], rtol=1e-5)
+def test_lstm_modes_have_a_small_neck():
+    """LSTM on the raw 39,200 conv features of an 84x84 frame: ~40.4M parameters; with the 128 neck: ~5.5M."""
+    cfg = AgentConfig()
+    lstm = LSTMEncoder(3, 84, cfg.lstm_neck, cfg.lstm_hidden)
+    params = sum(p.numel() for p in lstm.parameters())
+    assert lstm.neck[0].in_features == 39_200 and lstm.neck[0].out_features == 128
+    assert params < 6e6, params
 
 
-@pytest.mark.parametrize("switches", [dict(), dict(joint_learning=False), dict(sugarl_reward="none"),
-                                      dict(sugarl_reward="positive"), dict(single_policy=True), dict(frame_stack=1),
-                                      dict(pvm_mode="max"), dict(pvm_mode="lstm", lstm_hidden=16), dict(bf16=False)])
-def test_every_ablation_updates_the_same_agent(switches):
-    cfg = AgentConfig(**SMALL, **switches)
-    agent = SugarlAgent(7, 36, cfg)
-    b = batch(seed=1)
-    if cfg.frame_stack == 1:
-        b.obs, b.next_obs = b.obs[:, -1:], b.next_obs[:, -1:]
-    before = [p.detach().clone() for p in agent.critic.parameters()]
-    metrics = agent.update(b)
-    assert np.isfinite(metrics["critic_loss"]) and np.isfinite(metrics["actor_loss"])
-    assert ("r_sugarl" in metrics) == cfg.uses_sugarl
-    assert any(not torch.equal(a, p) for a, p in zip(before, agent.critic.parameters()))
-
-
-@pytest.mark.parametrize("policy", ["fixed", "random", "raster"])
-def test_scripted_camera_policies_pair_with_the_motor_policy(policy):
-    agent = SugarlAgent(7, 36, AgentConfig(**SMALL, sensory_policy=policy))
-    obs = np.zeros((9, 36, 36), np.uint8)
-    actions = np.array([agent.act(obs)[1] for _ in range(45)])
-    if policy == "fixed":
-        assert np.all(actions == 0)
-    elif policy == "raster":
-        assert set(actions[:, 3]) == {1.0, -1.0} and np.all(actions[:, :3] == 0)
-    else:
-        assert actions.std() > 0.3
-
-
-def test_checkpoint_round_trip_and_clear_errors(tmp_path):
-    agent = SugarlAgent(7, 36, AgentConfig(**SMALL))
-    agent.update(batch())
-    agent.step = 1234
-    path = tmp_path / "agent.pt"
-    agent.save(path)
-    loaded = load_agent(path)
-    assert loaded.step == 1234 and loaded.updates == 1 and loaded.cfg == agent.cfg
-    obs = np.random.randint(0, 255, (9, 36, 36), dtype=np.uint8)
-    np.testing.assert_array_equal(loaded.act(obs, explore=False)[0], agent.act(obs, explore=False)[0])
-    assert loaded.critic_opt.state_dict()["state"], "optimiser state is restored"
-    damaged = tmp_path / "damaged.pt"
-    damaged.write_bytes(path.read_bytes()[:1000])
-    with pytest.raises(CheckpointError, match="damaged.pt"):
-        load_agent(damaged)
-    with pytest.raises(CheckpointError, match="no such file"):
-        load_agent(tmp_path / "missing.pt")
-    other = tmp_path / "other.pt"
-    torch.save({"weights": torch.zeros(3)}, other)
-    with pytest.raises(CheckpointError, match="not a sugarl_ros"):
-        load_agent(other)
-
-
-def test_config_yaml_overrides_defaults_and_names_bad_keys(tmp_path):
-    good = tmp_path / "a.yaml"
-    good.write_text("lr: 0.0003\npvm_mode: max\n")
-    cfg = load_config(good)
-    assert cfg.lr == 3e-4 and cfg.pvm_mode == "max" and cfg.batch_size == 256
-    assert AgentConfig().beta_for("Lift") == 0.3 and AgentConfig().beta_for("Stack") == 0.2
-    bad = tmp_path / "b.yaml"
-    bad.write_text("learning_rate: 0.1\n")
-    with pytest.raises(ValueError, match="learning_rate"):
-        load_config(bad)
-    with pytest.raises(ValueError, match="pvm_mode"):
-        load_config(pvm_mode="sideways")
-
-
-@pytest.mark.parametrize("mode", ["reproject", "reproject_lstm"])
-def test_reprojecting_pvm_trains_from_a_replay_with_geometry(mode):
-    from sugarl_ros.replay import ReplayBuffer
-
-    rng = np.random.default_rng(0)
-    k = np.array([[40.0, 0, 17.5], [0, 40.0, 17.5], [0, 0, 1]])
-    rb = ReplayBuffer(64, (36, 36), motor_dim=7, store_geometry=True, seed=0)
-    pose = np.eye(4)
-    rb.add_first(rng.integers(0, 255, (36, 36, 3), dtype=np.uint8), np.ones((36, 36)), pose)
-    for t in range(20):
-        pose = pose.copy()
-        pose[0, 3] += 0.01
-        rb.add_step(rng.uniform(-1, 1, 7), rng.uniform(-1, 1, 5), 1.0, rng.integers(0, 255, (36, 36, 3), dtype=np.uint8),
-                    False, False, np.ones((36, 36)), pose)
-    b = rb.sample(4)
-    assert b.obs_depth.shape == (4, 3, 36, 36) and b.obs_pose.shape == (4, 3, 4, 4)
-    with pytest.raises(ValueError, match="intrinsics"):
-        SugarlAgent(7, 36, AgentConfig(**SMALL, pvm_mode=mode, lstm_hidden=16))
-    agent = SugarlAgent(7, 36, AgentConfig(**SMALL, pvm_mode=mode, lstm_hidden=16), intrinsics=k)
-    obs, _ = agent.observations(b)
-    assert obs.shape == ((4, 9, 36, 36) if mode == "reproject" else (4, 3, 3, 36, 36))
-    assert np.isfinite(agent.update(b)["critic_loss"])
+def test_bf16_runs_the_convolutions_only_q_values_resolve_small_reward_differences():
+    cfg = AgentConfig(**SMALL, bf16=True, shift_pad=0, std_start=1e-6, std_end=1e-6)
+    agent = SugarlAgent(7, SIZE, cfg)
+    for twin, q in enumerate([*agent.critic_target.q_motor, *agent.critic_target.q_sensory]):
+        q[-1].bias.data.fill_(30.0)     # |Q| ~ 60 (Q^o + Q^s): bf16 would step by 0.25 here
+    batch = filled_replay(cfg).gather(np.array([0, 1, 11]))   # all bootstrap
+    h, later, next_h = agent.encode(batch)
+    assert h.dtype == next_h.dtype == torch.float32
+    zeros = torch.zeros(batch.rewards.shape)
+    (y,) = agent.targets(batch, zeros, next_h)
+    batch.rewards[:, 0] += 0.01
+    (y2,) = agent.targets(batch, zeros, next_h)
+    assert y.dtype == torch.float32 and float(y.abs().min()) > 40
+    torch.testing.assert_close(y2 - y, torch.full_like(y, 0.01), atol=1e-4, rtol=0)
 
 
 def test_encoder_folds_pixel_scaling_into_its_first_convolution_exactly():
@@ -172,24 +113,302 @@ def test_encoder_folds_pixel_scaling_into_its_first_convolution_exactly():
         torch.testing.assert_close(enc(x), reference.detach(), rtol=1e-4, atol=1e-4)
 
 
-def test_shipped_agent_yaml_lists_exactly_the_defaults():
+# --- exploration, schedules, augmentation --------------------------------------------------------------
+def test_std_schedule_is_linear_from_1_to_0_1_over_50k_steps():
+    cfg = AgentConfig()
+    assert std_schedule(0, cfg) == 1.0 and std_schedule(25_000, cfg) == pytest.approx(0.55)
+    assert std_schedule(50_000, cfg) == pytest.approx(0.1) and std_schedule(10**6, cfg) == pytest.approx(0.1)
+
+
+def test_acting_is_uniform_before_learning_starts_then_unclipped_gaussian_and_each_step_counts():
+    agent = SugarlAgent(7, SIZE, AgentConfig(**{**SMALL, "learning_starts": 2000}))
+    o = obs(agent)
+    warmup = np.array([np.concatenate(agent.act(o)) for _ in range(2000)])
+    assert agent.step == 2000 and agent.updates_due() == 1
+    # uniform on [-1, 1]: mean 0, variance 1/3, flat histogram
+    assert abs(warmup.mean()) < 0.02 and abs(warmup.var() - 1 / 3) < 0.02
+    counts = np.histogram(warmup, bins=10, range=(-1, 1))[0]
+    assert counts.min() > 0.8 * counts.mean()
+    mean = np.concatenate(agent.act(o, explore=False))
+    assert agent.step == 2000, "acting without exploration is not an agent step"
+    noisy = np.array([np.concatenate(agent.act(o)) for _ in range(500)])
+    deviation = np.abs(noisy - mean)
+    assert (deviation > 0.3).mean() > 0.5, "the acting noise at std ~0.96 is not clipped to 0.3"
+    assert np.all(np.abs(noisy) <= 1)
+
+
+def test_updates_are_due_from_learning_starts_then_every_update_every_steps():
+    agent = SugarlAgent(7, SIZE, AgentConfig(**{**SMALL, "learning_starts": 10, "update_every": 2}))
+    due = []
+    for _ in range(16):
+        agent.act(obs(agent))
+        n = agent.updates_due()
+        agent.updates += n
+        due.append(n)
+    assert due == [0] * 9 + [1, 0, 1, 0, 1, 0, 1]
+
+
+def test_clamp_passes_the_gradient_straight_through():
+    mean = torch.full((1000, 1), 0.95, requires_grad=True)
+    action = noisy_action(mean, 1.0, 0.3, torch.Generator().manual_seed(0))
+    action.sum().backward()
+    assert float((action.detach() >= 1 - 1e-5).float().mean()) > 0.3   # many samples clamped ...
+    assert torch.all(mean.grad == 1.0)                                  # ... all with gradient 1
+    assert float(action.detach().max()) < 1.0 and float(action.detach().min()) > -1.0
+
+
+def test_random_shift_crops_a_padded_image_at_varied_offsets_shared_across_a_window():
+    x = torch.arange(64 * 3 * 12 * 12, dtype=torch.float32).reshape(64, 3, 12, 12)
+    y = random_shift(x, 4, torch.Generator().manual_seed(0))
+    assert y.shape == x.shape and y.is_contiguous(memory_format=torch.channels_last)
+    padded = torch.nn.functional.pad(x, (4, 4, 4, 4), mode="replicate")
+    offsets = []
+    for i in range(64):
+        match = [(dy, dx) for dy in range(9) for dx in range(9) if torch.equal(padded[i, :, dy:dy + 12, dx:dx + 12], y[i])]
+        assert len(match) == 1, "each sample is the padded image cropped at one offset within 4 px"
+        offsets.append(match[0])
+    assert len(set(offsets)) > 20, "offsets vary across the batch (not the identity)"
+    window = random_shift(torch.stack([x, x + 1]), 4, torch.Generator().manual_seed(1))
+    torch.testing.assert_close(window[1], window[0] + 1)      # the K observations of a sample share its shift
+
+
+def test_lstm_modes_augment_every_frame():
+    cfg = AgentConfig(**SMALL, pvm_mode="lstm", lstm_neck=8, lstm_hidden=8)
+    batch = filled_replay(cfg).gather(np.array([2, 3]))
+    shifted, _ = SugarlAgent(7, SIZE, cfg).training_windows(batch)
+    plain, _ = SugarlAgent(7, SIZE, AgentConfig(**{**SMALL, "shift_pad": 0}, pvm_mode="lstm")).training_windows(batch)
+    assert shifted.shape == plain.shape == (2, 2, 9, SIZE, SIZE)
+    frames = lambda w: w[0].reshape(2, 3, 3, SIZE, SIZE)  # noqa: E731  (sample, frame, rgb, H, W)
+    for i in range(2):
+        assert all(not torch.equal(frames(shifted)[i, f], frames(plain)[i, f]) for f in range(3))
+
+
+# --- TD targets by hand --------------------------------------------------------------------------------
+def hand_targets(agent: SugarlAgent, batch) -> list[np.ndarray]:
+    """The TD targets of each critic group, computed step by step from the modules (no augmentation,
+    negligible noise): stacks by slicing, r_sugarl from the inverse model, n-step sums, twin min."""
+    cfg, n, b = agent.cfg, agent.cfg.n_step, agent.cfg.frame_stack
+    full = np.concatenate([batch.obs[:, : b - 1], batch.seq_frames], axis=1)     # frames t-B+1 .. t+n
+    stack = lambda k: torch.as_tensor(full[:, k:k + b].reshape(len(full), 3 * b, SIZE, SIZE))  # noqa: E731
+    with torch.no_grad():
+        feats = [agent.encoder(stack(k)) for k in range(n + 1)]
+        if cfg.inverse_input == "own_encoder":
+            seq = torch.as_tensor(batch.seq_frames)
+            pred = [agent.inverse(seq[:, k], seq[:, k + 1]) for k in range(n)]
+        else:
+            pred = [agent.inverse(agent.inverse.trunk(feats[k]), agent.inverse.trunk(feats[k + 1])) for k in range(n)]
+        r_sugarl = np.stack([-((p.numpy() - batch.seq_motor[:, k]) ** 2).mean(1) for k, p in enumerate(pred)], 1)
+        r_env = (batch.rewards * batch.step_mask * cfg.gamma ** np.arange(n)).sum(1)
+        r_int = (agent.beta * r_sugarl * batch.step_mask * cfg.gamma ** np.arange(n)).sum(1)
+        if not cfg.uses_sugarl:
+            r_int = 0 * r_int
+        disc = np.where(batch.bootstrap, cfg.gamma ** batch.steps, 0.0)
+        h_next = torch.stack([feats[s][i] for i, s in enumerate(batch.steps)])
+        motor, sensory = agent.actor(h_next)
+        if cfg.sensory_policy == "fixed":
+            sensory = torch.zeros_like(sensory)
+        elif cfg.sensory_policy == "raster":
+            sensory = torch.as_tensor(raster_action(batch.next_step_index))
+        q = {k: [v.numpy() for v in vs] for k, vs in agent.critic_target.heads(h_next, motor, sensory).items()}
+    if cfg.single_policy:
+        return [r_env + disc * np.minimum(*q["joint"])]
+    if not cfg.joint_learning:
+        return [r_env + disc * np.minimum(*q["motor"]), r_int + disc * np.minimum(*q["sensory"])]
+    return [r_env + r_int + disc * np.minimum(q["motor"][0] + q["sensory"][0], q["motor"][1] + q["sensory"][1])]
+
+
+@pytest.mark.parametrize("mode", [dict(), dict(inverse_input="shared_features"), dict(joint_learning=False),
+                                  dict(sugarl_reward="none"), dict(single_policy=True), dict(sensory_policy="fixed"),
+                                  dict(sensory_policy="raster")], ids=str)
+def test_td_targets_equal_the_hand_computation(mode):
+    cfg = AgentConfig(**SMALL, bf16=False, shift_pad=0, std_start=1e-6, std_end=1e-6, gamma=0.9, beta=0.7, **mode)
+    agent = SugarlAgent(7, SIZE, cfg)
+    heads = [m for m in agent.critic_target.modules()
+             if isinstance(m, torch.nn.Sequential) and isinstance(m[-1], torch.nn.Linear) and m[-1].out_features == 1]
+    for i, head in enumerate(heads):                  # |Q'| ~ 5, twins apart: the bootstrap term and the min matter
+        head[-1].bias.data.fill_(2.0 + 1.5 * i)
+    replay = filled_replay(cfg)
+    # o_0: 3 steps, bootstraps; o_3: terminal after 2 steps; o_8: truncated after 2 steps (bootstraps);
+    # o_11: an episode's first observation; o_13: 2 steps deep
+    batch = replay.gather(np.array([0, 3, 8, 11, 13]))
+    assert list(batch.steps) == [3, 2, 2, 3, 3] and list(batch.bootstrap) == [True, False, True, True, True]
+    h, later, next_h = agent.encode(batch)
+    r_sugarl = agent.intrinsic_rewards(batch, h, later)[0] if cfg.uses_sugarl else torch.zeros(batch.rewards.shape)
+    got = [y.numpy() for y in agent.targets(batch, r_sugarl, next_h)]
+    want = hand_targets(agent, batch)
+    assert len(got) == len(want) == (2 if not cfg.joint_learning and not cfg.single_policy else 1)
+    for g, w in zip(got, want):
+        np.testing.assert_allclose(g, w, rtol=1e-4, atol=1e-4)
+    assert np.unique(np.round(got[-1], 4)).size == 5, "every sample has its own target (no batch-mean broadcast)"
+
+
+def test_scripted_camera_bootstraps_with_its_own_action_not_the_learned_heads():
+    cfg = AgentConfig(**SMALL, bf16=False, shift_pad=0, std_start=1e-6, std_end=1e-6)
+    fixed, learned = SugarlAgent(7, SIZE, dataclasses.replace(cfg, sensory_policy="fixed")), SugarlAgent(7, SIZE, cfg)
+    batch = filled_replay(cfg).gather(np.array([0, 10, 13]))
+    h, later, next_h = learned.encode(batch)
+    zeros = torch.zeros(batch.rewards.shape)
+    assert not torch.allclose(fixed.targets(batch, zeros, next_h)[0], learned.targets(batch, zeros, next_h)[0])
+
+
+def test_separate_learning_each_policy_climbs_only_its_own_critic():
+    def head_grads(scale_motor_q: float, scale_sensory_q: float):
+        agent = SugarlAgent(7, SIZE, AgentConfig(**SMALL, joint_learning=False, bf16=False))
+        for heads, scale in ((agent.critic.q_motor, scale_motor_q), (agent.critic.q_sensory, scale_sensory_q)):
+            for p in heads.parameters():
+                p.data.mul_(scale)
+        h = torch.randn(8, agent.encoder.repr_dim, generator=torch.Generator().manual_seed(0))
+        agent.actor_loss(h).backward()
+        return [torch.cat([p.grad.flatten() for p in head.parameters()]) for head in agent.actor.heads]
+
+    motor, sensory = head_grads(1.0, 1.0)
+    motor_s, sensory_s = head_grads(1.0, 3.0)
+    motor_o, sensory_o = head_grads(3.0, 1.0)
+    assert torch.allclose(motor, motor_s) and not torch.allclose(sensory, sensory_s)
+    assert torch.allclose(sensory, sensory_o) and not torch.allclose(motor, motor_o)
+
+
+def test_sugarl_reward_variants():
+    pred, act = torch.tensor([[0.0, 0.0], [1.0, 1.0]]), torch.zeros(2, 2)
+    np.testing.assert_allclose(sugarl_reward(pred, act), [0.0, -1.0])
+    np.testing.assert_allclose(sugarl_reward(pred, act, "positive"), [1.0, np.exp(-1.0)], rtol=1e-6)
+    logits = torch.log(torch.tensor([[0.7, 0.3], [0.2, 0.8]]))
+    np.testing.assert_allclose(sugarl_reward_discrete(logits, torch.tensor([0, 0])), [-0.3, -0.8], rtol=1e-5)
+
+
+def test_beta_is_per_agent_step_scaled_by_action_repeat():
+    assert AgentConfig().beta_for("Lift", 1) == 0.3 and AgentConfig().beta_for("Lift", 2) == pytest.approx(0.6)
+    assert AgentConfig().beta_for("Stack", 2) == pytest.approx(0.4) and AgentConfig(beta=0.05).beta_for("Lift", 2) == 0.05
+    assert SugarlAgent(7, SIZE, AgentConfig(**SMALL), task="Lift", action_repeat=2).beta == pytest.approx(0.6)
+
+
+# --- scripted camera policies --------------------------------------------------------------------------
+def test_raster_sweeps_a_yaw_pitch_grid_from_the_start_view_and_restarts_each_episode():
+    steps = np.arange(400)
+    actions = raster_action(steps)
+    assert np.all(actions[:, :3] == 0) and set(np.unique(actions[:, 3:])) <= {-1.0, 0.0, 1.0}
+    pose = np.cumsum(actions[:, 3:], axis=0)                 # (yaw, pitch) in per-step units of 5 deg
+    held = [tuple(pose[t]) for t in range(1, len(pose)) if np.all(actions[t] == 0) and np.all(actions[t - 1] == 0)]
+    assert set(held) >= {(y, p) for y in (-4, -2, 0, 2, 4) for p in (-2, 0, 2)}, "holds at every cell of a 5x3 grid"
+    period = next(t for t in range(1, 400) if np.all(pose[t] == 0) and np.array_equal(actions[t + 1:t + 30], actions[:29]))
+    assert 40 < period < 150
+    agent = SugarlAgent(7, SIZE, AgentConfig(**SMALL, sensory_policy="raster"))
+    for k in (0, 5, 17):
+        np.testing.assert_array_equal(agent.act(obs(agent), episode_step=k)[1], raster_action(k))
+
+
+@pytest.mark.parametrize("policy", ["fixed", "random"])
+def test_fixed_camera_holds_still_and_random_camera_is_uniform(policy):
+    agent = SugarlAgent(7, SIZE, AgentConfig(**SMALL, sensory_policy=policy))
+    actions = np.array([agent.act(obs(agent), episode_step=k)[1] for k in range(300)])
+    if policy == "fixed":
+        assert np.all(actions == 0)
+    else:
+        assert abs(actions.var() - 1 / 3) < 0.05 and np.all(np.abs(actions) <= 1)
+
+
+# --- every switch on the same agent --------------------------------------------------------------------
+@pytest.mark.parametrize("switches", [dict(), dict(inverse_input="shared_features"), dict(joint_learning=False),
+                                      dict(sugarl_reward="none"), dict(sugarl_reward="positive"), dict(single_policy=True),
+                                      dict(frame_stack=1), dict(pvm_mode="max"), dict(pvm_mode="lstm", lstm_hidden=16),
+                                      dict(bf16=False), dict(sensory_policy="random")], ids=str)
+def test_every_ablation_updates_the_same_agent(switches):
+    cfg = AgentConfig(**SMALL, **switches)
+    agent = SugarlAgent(7, SIZE, cfg)
+    replay = filled_replay(cfg)
+    modules = {name: [p.detach().clone() for p in getattr(agent, name).parameters()] for name in agent.MODULES}
+    metrics = agent.update(replay.sample())
+    assert np.isfinite(metrics["critic_loss"]) and np.isfinite(metrics["actor_loss"])
+    assert ("r_sugarl" in metrics) == cfg.uses_sugarl
+    for name, before in modules.items():
+        changed = any(not torch.equal(a, p) for a, p in zip(before, getattr(agent, name).parameters()))
+        assert changed == (name != "inverse" or cfg.uses_sugarl), f"{name} changed: {changed}"
+
+
+@pytest.mark.parametrize("mode", ["reproject", "reproject_lstm"])
+def test_reprojecting_pvm_trains_from_a_replay_with_geometry(mode):
+    k = np.array([[20.0, 0, 9.5], [0, 20.0, 9.5], [0, 0, 1]])
+    cfg = AgentConfig(**SMALL, pvm_mode=mode, lstm_hidden=16)
+    replay = filled_replay(cfg, geometry=True)
+    b = replay.sample(4)
+    assert b.obs_depth.shape == (4, 3, SIZE, SIZE) and b.seq_pose.shape == (4, 4, 4, 4)
+    with pytest.raises(ValueError, match="intrinsics"):
+        SugarlAgent(7, SIZE, cfg)
+    agent = SugarlAgent(7, SIZE, cfg, intrinsics=k)
+    assert np.isfinite(agent.update(b)["critic_loss"])
+
+
+def test_replay_is_built_from_the_agent_config_and_a_mismatched_batch_is_refused():
+    cfg = AgentConfig(**SMALL, n_step=2, frame_stack=2)
+    replay = ReplayBuffer.for_agent(cfg, (SIZE, SIZE), 7)
+    assert (replay.capacity, replay.n_step, replay.frame_stack, replay.batch_size) == (200, 2, 2, 8)
+    assert replay.depth is None and ReplayBuffer.for_agent(AgentConfig(pvm_mode="reproject", replay_size=50), (4, 4), 7).depth is not None
+    other = filled_replay(AgentConfig(**SMALL))   # n_step 3, frame_stack 3
+    with pytest.raises(ValueError, match="n_step=2"):
+        SugarlAgent(7, SIZE, cfg).update(other.sample())
+
+
+# --- checkpoints ---------------------------------------------------------------------------------------
+def test_a_resumed_agent_continues_exactly_like_an_uninterrupted_one(tmp_path):
+    cfg = AgentConfig(**{**SMALL, "learning_starts": 3})
+    agent, replay = SugarlAgent(7, SIZE, cfg, seed=3), filled_replay(cfg)
+    for _ in range(5):
+        agent.act(obs(agent))
+    agent.update(replay.sample())
+    agent.save(tmp_path / "agent.pt", replay=replay)
+    resumed_replay = filled_replay(cfg)
+    resumed = load_agent(tmp_path / "agent.pt", replay=resumed_replay)
+    assert (resumed.step, resumed.updates, resumed.cfg, resumed.beta) == (5, 1, cfg, agent.beta)
+    for name in agent.MODULES + agent.OPTIMISERS:
+        assert str(getattr(resumed, name).state_dict()) == str(getattr(agent, name).state_dict()), name
+    m1 = agent.update(replay.sample())
+    m2 = resumed.update(resumed_replay.sample())
+    assert m1 == m2
+    np.testing.assert_array_equal(np.concatenate(agent.act(obs(agent))), np.concatenate(resumed.act(obs(resumed))))
+    for name in agent.MODULES:
+        for a, b in zip(getattr(agent, name).parameters(), getattr(resumed, name).parameters()):
+            assert torch.equal(a, b), name
+
+
+def test_checkpoint_errors_name_the_file(tmp_path):
+    agent = SugarlAgent(7, SIZE, AgentConfig(**SMALL))
+    path = tmp_path / "agent.pt"
+    agent.save(path)
+    assert not list(tmp_path.glob("*.tmp-*")), "no temp file left behind"
+    damaged = tmp_path / "damaged.pt"
+    damaged.write_bytes(path.read_bytes()[:1000])
+    with pytest.raises(CheckpointError, match="damaged.pt"):
+        load_agent(damaged)
+    with pytest.raises(CheckpointError, match="no such file"):
+        load_agent(tmp_path / "missing.pt")
+    other = tmp_path / "other.pt"
+    torch.save({"weights": torch.zeros(3)}, other)
+    with pytest.raises(CheckpointError, match="not a sugarl_ros"):
+        load_agent(other)
+
+
+# --- config --------------------------------------------------------------------------------------------
+def test_config_yaml_overrides_defaults_and_names_bad_keys(tmp_path):
+    good = tmp_path / "a.yaml"
+    good.write_text("lr: 0.0003\npvm_mode: max\n")
+    cfg = load_config(good)
+    assert cfg.lr == 3e-4 and cfg.pvm_mode == "max" and cfg.batch_size == 256
+    assert (cfg.learning_starts, cfg.update_every, cfg.replay_size) == (8000, 2, 100_000)
+    bad = tmp_path / "b.yaml"
+    bad.write_text("learning_rate: 0.1\n")
+    with pytest.raises(ValueError, match="learning_rate"):
+        load_config(bad)
+    for key, value in (("pvm_mode", "sideways"), ("inverse_input", "eyes"), ("update_every", 0), ("learning_starts", -1)):
+        with pytest.raises(ValueError, match=key):
+            load_config(**{key: value})
+
+
+def test_shipped_agent_yaml_is_generated_from_the_dataclass_and_lists_exactly_the_defaults():
     from pathlib import Path
 
-    assert load_config(Path(__file__).resolve().parents[1] / "config" / "agent.yaml") == AgentConfig()
+    from sugarl_ros.config import defaults_yaml, field_comments
 
-
-@pytest.mark.parametrize("joint", [True, False])
-def test_motor_head_follows_q_sensory_only_with_joint_learning(joint):
-    def motor_head_grad(scale_qs):
-        torch.manual_seed(0)
-        agent = SugarlAgent(7, 36, AgentConfig(**SMALL, joint_learning=joint, bf16=False))
-        for head in agent.critic.q[2:]:            # the Q^s heads
-            for p in head.parameters():
-                p.data.mul_(scale_qs)
-        h = agent.encoder(torch.as_tensor(batch().obs).reshape(2, 9, 36, 36)).detach()
-        torch.manual_seed(1)
-        agent.actor_loss(h).backward()
-        return agent.actor.heads[0].weight.grad.clone()
-
-    same = torch.allclose(motor_head_grad(1.0), motor_head_grad(3.0))
-    assert same != joint, "joint learning couples the motor head to Q^s; separate learning does not"
+    path = Path(__file__).resolve().parents[1] / "config" / "agent.yaml"
+    assert path.read_text() == defaults_yaml(), "regenerate it: python -m sugarl_ros.config > config/agent.yaml"
+    assert load_config(path) == AgentConfig()
+    assert set(field_comments()) == {f.name for f in dataclasses.fields(AgentConfig)}, "every field has a comment"

@@ -1,11 +1,21 @@
-"""The sensorimotor reward really learns: the inverse model recovers the motor action from what moved,
-and it scores views that show the moving object higher than views that do not."""
+"""Learning, shown on small deterministic image tasks (test/toy_tasks.py):
+
+- the inverse model recovers the motor action from what moved, and scores views that show the moving
+  object higher than views that do not;
+- through the real `SugarlAgent.act` / `update` loop: (a) the motor policy learns to reach a visible
+  target; (b) with random motor actions and env reward 0, the sensory policy trained on beta * r_sugarl
+  alone keeps the object the motor action moves in view far more often than a random camera.
+
+Measured values (2-core dev machine, these seeds) are written beside each threshold.
+"""
 import numpy as np
 import pytest
 import torch
 
-from sugarl_ros.agent import InverseModel, sugarl_reward
+from sugarl_ros.agent import InverseModel, SugarlAgent, sugarl_reward
 from sugarl_ros.config import AgentConfig
+from sugarl_ros.replay import ReplayBuffer
+from toy_tasks import Reach, Track, run_episodes
 
 SIZE, SQUARE, MAX_SHIFT = 36, 6, 4
 
@@ -29,12 +39,11 @@ def test_inverse_model_learns_the_action_and_prefers_views_of_the_moving_object(
     """Also checks that learning under bfloat16 autocast (the fast CPU path) is unchanged."""
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
-    model = InverseModel(2, SIZE, AgentConfig(hidden_dim=128, feature_dim=32))
+    model = InverseModel(2, SIZE, 0, AgentConfig(hidden_dim=128, feature_dim=32, inverse_input="own_encoder", bf16=bf16))
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
     for _ in range(400):
         f, g, a = pairs(64, rng)
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-            predicted = model(f, g).float()
+        predicted = model(f, g)
         loss = torch.nn.functional.mse_loss(predicted, a)
         opt.zero_grad()
         loss.backward()
@@ -49,3 +58,38 @@ def test_inverse_model_learns_the_action_and_prefers_views_of_the_moving_object(
     print(f"inverse-model error {error:.4f} vs mean-action {mean_error:.4f}; r_sugarl seen {seen:.4f} unseen {unseen:.4f}")
     assert error < 0.25 * mean_error, (error, mean_error)
     assert seen > unseen + 0.1, (seen, unseen)
+
+
+# Small networks, a short schedule and a higher learning rate than the paper's (which is sized for 100k
+# steps): the point is that the real act/update loop learns, not the paper's budget.
+TOY = dict(hidden_dim=128, feature_dim=32, batch_size=128, lr=1e-3, update_every=1, replay_size=20_000, tau=0.02)
+
+
+def train(cfg: AgentConfig, env, size: int, steps: int, **loop) -> SugarlAgent:
+    agent = SugarlAgent(2, size, cfg, seed=0)
+    replay = ReplayBuffer.for_agent(cfg, (size, size), 2, seed=0)
+    rng = np.random.default_rng(1)
+    while agent.step < steps:
+        run_episodes(agent, env, 1, replay, rng=rng, **loop)
+    return agent
+
+
+def test_motor_policy_learns_to_reach_a_visible_target():
+    cfg = AgentConfig(**TOY, gamma=0.9, learning_starts=400, std_steps=3000, frame_stack=1,
+                      sensory_policy="fixed", sugarl_reward="none")
+    agent = train(cfg, Reach(0), Reach.size, 1800)
+    learned = run_episodes(agent, Reach(2), 30, explore=False)["return"]
+    random = run_episodes(agent, Reach(2), 30, explore=False, motor_policy="random")["return"]
+    print(f"reach: learned return {learned:.2f}, random {random:.2f}")
+    # measured: learned -2.29, random -8.74; with the critic learning rate set to 0: learned -13.78
+    assert learned > random + 4.0, (learned, random)
+
+
+def test_sensory_policy_learns_to_keep_the_moved_object_in_view_from_r_sugarl_alone():
+    cfg = AgentConfig(**TOY, gamma=0.8, learning_starts=600, std_steps=2000, frame_stack=2, beta=1.0)
+    agent = train(cfg, Track(0), Track.window, 2100, motor_policy="random")
+    learned = run_episodes(agent, Track(2), 40, explore=False, motor_policy="random")["in_view"]
+    random = run_episodes(agent, Track(2), 40, explore=False, motor_policy="random", sensory_policy="random")["in_view"]
+    print(f"track: object in view {learned:.2f} with the learned camera, {random:.2f} with a random camera")
+    # measured: learned 0.65, random 0.38; with the critic learning rate set to 0: learned 0.36
+    assert learned > random + 0.15, (learned, random)

@@ -58,7 +58,17 @@ def test_stack_and_max_fuse_the_last_frames_with_zero_fill():
     for v in (9, 3, 5):
         buf.push(np.full((4, 4, 3), v, np.uint8), None, np.eye(4))
     np.testing.assert_array_equal(buf.observation(k)[::3, 0, 0], [9, 3, 5])
-    frames = torch.from_numpy(np.stack([np.full((3, 4, 4), v, np.uint8) for v in (9, 3, 5)]))[None]
-    assert fuse(frames, "max").shape == (1, 3, 4, 4) and int(fuse(frames, "max").max()) == 9
     buf.reset()
     assert buf.valid == [False, False, False]
+
+
+def test_max_fusion_takes_the_pixelwise_max_over_the_frames_per_channel():
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 256, (2, 3, 3, 5, 6), dtype=np.uint8)    # (N, B frames, RGB, H, W)
+    fused = fuse(torch.from_numpy(frames), "max").numpy()
+    assert fused.shape == (2, 3, 5, 6)
+    np.testing.assert_array_equal(fused, frames.max(axis=1))
+    buf = PVMBuffer(3, "max")
+    for f in frames[0]:
+        buf.push(f.transpose(1, 2, 0), None, np.eye(4))
+    np.testing.assert_array_equal(buf.observation(np.eye(3)), frames[0].max(axis=0))

@@ -14,7 +14,7 @@ def frame(i: int) -> np.ndarray:
 
 def build(episodes):
     """episodes: list of (rewards, end) with end in {'terminated', 'truncated', 'open'}."""
-    rb = ReplayBuffer(100, (4, 4), motor_dim=2, frame_stack=B, n_step=N, gamma=GAMMA, seed=0)
+    rb = ReplayBuffer(100, (4, 4), motor_dim=2, frame_stack=B, n_step=N, seed=0)
     index, layout = 0, []
     for rewards, end in episodes:
         start = index
@@ -39,7 +39,7 @@ def expected(layout):
                 continue  # the future of this transition is not stored yet
             ret = sum(GAMMA ** j * rewards[k + j] for j in range(steps))
             hits_terminal = end == "terminated" and k + steps == len(rewards)
-            out[start + k] = (ret, 0.0 if hits_terminal else GAMMA ** steps, start + k + steps)
+            out[start + k] = (ret, steps, not hits_terminal, start + k + steps)
     return out
 
 
@@ -52,13 +52,15 @@ def test_every_sampled_target_equals_the_hand_computed_n_step_target():
     batch = rb.gather(t)
     returns = (batch.rewards * batch.step_mask * GAMMA ** np.arange(N)).sum(1)
     for i, ti in enumerate(t):
-        ret, disc, boot_index = want[ti]
+        ret, steps, bootstrap, boot_index = want[ti]
         assert returns[i] == pytest.approx(ret), f"return of t={ti}"
-        assert batch.discount[i] == pytest.approx(disc), f"discount of t={ti}"
+        assert (batch.steps[i], batch.bootstrap[i]) == (steps, bootstrap), f"n' and bootstrap of t={ti}"
         assert batch.next_obs[i, -1, 0, 0, 0] == boot_index + 1, f"bootstrap observation of t={ti} is o_(t+n')"
+        np.testing.assert_array_equal(batch.seq_frames[i, : steps + 1, 0, 0, 0], np.arange(ti, ti + steps + 1) + 1)
+        assert np.all(batch.seq_frames[i, steps + 1:] == 0), "o_t..o_t+n' then zeros past the episode end"
     # The reference code bootstrapped from o_(t+1) with gamma^2: check we never do.
     mid = list(t).index(0)
-    assert batch.next_obs[mid, -1, 0, 0, 0] == 3 + 1 and batch.discount[mid] == pytest.approx(GAMMA ** 3)
+    assert batch.next_obs[mid, -1, 0, 0, 0] == 3 + 1 and batch.steps[mid] == 3
 
 
 def test_no_transition_whose_future_is_not_stored_is_sampled():
@@ -81,15 +83,26 @@ def test_stacks_are_rebuilt_from_single_frames_with_zero_fill_at_episode_start()
     assert batch.obs.dtype == np.uint8 and rb.frames.dtype == np.uint8
 
 
-def test_ring_buffer_overwrites_old_episodes_safely():
-    rb = ReplayBuffer(12, (4, 4), motor_dim=2, frame_stack=B, n_step=N, gamma=GAMMA, seed=0)
-    for _ in range(4):
-        rb.add_first(frame(0))
+def test_a_full_ring_samples_only_transitions_whose_frames_are_all_still_stored():
+    """Capacity 12, four episodes of 5 observations (stream indices 0..19): slots of 0..7 are overwritten.
+    An observation whose B-1 predecessors in its episode were overwritten is not sampled (a zero-filled
+    history would pass for an episode start); every other stack holds exactly its true frames."""
+    rb = ReplayBuffer(12, (4, 4), motor_dim=2, frame_stack=B, n_step=N, seed=0)
+    starts = []
+    for e in range(4):
+        starts.append(rb.total)
+        rb.add_first(frame(rb.total))
         for k in range(4):
-            rb.add_step(np.zeros(2), np.zeros(5), 1.0, frame(k + 1), False, k == 3)
-    valid = rb.valid_indices()
-    assert valid.min() >= rb.total - rb.capacity
-    batch = rb.gather(valid)
+            rb.add_step(np.zeros(2), np.zeros(5), 1.0, frame(rb.total), False, k == 3)
+    first = rb.total - rb.capacity                                   # 8: oldest stored observation
+    start_of = lambda i: max(s for s in starts if s <= i)            # noqa: E731
+    want = [t for t in range(first, rb.total) if t - start_of(t) < 4              # an action was taken at t
+            and min(t - start_of(t), B - 1) <= t - first]                         # its history is stored
+    assert list(rb.valid_indices()) == want == [10, 11, 12, 13, 15, 16, 17, 18]
+    batch = rb.gather(np.array(want))
+    for i, t in enumerate(want):
+        history = [j + 1 if j >= start_of(t) else 0 for j in range(t - B + 1, t + 1)]
+        np.testing.assert_array_equal(batch.obs[i, :, 0, 0, 0], history, err_msg=f"stack of t={t}")
     assert np.all(batch.step_mask.sum(1) >= 1)
 
 

@@ -1,0 +1,116 @@
+"""Two tiny image tasks (plain numpy, a few dozen pixels a side) on which the real SugarlAgent must learn.
+
+They are test and bench fixtures, not product envs. Both follow the active-camera contract in
+miniature: a motor action (2-D) and a 5-D sensory action in [-1, 1] per step, an RGB uint8 frame
+(H, W, 3) as the only observation, episodes cut by a time limit (truncated, never terminated).
+
+- `Reach`: a red dot moved by the motor action must reach a green target; reward -distance. The
+  camera sees the whole scene (the sensory action is ignored).
+- `Track`: a white square moves by the motor action inside a 40x40 world that the agent sees only
+  through a 20x20 camera window moved by sensory[0:2] (right, down). Env reward 0: only the
+  sensorimotor reward can teach the camera where to look.
+
+`run_episodes` is the actor loop of the stack (PVM -> act -> env -> replay -> updates when due),
+written against the public API the nodes use.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from sugarl_ros.agent import SugarlAgent
+from sugarl_ros.pvm import PVMBuffer
+from sugarl_ros.replay import ReplayBuffer
+
+
+class Reach:
+    size, horizon, speed = 24, 20, 0.12
+
+    def __init__(self, seed: int = 0) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self) -> np.ndarray:
+        self.pos, self.goal = self.rng.uniform(0.1, 0.9, 2), self.rng.uniform(0.1, 0.9, 2)
+        self.t = 0
+        return self.render()
+
+    def render(self) -> np.ndarray:
+        img = np.zeros((self.size, self.size, 3), np.uint8)
+        for channel, p in ((1, self.goal), (0, self.pos)):
+            y, x = np.clip((p * (self.size - 3)).round().astype(int), 0, self.size - 3)
+            img[y:y + 3, x:x + 3, channel] = 255
+        return img
+
+    def step(self, motor: np.ndarray, sensory: np.ndarray) -> tuple[np.ndarray, float, bool, dict]:
+        self.pos = np.clip(self.pos + self.speed * np.clip(motor[:2], -1, 1), 0.0, 1.0)
+        self.t += 1
+        reward = -float(np.linalg.norm(self.pos - self.goal))
+        return self.render(), reward, self.t >= self.horizon, {}
+
+
+class Track:
+    world, window, square, horizon = 40, 20, 5, 30
+    object_speed, camera_speed = 3.0, 4.0
+
+    def __init__(self, seed: int = 0) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self) -> np.ndarray:
+        self.obj = self.rng.uniform(0, self.world - self.square, 2)
+        self.cam = self.rng.uniform(0, self.world - self.window, 2)
+        self.t = 0
+        return self.render()
+
+    def visible(self) -> bool:
+        """At least a quarter of the square lies inside the camera window."""
+        lo, hi = np.maximum(self.obj, self.cam), np.minimum(self.obj + self.square, self.cam + self.window)
+        return bool(np.prod(np.clip(hi - lo, 0, None)) >= self.square ** 2 / 4)
+
+    def render(self) -> np.ndarray:
+        world = np.zeros((self.world, self.world, 3), np.uint8)
+        world[::4, :, 2] = 60                       # faint grid lines: the camera's own motion is visible
+        world[:, ::4, 2] = 60
+        y, x = self.obj.round().astype(int)
+        world[y:y + self.square, x:x + self.square] = 255
+        cy, cx = self.cam.round().astype(int)
+        return world[cy:cy + self.window, cx:cx + self.window].copy()
+
+    def step(self, motor: np.ndarray, sensory: np.ndarray) -> tuple[np.ndarray, float, bool, dict]:
+        self.obj = np.clip(self.obj + self.object_speed * np.clip(motor[:2], -1, 1), 0, self.world - self.square)
+        self.cam = np.clip(self.cam + self.camera_speed * np.clip(sensory[:2], -1, 1), 0, self.world - self.window)
+        self.t += 1
+        return self.render(), 0.0, self.t >= self.horizon, {"visible": self.visible()}
+
+
+def run_episodes(agent: SugarlAgent, env, episodes: int, replay: ReplayBuffer | None = None, explore: bool = True,
+                 motor_policy=None, sensory_policy=None, rng: np.random.Generator | None = None) -> dict:
+    """Run episodes; with a replay, record every step and train whenever updates are due.
+
+    motor_policy / sensory_policy: 'random' replaces that action with a uniform one (e.g. the random
+    motor actions of the sensory test, or the random-camera baseline). Returns the mean return, the
+    fraction of steps with the object in view (Track) and the last update's metrics.
+    """
+    rng = rng or np.random.default_rng(0)
+    pvm = PVMBuffer(agent.cfg.frame_stack, agent.cfg.pvm_mode)
+    returns, visible, metrics = [], [], {}
+    for _ in range(episodes):
+        frame, done, total = env.reset(), False, 0.0
+        pvm.reset()
+        pvm.push(frame, None, np.eye(4))
+        if replay is not None:
+            replay.add_first(frame)
+        while not done:
+            motor, sensory = agent.act(pvm.observation(np.eye(3)), explore=explore, episode_step=env.t)
+            if motor_policy == "random":
+                motor = rng.uniform(-1, 1, motor.shape).astype(np.float32)
+            if sensory_policy == "random":
+                sensory = rng.uniform(-1, 1, sensory.shape).astype(np.float32)
+            frame, reward, done, info = env.step(motor, sensory)
+            total += reward
+            visible.append(info.get("visible", False))
+            pvm.push(frame, None, np.eye(4))
+            if replay is not None:
+                replay.add_step(motor, sensory, reward, frame, terminated=False, truncated=done)
+                for _ in range(agent.updates_due()):
+                    metrics = agent.update(replay.sample())
+        returns.append(total)
+    return {"return": float(np.mean(returns)), "in_view": float(np.mean(visible)), "metrics": metrics}
