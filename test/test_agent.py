@@ -86,20 +86,31 @@ def test_lstm_modes_have_a_small_neck():
     assert params < 6e6, params
 
 
-def test_bf16_runs_the_convolutions_only_q_values_resolve_small_reward_differences():
-    cfg = AgentConfig(**SMALL, bf16=True, shift_pad=0, std_start=1e-6, std_end=1e-6)
+def test_bf16_runs_the_convolutions_only_heads_and_q_values_stay_fp32():
+    """At |Q| ~ 60 bf16 steps by 0.25, coarser than beta * r_sugarl: the heads must compute in fp32."""
+    import copy
+
+    cfg = AgentConfig(**SMALL, bf16=True, shift_pad=0)
     agent = SugarlAgent(7, SIZE, cfg)
-    for twin, q in enumerate([*agent.critic_target.q_motor, *agent.critic_target.q_sensory]):
-        q[-1].bias.data.fill_(30.0)     # |Q| ~ 60 (Q^o + Q^s): bf16 would step by 0.25 here
-    batch = filled_replay(cfg).gather(np.array([0, 1, 11]))   # all bootstrap
+    for q in [*agent.critic.q_motor, *agent.critic.q_sensory]:
+        q[-1].bias.data.fill_(30.0)
+    batch = filled_replay(cfg).gather(np.array([0, 1, 11]))
     h, later, next_h = agent.encode(batch)
-    assert h.dtype == next_h.dtype == torch.float32
-    zeros = torch.zeros(batch.rewards.shape)
-    (y,) = agent.targets(batch, zeros, next_h)
-    batch.rewards[:, 0] += 0.01
-    (y2,) = agent.targets(batch, zeros, next_h)
-    assert y.dtype == torch.float32 and float(y.abs().min()) > 40
-    torch.testing.assert_close(y2 - y, torch.full_like(y, 0.01), atol=1e-4, rtol=0)
+    assert h.dtype == next_h.dtype == later.dtype == torch.float32
+    motor, sensory = torch.as_tensor(batch.motor), torch.as_tensor(batch.sensory)
+    exact = copy.deepcopy(agent.critic).double()(h.double(), motor.double(), sensory.double())
+    for (q1, q2), (e1, e2) in zip(agent.critic(h, motor, sensory), exact):
+        assert q1.dtype == torch.float32 and float(q1.detach().abs().min()) > 50
+        torch.testing.assert_close(q1.double(), e1, atol=1e-4, rtol=0)
+        torch.testing.assert_close(q2.double(), e2, atol=1e-4, rtol=0)
+    (y,) = agent.targets(batch, torch.zeros(batch.rewards.shape), next_h)
+    assert y.dtype == torch.float32
+    with torch.no_grad():
+        full = SugarlAgent(7, SIZE, dataclasses.replace(cfg, bf16=False)).encoder
+        full.load_state_dict(agent.encoder.state_dict())
+        x = torch.as_tensor(batch.obs.reshape(3, 9, SIZE, SIZE))
+        diff = (full(x) - agent.encoder(x)).abs().max()
+    assert 0 < diff < 0.1, "the convolutions do run in bf16 (close to, not equal to, fp32)"
 
 
 def test_encoder_folds_pixel_scaling_into_its_first_convolution_exactly():
