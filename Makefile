@@ -5,7 +5,6 @@ PY := $(VENV)/bin/python
 STAMPS := $(VENV)/.stamps
 STEP := tools/setup_step.sh
 MSG_SOURCES := $(wildcard msg_defs/msg/*.msg msg_defs/srv/*.srv) msg_defs/CMakeLists.txt msg_defs/package.xml
-export MUJOCO_GL ?= egl
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
 .PHONY: setup test demo bench clean

@@ -10,16 +10,13 @@
 from __future__ import annotations
 
 import argparse
-import os
 import time
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from sim_bridge.env import EnvConfig, make_env  # noqa: E402
-from sugarl_ros.graph import bridge_and_client  # noqa: E402
-from sugarl_ros.teleop import make_twist  # noqa: E402
+from sim_bridge.env import EnvConfig, make_env
+from sugarl_ros.graph import bridge_and_client
+from sugarl_ros.ros_io import sensory_action_twist
 
 
 WARMUP = 100
@@ -47,7 +44,8 @@ def robosuite_default_rate(n: int, cfg: EnvConfig) -> float:
     import robosuite
     from robosuite.controllers import load_composite_controller_config
 
-    env = robosuite.make(cfg.task, robots=cfg.robot, controller_configs=load_composite_controller_config(controller="BASIC", robot=cfg.robot),
+    controllers = load_composite_controller_config(controller="BASIC", robot=cfg.robot)
+    env = robosuite.make(cfg.task, robots=cfg.robot, controller_configs=controllers,
                          has_renderer=False, has_offscreen_renderer=True, use_camera_obs=True, camera_names="sideview",
                          camera_heights=cfg.image_height, camera_widths=cfg.image_width, camera_depths=True,
                          reward_shaping=True, control_freq=cfg.control_freq, horizon=10_000, ignore_done=True)
@@ -82,8 +80,9 @@ def ros_bridge_rate(n: int) -> float:
 
 
 def twist_of(a: np.ndarray):
-    """The Twist that asks for the normalised sensory action a[7:] over one 0.1 s step."""
-    return make_twist([a[7] * 0.1, a[8] * 0.1, a[9] * 0.1, a[10] * 0.87, a[11] * 0.87])
+    """The Twist that asks for the normalised sensory action a[7:] over one agent step of the default env."""
+    cfg = EnvConfig()
+    return sensory_action_twist(a[7:], cfg.step_duration, cfg.camera)
 
 
 def main() -> None:

@@ -167,6 +167,13 @@ def twist_to_sensory_action(linear: np.ndarray, yaw_rate: float, pitch_rate: flo
     return np.clip(delta / limits.step_limits, -1.0, 1.0)
 
 
+def sensory_action_to_twist(action: np.ndarray, dt: float, limits: CameraLimits) -> tuple[np.ndarray, float, float]:
+    """The body-frame velocity (linear m/s (3,), yaw rate, pitch rate in rad/s) that asks for a normalised
+    sensory action (clamped to [-1, 1]) over one step of dt seconds: the inverse of twist_to_sensory_action."""
+    velocity = np.clip(np.asarray(action, float), -1.0, 1.0) * limits.step_limits / dt
+    return velocity[:3], float(velocity[3]), float(velocity[4])
+
+
 def intrinsics(fovy_deg: float, width: int, height: int) -> np.ndarray:
     """3x3 pinhole K of a MuJoCo camera (square pixels, OpenCV pixel-centre convention)."""
     f = 0.5 * height / math.tan(math.radians(fovy_deg) / 2)

@@ -8,18 +8,15 @@ camera motion, then repeats the motor action `action_repeat` times.
 from __future__ import annotations
 
 import math
-import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import gymnasium as gym
+import numpy as np
 
-import gymnasium as gym  # noqa: E402
-import numpy as np  # noqa: E402
-
-from sim_bridge.camera import SENSORY_DIM, CameraLimits, CameraPose, apply_sensory_action, intrinsics  # noqa: E402
-from sim_bridge.render import CameraRenderer, RenderSettings  # noqa: E402
+from sim_bridge.camera import SENSORY_DIM, CameraLimits, CameraPose, apply_sensory_action, intrinsics
+from sim_bridge.render import CameraRenderer, RenderSettings
 
 ACTIVE_CAMERA = "active_view"
 INITIAL_CAMERA = "sideview"

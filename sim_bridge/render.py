@@ -8,14 +8,11 @@ learning), and returns images top row first (the ROS convention).
 from __future__ import annotations
 
 import atexit
-import os
 import threading
 from dataclasses import dataclass
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
+import mujoco
+import numpy as np
 
 
 @dataclass(frozen=True)

@@ -15,8 +15,9 @@ import numpy as np
 from PIL import Image as PILImage
 from tqdm import tqdm
 
+from sim_bridge.env import EnvConfig
 from sugarl_ros.graph import bridge_and_client
-from sugarl_ros.teleop import make_twist
+from sugarl_ros.ros_io import sensory_action_twist
 
 
 def frame_strip(frames: list[np.ndarray], columns: int = 10, scale: int = 2) -> np.ndarray:
@@ -36,6 +37,7 @@ def run(out: Path, steps: int, seed: int) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     params = {"seed": seed, "horizon": 2 * steps, "auto_reset": False}
+    env = EnvConfig()  # the bridge's defaults: step duration and camera limits of the Twist conversion
     frames, rewards = [], []
     with bridge_and_client(params) as client:
         stamp = client.wait_for_bridge(timeout=120)
@@ -43,8 +45,8 @@ def run(out: Path, steps: int, seed: int) -> dict:
         start = None
         for _ in tqdm(range(steps), desc="demo episode", unit="step"):
             motor = rng.uniform(-1, 1, 7)
-            velocity = [*rng.uniform(-0.1, 0.1, 3), *rng.uniform(-0.87, 0.87, 2)]
-            stamp = client.step(stamp, motor, make_twist(velocity), timeout=120)
+            twist = sensory_action_twist(rng.uniform(-1, 1, 5), env.step_duration, env.camera)
+            stamp = client.step(stamp, motor, twist, timeout=120)
             frames.append(client.rgb(stamp))
             rewards.append(client.info(stamp).reward)
             start = start or time.monotonic()  # the bridge's first step includes robosuite's numba JIT

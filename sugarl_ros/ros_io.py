@@ -6,11 +6,11 @@ import sys
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Pose, PoseStamped
+from geometry_msgs.msg import Pose, PoseStamped, Twist
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
 
-from sim_bridge.camera import matrix_to_quat_wxyz, quat_wxyz_to_matrix
+from sim_bridge.camera import CameraLimits, matrix_to_quat_wxyz, quat_wxyz_to_matrix, sensory_action_to_twist
 
 OPTICAL_FRAME = "active_camera_optical_frame"
 WORLD_FRAME = "world"
@@ -103,6 +103,19 @@ def pose_stamped(t: np.ndarray, stamp_ns: int, frame_id: str = WORLD_FRAME) -> P
     msg.header.stamp = to_time(stamp_ns)
     msg.header.frame_id = frame_id
     return msg
+
+
+def twist(linear=(0.0, 0.0, 0.0), yaw_rate: float = 0.0, pitch_rate: float = 0.0) -> Twist:
+    """Camera Twist (REP-103 body frame): linear m/s, yaw (angular.z) and pitch (angular.y) rates in rad/s."""
+    msg = Twist()
+    msg.linear.x, msg.linear.y, msg.linear.z = (float(v) for v in linear)
+    msg.angular.z, msg.angular.y = float(yaw_rate), float(pitch_rate)
+    return msg
+
+
+def sensory_action_twist(action: np.ndarray, dt: float, limits: CameraLimits) -> Twist:
+    """The Twist that asks for a normalised sensory action over one agent step of dt seconds."""
+    return twist(*sensory_action_to_twist(action, dt, limits))
 
 
 def ros_argv(argv: list[str] | None = None) -> list[str]:

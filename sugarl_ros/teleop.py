@@ -35,12 +35,10 @@ def key_to_velocity(key: str, speed: float, turn_rate: float) -> list[float] | N
 
 
 def make_twist(velocity: list[float]):
-    from geometry_msgs.msg import Twist
+    """The Twist of a velocity [vx, vy, vz, yaw_rate, pitch_rate]."""
+    from sugarl_ros.ros_io import twist
 
-    msg = Twist()
-    msg.linear.x, msg.linear.y, msg.linear.z = (float(v) for v in velocity[:3])
-    msg.angular.z, msg.angular.y = float(velocity[3]), float(velocity[4])
-    return msg
+    return twist(velocity[:3], velocity[3], velocity[4])
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:

@@ -4,10 +4,9 @@ from __future__ import annotations
 import os
 from typing import Callable
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+import pytest
 
-import pytest  # noqa: E402
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"   # the test graph stays on this machine
 
 
 @pytest.fixture(scope="session")

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from sim_bridge.camera import (CameraLimits, CameraPose, apply_sensory_action, matrix_to_quat_wxyz,
-                               quat_wxyz_to_matrix, twist_to_sensory_action)
+                               quat_wxyz_to_matrix, sensory_action_to_twist, twist_to_sensory_action)
 
 LIMITS = CameraLimits()
 START = CameraPose(np.array([0.0, 1.0, 1.4]), yaw=-math.pi / 2, pitch=math.radians(20))
@@ -70,3 +70,12 @@ def test_bad_limits_are_refused_with_the_field_named(kwargs):
     with pytest.raises(ValueError) as err:
         CameraLimits(**kwargs)
     assert any(word in str(err.value) for word in ("max_translation", "max_rotation", "workspace", "pitch"))
+
+
+def test_sensory_action_to_twist_and_back_is_the_identity():
+    rng = np.random.default_rng(0)
+    for action in [*rng.uniform(-1, 1, (50, 5)), np.ones(5), -np.ones(5), np.zeros(5)]:
+        linear, yaw_rate, pitch_rate = sensory_action_to_twist(action, 0.1, LIMITS)
+        np.testing.assert_allclose(twist_to_sensory_action(linear, yaw_rate, pitch_rate, 0.1, LIMITS), action, atol=1e-12)
+    linear, yaw_rate, _ = sensory_action_to_twist(np.array([1.0, 0, 0, 1.0, 0]), 0.1, LIMITS)
+    assert linear[0] == pytest.approx(0.1) and yaw_rate == pytest.approx(np.radians(5) / 0.1)   # 0.01 m, 5 deg per step
