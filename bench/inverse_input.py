@@ -12,30 +12,18 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
 
-from toy_tasks import Track, run_episodes  # noqa: E402
+from toy_tasks import TRACK, Track, run_episodes, train  # noqa: E402
 
-from sugarl_ros.agent import SugarlAgent  # noqa: E402
 from sugarl_ros.config import AgentConfig  # noqa: E402
-from sugarl_ros.replay import ReplayBuffer  # noqa: E402
-
-TOY = dict(hidden_dim=128, feature_dim=32, batch_size=128, lr=1e-3, update_every=1, replay_size=20_000, tau=0.02,
-           gamma=0.8, learning_starts=600, std_steps=2000, frame_stack=2, beta=1.0)
-
 
 def run(inverse: str, steps: int, episodes: int) -> tuple[float, float, float, float]:
     """(object in view with the learned camera, with a random camera, final inverse loss, seconds)."""
-    cfg = AgentConfig(**TOY, inverse_input=inverse)
-    agent = SugarlAgent(2, Track.window, cfg, seed=0)
-    replay = ReplayBuffer.for_agent(cfg, (Track.window, Track.window), 2, seed=0)
-    rng, env, loss = np.random.default_rng(1), Track(0), float("nan")
     start = time.perf_counter()
-    while agent.step < steps:
-        loss = run_episodes(agent, env, 1, replay, rng=rng, motor_policy="random")["metrics"].get("inverse_loss", loss)
+    agent, metrics = train(AgentConfig(**TRACK, inverse_input=inverse), Track(0), Track.window, steps, motor_policy="random")
     seconds = time.perf_counter() - start
+    loss = metrics.get("inverse_loss", float("nan"))
     learned = run_episodes(agent, Track(2), episodes, explore=False, motor_policy="random")["in_view"]
     random = run_episodes(agent, Track(2), episodes, explore=False, motor_policy="random", sensory_policy="random")["in_view"]
     return learned, random, loss, seconds

@@ -58,24 +58,25 @@ def std_schedule(step: int, cfg: AgentConfig) -> float:
     return cfg.std_start + mix * (cfg.std_end - cfg.std_start)
 
 
-def random_shift(x: torch.Tensor, pad: int, generator: torch.Generator | None = None) -> torch.Tensor:
+def random_shift(x: torch.Tensor, pad: int, generator: torch.Generator | None = None, shared: bool = True) -> torch.Tensor:
     """DrQ random shift: replicate-pad by `pad`, crop back at a random integer offset per sample.
 
-    x (N,C,H,W), or (K,N,C,H,W) for K observations of each of N samples that share the sample's shift
-    (e.g. the observations of an n-step window); any dtype. DrQ-v2 does this with bilinear grid_sample
-    at integer offsets, which is exactly this crop. It is one gather (no padded copy) whose result is
+    x (N,C,H,W), or (K,N,C,H,W): K observations of each of N samples, which share the sample's shift
+    when `shared` (e.g. the observations of an n-step window, kept aligned) or are shifted
+    independently (DrQ-v2's o_t and o_{t+n}). Any dtype. DrQ-v2 does this with bilinear grid_sample at
+    integer offsets, which is exactly this crop. It is one gather (no padded copy) whose result is
     channels_last: in memory (K,N,H,W,C), so x[k] and x[1:].flatten(0, 1) are channels_last views.
     """
     single = x.dim() == 4
     if single:
         x = x[None]
     k, n, _, h, w = x.shape
-    offsets = torch.randint(-pad, pad + 1, (n, 2), generator=generator).to(x.device)
-    rows = (torch.arange(h, device=x.device)[None] + offsets[:, :1]).clamp_(0, h - 1)   # (N,H)
-    cols = (torch.arange(w, device=x.device)[None] + offsets[:, 1:]).clamp_(0, w - 1)   # (N,W)
+    offsets = torch.randint(-pad, pad + 1, (1 if shared else k, n, 2), generator=generator).to(x.device).expand(k, n, 2)
+    rows = (torch.arange(h, device=x.device) + offsets[..., :1]).clamp_(0, h - 1)   # (K,N,H)
+    cols = (torch.arange(w, device=x.device) + offsets[..., 1:]).clamp_(0, w - 1)   # (K,N,W)
     knhwc = x.permute(0, 1, 3, 4, 2)
     out = knhwc[torch.arange(k, device=x.device)[:, None, None, None], torch.arange(n, device=x.device)[None, :, None, None],
-                rows[None, :, :, None], cols[None, :, None, :]].permute(0, 1, 4, 2, 3)
+                rows[:, :, :, None], cols[:, :, None, :]].permute(0, 1, 4, 2, 3)
     return out[0] if single else out
 
 
@@ -250,9 +251,11 @@ class Critic(nn.Module):
     """Factored twin critic on one trunk: Q^o_i(z, a^o) and Q^s_i(z, a^s), i = 1, 2 (Q^o never sees the
     sensory action, Q^s never the motor action); single-policy ablation: Q_i(z, a^o, a^s).
 
-    forward returns the *groups* the losses work on, each a twin pair (Q_1, Q_2) of (N,) tensors fit to
-    one target: joint learning [(Q^o_1 + Q^s_1, Q^o_2 + Q^s_2)]; separate [(Q^o_1, Q^o_2), (Q^s_1, Q^s_2)];
-    single policy [(Q_1, Q_2)].
+    The heads form *groups*, each fit to one TD target: joint learning [Q^o + Q^s]; separate [Q^o], [Q^s];
+    single policy [Q]. `forward` gives each group's twins (Q_1, Q_2), the sums of its heads' copies i,
+    for the critic loss; `values` gives each group's value for the TD target and the actor loss: the
+    sum over its heads of the twin minimum, min_i Q^o_i + min_i Q^s_i (clipped double Q per head, as the
+    reference code does; never above the min over the summed twins).
     """
 
     def __init__(self, repr_dim: int, motor_dim: int, cfg: AgentConfig) -> None:
@@ -274,21 +277,27 @@ class Critic(nn.Module):
             return {"joint": run(self.q_joint, motor, sensory)}
         return {"motor": run(self.q_motor, motor), "sensory": run(self.q_sensory, sensory)}
 
+    def groups(self) -> list[tuple[str, ...]]:
+        if self.single:
+            return [("joint",)]
+        return [("motor", "sensory")] if self.joint else [("motor",), ("sensory",)]
+
     def forward(self, h: torch.Tensor, motor: torch.Tensor, sensory: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
         q = self.heads(h, motor, sensory)
-        if self.single:
-            return [q["joint"]]
-        if self.joint:
-            return [(q["motor"][0] + q["sensory"][0], q["motor"][1] + q["sensory"][1])]
-        return [q["motor"], q["sensory"]]
+        return [tuple(sum(q[name][i] for name in group) for i in range(2)) for group in self.groups()]
+
+    def values(self, h: torch.Tensor, motor: torch.Tensor, sensory: torch.Tensor) -> list[torch.Tensor]:
+        q = self.heads(h, motor, sensory)
+        return [sum(torch.min(*q[name]) for name in group) for group in self.groups()]
 
 
 class InverseModel(nn.Module):
     """u(o_t, o_{t+1}) -> motor action a_t (tanh).
 
     own_encoder (the paper's text): its own conv encoder on the two consecutive single frames (6
-    channels), a trunk and an MLP. shared_features (the reference code): an MLP on the trunked,
-    *detached* features of the shared encoder for the PVM observations o_t and o_{t+1}.
+    channels), a trunk and an MLP. shared_features (the reference code): a trunk on the concatenated,
+    *detached* shared-encoder features of the PVM observations o_t and o_{t+1} (2 repr_dim ->
+    2 feature_dim), then an MLP.
     """
 
     def __init__(self, motor_dim: int, image_size: int, repr_dim: int, cfg: AgentConfig) -> None:
@@ -299,16 +308,15 @@ class InverseModel(nn.Module):
             self.trunk = trunk(self.encoder.repr_dim, cfg.feature_dim)
             self.head = mlp(cfg.feature_dim, cfg.hidden_dim, motor_dim)
         else:
-            self.trunk = trunk(repr_dim, cfg.feature_dim)
+            self.trunk = trunk(2 * repr_dim, 2 * cfg.feature_dim)
             self.head = mlp(2 * cfg.feature_dim, cfg.hidden_dim, motor_dim)
 
     def forward(self, first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
-        """own_encoder: frames (N,3,H,W) uint8; shared_features: trunked features (N, feature_dim)
-        of the shared encoder (`self.trunk(h.detach())`)."""
+        """own_encoder: frames (N,3,H,W) uint8; shared_features: shared-encoder features (N, repr_dim)."""
         if self.own_encoder:
             pair = torch.cat([first, second], dim=1).contiguous(memory_format=torch.channels_last)
             return torch.tanh(self.head(self.trunk(self.encoder(pair))))
-        return torch.tanh(self.head(torch.cat([first, second], dim=-1)))
+        return torch.tanh(self.head(self.trunk(torch.cat([first, second], dim=-1))))
 
 
 # --- the agent -----------------------------------------------------------------------------------
@@ -431,9 +439,9 @@ class SugarlAgent:
 
         Each is the PVM observation (fused with `pvm.fuse`) of a window of B frames rebuilt from the
         batch's history frames and the single frames o_t..o_{t+n}: K = n+1 windows (every step of the
-        n-step window) for shared_features, else K = 2 (o_t and o_{t+n'}). One random shift per sample
-        for all its windows, so consecutive observations stay aligned for the inverse model (DrQ-v2
-        draws the shifts of o_t and o_{t+n'} independently; the shift is the same augmentation).
+        n-step window) for shared_features, else K = 2 (o_t and o_{t+n'}). shared_features: one random
+        shift per sample for all its windows, so consecutive observations stay aligned for the inverse
+        model; own_encoder: independent shifts of o_t and o_{t+n'}, as DrQ-v2.
         """
         b, n, size = self.cfg.frame_stack, self.cfg.n_step, len(batch.obs)
         steps = np.asarray(batch.steps, np.int64)
@@ -452,7 +460,8 @@ class SugarlAgent:
         fused = fuse(flat(frames), self.cfg.pvm_mode, flat(depths), flat(poses), k)
         fused = fused.reshape(size, ends.shape[1], -1, *fused.shape[-2:]).transpose(0, 1).to(self.device)
         index = steps if ends.shape[1] == n + 1 else np.ones(size, np.int64)
-        return random_shift(fused, self.cfg.shift_pad, self.generator), torch.as_tensor(index, device=self.device)
+        shifted = random_shift(fused, self.cfg.shift_pad, self.generator, shared=self.cfg.inverse_input == "shared_features")
+        return shifted, torch.as_tensor(index, device=self.device)
 
     def intrinsic_rewards(self, batch: Batch, h: torch.Tensor, later: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(r_sugarl (N, n) for every step of the n-step window, the inverse model's L2 loss).
@@ -464,18 +473,19 @@ class SugarlAgent:
         """
         motor = torch.as_tensor(batch.seq_motor).to(self.device).float()
         n, steps = motor.shape[:2]
-        if self.inverse.own_encoder:
-            seq = torch.as_tensor(batch.seq_frames).to(self.device)
-            pairs = (seq[:, 0], seq[:, 1]), (seq[:, 1:-1].flatten(0, 1), seq[:, 2:].flatten(0, 1))
-        else:
-            z = torch.cat([self.inverse.trunk(h.detach())[None], self.inverse.trunk(later.detach())]).transpose(0, 1)
-            pairs = (z[:, 0], z[:, 1]), (z[:, 1:-1].flatten(0, 1), z[:, 2:].flatten(0, 1))
-        first = self.inverse(*pairs[0])
+        if self.inverse.own_encoder:     # single frames o_t..o_{t+n}, step-major: (n+1, N, 3, H, W)
+            seq = torch.as_tensor(batch.seq_frames).to(self.device).transpose(0, 1)
+            first_pair, later_pairs = (seq[0], seq[1]), (seq[1:-1], seq[2:])
+        else:                            # detached shared features: no gradient into the encoder
+            h, later = h.detach(), later.detach()
+            first_pair, later_pairs = (h, later[0]), (later[:-1], later[1:])
+        first = self.inverse(*first_pair)
         loss = F.mse_loss(first, motor[:, 0])
         predicted = first.detach()[:, None]
         if steps > 1:
             with torch.no_grad():
-                predicted = torch.cat([predicted, self.inverse(*pairs[1]).reshape(n, steps - 1, -1)], dim=1)
+                later_pred = self.inverse(*(x.flatten(0, 1) for x in later_pairs)).reshape(steps - 1, n, -1)
+                predicted = torch.cat([predicted, later_pred.transpose(0, 1)], dim=1)
         return sugarl_reward(predicted, motor, self.cfg.sugarl_reward), loss
 
     def update_inverse(self, batch: Batch, h: torch.Tensor, later: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
@@ -508,8 +518,9 @@ class SugarlAgent:
         return [r_env + r_int] if self.cfg.joint_learning else [r_env, r_int]
 
     def targets(self, batch: Batch, r_sugarl: torch.Tensor, next_h: torch.Tensor) -> list[torch.Tensor]:
-        """TD target of each critic group: R + gamma^n' min_i Q'_i(o_{t+n'}, a'), with R the n-step env
-        return, plus beta x the n-step r_sugarl return in the joint target (or as Q^s's own target)."""
+        """TD target of each critic group: R + gamma^n' V'(o_{t+n'}, a') with V' the target critic's group
+        value (see Critic) and R the n-step env return, plus beta x the n-step r_sugarl return in the
+        joint target (or as Q^s's own target without joint learning)."""
         cfg = self.cfg
         mask = torch.as_tensor(batch.step_mask).to(self.device)
         steps = torch.as_tensor(batch.steps).to(self.device)
@@ -518,8 +529,8 @@ class SugarlAgent:
         r_int = nstep_return(self.beta * r_sugarl, mask, cfg.gamma) if cfg.uses_sugarl else torch.zeros_like(r_env)
         with torch.no_grad():
             motor, sensory = self._policy_actions(next_h, self._episode_steps(batch.next_step_index, len(r_env)))
-            groups = self.critic_target(next_h, motor, sensory)
-            return [r + discount * torch.min(q1, q2) for r, (q1, q2) in zip(self._group_rewards(r_env, r_int), groups)]
+            values = self.critic_target.values(next_h, motor, sensory)
+            return [r + discount * v for r, v in zip(self._group_rewards(r_env, r_int), values)]
 
     def update_critic(self, h: torch.Tensor, batch: Batch, targets: list[torch.Tensor]) -> dict[str, float]:
         """Fit every critic group's twins to its target; the encoder learns from this loss only."""
@@ -535,11 +546,11 @@ class SugarlAgent:
         return {"critic_loss": float(loss.detach()), "q": float(groups[0][0].detach().mean())}
 
     def actor_loss(self, h: torch.Tensor, episode_steps: np.ndarray | None = None) -> torch.Tensor:
-        """-sum over critic groups of min_i Q_i at freshly sampled (clipped-noise) actions. With the
-        factored critic and separate learning the motor head climbs only Q^o and the sensory head only Q^s."""
+        """-(sum of the critic's group values) at freshly sampled (clipped-noise) actions: with the factored
+        critic the motor head climbs only Q^o and the sensory head only Q^s."""
         motor, sensory = self._policy_actions(h, self._episode_steps(episode_steps, len(h)))
         with frozen(self.critic):   # the gradient goes to the actions only, not into the critic's weights
-            return -sum(torch.min(q1, q2).mean() for q1, q2 in self.critic(h, motor, sensory))
+            return -sum(v.mean() for v in self.critic.values(h, motor, sensory))
 
     def update_actor(self, h: torch.Tensor, batch: Batch) -> dict[str, float]:
         loss = self.actor_loss(h, batch.step_index)

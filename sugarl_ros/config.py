@@ -77,6 +77,10 @@ class AgentConfig:
                               ("sensory_policy", SENSORY_POLICIES), ("inverse_input", INVERSE_INPUTS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if not self.joint_learning and not self.single_policy and self.sensory_policy == "learned" \
+                and self.sugarl_reward == "none":
+            raise ValueError("joint_learning false with sugarl_reward none leaves the sensory critic Q^s without any "
+                             "reward: use joint learning, a sugarl_reward or a scripted sensory_policy")
         if self.beta is not None and not self.beta >= 0:
             raise ValueError(f"beta must be >= 0, got {self.beta!r}")
 
@@ -92,7 +96,9 @@ class AgentConfig:
 
     @property
     def uses_sugarl(self) -> bool:
-        return self.sugarl_reward != "none" and not self.single_policy
+        """r_sugarl trains a learned sensory policy; the single-policy and scripted-camera baselines are
+        DrQ on the env reward (as the reference code's raster agent)."""
+        return self.sugarl_reward != "none" and not self.single_policy and self.sensory_policy == "learned"
 
 
 def load_config(path: str | Path | None = None, **overrides: Any) -> AgentConfig:

@@ -10,6 +10,7 @@ import torch
 from sugarl_ros.agent import (CheckpointError, LSTMEncoder, SugarlAgent, load_agent, noisy_action, random_shift,
                               raster_action, std_schedule, sugarl_reward, sugarl_reward_discrete)
 from sugarl_ros.config import AgentConfig, load_config
+from sugarl_ros.pvm import PVMBuffer
 from sugarl_ros.replay import ReplayBuffer
 
 SIZE = 20
@@ -183,6 +184,19 @@ def test_random_shift_crops_a_padded_image_at_varied_offsets_shared_across_a_win
     torch.testing.assert_close(window[1], window[0] + 1)      # the K observations of a sample share its shift
 
 
+@pytest.mark.parametrize("inverse", ["own_encoder", "shared_features"])
+def test_window_shifts_are_independent_as_drqv2_unless_the_inverse_model_needs_them_aligned(inverse):
+    cfg = AgentConfig(**SMALL, inverse_input=inverse)
+    replay = ReplayBuffer.for_agent(cfg, (SIZE, SIZE), 7, seed=0)
+    scene = np.random.default_rng(0).integers(0, 256, (SIZE, SIZE, 3), dtype=np.uint8)
+    replay.add_first(scene)                       # a still scene: every observation of the episode is equal
+    for _ in range(12):
+        replay.add_step(np.zeros(7), np.zeros(5), 0.0, scene, False, False)
+    windows, _ = SugarlAgent(7, SIZE, cfg).training_windows(replay.gather(np.arange(2, 8).repeat(5)))
+    same = [torch.equal(windows[0, i], windows[-1, i]) for i in range(windows.shape[1])]
+    assert all(same) if inverse == "shared_features" else sum(same) < 0.3 * len(same)
+
+
 def test_lstm_modes_augment_every_frame():
     cfg = AgentConfig(**SMALL, pvm_mode="lstm", lstm_neck=8, lstm_hidden=8)
     batch = filled_replay(cfg).gather(np.array([2, 3]))
@@ -207,7 +221,7 @@ def hand_targets(agent: SugarlAgent, batch) -> list[np.ndarray]:
             seq = torch.as_tensor(batch.seq_frames)
             pred = [agent.inverse(seq[:, k], seq[:, k + 1]) for k in range(n)]
         else:
-            pred = [agent.inverse(agent.inverse.trunk(feats[k]), agent.inverse.trunk(feats[k + 1])) for k in range(n)]
+            pred = [agent.inverse(feats[k], feats[k + 1]) for k in range(n)]
         r_sugarl = np.stack([-((p.numpy() - batch.seq_motor[:, k]) ** 2).mean(1) for k, p in enumerate(pred)], 1)
         r_env = (batch.rewards * batch.step_mask * cfg.gamma ** np.arange(n)).sum(1)
         r_int = (agent.beta * r_sugarl * batch.step_mask * cfg.gamma ** np.arange(n)).sum(1)
@@ -225,7 +239,7 @@ def hand_targets(agent: SugarlAgent, batch) -> list[np.ndarray]:
         return [r_env + disc * np.minimum(*q["joint"])]
     if not cfg.joint_learning:
         return [r_env + disc * np.minimum(*q["motor"]), r_int + disc * np.minimum(*q["sensory"])]
-    return [r_env + r_int + disc * np.minimum(q["motor"][0] + q["sensory"][0], q["motor"][1] + q["sensory"][1])]
+    return [r_env + r_int + disc * (np.minimum(*q["motor"]) + np.minimum(*q["sensory"]))]   # min per head, summed
 
 
 @pytest.mark.parametrize("mode", [dict(), dict(inverse_input="shared_features"), dict(joint_learning=False),
@@ -236,8 +250,8 @@ def test_td_targets_equal_the_hand_computation(mode):
     agent = SugarlAgent(7, SIZE, cfg)
     heads = [m for m in agent.critic_target.modules()
              if isinstance(m, torch.nn.Sequential) and isinstance(m[-1], torch.nn.Linear) and m[-1].out_features == 1]
-    for i, head in enumerate(heads):                  # |Q'| ~ 5, twins apart: the bootstrap term and the min matter
-        head[-1].bias.data.fill_(2.0 + 1.5 * i)
+    for head, bias in zip(heads, [2.0, 3.5, 6.5, 5.0]):   # |Q'| ~ 5; Q^o_1 < Q^o_2 but Q^s_1 > Q^s_2: the
+        head[-1].bias.data.fill_(bias)                    # bootstrap term and the per-head min matter
     replay = filled_replay(cfg)
     # o_0: 3 steps, bootstraps; o_3: terminal after 2 steps; o_8: truncated after 2 steps (bootstraps);
     # o_11: an episode's first observation; o_13: 2 steps deep
@@ -251,6 +265,81 @@ def test_td_targets_equal_the_hand_computation(mode):
     for g, w in zip(got, want):
         np.testing.assert_allclose(g, w, rtol=1e-4, atol=1e-4)
     assert np.unique(np.round(got[-1], 4)).size == 5, "every sample has its own target (no batch-mean broadcast)"
+
+
+def recorded_actions(module: torch.nn.Module, run, width: int) -> torch.Tensor:
+    """The action columns (the last `width`) of what a Q head received while `run()` ran."""
+    seen = []
+    handle = module.register_forward_hook(lambda m, inputs, out: seen.append(inputs[0][:, -width:].detach().clone()))
+    try:
+        run()
+    finally:
+        handle.remove()
+    return torch.cat(seen)
+
+
+@pytest.mark.parametrize("where", ["target", "actor_loss"])
+def test_target_policy_noise_is_clipped_at_0_3_and_follows_the_std_schedule(where):
+    agent = SugarlAgent(7, SIZE, AgentConfig(**SMALL, shift_pad=0, bf16=False))
+    batch = filled_replay(agent.cfg).gather(np.arange(11, 14).repeat(100))     # 300 samples
+    h, later, next_h = agent.encode(batch)
+    feats = next_h if where == "target" else h.detach()
+    run = (lambda: agent.targets(batch, torch.zeros(batch.rewards.shape), next_h)) if where == "target" else \
+        (lambda: agent.actor_loss(h.detach(), batch.step_index))
+    head = (agent.critic_target if where == "target" else agent.critic).q_motor[0]
+    with torch.no_grad():
+        mean, _ = agent.actor(feats)
+    for step, std in ((0, 1.0), (agent.cfg.std_steps, 0.1)):
+        agent.step = step
+        deviation = (recorded_actions(head, run, 7) - mean).abs()
+        inside = (mean.abs() < 0.6)                               # far from the [-1, 1] clamp
+        assert float(deviation.max()) <= 0.3 + 1e-5, "the target-policy noise is clipped to std_clip"
+        if std == 1.0:
+            assert float((deviation[inside] > 0.3 - 1e-5).float().mean()) > 0.6, "at std 1 most samples hit the clip"
+        else:
+            assert abs(float(deviation[inside].pow(2).mean().sqrt()) - 0.1) < 0.02, "std 0.1 at the end of the schedule"
+
+
+@pytest.mark.parametrize("policy", ["fixed", "raster"])
+def test_the_actor_loss_evaluates_the_scripted_camera_action(policy):
+    agent = SugarlAgent(7, SIZE, AgentConfig(**SMALL, sensory_policy=policy))
+    batch = filled_replay(agent.cfg).gather(np.array([0, 1, 11, 15, 16]))   # episode steps 0, 1, 0, 4, 5
+    h, _, _ = agent.encode(batch)
+    seen = recorded_actions(agent.critic.q_sensory[0], lambda: agent.actor_loss(h.detach(), batch.step_index), 5)
+    want = np.zeros((5, 5)) if policy == "fixed" else raster_action(batch.step_index)
+    np.testing.assert_array_equal(seen.numpy(), want)
+    assert policy == "fixed" or len(set(map(tuple, want))) > 1
+
+
+@pytest.mark.parametrize("mode", ["stack", "max", "reproject", "lstm", "reproject_lstm"])
+def test_training_windows_are_the_pvm_observations_the_pvm_node_would_publish(mode):
+    """Every window the trainer rebuilds from the replay equals PVMBuffer (the pvm node's code) fed the
+    same frames, depths and poses one step at a time."""
+    k = np.array([[20.0, 0, 9.5], [0, 20.0, 9.5], [0, 0, 1]])
+    cfg = AgentConfig(**SMALL, pvm_mode=mode, shift_pad=0, inverse_input="shared_features")
+    rng = np.random.default_rng(0)
+    replay = ReplayBuffer.for_agent(cfg, (SIZE, SIZE), 7, seed=0)
+    poses = []
+    for t in range(9):                        # one episode, the camera moving 2 cm a step
+        pose = np.eye(4)
+        pose[:3, 3] = [0.02 * t, 0.0, 0.0]
+        poses.append(pose)
+        frame, depth = rng.integers(0, 256, (SIZE, SIZE, 3), dtype=np.uint8), rng.uniform(0.5, 2.0, (SIZE, SIZE))
+        if t == 0:
+            replay.add_first(frame, depth, pose)
+        else:
+            replay.add_step(np.zeros(7), np.zeros(5), 0.0, frame, False, False, depth, pose)
+    agent = SugarlAgent(7, SIZE, cfg, intrinsics=k)
+    t = np.array([0, 2, 5])
+    windows, _ = agent.training_windows(replay.gather(t))
+    for i, ti in enumerate(t):
+        for j in range(cfg.n_step + 1):
+            pvm = PVMBuffer(cfg.frame_stack, mode)
+            for s in range(ti + j + 1):
+                depth = replay.depth[s].astype(np.float32) if replay.depth is not None else None
+                pvm.push(replay.frames[s].transpose(1, 2, 0), depth, poses[s])
+            want = pvm.observation(k).reshape(-1, SIZE, SIZE)
+            np.testing.assert_array_equal(windows[j, i].numpy(), want, err_msg=f"window {j} of t={ti}")
 
 
 def test_scripted_camera_bootstraps_with_its_own_action_not_the_learned_heads():
@@ -330,10 +419,12 @@ def test_every_ablation_updates_the_same_agent(switches):
     modules = {name: [p.detach().clone() for p in getattr(agent, name).parameters()] for name in agent.MODULES}
     metrics = agent.update(replay.sample())
     assert np.isfinite(metrics["critic_loss"]) and np.isfinite(metrics["actor_loss"])
-    assert ("r_sugarl" in metrics) == cfg.uses_sugarl
+    # r_sugarl trains a learned camera; the single-policy and scripted-camera baselines are DrQ on r_env
+    sugarl = not (switches.get("sugarl_reward") == "none" or "single_policy" in switches or "sensory_policy" in switches)
+    assert ("r_sugarl" in metrics) == sugarl == cfg.uses_sugarl
     for name, before in modules.items():
         changed = any(not torch.equal(a, p) for a, p in zip(before, getattr(agent, name).parameters()))
-        assert changed == (name != "inverse" or cfg.uses_sugarl), f"{name} changed: {changed}"
+        assert changed == (name != "inverse" or sugarl), f"{name} changed: {changed}"
 
 
 @pytest.mark.parametrize("mode", ["reproject", "reproject_lstm"])
@@ -361,7 +452,7 @@ def test_replay_is_built_from_the_agent_config_and_a_mismatched_batch_is_refused
 
 # --- checkpoints ---------------------------------------------------------------------------------------
 def test_a_resumed_agent_continues_exactly_like_an_uninterrupted_one(tmp_path):
-    cfg = AgentConfig(**{**SMALL, "learning_starts": 3})
+    cfg = AgentConfig(**{**SMALL, "learning_starts": 3}, sensory_policy="random")   # the numpy RNG matters too
     agent, replay = SugarlAgent(7, SIZE, cfg, seed=3), filled_replay(cfg)
     for _ in range(5):
         agent.act(obs(agent))

@@ -12,10 +12,9 @@ import numpy as np
 import pytest
 import torch
 
-from sugarl_ros.agent import InverseModel, SugarlAgent, sugarl_reward
+from sugarl_ros.agent import InverseModel, sugarl_reward
 from sugarl_ros.config import AgentConfig
-from sugarl_ros.replay import ReplayBuffer
-from toy_tasks import Reach, Track, run_episodes
+from toy_tasks import REACH, TRACK, Reach, Track, run_episodes, train
 
 SIZE, SQUARE, MAX_SHIFT = 36, 6, 4
 
@@ -60,36 +59,19 @@ def test_inverse_model_learns_the_action_and_prefers_views_of_the_moving_object(
     assert seen > unseen + 0.1, (seen, unseen)
 
 
-# Small networks, a short schedule and a higher learning rate than the paper's (which is sized for 100k
-# steps): the point is that the real act/update loop learns, not the paper's budget.
-TOY = dict(hidden_dim=128, feature_dim=32, batch_size=128, lr=1e-3, update_every=1, replay_size=20_000, tau=0.02)
-
-
-def train(cfg: AgentConfig, env, size: int, steps: int, **loop) -> SugarlAgent:
-    agent = SugarlAgent(2, size, cfg, seed=0)
-    replay = ReplayBuffer.for_agent(cfg, (size, size), 2, seed=0)
-    rng = np.random.default_rng(1)
-    while agent.step < steps:
-        run_episodes(agent, env, 1, replay, rng=rng, **loop)
-    return agent
-
-
 def test_motor_policy_learns_to_reach_a_visible_target():
-    cfg = AgentConfig(**TOY, gamma=0.9, learning_starts=400, std_steps=3000, frame_stack=1,
-                      sensory_policy="fixed", sugarl_reward="none")
-    agent = train(cfg, Reach(0), Reach.size, 1800)
+    agent, _ = train(AgentConfig(**REACH), Reach(0), Reach.size, 1800)
     learned = run_episodes(agent, Reach(2), 30, explore=False)["return"]
     random = run_episodes(agent, Reach(2), 30, explore=False, motor_policy="random")["return"]
     print(f"reach: learned return {learned:.2f}, random {random:.2f}")
-    # measured: learned -2.29, random -8.74; with the critic learning rate set to 0: learned -13.78
+    # measured: learned -3.22, random -8.74; with the critic learning rate set to 0: learned -13.78
     assert learned > random + 4.0, (learned, random)
 
 
 def test_sensory_policy_learns_to_keep_the_moved_object_in_view_from_r_sugarl_alone():
-    cfg = AgentConfig(**TOY, gamma=0.8, learning_starts=600, std_steps=2000, frame_stack=2, beta=1.0)
-    agent = train(cfg, Track(0), Track.window, 2100, motor_policy="random")
+    agent, _ = train(AgentConfig(**TRACK), Track(0), Track.window, 2100, motor_policy="random")
     learned = run_episodes(agent, Track(2), 40, explore=False, motor_policy="random")["in_view"]
     random = run_episodes(agent, Track(2), 40, explore=False, motor_policy="random", sensory_policy="random")["in_view"]
     print(f"track: object in view {learned:.2f} with the learned camera, {random:.2f} with a random camera")
-    # measured: learned 0.65, random 0.38; with the critic learning rate set to 0: learned 0.36
+    # measured: learned 0.64, random 0.38; with the critic learning rate set to 0: learned 0.36
     assert learned > random + 0.15, (learned, random)

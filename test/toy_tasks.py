@@ -22,6 +22,14 @@ from sugarl_ros.pvm import PVMBuffer
 from sugarl_ros.replay import ReplayBuffer
 
 
+# Small networks, a short schedule and a higher learning rate than the paper's (which is sized for 100k
+# steps): the point is that the real act/update loop learns, not the paper's budget.
+TOY = dict(hidden_dim=128, feature_dim=32, batch_size=128, lr=1e-3, update_every=1, replay_size=20_000, tau=0.02,
+           shift_pad=1)   # 1 px of a 20-24 px image: about what 4 px is of 84
+REACH = dict(TOY, gamma=0.9, learning_starts=400, std_steps=3000, frame_stack=1, sensory_policy="fixed")
+TRACK = dict(TOY, gamma=0.8, learning_starts=600, std_steps=2000, frame_stack=2, beta=1.0)
+
+
 class Reach:
     size, horizon, speed = 24, 20, 0.12
 
@@ -114,3 +122,14 @@ def run_episodes(agent: SugarlAgent, env, episodes: int, replay: ReplayBuffer | 
                     metrics = agent.update(replay.sample())
         returns.append(total)
     return {"return": float(np.mean(returns)), "in_view": float(np.mean(visible)), "metrics": metrics}
+
+
+def train(cfg, env, size: int, steps: int, **loop) -> tuple[SugarlAgent, dict]:
+    """A fresh agent (motor dim 2) trained on `env` for `steps` agent steps (whole episodes), and the
+    metrics of its last update."""
+    agent = SugarlAgent(2, size, cfg, seed=0)
+    replay = ReplayBuffer.for_agent(cfg, (size, size), 2, seed=0)
+    rng, metrics = np.random.default_rng(1), {}
+    while agent.step < steps:
+        metrics = run_episodes(agent, env, 1, replay, rng=rng, **loop)["metrics"] or metrics
+    return agent, metrics
