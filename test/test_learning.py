@@ -64,7 +64,7 @@ def test_motor_policy_learns_to_reach_a_visible_target():
     learned = run_episodes(agent, Reach(2), 30, explore=False)["return"]
     random = run_episodes(agent, Reach(2), 30, explore=False, motor_policy="random")["return"]
     print(f"reach: learned return {learned:.2f}, random {random:.2f}")
-    # measured: learned -3.22, random -8.74; with the critic learning rate set to 0: learned -13.78
+    # measured: learned -3.22, random -8.74; with the critic learning rate set to 0: learned -13.91
     assert learned > random + 4.0, (learned, random)
 
 
@@ -73,5 +73,5 @@ def test_sensory_policy_learns_to_keep_the_moved_object_in_view_from_r_sugarl_al
     learned = run_episodes(agent, Track(2), 40, explore=False, motor_policy="random")["in_view"]
     random = run_episodes(agent, Track(2), 40, explore=False, motor_policy="random", sensory_policy="random")["in_view"]
     print(f"track: object in view {learned:.2f} with the learned camera, {random:.2f} with a random camera")
-    # measured: learned 0.64, random 0.38; with the critic learning rate set to 0: learned 0.36
+    # measured: learned 0.64, random 0.38; with the critic learning rate set to 0: learned 0.29
     assert learned > random + 0.15, (learned, random)
