@@ -170,6 +170,11 @@ class ActiveCameraEnv(gym.Env):
         """Simulator control steps taken in the current episode."""
         return self._control_steps
 
+    @property
+    def sim_time(self) -> float:
+        """Physics time of the MuJoCo simulation in seconds (advances by step_duration per agent step)."""
+        return float(self._data.time)
+
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         """Start an episode; a seed makes object placement and robot noise reproducible."""
         super().reset(seed=seed)

@@ -106,6 +106,27 @@ def test_reset_service_starts_a_reproducible_episode(ros_context):
     client.step(s2, ZERO)  # the new episode accepts commands answering its observation
 
 
+def test_clock_is_published_at_every_step_and_never_goes_back_also_at_a_reset(ros_context):
+    from rosgraph_msgs.msg import Clock
+
+    from sugarl_ros.ros_io import from_time
+
+    bridge, client = start(ros_context, seed=0, horizon=4)     # 2 agent steps an episode, then auto-reset
+    clock = []
+    client.create_subscription(Clock, "/clock", lambda m: clock.append(from_time(m.clock)), 10)
+    s = client.wait_first()
+    stamps = [s]
+    for _ in range(5):                                         # crosses two episode boundaries
+        infos = len(client.step_infos)
+        client.send(stamps[-1], ZERO)
+        client.wait(lambda: len(client.step_infos) > infos and client.complete(client.latest_stamp()), 20, "a step")
+        stamps.append(client.latest_stamp())
+    wait_until(lambda: clock and clock[-1] >= stamps[-1], 10, "/clock to reach the last observation")
+    assert {i.episode_id for i in client.step_infos} >= {0, 1, 2}
+    assert all(b >= a for a, b in zip(clock, clock[1:])), "/clock never goes back"
+    assert min(clock) > 0 and set(stamps[1:]) <= set(clock), "every observation's sim time is published on /clock"
+
+
 def test_episode_end_auto_resets(ros_context):
     bridge, client = start(ros_context, seed=0, horizon=4)
     s = client.wait_first()
@@ -126,27 +147,31 @@ def test_bad_input_is_rejected_counted_and_the_node_keeps_stepping(ros_context):
     bridge, client = start(ros_context, seed=3)
     diagnostics = []
     client.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 10)
-    s = client.wait_first()
+    previous = client.wait_first()
+    s = client.step(previous, ZERO)
     pose = client.pose(s)
     client.send(s, np.zeros(3))                   # wrong length
     client.send(s, [np.nan] + [0.0] * 6)           # NaN
-    client.send(s + 1, ZERO)                       # stale stamp
+    client.send(s + 1, ZERO)                       # stale stamp: not an observation
+    client.send(previous, ZERO)                    # stale stamp: the observation before the pending one
     client.twist.publish(twist(linear_x=float("inf")))
+    client.twist.publish(twist(yaw_rate=float("nan")))
     bad_roll = twist(linear_x=0.1)
     bad_roll.angular.x = 0.3
     client.twist.publish(bad_roll)
-    wait_until(lambda: bridge.core.counters.rejected_motor_commands == 3 and bridge.core.counters.rejected_cmd_vel == 2,
+    wait_until(lambda: bridge.core.counters.rejected_motor_commands == 4 and bridge.core.counters.rejected_cmd_vel == 3,
                10, "the bridge to count the rejections")
     assert client.latest_stamp() == s, "no rejected command may step the env"
     s2 = client.step(s, np.full(7, 3.0))           # out of range: clipped and applied
     info = client.info(s2)
     np.testing.assert_allclose(info.motor_action, np.ones(7))
-    assert (info.rejected_motor_commands, info.clipped_motor_commands, info.rejected_cmd_vel) == (3, 1, 2)
+    assert (info.rejected_motor_commands, info.clipped_motor_commands, info.rejected_cmd_vel) == (4, 1, 3)
     np.testing.assert_allclose(client.pose(s2), pose, atol=1e-9, err_msg="rejected Twists never move the camera")
     counters = lambda: {kv.key: kv.value for d in diagnostics[-1:] for st in d.status for kv in st.values}  # noqa: E731
-    wait_until(lambda: counters().get("rejected_motor_commands") == "3", 5, "/diagnostics to report the counters")
+    wait_until(lambda: counters().get("rejected_motor_commands") == "4", 5, "/diagnostics to report the counters")
     c = counters()
-    assert c["rejected.motor_stale_stamp"] == "1" and c["rejected.cmd_vel_roll"] == "1" and c["clipped_motor_commands"] == "1"
+    assert c["rejected.motor_stale_stamp"] == "2" and c["rejected.cmd_vel_roll"] == "1" and c["clipped_motor_commands"] == "1"
+    assert c["rejected.cmd_vel_not_finite"] == "2", "NaN and inf Twists are both rejected"
 
 
 def test_free_run_steps_on_its_own_and_honours_cmd_timeout(ros_context):

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from sim_bridge.camera import (CameraLimits, CameraPose, apply_sensory_action, matrix_to_quat_wxyz,
+from sim_bridge.camera import (CameraLimits, CameraPose, apply_sensory_action, intrinsics, matrix_to_quat_wxyz,
                                quat_wxyz_to_matrix, sensory_action_to_twist, twist_to_sensory_action)
 
 LIMITS = CameraLimits()
@@ -79,3 +79,23 @@ def test_sensory_action_to_twist_and_back_is_the_identity():
         np.testing.assert_allclose(twist_to_sensory_action(linear, yaw_rate, pitch_rate, 0.1, LIMITS), action, atol=1e-12)
     linear, yaw_rate, _ = sensory_action_to_twist(np.array([1.0, 0, 0, 1.0, 0]), 0.1, LIMITS)
     assert linear[0] == pytest.approx(0.1) and yaw_rate == pytest.approx(np.radians(5) / 0.1)   # 0.01 m, 5 deg per step
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_the_per_step_clamp_bounds_every_axis(sign):
+    _, applied = apply_sensory_action(START, sign * np.array([3.0, 4.0, 5.0, 6.0, 2.0]), LIMITS)
+    np.testing.assert_allclose(applied, sign * np.array([0.01, 0.01, 0.01, math.radians(5), math.radians(5)]), atol=1e-12)
+
+
+def test_pitch_never_goes_below_its_lower_bound():
+    pose = START.copy()
+    for _ in range(100):
+        pose, _ = apply_sensory_action(pose, np.array([0, 0, 0, 0, -1.0]), LIMITS)
+        assert pose.pitch >= math.radians(LIMITS.pitch_min_deg) - 1e-12
+    assert pose.pitch == pytest.approx(math.radians(LIMITS.pitch_min_deg))
+
+
+def test_intrinsics_of_a_non_square_image_use_fovy_on_the_height_and_pixel_centres():
+    k = intrinsics(45.0, 64, 48)
+    f = 0.5 * 48 / math.tan(math.radians(45.0) / 2)
+    np.testing.assert_allclose(k, [[f, 0, 31.5], [0, f, 23.5], [0, 0, 1]])

@@ -131,3 +131,53 @@ def test_other_tasks_and_controllers_build_and_resets_never_recompile():
         env.close()
     with pytest.raises(ValueError, match="NO_SUCH_CONTROLLER"):
         make_env(controller="NO_SUCH_CONTROLLER")
+
+
+@pytest.fixture(scope="module")
+def wide_env():
+    """A non-square (64x48) Lift env with action repeat 3."""
+    env = make_env(image_width=64, image_height=48, action_repeat=3)
+    yield env
+    env.close()
+
+
+def test_a_non_square_image_is_upright_and_agrees_with_its_intrinsics(wide_env):
+    obs, _ = wide_env.reset(seed=3)
+    assert obs["rgb"].shape == (48, 64, 3) and obs["depth"].shape == (48, 64)
+    pose = look_at_cube(wide_env)
+    obs = wide_env.render_camera(pose)
+    wide_env.camera_pose, saved = pose, wide_env.camera_pose
+    u, v, z = cube_pixel(wide_env)
+    wide_env.camera_pose = saved
+    rows, cols = np.nonzero(red_mask(obs["rgb"]))
+    assert len(rows) > 20 and abs(rows.mean() - v) < 2.0 and abs(cols.mean() - u) < 2.0
+    assert obs["depth"][int(round(v)), int(round(u))] == pytest.approx(z - 0.02, abs=0.015), "depth is upright too"
+
+
+def test_each_agent_step_runs_action_repeat_control_steps_of_physics(wide_env):
+    wide_env.reset(seed=0)
+    start = wide_env.sim_time
+    wide_env.step(np.zeros(12))
+    assert wide_env.sim_time - start == pytest.approx(3 / 20), "3 control steps at 20 Hz"
+    assert wide_env.control_steps == 3
+
+
+def test_a_kept_observation_never_changes_when_the_next_one_renders(wide_env):
+    obs, _ = wide_env.reset(seed=0)
+    rgb, depth = obs["rgb"].copy(), obs["depth"].copy()
+    for _ in range(2):
+        wide_env.step(np.concatenate([np.ones(7), [0, 0, 0, 1.0, 1.0]]))
+    np.testing.assert_array_equal(obs["rgb"], rgb)
+    np.testing.assert_array_equal(obs["depth"], depth)
+
+
+def test_the_camera_stays_in_its_workspace_box_and_pitch_range_in_the_env(wide_env):
+    wide_env.reset(seed=0)
+    limits = wide_env.config.camera
+    for _ in range(60):        # 0.6 m forward and up, 300 deg of pitch asked for
+        obs, *_ = wide_env.step(np.concatenate([np.zeros(7), [1.0, 0, 1.0, 0, 1.0]]))
+    pose = wide_env.camera_pose
+    assert np.all(pose.position <= np.array(limits.workspace_max) + 1e-9)
+    assert np.all(pose.position >= np.array(limits.workspace_min) - 1e-9)
+    assert pose.pitch == pytest.approx(math.radians(limits.pitch_max_deg))
+    np.testing.assert_allclose(obs["pose"], pose.world_from_optical)
