@@ -38,7 +38,7 @@ test: setup
 	$(PY) -m pytest test
 
 demo: setup
-	$(PY) -m sugarl_ros.demo --out demo_output
+	$(PY) -m sugarl_ros.tools.demo --out demo_output
 
 bench: setup
 	$(PY) bench/sim_step.py

@@ -5,7 +5,7 @@ package_name = "sugarl_ros"
 setup(
     name=package_name,
     version="0.1.0",
-    packages=[package_name, "sim_bridge"],
+    packages=[package_name, f"{package_name}.core", f"{package_name}.ros", f"{package_name}.tools", "sim_bridge"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
         (f"share/{package_name}", ["package.xml"]),
@@ -20,7 +20,7 @@ setup(
     entry_points={
         "console_scripts": [
             "sim_bridge = sim_bridge.node:main",
-            "sugarl-teleop = sugarl_ros.teleop:main",
+            "sugarl-teleop = sugarl_ros.tools.teleop:main",
         ],
     },
 )

@@ -16,7 +16,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
 
 from toy_tasks import TRACK, Track, run_episodes, train  # noqa: E402
 
-from sugarl_ros.config import AgentConfig  # noqa: E402
+from sugarl_ros.core.config import AgentConfig  # noqa: E402
 
 def run(inverse: str, steps: int, episodes: int) -> tuple[float, float, float, float]:
     """(object in view with the learned camera, with a random camera, final inverse loss, seconds)."""

@@ -15,8 +15,8 @@ import time
 import numpy as np
 
 from sim_bridge.env import EnvConfig, make_env
-from sugarl_ros.graph import bridge_and_client
-from sugarl_ros.ros_io import sensory_action_twist
+from sugarl_ros.ros.graph import bridge_and_client
+from sugarl_ros.ros.ros_io import sensory_action_twist
 
 
 WARMUP = 100

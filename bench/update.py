@@ -14,9 +14,9 @@ import time
 import numpy as np
 import torch
 
-from sugarl_ros.agent import SugarlAgent
-from sugarl_ros.config import AgentConfig
-from sugarl_ros.replay import ReplayBuffer
+from sugarl_ros.core.agent import SugarlAgent
+from sugarl_ros.core.config import AgentConfig
+from sugarl_ros.core.replay import ReplayBuffer
 
 
 def filled_replay(cfg: AgentConfig, steps: int = 2000, seed: int = 0) -> ReplayBuffer:

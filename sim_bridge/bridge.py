@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim_bridge.camera import SENSORY_DIM, twist_to_sensory_action
+from sugarl_ros.core.camera import SENSORY_DIM, twist_to_sensory_action
 from sim_bridge.env import ActiveCameraEnv
 
 NS_PER_S = 1_000_000_000

@@ -15,7 +15,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from sim_bridge.camera import SENSORY_DIM, CameraLimits, CameraPose, apply_sensory_action, intrinsics
+from sugarl_ros.core.camera import SENSORY_DIM, CameraLimits, CameraPose, apply_sensory_action, intrinsics
 from sim_bridge.render import CameraRenderer, RenderSettings
 
 ACTIVE_CAMERA = "active_view"

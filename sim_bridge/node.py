@@ -20,10 +20,10 @@ from sugarl_msgs.msg import MotorCommand, StepInfo
 from sugarl_msgs.srv import Reset
 
 from sim_bridge.bridge import BridgeCore, InputRejected, Observation
-from sim_bridge.camera import CameraLimits
+from sugarl_ros.core.camera import CameraLimits
 from sim_bridge.env import ActiveCameraEnv, EnvConfig
 from sim_bridge.render import RenderSettings
-from sugarl_ros import ros_io
+from sugarl_ros.ros import ros_io
 
 MODES = ("lockstep", "free_run")
 READ_ONLY = ParameterDescriptor(read_only=True, dynamic_typing=True)  # types are checked by EnvConfig

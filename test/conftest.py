@@ -22,7 +22,7 @@ def ros_domain():
 @pytest.fixture
 def ros_context(ros_domain):
     """A private rclpy context (and an executor spinning it in a thread) for one test."""
-    from sugarl_ros.graph import spinning_context
+    from sugarl_ros.ros.graph import spinning_context
 
     with spinning_context(ros_domain) as ros:
         yield ros
@@ -30,7 +30,7 @@ def ros_context(ros_domain):
 
 def wait_until(predicate: Callable[[], bool], timeout: float = 20.0, what: str = "condition") -> None:
     """Poll until predicate() holds; fail the test naming what did not happen."""
-    from sugarl_ros.sim_client import wait_until as poll
+    from sugarl_ros.ros.sim_client import wait_until as poll
 
     poll(predicate, timeout, what)
 

@@ -1,5 +1,5 @@
 """The stack's SimClient bound to a test's private rclpy context."""
-from sugarl_ros.sim_client import SimClient
+from sugarl_ros.ros.sim_client import SimClient
 
 
 class GraphClient(SimClient):

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import torch
 
-from sugarl_ros.agent import (CheckpointError, LSTMEncoder, SugarlAgent, load_agent, noisy_action, random_shift,
+from sugarl_ros.core.agent import (CheckpointError, LSTMEncoder, SugarlAgent, load_agent, noisy_action, random_shift,
                               raster_action, std_schedule, sugarl_reward, sugarl_reward_discrete)
-from sugarl_ros.config import AgentConfig, load_config
-from sugarl_ros.pvm import PVMBuffer
-from sugarl_ros.replay import ReplayBuffer
+from sugarl_ros.core.config import AgentConfig, load_config
+from sugarl_ros.core.pvm import PVMBuffer
+from sugarl_ros.core.replay import ReplayBuffer
 
 SIZE = 20
 SMALL = dict(hidden_dim=32, feature_dim=16, batch_size=8, replay_size=200, learning_starts=0)
@@ -115,7 +115,7 @@ def test_bf16_runs_the_convolutions_only_heads_and_q_values_stay_fp32():
 
 
 def test_encoder_folds_pixel_scaling_into_its_first_convolution_exactly():
-    from sugarl_ros.agent import Encoder
+    from sugarl_ros.core.agent import Encoder
 
     enc = Encoder(9, 36)
     x = torch.randint(0, 256, (3, 9, 36, 36), dtype=torch.uint8)
@@ -508,9 +508,9 @@ def test_config_yaml_overrides_defaults_and_names_bad_keys(tmp_path):
 def test_shipped_agent_yaml_is_generated_from_the_dataclass_and_lists_exactly_the_defaults():
     from pathlib import Path
 
-    from sugarl_ros.config import defaults_yaml, field_comments
+    from sugarl_ros.core.config import defaults_yaml, field_comments
 
     path = Path(__file__).resolve().parents[1] / "config" / "agent.yaml"
-    assert path.read_text() == defaults_yaml(), "regenerate it: python -m sugarl_ros.config > config/agent.yaml"
+    assert path.read_text() == defaults_yaml(), "regenerate it: python -m sugarl_ros.core.config > config/agent.yaml"
     assert load_config(path) == AgentConfig()
     assert set(field_comments()) == {f.name for f in dataclasses.fields(AgentConfig)}, "every field has a comment"

@@ -11,7 +11,7 @@ from sugarl_msgs.srv import Reset
 
 from conftest import wait_until
 from ros_client import GraphClient
-from sim_bridge.camera import CameraLimits
+from sugarl_ros.core.camera import CameraLimits
 from sim_bridge.env import make_env
 from sim_bridge.node import SimBridgeNode
 from teleop_twist import twist
@@ -109,7 +109,7 @@ def test_reset_service_starts_a_reproducible_episode(ros_context):
 def test_clock_is_published_at_every_step_and_never_goes_back_also_at_a_reset(ros_context):
     from rosgraph_msgs.msg import Clock
 
-    from sugarl_ros.ros_io import from_time
+    from sugarl_ros.ros.ros_io import from_time
 
     bridge, client = start(ros_context, seed=0, horizon=4)     # 2 agent steps an episode, then auto-reset
     clock = []

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from sim_bridge.camera import (CameraLimits, CameraPose, apply_sensory_action, intrinsics, matrix_to_quat_wxyz,
+from sugarl_ros.core.camera import (CameraLimits, CameraPose, apply_sensory_action, intrinsics, matrix_to_quat_wxyz,
                                quat_wxyz_to_matrix, sensory_action_to_twist, twist_to_sensory_action)
 
 LIMITS = CameraLimits()

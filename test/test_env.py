@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from sim_bridge.camera import CameraPose
+from sugarl_ros.core.camera import CameraPose
 from sim_bridge.env import ACTIVE_CAMERA, EnvConfig, make_env
 
 

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import torch
 
-from sugarl_ros.agent import InverseModel, sugarl_reward
-from sugarl_ros.config import AgentConfig
+from sugarl_ros.core.agent import InverseModel, sugarl_reward
+from sugarl_ros.core.config import AgentConfig
 from toy_tasks import REACH, TRACK, Reach, Track, run_episodes, train
 
 SIZE, SQUARE, MAX_SHIFT = 36, 6, 4

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from sugarl_ros.pvm import PVMBuffer, fuse, reproject
+from sugarl_ros.core.pvm import PVMBuffer, fuse, reproject
 
 
 def tensor(x):

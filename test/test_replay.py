@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from sugarl_ros.replay import ReplayBuffer
+from sugarl_ros.core.replay import ReplayBuffer
 
 GAMMA, N, B = 0.9, 3, 3
 

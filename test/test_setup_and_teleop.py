@@ -10,7 +10,7 @@ from rclpy.parameter import Parameter
 from conftest import wait_until
 from ros_client import GraphClient
 from sim_bridge.node import SimBridgeNode
-from sugarl_ros.teleop import key_to_velocity, parse_args
+from sugarl_ros.tools.teleop import key_to_velocity, parse_args
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -48,7 +48,7 @@ def test_teleop_with_arguments_moves_the_camera_in_free_run(ros_context, ros_dom
     start = client.wait_first()
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain))
     teleop = ROOT / ".venv" / "bin" / "sugarl-teleop"
-    cmd = [str(teleop)] if teleop.exists() else [sys.executable, "-m", "sugarl_ros.teleop"]
+    cmd = [str(teleop)] if teleop.exists() else [sys.executable, "-m", "sugarl_ros.tools.teleop"]
     subprocess.run(cmd + ["--linear-z", "0.1", "--duration", "1.5"], env=env, check=True, timeout=60)
     wait_until(lambda: client.latest_stamp() > start + 10**9, 10, "free-run steps after teleop")
     rise = client.pose(client.latest_stamp())[2, 3] - client.pose(start)[2, 3]

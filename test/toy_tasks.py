@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from sugarl_ros.agent import SugarlAgent
-from sugarl_ros.pvm import PVMBuffer
-from sugarl_ros.replay import ReplayBuffer
+from sugarl_ros.core.agent import SugarlAgent
+from sugarl_ros.core.pvm import PVMBuffer
+from sugarl_ros.core.replay import ReplayBuffer
 
 
 # Small networks, a short schedule and a higher learning rate than the paper's (which is sized for 100k

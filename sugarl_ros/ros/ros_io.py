@@ -10,7 +10,7 @@ from geometry_msgs.msg import Pose, PoseStamped, Twist
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
 
-from sim_bridge.camera import CameraLimits, matrix_to_quat_wxyz, quat_wxyz_to_matrix, sensory_action_to_twist
+from sugarl_ros.core.camera import CameraLimits, matrix_to_quat_wxyz, quat_wxyz_to_matrix, sensory_action_to_twist
 
 OPTICAL_FRAME = "active_camera_optical_frame"
 WORLD_FRAME = "world"

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sugarl_ros.config import AgentConfig
+from sugarl_ros.core.config import AgentConfig
 
 
 @dataclass

@@ -16,8 +16,8 @@ from PIL import Image as PILImage
 from tqdm import tqdm
 
 from sim_bridge.env import EnvConfig
-from sugarl_ros.graph import bridge_and_client
-from sugarl_ros.ros_io import sensory_action_twist
+from sugarl_ros.ros.graph import bridge_and_client
+from sugarl_ros.ros.ros_io import sensory_action_twist
 
 
 def frame_strip(frames: list[np.ndarray], columns: int = 10, scale: int = 2) -> np.ndarray:

@@ -36,7 +36,7 @@ def key_to_velocity(key: str, speed: float, turn_rate: float) -> list[float] | N
 
 def make_twist(velocity: list[float]):
     """The Twist of a velocity [vx, vy, vz, yaw_rate, pitch_rate]."""
-    from sugarl_ros.ros_io import twist
+    from sugarl_ros.ros.ros_io import twist
 
     return twist(velocity[:3], velocity[3], velocity[4])
 
@@ -63,7 +63,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     import rclpy
 
-    from sugarl_ros.ros_io import RELIABLE
+    from sugarl_ros.ros.ros_io import RELIABLE
 
     argv = sys.argv[1:] if argv is None else argv
     args = parse_args(argv)

@@ -16,7 +16,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from sugarl_msgs.msg import MotorCommand, StepInfo
 from sugarl_msgs.srv import Reset
 
-from sugarl_ros import ros_io
+from sugarl_ros.ros import ros_io
 
 OBSERVATION_TOPICS = {"camera/image_raw": Image, "camera/depth": Image, "camera/camera_info": CameraInfo,
                       "camera/pose": PoseStamped, "sim/step_info": StepInfo}

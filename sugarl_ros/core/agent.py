@@ -26,12 +26,12 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from sim_bridge.camera import SENSORY_DIM
-from sugarl_ros.config import AgentConfig
-from sugarl_ros.pvm import fuse
-from sugarl_ros.replay import Batch
+from sugarl_ros.core.camera import SENSORY_DIM
+from sugarl_ros.core.config import AgentConfig
+from sugarl_ros.core.pvm import fuse
+from sugarl_ros.core.replay import Batch
 
-CHECKPOINT_FORMAT = "sugarl_ros.agent/2"
+CHECKPOINT_FORMAT = "sugarl_ros.core.agent/2"
 
 # oneDNN's fused convolution + ReLU (inference only); absent in builds without mkldnn.
 _FUSED_CONV_RELU = getattr(getattr(torch.ops, "mkldnn", None), "_convolution_pointwise", None) \

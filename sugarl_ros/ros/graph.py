@@ -13,7 +13,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.context import Context
 
-from sugarl_ros.sim_client import SimClient
+from sugarl_ros.ros.sim_client import SimClient
 
 
 @contextlib.contextmanager

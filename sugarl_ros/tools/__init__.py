@@ -1,0 +1,1 @@
+"""Tools a user runs: teleop, the demo (and the launcher to come)."""

@@ -1,0 +1,136 @@
+"""Dependencies run one way: node shells -> ROS helpers -> pure modules (DESIGN.md "Layout").
+
+- every pure module imports in a fresh interpreter in which rclpy and the ROS message packages cannot
+  be imported;
+- the import graph of the project's files follows the layers and has no circle between packages
+  (folders).
+"""
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("sugarl_ros", "sim_bridge")
+
+# The layer of every project module, by module-name prefix (the longest prefix wins).
+LAYERS = {
+    "sugarl_ros.core": "pure",
+    "sim_bridge": "pure",
+    "sugarl_ros.ros": "ros_helper",
+    "sim_bridge.node": "node_shell",
+    "sugarl_ros.nodes": "node_shell",
+    "sugarl_ros.tools": "tool",
+    "sugarl_ros": "package",
+}
+# What each layer may import (besides itself).
+ALLOWED = {
+    "pure": {"pure", "package"},
+    "ros_helper": {"ros_helper", "pure", "package"},
+    "node_shell": {"node_shell", "ros_helper", "pure", "package"},
+    "tool": {"tool", "ros_helper", "pure", "package"},
+    "package": set(),
+}
+ROS_MODULES = ("rclpy", "rosidl_runtime_py", "builtin_interfaces", "std_msgs", "sensor_msgs", "geometry_msgs",
+               "rosgraph_msgs", "diagnostic_msgs", "rcl_interfaces", "sugarl_msgs")
+
+
+def modules() -> dict[str, Path]:
+    """Project module name -> file, for every .py file of the two packages."""
+    found = {}
+    for package in PACKAGES:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            found[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    return found
+
+
+def layer(module: str) -> str:
+    best = max((p for p in LAYERS if module == p or module.startswith(p + ".")), key=len)
+    return LAYERS[best]
+
+
+def folder(module: str, known: dict[str, Path]) -> str:
+    """The package (folder) a module lives in."""
+    return module if known[module].name == "__init__.py" else module.rpartition(".")[0]
+
+
+def imports(module: str, path: Path, known: dict[str, Path]) -> set[str]:
+    """Project modules imported by a file (any import statement, also inside functions)."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        names = []
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                pkg = folder(module, known).split(".")
+                base = ".".join(pkg[: len(pkg) - node.level + 1] + ([base] if base else []))
+            names = [base] + [f"{base}.{a.name}" for a in node.names]
+        for name in names:
+            while name and name not in known:
+                name = name.rpartition(".")[0]
+            if name and name != module:
+                out.add(name)
+    return out
+
+
+def graph() -> dict[str, set[str]]:
+    known = modules()
+    return {m: imports(m, p, known) for m, p in known.items()}
+
+
+def test_pure_modules_import_without_ros():
+    pure = sorted(m for m in modules() if layer(m) == "pure")
+    assert "sugarl_ros.core.agent" in pure and "sim_bridge.env" in pure and "sim_bridge.node" not in pure
+    script = f"""
+import importlib, importlib.abc, sys
+BLOCKED = {ROS_MODULES!r}
+class NoRos(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in BLOCKED:
+            raise ImportError(f"{{name}} is not importable in this test")
+sys.meta_path.insert(0, NoRos())
+for name in {pure!r}:
+    importlib.import_module(name)
+loaded = sorted(m for m in sys.modules if m.split(".")[0] in BLOCKED)
+assert not loaded, loaded
+print(len({pure!r}), "pure modules imported without ROS")
+"""
+    result = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_every_import_follows_the_layers():
+    wrong = [f"{m} ({layer(m)}) imports {d} ({layer(d)})" for m, deps in graph().items() for d in deps
+             if layer(d) != layer(m) and layer(d) not in ALLOWED[layer(m)]]
+    assert not wrong, "\n".join(wrong)
+
+
+def test_no_import_circle_between_packages():
+    known = modules()
+    edges = {}
+    for m, deps in graph().items():
+        for d in deps:
+            a, b = folder(m, known), folder(d, known)
+            if a != b and not b.startswith(a + ".") and not a.startswith(b + "."):
+                edges.setdefault(a, set()).add(b)
+    # depth-first search for a cycle in the package graph
+    state, path = {}, []
+
+    def visit(node):
+        state[node] = "open"
+        path.append(node)
+        for nxt in sorted(edges.get(node, ())):
+            if state.get(nxt) == "open":
+                return path[path.index(nxt):] + [nxt]
+            if nxt not in state and (cycle := visit(nxt)):
+                return cycle
+        state[node] = "done"
+        path.pop()
+        return None
+
+    for start in sorted(edges):
+        if start not in state and (cycle := visit(start)):
+            raise AssertionError("import circle between packages: " + " -> ".join(cycle))
