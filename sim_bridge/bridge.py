@@ -1,7 +1,18 @@
-"""ROS-free core of the sim_bridge node: input validation, sim time, episodes, counters.
+"""ROS-free core of the sim_bridge node: lockstep and free-run stepping, input validation, sim time,
+episodes, counters.
 
-The node only converts messages to the plain values these methods take and
-publishes what they return, so lockstep semantics are testable without ROS.
+The node only converts messages to the plain values these methods take and publishes the
+observations they return, so every rule of DESIGN.md's step semantics is tested without ROS
+(test/test_bridge_core.py):
+
+- lockstep: a motor command must answer the pending observation (its stamp), else it is rejected;
+  the step applies the latest valid Twist received since that observation (none: the camera holds
+  still); Twists from before an observation never answer it;
+- free-run: each tick applies the latest commands, a command older than `cmd_timeout` counting as zero;
+- after a terminal or truncated observation the next episode starts at once (`auto_reset`);
+- sim time advances one step per step and per reset, so stamps never repeat or go back;
+- bad input (wrong length, NaN/inf, roll, stale stamps) is rejected and counted, out-of-range motor
+  values are clipped and counted; the applied (clamped) motion is reported in each observation.
 """
 from __future__ import annotations
 
@@ -64,17 +75,27 @@ class InputRejected(ValueError):
         self.kind = kind
 
 
+MODES = ("lockstep", "free_run")
+
+
 class BridgeCore:
     """Steps an ActiveCameraEnv on validated commands and keeps a monotonic sim clock."""
 
-    def __init__(self, env: ActiveCameraEnv) -> None:
-        self.env = env
+    def __init__(self, env: ActiveCameraEnv, mode: str = "lockstep", auto_reset: bool = True) -> None:
+        if mode not in MODES:
+            raise ValueError(f"parameter mode must be one of {MODES}, got {mode!r}")
+        self.env, self.mode, self.auto_reset = env, mode, auto_reset
         self.counters = RejectionCounters()
         self.sim_time_ns = 0
         self.episode_id = -1
         self.step_index = 0
+        self.steps_taken = 0        # agent steps since the bridge started (for rates)
         self.last: Observation | None = None
         self._step_ns = int(round(env.config.step_duration * NS_PER_S))
+        self._twist: np.ndarray | None = None   # sensory action of the latest valid Twist
+        self._twist_time = -math.inf
+        self._motor: np.ndarray | None = None   # free-run: the latest valid motor command
+        self._motor_time = -math.inf
 
     @property
     def motor_dim(self) -> int:
@@ -91,7 +112,45 @@ class BridgeCore:
         self.step_index = 0
         self.sim_time_ns += self._step_ns
         self.last = self._observation(obs, 0.0, False, False, info)
+        if self.mode == "lockstep":
+            self._twist = None      # Twists sent before this observation do not answer it
         return self.last
+
+    # --- commands ---------------------------------------------------------------------------------
+    def on_twist(self, linear: tuple[float, float, float], angular: tuple[float, float, float], now: float) -> np.ndarray:
+        """A camera Twist (at wall time `now`): validated, it becomes the camera command; raises InputRejected."""
+        self._twist, self._twist_time = self.validate_twist(linear, angular), now
+        return self._twist
+
+    def on_motor(self, action: np.ndarray, stamp_ns: int, now: float) -> list[Observation]:
+        """A motor command stamped `stamp_ns` (at wall time `now`); returns the observations to publish.
+
+        lockstep: it must answer the pending observation; the step applies it with the latest valid
+        Twist since that observation (none: the camera holds still). free_run: it is kept for the
+        next tick and nothing is published. Raises InputRejected for a bad or stale command.
+        """
+        action = self.validate_motor(action)
+        if self.mode == "free_run":
+            self._motor, self._motor_time = action, now
+            return []
+        if self.last is None or stamp_ns != self.last.stamp_ns:
+            raise self.reject_stale_motor(stamp_ns)
+        return self.advance(action, self._twist if self._twist is not None else self.zero_sensory())
+
+    def free_run_tick(self, now: float, timeout: float) -> list[Observation]:
+        """free_run: one step with the latest commands; a command older than `timeout` s counts as zero."""
+        motor = self._motor if now - self._motor_time <= timeout else None
+        twist = self._twist if now - self._twist_time <= timeout else None
+        return self.advance(self.zero_motor() if motor is None else motor, self.zero_sensory() if twist is None else twist)
+
+    def advance(self, motor: np.ndarray, sensory: np.ndarray) -> list[Observation]:
+        """One step; returns its observation, and the next episode's first after an episode end (auto_reset)."""
+        out = [self.step(motor, sensory)]
+        if self.mode == "lockstep":
+            self._twist = None      # the next observation needs a Twist of its own
+        if out[0].episode_over and self.auto_reset:
+            out.append(self.reset())
+        return out
 
     def step(self, motor_action: np.ndarray, sensory_action: np.ndarray) -> Observation:
         """Apply one validated motor action (clipped) and normalised sensory action."""
@@ -100,6 +159,7 @@ class BridgeCore:
         action = np.concatenate([motor_action, sensory_action])
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.step_index += 1
+        self.steps_taken += 1
         self.sim_time_ns += self._step_ns
         self.last = self._observation(obs, reward, terminated, truncated, info)
         return self.last

@@ -8,24 +8,22 @@ import sys
 import time
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Twist
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image
 from sugarl_msgs.msg import MotorCommand, StepInfo
 from sugarl_msgs.srv import Reset
 
-from sim_bridge.bridge import BridgeCore, InputRejected, Observation
+from sim_bridge.bridge import MODES, BridgeCore, InputRejected, Observation
 from sugarl_ros.core.camera import CameraLimits
 from sim_bridge.env import ActiveCameraEnv, EnvConfig
 from sim_bridge.render import RenderSettings
 from sugarl_ros.ros import ros_io
+from sugarl_ros.ros.node_main import run_node
 
-MODES = ("lockstep", "free_run")
 READ_ONLY = ParameterDescriptor(read_only=True, dynamic_typing=True)  # types are checked by EnvConfig
 DEFAULTS = EnvConfig()
 LIMITS = CameraLimits()
@@ -74,10 +72,9 @@ class SimBridgeNode(Node):
         for name in RUNTIME_PARAMETERS:
             self._check_period(name, self.get_parameter(name).value)
         self.mode = params["mode"]
-        self.auto_reset = params["auto_reset"]
         self.publish_depth = params["publish_depth"]
         self.get_logger().info(f"building {config.task} with {config.robot} ({config.image_width}x{config.image_height}, {self.mode})")
-        self.core = BridgeCore(ActiveCameraEnv(config))
+        self.core = BridgeCore(ActiveCameraEnv(config), self.mode, params["auto_reset"])
 
         qos = ros_io.RELIABLE
         self.pub_image = self.create_publisher(Image, "camera/image_raw", qos)
@@ -91,11 +88,7 @@ class SimBridgeNode(Node):
         self.sub_twist = self.create_subscription(Twist, "camera/cmd_vel", self._on_twist, qos)
         self.create_service(Reset, "sim/reset", self._on_reset)
 
-        self._twist: np.ndarray | None = None  # normalised sensory action of the latest valid Twist
-        self._twist_wall = 0.0
-        self._motor: np.ndarray | None = None
-        self._motor_wall = 0.0
-        self._steps_since_diag = 0
+        self._steps_at_diag = 0
         self._diag_wall = time.monotonic()
         self._published_wall = 0.0
         self.create_timer(1.0, self._publish_diagnostics)
@@ -109,35 +102,27 @@ class SimBridgeNode(Node):
     # --- inputs -------------------------------------------------------------------------------
     def _on_twist(self, msg: Twist) -> None:
         try:
-            self._twist = self.core.validate_twist((msg.linear.x, msg.linear.y, msg.linear.z),
-                                                   (msg.angular.x, msg.angular.y, msg.angular.z))
-            self._twist_wall = time.monotonic()
+            self.core.on_twist((msg.linear.x, msg.linear.y, msg.linear.z), (msg.angular.x, msg.angular.y, msg.angular.z),
+                               time.monotonic())
         except InputRejected as exc:
             self._log_rejection(exc)
 
     def _on_motor(self, msg: MotorCommand) -> None:
+        if self.mode == "lockstep":
+            self._drain_twists()  # a Twist sent just before this command must count for this step
         try:
-            action = self.core.validate_motor(np.array(msg.action, dtype=np.float64))
-            if self.core.counters.first("motor_out_of_range") and np.any(np.abs(np.array(msg.action)) > 1):
-                self.get_logger().warning("motor/command values outside [-1, 1] are clipped (counted in sim/step_info)")
+            observations = self.core.on_motor(np.array(msg.action, dtype=np.float64), ros_io.from_time(msg.header.stamp),
+                                              time.monotonic())
         except InputRejected as exc:
             self._log_rejection(exc)
             return
-        if self.mode == "free_run":
-            self._motor, self._motor_wall = action, time.monotonic()
-            return
-        stamp_ns = ros_io.from_time(msg.header.stamp)
-        if self.core.last is None or stamp_ns != self.core.last.stamp_ns:
-            self._log_rejection(self.core.reject_stale_motor(stamp_ns))
-            return
-        self._drain_twists()  # a Twist sent just before this command must count for this step
-        sensory = self._twist if self._twist is not None else self.core.zero_sensory()
-        self._advance(action, sensory)
+        if self.core.counters.first("motor_out_of_range") and np.any(np.abs(np.array(msg.action)) > 1):
+            self.get_logger().warning("motor/command values outside [-1, 1] are clipped (counted in sim/step_info)")
+        self._publish_stepped(observations)
 
     def _on_reset(self, request: Reset.Request, response: Reset.Response) -> Reset.Response:
         obs = self.core.reset(seed=request.seed if request.seed >= 0 else None)
         self._drain_twists(discard=True)
-        self._twist = None
         self._publish(obs)
         response.success, response.episode_id = True, obs.episode_id
         response.message = f"episode {obs.episode_id} started"
@@ -159,22 +144,13 @@ class SimBridgeNode(Node):
 
     # --- stepping -------------------------------------------------------------------------------
     def _free_run_step(self) -> None:
-        now = time.monotonic()
-        timeout = self.get_parameter("cmd_timeout").value
-        fresh_twist = self._twist is not None and now - self._twist_wall <= timeout
-        fresh_motor = self._motor is not None and now - self._motor_wall <= timeout
-        self._advance(self._motor if fresh_motor else self.core.zero_motor(),
-                      self._twist if fresh_twist else self.core.zero_sensory())
+        self._publish_stepped(self.core.free_run_tick(time.monotonic(), self.get_parameter("cmd_timeout").value))
 
-    def _advance(self, motor: np.ndarray, sensory: np.ndarray) -> None:
-        obs = self.core.step(motor, sensory)
-        self._steps_since_diag += 1
-        if self.mode == "lockstep":
-            self._drain_twists(discard=True)  # sent before this observation existed: not an answer to it
-            self._twist = None
-        self._publish(obs)
-        if obs.episode_over and self.auto_reset:
-            self._publish(self.core.reset())
+    def _publish_stepped(self, observations: list[Observation]) -> None:
+        if observations and self.mode == "lockstep":
+            self._drain_twists(discard=True)  # sent while stepping, before the new observation existed
+        for obs in observations:
+            self._publish(obs)
 
     def _drain_twists(self, discard: bool = False) -> None:
         """Take the Twists already delivered to the subscription without waiting for the executor."""
@@ -217,8 +193,8 @@ class SimBridgeNode(Node):
 
     def _publish_diagnostics(self) -> None:
         now = time.monotonic()
-        rate = self._steps_since_diag / max(now - self._diag_wall, 1e-9)
-        self._steps_since_diag, self._diag_wall = 0, now
+        rate = (self.core.steps_taken - self._steps_at_diag) / max(now - self._diag_wall, 1e-9)
+        self._steps_at_diag, self._diag_wall = self.core.steps_taken, now
         c = self.core.counters
         values = {"mode": self.mode, "step_rate_hz": f"{rate:.2f}", "episode_id": str(self.core.episode_id),
                   "rejected_motor_commands": str(c.rejected_motor_commands),
@@ -242,21 +218,7 @@ class SimBridgeNode(Node):
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `sim_bridge` executable."""
-    rclpy.init(args=ros_io.ros_argv(argv))
-    try:
-        node = SimBridgeNode()
-    except (ValueError, TypeError, ParameterException) as exc:
-        rclpy.logging.get_logger("sim_bridge").fatal(f"bad configuration: {exc}")
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(SimBridgeNode, "sim_bridge", argv)
 
 
 if __name__ == "__main__":

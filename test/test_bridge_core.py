@@ -1,0 +1,136 @@
+"""BridgeCore without ROS: every lockstep, free-run and bad-input rule of DESIGN.md's step semantics."""
+import math
+
+import numpy as np
+import pytest
+
+from sim_bridge.bridge import BridgeCore, InputRejected
+from sim_bridge.env import make_env
+
+ZERO = np.zeros(7)
+FORWARD = ((0.1, 0.0, 0.0), (0.0, 0.0, 0.0))          # 0.1 m/s forward: 0.01 m in a 0.1 s step
+
+
+@pytest.fixture(scope="module")
+def env():
+    env = make_env(horizon=6)                          # 3 agent steps an episode
+    yield env
+    env.close()
+
+
+def core(env, **kwargs) -> BridgeCore:
+    bridge = BridgeCore(env, **kwargs)
+    bridge.reset(seed=0)
+    return bridge
+
+
+def moved(a, b) -> float:
+    return float(np.linalg.norm(b.world_from_optical[:3, 3] - a.world_from_optical[:3, 3]))
+
+
+def test_lockstep_steps_only_on_the_command_answering_the_pending_observation(env):
+    bridge = core(env)
+    first = bridge.last
+    (second,) = bridge.on_motor(ZERO, first.stamp_ns, now=0.0)
+    assert second.step == 1 and second.stamp_ns == first.stamp_ns + 100_000_000
+    for stale in (first.stamp_ns, second.stamp_ns + 1, second.stamp_ns - 1):     # previous, unknown
+        with pytest.raises(InputRejected, match="does not match the pending observation") as err:
+            bridge.on_motor(ZERO, stale, now=0.0)
+        assert err.value.kind == "motor_stale_stamp"
+    assert bridge.last is second and bridge.counters.rejected_motor_commands == 3
+    assert bridge.counters.reasons["motor_stale_stamp"] == 3
+
+
+def test_the_latest_twist_since_the_observation_moves_the_camera_and_only_for_that_step(env):
+    bridge = core(env)
+    start = bridge.last
+    bridge.on_twist((0.05, 0.0, 0.0), (0.0, 0.0, 0.0), now=0.0)
+    bridge.on_twist(*FORWARD, now=0.0)                                           # the latest one counts
+    (after,) = bridge.on_motor(ZERO, start.stamp_ns, now=0.0)
+    assert moved(start, after) == pytest.approx(0.01, abs=1e-9)
+    np.testing.assert_allclose(after.sensory_action, [1, 0, 0, 0, 0], atol=1e-9)
+    (held,) = bridge.on_motor(ZERO, after.stamp_ns, now=0.0)                    # no Twist since: holds still
+    assert moved(after, held) == pytest.approx(0.0, abs=1e-12)
+    np.testing.assert_allclose(held.sensory_action, np.zeros(5))
+
+
+def test_a_twist_from_before_an_episode_start_does_not_answer_its_first_observation(env):
+    bridge = core(env)
+    bridge.on_twist(*FORWARD, now=0.0)
+    first = bridge.reset(seed=1)
+    (after,) = bridge.on_motor(ZERO, first.stamp_ns, now=0.0)
+    assert moved(first, after) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_an_episode_end_resets_at_once_with_a_later_stamp_and_without_auto_reset_waits(env):
+    bridge = core(env)
+    out = []
+    while len(out) < 2:
+        out = bridge.on_motor(ZERO, bridge.last.stamp_ns, now=0.0)
+    last, first = out
+    assert last.truncated and not last.terminated and last.step == 3
+    assert (first.step, first.episode_id, first.truncated) == (0, last.episode_id + 1, False)
+    assert first.stamp_ns > last.stamp_ns, "sim time never goes back, also not at a reset"
+    held = core(env, auto_reset=False)
+    for _ in range(3):
+        out = held.on_motor(ZERO, held.last.stamp_ns, now=0.0)
+    assert len(out) == 1 and out[0].truncated
+    with pytest.raises(RuntimeError, match="reset first"):
+        held.on_motor(ZERO, held.last.stamp_ns, now=0.0)
+
+
+def test_bad_motor_commands_are_rejected_or_clipped_and_counted(env):
+    bridge = core(env)
+    stamp = bridge.last.stamp_ns
+    for action, kind in ((np.zeros(3), "motor_wrong_length"), (np.array([np.nan] + [0.0] * 6), "motor_not_finite"),
+                         (np.array([np.inf] + [0.0] * 6), "motor_not_finite")):
+        with pytest.raises(InputRejected) as err:
+            bridge.on_motor(action, stamp, now=0.0)
+        assert err.value.kind == kind
+    assert bridge.last.stamp_ns == stamp, "a rejected command never steps"
+    (obs,) = bridge.on_motor(np.full(7, 3.0), stamp, now=0.0)
+    np.testing.assert_allclose(obs.motor_action, np.ones(7))
+    c = bridge.counters
+    assert (c.rejected_motor_commands, c.clipped_motor_commands) == (3, 1)
+
+
+@pytest.mark.parametrize("linear, angular, kind", [((np.nan, 0, 0), (0, 0, 0), "cmd_vel_not_finite"),
+                                                   ((0, 0, 0), (0, 0, np.inf), "cmd_vel_not_finite"),
+                                                   ((0.1, 0, 0), (0.3, 0, 0), "cmd_vel_roll")])
+def test_bad_twists_are_rejected_counted_and_never_applied(env, linear, angular, kind):
+    bridge = core(env)
+    start = bridge.last
+    with pytest.raises(InputRejected) as err:
+        bridge.on_twist(linear, angular, now=0.0)
+    assert err.value.kind == kind and bridge.counters.rejected_cmd_vel == 1
+    (after,) = bridge.on_motor(ZERO, start.stamp_ns, now=0.0)
+    assert moved(start, after) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_applied_motion_reports_the_clamp_to_the_limits(env):
+    bridge = core(env)
+    start = bridge.last
+    bridge.on_twist((5.0, 0.0, 0.0), (0.0, 0.0, 2.0), now=0.0)             # far above 0.01 m and 5 deg a step
+    (after,) = bridge.on_motor(ZERO, start.stamp_ns, now=0.0)
+    np.testing.assert_allclose(after.sensory_action, [1, 0, 0, 1, 0], atol=1e-9)
+    np.testing.assert_allclose(after.camera_delta, [0.01, 0, 0, math.radians(5), 0], atol=1e-9)
+
+
+def test_free_run_ticks_with_the_latest_commands_and_stale_ones_count_as_zero(env):
+    bridge = core(env, mode="free_run")
+    start = bridge.last
+    assert bridge.on_motor(np.ones(7), stamp_ns=0, now=10.0) == [], "free-run keeps the command for the next tick"
+    bridge.on_twist(*FORWARD, now=10.0)
+    (fresh,) = bridge.free_run_tick(now=10.2, timeout=0.5)
+    assert moved(start, fresh) == pytest.approx(0.01, abs=1e-9)
+    np.testing.assert_allclose(fresh.motor_action, np.ones(7))
+    (again,) = bridge.free_run_tick(now=10.4, timeout=0.5)                  # still fresh: applied again
+    assert moved(fresh, again) == pytest.approx(0.01, abs=1e-9)
+    stale = bridge.free_run_tick(now=10.6, timeout=0.5)[0]                 # older than cmd_timeout: zero
+    assert moved(again, stale) == pytest.approx(0.0, abs=1e-12)
+    np.testing.assert_allclose(stale.motor_action, ZERO)
+
+
+def test_an_unknown_mode_is_refused_with_its_name(env):
+    with pytest.raises(ValueError, match="mode"):
+        BridgeCore(env, mode="sometimes")
