@@ -17,12 +17,13 @@ observations they return, so every rule of DESIGN.md's step semantics is tested 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from sugarl_ros.core.camera import SENSORY_DIM, twist_to_sensory_action
-from sim_bridge.env import ActiveCameraEnv
+from sim_bridge.env import ActiveCameraEnv, EnvConfig
+from sugarl_ros.core import params
 
 NS_PER_S = 1_000_000_000
 
@@ -76,6 +77,45 @@ class InputRejected(ValueError):
 
 
 MODES = ("lockstep", "free_run")
+RUNTIME_PARAMETERS = ("cmd_timeout", "republish_period")   # the parameters that may change while running
+DEPRECATED_PARAMETERS = {"workspace_min": "camera_workspace_min", "workspace_max": "camera_workspace_max",
+                         "pitch_min_deg": "camera_pitch_min_deg", "pitch_max_deg": "camera_pitch_max_deg"}
+
+
+@dataclass(frozen=True)
+class BridgeConfig:
+    """Everything the sim_bridge node is configured with; its ROS parameters are these fields, flattened
+    (`params.parameters(BridgeConfig)`: the env's own names, camera_*, render_*, then the node's)."""
+
+    env: EnvConfig = field(default_factory=EnvConfig, metadata={"prefix": ""})  # the env: task, image, camera, render
+    seed: int = 0                      # seed of the first episode (-1: unseeded)
+    mode: str = "lockstep"             # lockstep | free_run
+    auto_reset: bool = True            # start the next episode right after a terminal or truncated observation
+    cmd_timeout: float = 0.5           # free_run: commands older than this many seconds count as zero (runtime)
+    republish_period: float = 1.0      # lockstep: seconds between repeats of a pending observation set (runtime)
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"parameter mode must be one of {MODES}, got {self.mode!r}")
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < -1:
+            raise ValueError(f"parameter seed must be an integer >= -1, got {self.seed!r}")
+        if not isinstance(self.auto_reset, bool):
+            raise ValueError(f"parameter auto_reset must be true or false, got {self.auto_reset!r}")
+        for name in RUNTIME_PARAMETERS:
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or isinstance(value, bool) or not (0 < value < 3600):
+                raise ValueError(f"parameter {name} must be a number of seconds in (0, 3600), got {value!r}")
+
+    def with_value(self, name: str, value) -> "BridgeConfig":
+        """This config with one runtime parameter changed (ValueError names a bad value)."""
+        if name not in RUNTIME_PARAMETERS:
+            raise ValueError(f"parameter {name} is read-only")
+        return replace(self, **{name: float(value) if isinstance(value, int) and not isinstance(value, bool) else value})
+
+
+def params_yaml() -> str:
+    """config/sim_bridge.yaml: every parameter of the node with its default and description."""
+    return params.ros_params_yaml(BridgeConfig, "sim_bridge", "python -m sim_bridge.bridge > config/sim_bridge.yaml")
 
 
 class BridgeCore:
@@ -212,3 +252,9 @@ class BridgeCore:
             truncated=truncated, success=info["success"], motor_action=info["motor_action"],
             sensory_action=info["sensory_action"], camera_delta=info["camera_delta"],
         )
+
+
+if __name__ == "__main__":
+    from sim_bridge import bridge   # the importable module (not __main__), so the header names it
+
+    print(bridge.params_yaml(), end="")

@@ -26,19 +26,19 @@ INITIAL_CAMERA = "sideview"
 class EnvConfig:
     """Everything that defines an active-camera episode; defaults are the paper's Robosuite setting."""
 
-    task: str = "Lift"
-    robot: str = "Panda"
-    controller: str = "OSC_POSE"
-    image_width: int = 84
-    image_height: int = 84
-    action_repeat: int = 2
-    control_freq: float = 20.0
-    horizon: int = 500  # simulator control steps per episode (robosuite's convention)
-    reward_shaping: bool = True
-    camera: CameraLimits = field(default_factory=CameraLimits)
-    render: RenderSettings = field(default_factory=RenderSettings)
-    depth: bool = True
-    model_seed: int = 0  # seeds what robosuite randomises once at construction (e.g. Lift's cube size)
+    task: str = "Lift"                  # any single-arm robosuite task
+    robot: str = "Panda"                # robosuite robot
+    controller: str = "OSC_POSE"        # robosuite part controller of the arm
+    image_width: int = 84               # camera image width, pixels
+    image_height: int = 84              # camera image height, pixels
+    action_repeat: int = 2              # simulator control steps per agent step
+    control_freq: float = 20.0          # Hz of the simulator controller
+    horizon: int = 500                  # simulator control steps per episode (robosuite's convention)
+    reward_shaping: bool = True         # robosuite's dense (shaped) reward
+    camera: CameraLimits = field(default_factory=CameraLimits)        # per-step limits, workspace, pitch range
+    render: RenderSettings = field(default_factory=RenderSettings)    # visual effects of the camera
+    depth: bool = field(default=True, metadata={"param": "publish_depth"})  # render and publish camera/depth
+    model_seed: int = 0                 # seeds what robosuite randomises once at construction (e.g. Lift's cube size)
 
     def __post_init__(self) -> None:
         for name in ("image_width", "image_height", "action_repeat", "horizon"):

@@ -1,6 +1,14 @@
 """sim_bridge ROS 2 node: the active-camera Robosuite env on DESIGN.md's topics.
 
-Thin shell: parameters -> EnvConfig, messages -> plain arrays, BridgeCore does the rest.
+Thin shell: its callbacks convert messages to plain values, make one call into BridgeCore (which
+holds the lockstep and free-run rules) and publish what it returns.
+
+Subscribes: motor/command (sugarl_msgs/MotorCommand), camera/cmd_vel (geometry_msgs/Twist).
+Publishes: camera/image_raw (rgb8), camera/depth (32FC1), camera/camera_info, camera/pose
+    (PoseStamped, optical frame in `world`), sim/step_info (sugarl_msgs/StepInfo), /clock, /diagnostics.
+Services: sim/reset (sugarl_msgs/srv/Reset).
+Parameters: the fields of sim_bridge.bridge.BridgeConfig, flattened (listed with defaults and
+    descriptions in config/sim_bridge.yaml; `cmd_timeout` and `republish_period` may change at run time).
 """
 from __future__ import annotations
 
@@ -10,51 +18,18 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Twist
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image
 from sugarl_msgs.msg import MotorCommand, StepInfo
 from sugarl_msgs.srv import Reset
 
-from sim_bridge.bridge import MODES, BridgeCore, InputRejected, Observation
-from sugarl_ros.core.camera import CameraLimits
-from sim_bridge.env import ActiveCameraEnv, EnvConfig
-from sim_bridge.render import RenderSettings
+from sim_bridge.bridge import DEPRECATED_PARAMETERS, RUNTIME_PARAMETERS, BridgeConfig, BridgeCore, InputRejected, Observation
+from sim_bridge.env import ActiveCameraEnv
 from sugarl_ros.ros import ros_io
 from sugarl_ros.ros.node_main import run_node
-
-READ_ONLY = ParameterDescriptor(read_only=True, dynamic_typing=True)  # types are checked by EnvConfig
-DEFAULTS = EnvConfig()
-LIMITS = CameraLimits()
-
-PARAMETERS = {
-    "task": DEFAULTS.task, "robot": DEFAULTS.robot, "controller": DEFAULTS.controller,
-    "image_width": DEFAULTS.image_width, "image_height": DEFAULTS.image_height,
-    "action_repeat": DEFAULTS.action_repeat, "control_freq": DEFAULTS.control_freq, "horizon": DEFAULTS.horizon,
-    "seed": 0, "mode": "lockstep", "auto_reset": True, "publish_depth": True,
-    "camera_max_translation": LIMITS.max_translation, "camera_max_rotation_deg": LIMITS.max_rotation_deg,
-    "workspace_min": list(LIMITS.workspace_min), "workspace_max": list(LIMITS.workspace_max),
-    "pitch_min_deg": LIMITS.pitch_min_deg, "pitch_max_deg": LIMITS.pitch_max_deg,
-    "render_shadows": False, "render_reflections": False, "render_skybox": False, "render_msaa": False,
-}
-RUNTIME_PARAMETERS = {"cmd_timeout": 0.5, "republish_period": 1.0}
-
-
-def config_from_parameters(p: dict) -> EnvConfig:
-    """EnvConfig of the node's parameter values; ValueError names the bad parameter."""
-    if p["mode"] not in MODES:
-        raise ValueError(f"parameter mode must be one of {MODES}, got {p['mode']!r}")
-    camera = CameraLimits(
-        max_translation=p["camera_max_translation"], max_rotation_deg=p["camera_max_rotation_deg"],
-        workspace_min=tuple(p["workspace_min"]), workspace_max=tuple(p["workspace_max"]),
-        pitch_min_deg=p["pitch_min_deg"], pitch_max_deg=p["pitch_max_deg"])
-    render = RenderSettings(shadows=p["render_shadows"], reflections=p["render_reflections"],
-                            skybox=p["render_skybox"], msaa=p["render_msaa"])
-    return EnvConfig(task=p["task"], robot=p["robot"], controller=p["controller"],
-                     image_width=p["image_width"], image_height=p["image_height"],
-                     action_repeat=p["action_repeat"], control_freq=float(p["control_freq"]),
-                     horizon=p["horizon"], camera=camera, render=render, depth=p["publish_depth"])
+from sugarl_ros.ros.parameters import declare_config
 
 
 class SimBridgeNode(Node):
@@ -62,19 +37,12 @@ class SimBridgeNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("sim_bridge", **kwargs)
-        for name, value in PARAMETERS.items():
-            self.declare_parameter(name, value, READ_ONLY)
-        for name, value in RUNTIME_PARAMETERS.items():
-            self.declare_parameter(name, value)
+        self.config: BridgeConfig = declare_config(self, BridgeConfig, RUNTIME_PARAMETERS, DEPRECATED_PARAMETERS)
         self.add_on_set_parameters_callback(self._check_runtime_parameters)
-        params = {name: self.get_parameter(name).value for name in PARAMETERS}
-        config = config_from_parameters(params)
-        for name in RUNTIME_PARAMETERS:
-            self._check_period(name, self.get_parameter(name).value)
-        self.mode = params["mode"]
-        self.publish_depth = params["publish_depth"]
+        config, self.mode = self.config.env, self.config.mode
+        self.publish_depth = config.depth
         self.get_logger().info(f"building {config.task} with {config.robot} ({config.image_width}x{config.image_height}, {self.mode})")
-        self.core = BridgeCore(ActiveCameraEnv(config), self.mode, params["auto_reset"])
+        self.core = BridgeCore(ActiveCameraEnv(config), self.mode, self.config.auto_reset)
 
         qos = ros_io.RELIABLE
         self.pub_image = self.create_publisher(Image, "camera/image_raw", qos)
@@ -97,7 +65,7 @@ class SimBridgeNode(Node):
         self._camera_info = ros_io.camera_info(self.core.env.intrinsics, cfg.image_width, cfg.image_height, 0)
         if self.mode == "free_run":
             self.create_timer(self.core.step_duration, self._free_run_step)
-        self._publish(self.core.reset(seed=params["seed"] if params["seed"] >= 0 else None))
+        self._publish(self.core.reset(seed=self.config.seed if self.config.seed >= 0 else None))
 
     # --- inputs -------------------------------------------------------------------------------
     def _on_twist(self, msg: Twist) -> None:
@@ -129,22 +97,20 @@ class SimBridgeNode(Node):
         return response
 
     def _check_runtime_parameters(self, params) -> SetParametersResult:
+        config = self.config
         for p in params:
-            if p.name in RUNTIME_PARAMETERS:
-                try:
-                    self._check_period(p.name, p.value)
-                except ValueError as exc:
-                    return SetParametersResult(successful=False, reason=str(exc))
+            if p.name not in RUNTIME_PARAMETERS:
+                continue          # read-only ones are refused by rclpy itself; use_sim_time is rclpy's
+            try:
+                config = config.with_value(p.name, p.value)
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        self.config = config
         return SetParametersResult(successful=True)
-
-    @staticmethod
-    def _check_period(name: str, value) -> None:
-        if not isinstance(value, (int, float)) or isinstance(value, bool) or not (0 < value < 3600):
-            raise ValueError(f"parameter {name} must be a number of seconds in (0, 3600), got {value!r}")
 
     # --- stepping -------------------------------------------------------------------------------
     def _free_run_step(self) -> None:
-        self._publish_stepped(self.core.free_run_tick(time.monotonic(), self.get_parameter("cmd_timeout").value))
+        self._publish_stepped(self.core.free_run_tick(time.monotonic(), self.config.cmd_timeout))
 
     def _publish_stepped(self, observations: list[Observation]) -> None:
         if observations and self.mode == "lockstep":
@@ -166,7 +132,7 @@ class SimBridgeNode(Node):
     def _republish_if_waiting(self) -> None:
         """Lockstep: repeat the pending observation set (same stamp) for subscribers that joined late."""
         if self.mode == "lockstep" and self.core.last is not None and \
-                time.monotonic() - self._published_wall > self.get_parameter("republish_period").value:
+                time.monotonic() - self._published_wall > self.config.republish_period:
             self._publish(self.core.last)
 
     def _publish(self, obs: Observation) -> None:

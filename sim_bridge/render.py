@@ -19,10 +19,10 @@ import numpy as np
 class RenderSettings:
     """Visual effects of the learning camera; all off is cheapest and is the default."""
 
-    shadows: bool = False
-    reflections: bool = False
-    skybox: bool = False
-    msaa: bool = False
+    shadows: bool = False       # render shadows
+    reflections: bool = False   # render reflections
+    skybox: bool = False        # render the skybox
+    msaa: bool = False          # 4x multisample anti-aliasing
 
 
 class CameraRenderer:

@@ -508,9 +508,10 @@ def test_config_yaml_overrides_defaults_and_names_bad_keys(tmp_path):
 def test_shipped_agent_yaml_is_generated_from_the_dataclass_and_lists_exactly_the_defaults():
     from pathlib import Path
 
-    from sugarl_ros.core.config import defaults_yaml, field_comments
+    from sugarl_ros.core.config import defaults_yaml
+    from sugarl_ros.core.params import field_comments
 
     path = Path(__file__).resolve().parents[1] / "config" / "agent.yaml"
     assert path.read_text() == defaults_yaml(), "regenerate it: python -m sugarl_ros.core.config > config/agent.yaml"
     assert load_config(path) == AgentConfig()
-    assert set(field_comments()) == {f.name for f in dataclasses.fields(AgentConfig)}, "every field has a comment"
+    assert set(field_comments(AgentConfig)) == {f.name for f in dataclasses.fields(AgentConfig)}, "every field has a comment"

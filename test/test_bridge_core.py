@@ -134,3 +134,26 @@ def test_free_run_ticks_with_the_latest_commands_and_stale_ones_count_as_zero(en
 def test_an_unknown_mode_is_refused_with_its_name(env):
     with pytest.raises(ValueError, match="mode"):
         BridgeCore(env, mode="sometimes")
+
+
+def test_parameters_yaml_and_readme_list_come_from_the_bridge_config():
+    """A field added to BridgeConfig (or EnvConfig, CameraLimits, RenderSettings) becomes a node parameter,
+    and these checks fail until config/sim_bridge.yaml and the README list are regenerated with it."""
+    import re
+    from pathlib import Path
+
+    from sim_bridge.bridge import BridgeConfig, params_yaml
+    from sugarl_ros.core.params import from_parameters, parameters
+
+    root = Path(__file__).resolve().parents[1]
+    assert (root / "config" / "sim_bridge.yaml").read_text() == params_yaml(), \
+        "regenerate it: python -m sim_bridge.bridge > config/sim_bridge.yaml"
+    names = [p.name for p in parameters(BridgeConfig)]
+    assert all(p.description for p in parameters(BridgeConfig)), "every field has a comment (its description)"
+    readme = (root / "README.md").read_text()
+    listed = re.search(r"Parameters \(the fields of `sim_bridge.bridge.BridgeConfig`.*?\): (.*?)\.\n", readme, re.S)
+    assert listed and re.findall(r"`(\w+)`", listed.group(1)) == names
+    config = from_parameters(BridgeConfig, {"camera_workspace_max": [1, 2, 3], "control_freq": 10, "mode": "free_run"})
+    assert config.env.camera.workspace_max == (1.0, 2.0, 3.0) and config.env.control_freq == 10.0
+    with pytest.raises(ValueError, match="workspace_min"):
+        from_parameters(BridgeConfig, {"workspace_min": [0, 0, 0]})      # old names are the node's job

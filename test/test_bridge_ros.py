@@ -203,3 +203,20 @@ def test_params_file_is_read_and_a_bad_value_exits_with_its_name(tmp_path, ros_d
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert "mode" in proc.stderr + proc.stdout and "sideways" in proc.stderr + proc.stdout
+
+
+def test_parameters_are_declared_from_the_config_old_camera_names_still_work_and_runtime_ones_are_checked(ros_context):
+    from sim_bridge.bridge import BridgeConfig
+    from sugarl_ros.core.params import parameters
+
+    bridge, _ = start(ros_context, workspace_max=[0.7, 1.5, 1.8], camera_pitch_max_deg=60.0)
+    declared = {name for name in bridge._parameters if name != "use_sim_time"}
+    assert {p.name for p in parameters(BridgeConfig)} <= declared
+    assert bridge.describe_parameter("camera_max_translation").description == "m per agent step along each body axis"
+    assert bridge.config.env.camera.workspace_max == (0.7, 1.5, 1.8), "the deprecated name still works"
+    assert bridge.config.env.camera.pitch_max_deg == 60.0
+    bad = bridge.set_parameters([Parameter("cmd_timeout", value=-1.0)])[0]
+    assert not bad.successful and "cmd_timeout" in bad.reason
+    assert bridge.set_parameters([Parameter("republish_period", value=0.3)])[0].successful
+    assert bridge.config.republish_period == 0.3
+    assert not bridge.set_parameters([Parameter("task", value="Stack")])[0].successful, "read-only"

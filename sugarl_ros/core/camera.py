@@ -31,12 +31,12 @@ class CameraLimits:
     5 degrees in yaw and in pitch per agent step.
     """
 
-    max_translation: float = 0.01
-    max_rotation_deg: float = 5.0
-    workspace_min: tuple[float, float, float] = (-0.8, -1.6, 0.9)
-    workspace_max: tuple[float, float, float] = (0.8, 1.6, 1.9)
-    pitch_min_deg: float = -45.0
-    pitch_max_deg: float = 85.0
+    max_translation: float = 0.01                                  # m per agent step along each body axis
+    max_rotation_deg: float = 5.0                                  # deg per agent step in yaw and in pitch
+    workspace_min: tuple[float, float, float] = (-0.8, -1.6, 0.9)  # lower corner of the camera's box (world, m)
+    workspace_max: tuple[float, float, float] = (0.8, 1.6, 1.9)    # upper corner of the camera's box (world, m)
+    pitch_min_deg: float = -45.0                                   # lowest pitch; positive pitch looks down
+    pitch_max_deg: float = 85.0                                    # highest pitch
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.max_translation) and self.max_translation > 0):
