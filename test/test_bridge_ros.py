@@ -114,17 +114,22 @@ def test_clock_is_published_at_every_step_and_never_goes_back_also_at_a_reset(ro
     bridge, client = start(ros_context, seed=0, horizon=4)     # 2 agent steps an episode, then auto-reset
     clock = []
     client.create_subscription(Clock, "/clock", lambda m: clock.append(from_time(m.clock)), 10)
-    s = client.wait_first()
-    stamps = [s]
-    for _ in range(5):                                         # crosses two episode boundaries
-        infos = len(client.step_infos)
-        client.send(stamps[-1], ZERO)
-        client.wait(lambda: len(client.step_infos) > infos and client.complete(client.latest_stamp()), 20, "a step")
-        stamps.append(client.latest_stamp())
+    client.wait_first()
+    for _ in range(20):                                        # until two episode boundaries are crossed
+        if any(i.episode_id >= 2 for i in client.step_infos):
+            break
+        # answer the newest complete observation that is not an episode's end (the bridge resets on its own)
+        client.wait(lambda: client.complete(client.latest_stamp()) and not client.info(client.latest_stamp()).truncated,
+                    20, "the pending observation")
+        s = client.latest_stamp()
+        client.send(s, ZERO)
+        client.wait(lambda: (client.latest_stamp() or 0) > s, 20, f"the observation after {s}")
+    with client.lock:
+        stamps = sorted({from_time(i.header.stamp) for i in client.step_infos})
     wait_until(lambda: clock and clock[-1] >= stamps[-1], 10, "/clock to reach the last observation")
     assert {i.episode_id for i in client.step_infos} >= {0, 1, 2}
     assert all(b >= a for a, b in zip(clock, clock[1:])), "/clock never goes back"
-    assert min(clock) > 0 and set(stamps[1:]) <= set(clock), "every observation's sim time is published on /clock"
+    assert min(clock) > 0 and set(stamps) <= set(clock), "every observation's sim time is published on /clock"
 
 
 def test_episode_end_auto_resets(ros_context):
