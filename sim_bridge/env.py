@@ -171,6 +171,22 @@ class ActiveCameraEnv(gym.Env):
         return self._control_steps
 
     @property
+    def robosuite_env(self):
+        """The wrapped robosuite task env (its objects, success check, sim), for tools and tests."""
+        return self._env
+
+    @property
+    def model(self):
+        """The mujoco.MjModel the simulation runs now (the same object for the env's whole life: resets never
+        recompile it)."""
+        return self._env.sim.model._model
+
+    def body_position(self, name: str) -> np.ndarray:
+        """World position (m) of a MuJoCo body by name, e.g. robosuite_env.cube.root_body in Lift."""
+        body = self._sim.model.body_name2id(name)
+        return self._data.xpos[body].copy()
+
+    @property
     def sim_time(self) -> float:
         """Physics time of the MuJoCo simulation in seconds (advances by step_duration per agent step)."""
         return float(self._data.time)

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import os
-from typing import Callable
 
 import pytest
 
@@ -26,13 +25,6 @@ def ros_context(ros_domain):
 
     with spinning_context(ros_domain) as ros:
         yield ros
-
-
-def wait_until(predicate: Callable[[], bool], timeout: float = 20.0, what: str = "condition") -> None:
-    """Poll until predicate() holds; fail the test naming what did not happen."""
-    from sugarl_ros.ros.sim_client import wait_until as poll
-
-    poll(predicate, timeout, what)
 
 
 @pytest.fixture(scope="session")

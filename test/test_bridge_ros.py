@@ -9,11 +9,11 @@ import pytest
 from rclpy.parameter import Parameter
 from sugarl_msgs.srv import Reset
 
-from conftest import wait_until
 from ros_client import GraphClient
 from sugarl_ros.core.camera import CameraLimits
 from sim_bridge.env import make_env
 from sim_bridge.node import SimBridgeNode
+from sugarl_ros.ros.sim_client import wait_until
 from teleop_twist import twist
 
 ZERO = np.zeros(7)
@@ -215,7 +215,7 @@ def test_parameters_are_declared_from_the_config_old_camera_names_still_work_and
     from sugarl_ros.core.params import parameters
 
     bridge, _ = start(ros_context, workspace_max=[0.7, 1.5, 1.8], camera_pitch_max_deg=60.0)
-    declared = {name for name in bridge._parameters if name != "use_sim_time"}
+    declared = set(bridge.get_parameters_by_prefix("")) - {"use_sim_time"}
     assert {p.name for p in parameters(BridgeConfig)} <= declared
     assert bridge.describe_parameter("camera_max_translation").description == "m per agent step along each body axis"
     assert bridge.config.env.camera.workspace_max == (0.7, 1.5, 1.8), "the deprecated name still works"

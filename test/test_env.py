@@ -10,8 +10,7 @@ from sim_bridge.env import ACTIVE_CAMERA, EnvConfig, make_env
 
 def cube_pixel(env):
     """Project the cube centre with the published K and world_from_optical pose."""
-    sim = env._env.sim
-    world = sim.data.body_xpos[sim.model.body_name2id(env._env.cube.root_body)]
+    world = env.body_position(env.robosuite_env.cube.root_body)
     optical = np.linalg.inv(env.camera_pose.world_from_optical) @ np.append(world, 1.0)
     uvw = env.intrinsics @ optical[:3]
     return uvw[0] / uvw[2], uvw[1] / uvw[2], optical[2]
@@ -24,8 +23,7 @@ def red_mask(rgb):
 
 def look_at_cube(env):
     """A pose 0.4 m from the cube aimed 8 cm below it, so the cube is large and in the upper half of the image."""
-    sim = env._env.sim
-    cube = sim.data.body_xpos[sim.model.body_name2id(env._env.cube.root_body)].copy()
+    cube = env.body_position(env.robosuite_env.cube.root_body)
     position = cube + np.array([0.0, 0.3, 0.25])
     forward = cube - np.array([0.0, 0.0, 0.08]) - position
     return CameraPose(position, math.atan2(forward[1], forward[0]), -math.asin(forward[2] / np.linalg.norm(forward)))
@@ -51,11 +49,13 @@ def test_observation_layout_and_camera_starts_at_sideview(lift_env):
     obs, info = lift_env.reset(seed=0)
     assert obs["rgb"].shape == (84, 84, 3) and obs["rgb"].dtype == np.uint8
     assert obs["depth"].shape == (84, 84) and obs["depth"].dtype == np.float32
-    model = lift_env._env.sim.model
-    side = model.camera_name2id("sideview")
-    expected = CameraPose.from_mujoco(model._model.cam_pos[side], model._model.cam_quat[side])
+    import mujoco
+
+    model = lift_env.model
+    side = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "sideview")
+    expected = CameraPose.from_mujoco(model.cam_pos[side], model.cam_quat[side])
     np.testing.assert_allclose(obs["pose"], expected.world_from_optical, atol=1e-9)
-    assert ACTIVE_CAMERA in [model.camera_id2name(i) for i in range(model.ncam)]
+    assert ACTIVE_CAMERA in [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
     assert lift_env.action_space.shape == (12,) and lift_env.motor_dim == 7
     assert info["success"] is False
 
@@ -122,10 +122,10 @@ def test_other_tasks_and_controllers_build_and_resets_never_recompile():
     try:
         assert env.motor_dim == 4  # 3 position deltas + gripper
         obs, _ = env.reset(seed=0)
-        model = env._env.sim.model._model
+        model = env.model
         env.step(np.zeros(9))
         env.reset(seed=1)
-        assert env._env.sim.model._model is model, "a reset must not rebuild the MuJoCo model"
+        assert env.model is model, "a reset must not rebuild the MuJoCo model"
         assert obs["rgb"].shape == (84, 84, 3)
     finally:
         env.close()

@@ -7,9 +7,9 @@ from pathlib import Path
 import pytest
 from rclpy.parameter import Parameter
 
-from conftest import wait_until
 from ros_client import GraphClient
 from sim_bridge.node import SimBridgeNode
+from sugarl_ros.ros.sim_client import wait_until
 from sugarl_ros.tools.teleop import key_to_velocity, parse_args
 
 ROOT = Path(__file__).resolve().parents[1]
