@@ -145,15 +145,18 @@ class BridgeCore:
     def step_duration(self) -> float:
         return self.env.config.step_duration
 
-    def reset(self, seed: int | None = None) -> Observation:
-        """New episode; sim time advances by one step so stamps never repeat or go back."""
+    def reset(self, seed: int | None = None, keep_commands: bool = False) -> Observation:
+        """New episode; sim time advances by one step so stamps never repeat or go back. The commands
+        are forgotten (a free-run auto-reset keeps them: a person's joystick stays where it is)."""
         obs, info = self.env.reset(seed=seed)
         self.episode_id += 1
         self.step_index = 0
         self.sim_time_ns += self._step_ns
         self.last = self._observation(obs, 0.0, False, False, info)
-        if self.mode == "lockstep":
+        if self.mode == "lockstep" or not keep_commands:
             self._twist = None      # Twists sent before this observation do not answer it
+        if not keep_commands:
+            self._motor = None
         return self.last
 
     # --- commands ---------------------------------------------------------------------------------
@@ -175,10 +178,16 @@ class BridgeCore:
             return []
         if self.last is None or stamp_ns != self.last.stamp_ns:
             raise self.reject_stale_motor(stamp_ns)
+        if self.last.episode_over:
+            raise self._reject("rejected_motor_commands", "motor_episode_over",
+                               "motor/command answers the last observation of an episode: call sim/reset (auto_reset is off)")
         return self.advance(action, self._twist if self._twist is not None else self.zero_sensory())
 
     def free_run_tick(self, now: float, timeout: float) -> list[Observation]:
-        """free_run: one step with the latest commands; a command older than `timeout` s counts as zero."""
+        """free_run: one step with the latest commands; a command older than `timeout` s counts as zero.
+        Nothing happens after an episode's end until sim/reset (auto_reset off)."""
+        if self.last is None or self.last.episode_over:
+            return []
         motor = self._motor if now - self._motor_time <= timeout else None
         twist = self._twist if now - self._twist_time <= timeout else None
         return self.advance(self.zero_motor() if motor is None else motor, self.zero_sensory() if twist is None else twist)
@@ -189,7 +198,7 @@ class BridgeCore:
         if self.mode == "lockstep":
             self._twist = None      # the next observation needs a Twist of its own
         if out[0].episode_over and self.auto_reset:
-            out.append(self.reset())
+            out.append(self.reset(keep_commands=self.mode == "free_run"))
         return out
 
     def step(self, motor_action: np.ndarray, sensory_action: np.ndarray) -> Observation:

@@ -38,7 +38,8 @@ class SimBridgeNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("sim_bridge", **kwargs)
         self.config: BridgeConfig = declare_config(self, BridgeConfig, RUNTIME_PARAMETERS, DEPRECATED_PARAMETERS)
-        self.add_on_set_parameters_callback(self._check_runtime_parameters)
+        self.add_on_set_parameters_callback(self._check_runtime_parameters)   # validates, changes nothing
+        self.add_post_set_parameters_callback(self._apply_runtime_parameters)  # after the set is committed
         config, self.mode = self.config.env, self.config.mode
         self.publish_depth = config.depth
         self.get_logger().info(f"building {config.task} with {config.robot} ({config.image_width}x{config.image_height}, {self.mode})")
@@ -78,12 +79,12 @@ class SimBridgeNode(Node):
     def _on_motor(self, msg: MotorCommand) -> None:
         if self.mode == "lockstep":
             self._drain_twists()  # a Twist sent just before this command must count for this step
+        observations = []
         try:
             observations = self.core.on_motor(np.array(msg.action, dtype=np.float64), ros_io.from_time(msg.header.stamp),
                                               time.monotonic())
         except InputRejected as exc:
             self._log_rejection(exc)
-            return
         if self.core.counters.first("motor_out_of_range") and np.any(np.abs(np.array(msg.action)) > 1):
             self.get_logger().warning("motor/command values outside [-1, 1] are clipped (counted in sim/step_info)")
         self._publish_stepped(observations)
@@ -96,17 +97,22 @@ class SimBridgeNode(Node):
         response.message = f"episode {obs.episode_id} started"
         return response
 
-    def _check_runtime_parameters(self, params) -> SetParametersResult:
+    def _runtime_config(self, params) -> BridgeConfig:
         config = self.config
         for p in params:
-            if p.name not in RUNTIME_PARAMETERS:
-                continue          # read-only ones are refused by rclpy itself; use_sim_time is rclpy's
-            try:
+            if p.name in RUNTIME_PARAMETERS:   # read-only ones are refused by rclpy itself; use_sim_time is rclpy's
                 config = config.with_value(p.name, p.value)
-            except ValueError as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
-        self.config = config
+        return config
+
+    def _check_runtime_parameters(self, params) -> SetParametersResult:
+        try:
+            self._runtime_config(params)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
+
+    def _apply_runtime_parameters(self, params) -> None:
+        self.config = self._runtime_config(params)
 
     # --- stepping -------------------------------------------------------------------------------
     def _free_run_step(self) -> None:

@@ -75,8 +75,14 @@ def test_an_episode_end_resets_at_once_with_a_later_stamp_and_without_auto_reset
     for _ in range(3):
         out = held.on_motor(ZERO, held.last.stamp_ns, now=0.0)
     assert len(out) == 1 and out[0].truncated
-    with pytest.raises(RuntimeError, match="reset first"):
+    with pytest.raises(InputRejected, match="sim/reset") as err:      # refused and counted, never fatal
         held.on_motor(ZERO, held.last.stamp_ns, now=0.0)
+    assert err.value.kind == "motor_episode_over" and held.counters.rejected_motor_commands == 1
+    first = held.reset(seed=0)
+    assert len(held.on_motor(ZERO, first.stamp_ns, now=0.0)) == 1
+    free = core(env, mode="free_run", auto_reset=False)
+    ticks = [len(free.free_run_tick(now=float(t), timeout=0.5)) for t in range(5)]
+    assert ticks == [1, 1, 1, 0, 0], "free-run waits for sim/reset after the episode's end"
 
 
 def test_bad_motor_commands_are_rejected_or_clipped_and_counted(env):
@@ -131,6 +137,22 @@ def test_free_run_ticks_with_the_latest_commands_and_stale_ones_count_as_zero(en
     np.testing.assert_allclose(stale.motor_action, ZERO)
 
 
+def test_a_reset_forgets_the_commands_and_a_free_run_auto_reset_keeps_them(env):
+    bridge = core(env, mode="free_run")
+    bridge.on_twist(*FORWARD, now=0.0)
+    bridge.reset(seed=1)                                                    # sim/reset
+    start = bridge.last
+    (after,) = bridge.free_run_tick(now=0.1, timeout=0.5)
+    assert moved(start, after) == pytest.approx(0.0, abs=1e-12)
+    bridge.on_twist(*FORWARD, now=1.0)
+    out = []
+    for t in range(2):                                                      # steps 2 and 3 of 3
+        out = bridge.free_run_tick(now=1.0 + 0.1 * t, timeout=0.5)
+    assert len(out) == 2                                                    # episode end, auto-reset
+    (moving,) = bridge.free_run_tick(now=1.35, timeout=0.5)
+    assert moved(out[1], moving) == pytest.approx(0.01, abs=1e-9), "the joystick is still held"
+
+
 def test_an_unknown_mode_is_refused_with_its_name(env):
     with pytest.raises(ValueError, match="mode"):
         BridgeCore(env, mode="sometimes")
@@ -157,3 +179,7 @@ def test_parameters_yaml_and_readme_list_come_from_the_bridge_config():
     assert config.env.camera.workspace_max == (1.0, 2.0, 3.0) and config.env.control_freq == 10.0
     with pytest.raises(ValueError, match="workspace_min"):
         from_parameters(BridgeConfig, {"workspace_min": [0, 0, 0]})      # old names are the node's job
+    for name, value in (("publish_depth", "false"), ("render_shadows", 1), ("image_width", 84.0), ("control_freq", "fast"),
+                        ("camera_workspace_max", [1, "2", 3]), ("task", 3)):
+        with pytest.raises(ValueError, match=f"parameter {name} must be of type"):
+            from_parameters(BridgeConfig, {name: value})

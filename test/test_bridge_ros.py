@@ -225,3 +225,15 @@ def test_parameters_are_declared_from_the_config_old_camera_names_still_work_and
     assert bridge.set_parameters([Parameter("republish_period", value=0.3)])[0].successful
     assert bridge.config.republish_period == 0.3
     assert not bridge.set_parameters([Parameter("task", value="Stack")])[0].successful, "read-only"
+
+
+def test_the_shipped_params_file_loads_and_a_misspelt_name_exits_with_it(tmp_path, ros_domain):
+    from pathlib import Path
+
+    shipped = (Path(__file__).resolve().parents[1] / "config" / "sim_bridge.yaml").read_text()
+    typo = tmp_path / "typo.yaml"
+    typo.write_text(shipped + "    camera_workspace_mx: [1.0, 2.0, 3.0]\n")
+    proc = subprocess.run([sys.executable, "-m", "sim_bridge.node", "--params-file", str(typo)],
+                          capture_output=True, text=True, timeout=120)
+    out = proc.stderr + proc.stdout
+    assert proc.returncode == 2 and "unknown parameters ['camera_workspace_mx']" in out, out[-2000:]

@@ -31,8 +31,13 @@ ALLOWED = {
     "tool": {"tool", "ros_helper", "pure", "package"},
     "package": set(),
 }
-ROS_MODULES = ("rclpy", "rosidl_runtime_py", "builtin_interfaces", "std_msgs", "sensor_msgs", "geometry_msgs",
-               "rosgraph_msgs", "diagnostic_msgs", "rcl_interfaces", "sugarl_msgs")
+ROS_PREFIXES = ("rclpy", "rcl", "rmw", "rosidl", "ament", "rosbag2", "launch", "builtin_interfaces", "domain_coordinator")
+ROS_SUFFIXES = ("_msgs", "_srvs", "_interfaces", "_actions")
+
+
+def is_ros(top_level: str) -> bool:
+    """A ROS 2 Python package (client library, rosidl/ament tooling, message packages)."""
+    return top_level.startswith(ROS_PREFIXES) or top_level.endswith(ROS_SUFFIXES)
 
 
 def modules() -> dict[str, Path]:
@@ -86,20 +91,37 @@ def test_pure_modules_import_without_ros():
     assert "sugarl_ros.core.agent" in pure and "sim_bridge.env" in pure and "sim_bridge.node" not in pure
     script = f"""
 import importlib, importlib.abc, sys
-BLOCKED = {ROS_MODULES!r}
+def is_ros(top, prefixes={ROS_PREFIXES!r}, suffixes={ROS_SUFFIXES!r}):
+    return top.startswith(prefixes) or top.endswith(suffixes)
 class NoRos(importlib.abc.MetaPathFinder):
     def find_spec(self, name, path=None, target=None):
-        if name.split(".")[0] in BLOCKED:
+        if is_ros(name.split(".")[0]):
             raise ImportError(f"{{name}} is not importable in this test")
 sys.meta_path.insert(0, NoRos())
 for name in {pure!r}:
     importlib.import_module(name)
-loaded = sorted(m for m in sys.modules if m.split(".")[0] in BLOCKED)
+loaded = sorted(m for m in sys.modules if is_ros(m.split(".")[0]))
 assert not loaded, loaded
 print(len({pure!r}), "pure modules imported without ROS")
 """
     result = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+def external_imports(path: Path) -> set[str]:
+    """Top-level names of every module a file imports, also inside functions."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            out |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            out.add(node.module.split(".")[0])
+    return out
+
+
+def test_pure_modules_import_no_ros_even_inside_functions():
+    wrong = {m: sorted(n for n in external_imports(p) if is_ros(n)) for m, p in modules().items() if layer(m) == "pure"}
+    assert not {m: n for m, n in wrong.items() if n}, wrong
 
 
 def test_every_import_follows_the_layers():
@@ -108,15 +130,8 @@ def test_every_import_follows_the_layers():
     assert not wrong, "\n".join(wrong)
 
 
-def test_no_import_circle_between_packages():
-    known = modules()
-    edges = {}
-    for m, deps in graph().items():
-        for d in deps:
-            a, b = folder(m, known), folder(d, known)
-            if a != b and not b.startswith(a + ".") and not a.startswith(b + "."):
-                edges.setdefault(a, set()).add(b)
-    # depth-first search for a cycle in the package graph
+def find_cycle(edges: dict[str, set[str]]) -> list[str] | None:
+    """A cycle of a directed graph as [a, b, ..., a], or None."""
     state, path = {}, []
 
     def visit(node):
@@ -133,4 +148,26 @@ def test_no_import_circle_between_packages():
 
     for start in sorted(edges):
         if start not in state and (cycle := visit(start)):
-            raise AssertionError("import circle between packages: " + " -> ".join(cycle))
+            return cycle
+    return None
+
+
+def test_the_cycle_finder_finds_cycles():
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": set()}) is None
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert find_cycle({"x": {"y"}, "y": {"y2"}, "y2": {"y"}}) == ["y", "y2", "y"]
+
+
+def test_no_import_circle_between_packages():
+    """Packages are folders (sugarl_ros.core, sugarl_ros.ros, sugarl_ros.tools, sim_bridge, ...): the
+    Robosuite side uses the core and the ROS helpers, the tools use the Robosuite side, never back."""
+    known = modules()
+    edges = {}
+    for m, deps in graph().items():
+        for d in deps:
+            a, b = folder(m, known), folder(d, known)
+            if a != b and not b.startswith(a + ".") and not a.startswith(b + "."):
+                edges.setdefault(a, set()).add(b)
+    assert "sugarl_ros.core" in edges.get("sim_bridge", set()), "the package graph is read"
+    cycle = find_cycle(edges)
+    assert cycle is None, "import circle between packages: " + " -> ".join(cycle)

@@ -12,8 +12,9 @@ from sugarl_ros.core.params import from_parameters, parameters
 
 def declare_config(node: Node, cls: type, runtime: tuple[str, ...] = (), deprecated: dict[str, str] | None = None) -> Any:
     """Declare one parameter per flat field of `cls` (read-only unless named in `runtime`) and return the
-    config of their values; ValueError names a bad one. `deprecated` maps old names, still accepted with
-    a warning, to their new names."""
+    config of their values; ValueError names a bad one, and any given parameter the node does not have
+    (a misspelt name in a params file would otherwise be dropped without a word). `deprecated` maps
+    old names, still accepted with a warning, to their new names."""
     values = {}
     for p in parameters(cls):
         descriptor = ParameterDescriptor(description=p.description, read_only=p.name not in runtime, dynamic_typing=True)
@@ -22,6 +23,12 @@ def declare_config(node: Node, cls: type, runtime: tuple[str, ...] = (), depreca
         descriptor = ParameterDescriptor(description=f"deprecated: use {new}", read_only=True, dynamic_typing=True)
         value = node.declare_parameter(old, None, descriptor).value
         if value is not None:
-            node.get_logger().warning(f"parameter {old} is deprecated and will be removed in the next release: use {new}")
+            node.get_logger().warning(f"parameter {old} is deprecated and will be removed in the next release: use {new} "
+                                      f"(its value {value!r} is used, also over any {new} given)")
             values[new] = value
+    # rclpy keeps every override from the command line and params files (no public accessor)
+    given = set(getattr(node, "_parameter_overrides", {}))
+    unknown = sorted(given - set(values) - set(deprecated or {}) - {"use_sim_time"})
+    if unknown:
+        raise ValueError(f"unknown parameters {unknown} for node {node.get_name()}; it has: {sorted(values)}")
     return from_parameters(cls, values)
