@@ -82,6 +82,11 @@ DEPRECATED_PARAMETERS = {"workspace_min": "camera_workspace_min", "workspace_max
                          "pitch_min_deg": "camera_pitch_min_deg", "pitch_max_deg": "camera_pitch_max_deg"}
 
 
+def check_mode(mode: str) -> None:
+    if mode not in MODES:
+        raise ValueError(f"parameter mode must be one of {MODES}, got {mode!r}")
+
+
 @dataclass(frozen=True)
 class BridgeConfig:
     """Everything the sim_bridge node is configured with; its ROS parameters are these fields, flattened
@@ -95,8 +100,7 @@ class BridgeConfig:
     republish_period: float = 1.0      # lockstep: seconds between repeats of a pending observation set (runtime)
 
     def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise ValueError(f"parameter mode must be one of {MODES}, got {self.mode!r}")
+        check_mode(self.mode)
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < -1:
             raise ValueError(f"parameter seed must be an integer >= -1, got {self.seed!r}")
         if not isinstance(self.auto_reset, bool):
@@ -122,8 +126,7 @@ class BridgeCore:
     """Steps an ActiveCameraEnv on validated commands and keeps a monotonic sim clock."""
 
     def __init__(self, env: ActiveCameraEnv, mode: str = "lockstep", auto_reset: bool = True) -> None:
-        if mode not in MODES:
-            raise ValueError(f"parameter mode must be one of {MODES}, got {mode!r}")
+        check_mode(mode)
         self.env, self.mode, self.auto_reset = env, mode, auto_reset
         self.counters = RejectionCounters()
         self.sim_time_ns = 0

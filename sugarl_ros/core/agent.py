@@ -500,22 +500,21 @@ class SugarlAgent:
 
     def _policy_actions(self, h: torch.Tensor, episode_steps: np.ndarray | None) -> tuple[torch.Tensor, torch.Tensor]:
         """Target-policy actions (clipped noise) for the TD target and the actor loss; a scripted camera
-        policy's own action where one is configured (the camera never takes the learned head's)."""
+        policy's own action at these episode steps (none given: step 0) where one is configured (the
+        camera never takes the learned head's)."""
         motor, sensory = self.actor(h)
         motor = noisy_action(motor, self.std, self.cfg.std_clip, self.generator)
-        scripted = None if episode_steps is None else self.scripted_sensory(np.asarray(episode_steps))
+        steps = np.zeros(len(h), np.int64) if episode_steps is None else np.asarray(episode_steps)
+        scripted = self.scripted_sensory(steps)
         if scripted is None:
             return motor, noisy_action(sensory, self.std, self.cfg.std_clip, self.generator)
         return motor, torch.as_tensor(scripted, device=self.device)
 
-    def _episode_steps(self, steps: np.ndarray | None, n: int) -> np.ndarray:
-        return np.zeros(n, np.int64) if steps is None else steps
-
     def _group_rewards(self, r_env: torch.Tensor, r_int: torch.Tensor) -> list[torch.Tensor]:
-        """The n-step reward of each critic group (see Critic.forward)."""
-        if self.cfg.single_policy:
-            return [r_env]
-        return [r_env + r_int] if self.cfg.joint_learning else [r_env, r_int]
+        """The n-step reward of each critic group (Critic.groups): the sum over its heads, Q^o and the
+        single-policy Q on r_env, Q^s on beta r_sugarl."""
+        per_head = {"joint": r_env, "motor": r_env, "sensory": r_int}
+        return [sum(per_head[name] for name in group) for group in self.critic.groups()]
 
     def targets(self, batch: Batch, r_sugarl: torch.Tensor, next_h: torch.Tensor) -> list[torch.Tensor]:
         """TD target of each critic group: R + gamma^n' V'(o_{t+n'}, a') with V' the target critic's group
@@ -528,7 +527,7 @@ class SugarlAgent:
         r_env = nstep_return(torch.as_tensor(batch.rewards).to(self.device), mask, cfg.gamma)
         r_int = nstep_return(self.beta * r_sugarl, mask, cfg.gamma) if cfg.uses_sugarl else torch.zeros_like(r_env)
         with torch.no_grad():
-            motor, sensory = self._policy_actions(next_h, self._episode_steps(batch.next_step_index, len(r_env)))
+            motor, sensory = self._policy_actions(next_h, batch.next_step_index)
             values = self.critic_target.values(next_h, motor, sensory)
             return [r + discount * v for r, v in zip(self._group_rewards(r_env, r_int), values)]
 
@@ -548,7 +547,7 @@ class SugarlAgent:
     def actor_loss(self, h: torch.Tensor, episode_steps: np.ndarray | None = None) -> torch.Tensor:
         """-(sum of the critic's group values) at freshly sampled (clipped-noise) actions: with the factored
         critic the motor head climbs only Q^o and the sensory head only Q^s."""
-        motor, sensory = self._policy_actions(h, self._episode_steps(episode_steps, len(h)))
+        motor, sensory = self._policy_actions(h, episode_steps)
         with frozen(self.critic):   # the gradient goes to the actions only, not into the critic's weights
             return -sum(v.mean() for v in self.critic.values(h, motor, sensory))
 
