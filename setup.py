@@ -5,11 +5,14 @@ package_name = "sugarl_ros"
 setup(
     name=package_name,
     version="0.1.0",
-    packages=[package_name, f"{package_name}.core", f"{package_name}.ros", f"{package_name}.tools", "sim_bridge"],
+    packages=[package_name, f"{package_name}.core", f"{package_name}.ros", f"{package_name}.nodes", f"{package_name}.tools",
+              "sim_bridge"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
         (f"share/{package_name}", ["package.xml"]),
-        (f"share/{package_name}/config", ["config/sim_bridge.yaml"]),
+        (f"share/{package_name}/config", ["config/sim_bridge.yaml", "config/pvm_node.yaml", "config/policy_node.yaml",
+                                           "config/recorder.yaml", "config/agent.yaml"]),
+        (f"share/{package_name}/configs", ["configs/collect.yaml"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -20,7 +23,11 @@ setup(
     entry_points={
         "console_scripts": [
             "sim_bridge = sim_bridge.node:main",
+            "pvm_node = sugarl_ros.nodes.pvm_node:main",
+            "policy_node = sugarl_ros.nodes.policy_node:main",
+            "recorder = sugarl_ros.nodes.recorder:main",
             "sugarl-teleop = sugarl_ros.tools.teleop:main",
+            "sugarl-launch = sugarl_ros.tools.launch:main",
         ],
     },
 )

@@ -31,6 +31,8 @@ from sugarl_ros.ros import ros_io
 from sugarl_ros.ros.node_main import run_node
 from sugarl_ros.ros.parameters import declare_config
 
+WAIT_WARNING_PERIOD = 5.0   # lockstep: seconds of waiting for a motor/command between warnings
+
 
 class SimBridgeNode(Node):
     """Publishes camera/*, sim/step_info and /clock; steps on motor/command and camera/cmd_vel."""
@@ -60,6 +62,9 @@ class SimBridgeNode(Node):
         self._steps_at_diag = 0
         self._diag_wall = time.monotonic()
         self._published_wall = 0.0
+        self._pending_stamp: int | None = None   # lockstep: the observation waiting for its motor/command
+        self._pending_since = 0.0
+        self._wait_warnings = 0
         self.create_timer(1.0, self._publish_diagnostics)
         self.create_timer(0.1, self._republish_if_waiting)
         cfg = self.core.env.config
@@ -137,12 +142,22 @@ class SimBridgeNode(Node):
     # --- outputs ------------------------------------------------------------------------------
     def _republish_if_waiting(self) -> None:
         """Lockstep: repeat the pending observation set (same stamp) for subscribers that joined late."""
-        if self.mode == "lockstep" and self.core.last is not None and \
-                time.monotonic() - self._published_wall > self.config.republish_period:
+        if self.mode != "lockstep" or self.core.last is None:
+            return
+        now = time.monotonic()
+        waited = now - self._pending_since
+        if waited >= WAIT_WARNING_PERIOD * (self._wait_warnings + 1) and not self.core.last.episode_over:
+            self._wait_warnings += 1
+            last = self.core.last
+            self.get_logger().warning(f"waiting {waited:.0f} s for the motor/command answering stamp {last.stamp_ns} ns "
+                                      f"(episode {last.episode_id}, step {last.step}): is the policy running?")
+        if now - self._published_wall > self.config.republish_period:
             self._publish(self.core.last)
 
     def _publish(self, obs: Observation) -> None:
         self._published_wall = time.monotonic()
+        if obs.stamp_ns != self._pending_stamp:
+            self._pending_stamp, self._pending_since, self._wait_warnings = obs.stamp_ns, self._published_wall, 0
         stamp = obs.stamp_ns
         self.pub_clock.publish(Clock(clock=ros_io.to_time(stamp)))
         self._camera_info.header.stamp = ros_io.to_time(stamp)  # K never changes: only the stamp does

@@ -336,8 +336,6 @@ class SugarlAgent:
                  seed: int = 0) -> None:
         self.cfg, self.task, self.motor_dim, self.image_size = cfg, task, motor_dim, image_size
         self.action_repeat, self.seed = action_repeat, seed
-        if cfg.pvm_mode.startswith("reproject") and intrinsics is None:
-            raise ValueError("pvm_mode reproject needs the camera intrinsics K")
         self.intrinsics = None if intrinsics is None else np.asarray(intrinsics, np.float64)
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
         self.beta = cfg.beta_for(task, action_repeat)
@@ -456,6 +454,8 @@ class SugarlAgent:
         frames, depths, poses = (pick(batch.obs, batch.seq_frames), pick(batch.obs_depth, batch.seq_depth),
                                  pick(batch.obs_pose, batch.seq_pose))
         flat = lambda a: None if a is None else torch.as_tensor(a.reshape(-1, *a.shape[2:]))  # noqa: E731
+        if self.cfg.pvm_mode.startswith("reproject") and self.intrinsics is None:
+            raise ValueError("learning with pvm_mode reproject needs the camera intrinsics: SugarlAgent(..., intrinsics=K)")
         k = None if self.intrinsics is None else torch.as_tensor(self.intrinsics)
         fused = fuse(flat(frames), self.cfg.pvm_mode, flat(depths), flat(poses), k)
         fused = fused.reshape(size, ends.shape[1], -1, *fused.shape[-2:]).transpose(0, 1).to(self.device)
@@ -622,10 +622,7 @@ class CheckpointError(ValueError):
     """A checkpoint that cannot be loaded; the message names the file and the reason."""
 
 
-def load_agent(path: str | os.PathLike, device: str | None = None, replay=None) -> SugarlAgent:
-    """Rebuild an agent (weights, optimisers, counters, config, RNG states) from a checkpoint
-    (weights_only load). With `replay`, its sampling RNG state is restored too."""
-    path = os.fspath(path)
+def _read_checkpoint(path: str) -> dict:
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except FileNotFoundError as exc:
@@ -635,6 +632,45 @@ def load_agent(path: str | os.PathLike, device: str | None = None, replay=None) 
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         found = state.get("format") if isinstance(state, dict) else None
         raise CheckpointError(f"checkpoint {path} is not a {CHECKPOINT_FORMAT} checkpoint (format {found!r})")
+    return state
+
+
+# the config fields that change what an observation means to the networks (not just their shapes)
+OBSERVATION_FIELDS = ("pvm_mode", "frame_stack", "single_policy")
+
+
+def load_policy_weights(agent: SugarlAgent, path: str | os.PathLike) -> int:
+    """Load the acting networks (encoder and actor) of a checkpoint into `agent`, leaving its counters,
+    RNGs and the learning modules alone (what a policy node does on a hot reload). Returns the
+    checkpoint's agent step. CheckpointError names the file and the reason; `agent` is then unchanged."""
+    path = os.fspath(path)
+    state = _read_checkpoint(path)
+    try:
+        theirs = state["config"]
+        differ = [f"{k} {theirs[k]!r} (this agent: {getattr(agent.cfg, k)!r})" for k in OBSERVATION_FIELDS
+                  if theirs[k] != getattr(agent.cfg, k)]
+        differ += [f"{k} {state[k]} (this agent: {getattr(agent, k)})" for k in ("motor_dim", "image_size")
+                   if state[k] != getattr(agent, k)]
+        if differ:
+            raise CheckpointError(f"checkpoint {path} was trained for other observations: {', '.join(differ)}")
+        backup = {name: {k: v.clone() for k, v in getattr(agent, name).state_dict().items()} for name in ("encoder", "actor")}
+        try:
+            for name in ("encoder", "actor"):
+                getattr(agent, name).load_state_dict(state[name])
+        except RuntimeError:
+            for name, weights in backup.items():
+                getattr(agent, name).load_state_dict(weights)
+            raise
+    except (KeyError, TypeError, RuntimeError) as exc:
+        raise CheckpointError(f"checkpoint {path} does not match the agent: {exc}") from exc
+    return int(state.get("step", 0))
+
+
+def load_agent(path: str | os.PathLike, device: str | None = None, replay=None) -> SugarlAgent:
+    """Rebuild an agent (weights, optimisers, counters, config, RNG states) from a checkpoint
+    (weights_only load). With `replay`, its sampling RNG state is restored too."""
+    path = os.fspath(path)
+    state = _read_checkpoint(path)
     try:
         cfg = AgentConfig(**state["config"])
         k = state.get("intrinsics")

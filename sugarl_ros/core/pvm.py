@@ -9,9 +9,12 @@ and `lstm` (frames kept as a sequence for the per-frame encoder + LSTM).
 from __future__ import annotations
 
 from collections import deque
+from dataclasses import dataclass
 
 import numpy as np
 import torch
+
+from sugarl_ros.core.config import PVM_MODES
 
 
 def reproject(rgb: torch.Tensor, depth: torch.Tensor, src_pose: torch.Tensor, dst_pose: torch.Tensor,
@@ -74,24 +77,58 @@ def fuse(frames: torch.Tensor, mode: str, depths: torch.Tensor | None = None, po
     raise ValueError(f"unknown PVM mode {mode!r}")
 
 
+@dataclass(frozen=True)
+class PvmConfig:
+    """The pvm node's parameters (the first two are AgentConfig's names: give both nodes the same values)."""
+
+    pvm_mode: str = "stack"            # stack | max | reproject | lstm | reproject_lstm
+    frame_stack: int = 3               # memory length B: frames fused
+    incomplete_timeout: float = 2.0    # seconds an observation set may stay incomplete before it is dropped (and counted)
+
+    def __post_init__(self) -> None:
+        if self.pvm_mode not in PVM_MODES:
+            raise ValueError(f"parameter pvm_mode must be one of {PVM_MODES}, got {self.pvm_mode!r}")
+        if self.frame_stack < 1:
+            raise ValueError(f"parameter frame_stack must be >= 1, got {self.frame_stack}")
+        if not self.incomplete_timeout > 0:
+            raise ValueError(f"parameter incomplete_timeout must be positive, got {self.incomplete_timeout}")
+
+    @property
+    def needs_depth(self) -> bool:
+        return self.pvm_mode.startswith("reproject")
+
+
 class PVMBuffer:
     """The last B frames of the current episode (with depth and pose), for the pvm node."""
 
     def __init__(self, frames: int, mode: str) -> None:
+        if mode not in PVM_MODES:
+            raise ValueError(f"PVM mode must be one of {PVM_MODES}, got {mode!r}")
         if frames < 1:
             raise ValueError(f"PVM memory length must be >= 1, got {frames}")
         self.frames, self.mode = frames, mode
         self._rgb: deque = deque(maxlen=frames)
         self._depth: deque = deque(maxlen=frames)
         self._pose: deque = deque(maxlen=frames)
+        self._stamp: deque = deque(maxlen=frames)
+        self.episode: int | None = None     # episode of the frames held
+
+    def add(self, episode_id: int, rgb: np.ndarray, depth: np.ndarray | None, pose: np.ndarray, stamp: int = 0) -> None:
+        """The next frame of a stream of episodes: a frame of another episode starts afresh."""
+        if episode_id != self.episode:
+            self.reset()
+            self.episode = episode_id
+        self.push(rgb, depth, pose, stamp)
 
     def reset(self) -> None:
         """Forget everything: the next frame starts a new episode."""
         self._rgb.clear()
         self._depth.clear()
         self._pose.clear()
+        self._stamp.clear()
 
-    def push(self, rgb: np.ndarray, depth: np.ndarray | None, pose: np.ndarray) -> None:
+    def push(self, rgb: np.ndarray, depth: np.ndarray | None, pose: np.ndarray, stamp: int = 0) -> None:
+        self._stamp.append(int(stamp))
         self._rgb.append(np.asarray(rgb, np.uint8))
         self._depth.append(np.zeros(rgb.shape[:2], np.float32) if depth is None else np.asarray(depth, np.float32))
         self._pose.append(np.asarray(pose, np.float64))
@@ -102,6 +139,16 @@ class PVMBuffer:
         missing = self.frames - len(self._rgb)
         return [False] * missing + [True] * len(self._rgb)
 
+    @property
+    def poses(self) -> list[np.ndarray]:
+        """Camera pose of each slot, oldest first (an empty slot repeats the oldest frame's pose)."""
+        return [self._pose[0]] * (self.frames - len(self._pose)) + list(self._pose)
+
+    @property
+    def stamps(self) -> list[int]:
+        """Stamp (ns) of each slot, oldest first (0 for an empty slot)."""
+        return [0] * (self.frames - len(self._stamp)) + list(self._stamp)
+
     def observation(self, k: np.ndarray) -> np.ndarray:
         """The fused observation of the frames so far: HxWx3 slices as (C,H,W) uint8 (see `fuse`)."""
         if not self._rgb:
@@ -110,8 +157,26 @@ class PVMBuffer:
         missing = self.frames - len(self._rgb)
         rgb = [np.zeros((h, w, 3), np.uint8)] * missing + list(self._rgb)
         depth = [np.zeros((h, w), np.float32)] * missing + list(self._depth)
-        pose = [self._pose[0]] * missing + list(self._pose)
+        pose = self.poses
         frames = torch.from_numpy(np.stack(rgb)).permute(0, 3, 1, 2)[None]
         fused = fuse(frames, self.mode, torch.from_numpy(np.stack(depth))[None],
-                     torch.from_numpy(np.stack(pose))[None], torch.from_numpy(np.asarray(k, np.float64)))
+                     torch.from_numpy(np.stack(pose))[None], torch.from_numpy(np.array(k, np.float64)))
         return fused[0].numpy()
+
+
+def sequence_mode(mode: str) -> bool:
+    """The modes whose observation is a sequence of frames (B,3,H,W) rather than channels (C,H,W)."""
+    return mode.endswith("lstm")
+
+
+def to_frames(fused: np.ndarray, mode: str) -> np.ndarray:
+    """A fused observation as rgb frames (F,H,W,3), oldest first: what pvm/observation carries."""
+    fused = np.asarray(fused, np.uint8)
+    frames = fused if sequence_mode(mode) else fused.reshape(-1, 3, *fused.shape[-2:])
+    return np.ascontiguousarray(frames.transpose(0, 2, 3, 1))
+
+
+def from_frames(frames: np.ndarray, mode: str) -> np.ndarray:
+    """The inverse of `to_frames`: the observation the agent acts on."""
+    chw = np.asarray(frames, np.uint8).transpose(0, 3, 1, 2)
+    return np.ascontiguousarray(chw if sequence_mode(mode) else chw.reshape(-1, *chw.shape[-2:]))

@@ -7,10 +7,13 @@ import sys
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose, PoseStamped, Twist
+from rclpy.clock import Clock, ClockType
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
+from sugarl_msgs.msg import PvmObservation
 
 from sugarl_ros.core.camera import CameraLimits, matrix_to_quat_wxyz, quat_wxyz_to_matrix, sensory_action_to_twist
+from sugarl_ros.core.pvm import from_frames, to_frames
 
 OPTICAL_FRAME = "active_camera_optical_frame"
 WORLD_FRAME = "world"
@@ -18,6 +21,12 @@ NS_PER_S = 1_000_000_000
 
 # REP 2003: drivers publish reliable; lockstep loses no step, so the stack's subscribers are reliable too.
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+
+
+def wall_timer(node, period: float, callback):
+    """A timer on the steady clock: it fires while sim time stands still (a lockstep graph waiting on a
+    node is exactly when timers must still run, and every node but the bridge uses sim time)."""
+    return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
 def to_time(stamp_ns: int) -> Time:
@@ -116,6 +125,28 @@ def twist(linear=(0.0, 0.0, 0.0), yaw_rate: float = 0.0, pitch_rate: float = 0.0
 def sensory_action_twist(action: np.ndarray, dt: float, limits: CameraLimits) -> Twist:
     """The Twist that asks for a normalised sensory action over one agent step of dt seconds."""
     return twist(*sensory_action_to_twist(action, dt, limits))
+
+
+def pvm_observation(fused: np.ndarray, mode: str, valid: list[bool], poses: list[np.ndarray], stamps: list[int],
+                    stamp_ns: int, frame_id: str = OPTICAL_FRAME) -> PvmObservation:
+    """pvm/observation of a fused PVM observation (C,H,W) or (B,3,H,W) uint8, with its B source slots."""
+    msg = PvmObservation(mode=mode, num_frames=len(valid), valid=[bool(v) for v in valid])
+    msg.header.stamp = to_time(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.frames = [rgb_to_image(frame, stamp_ns, frame_id) for frame in to_frames(fused, mode)]
+    msg.poses = [matrix_to_pose(t) for t in poses]
+    msg.stamps = [to_time(s) for s in stamps]
+    return msg
+
+
+def pvm_observation_to_numpy(msg: PvmObservation) -> np.ndarray:
+    """The observation the agent acts on, from pvm/observation; ValueError for malformed frames."""
+    if not msg.frames:
+        raise ValueError("pvm/observation has no frames")
+    frames = [image_to_numpy(f) for f in msg.frames]
+    if any(f.ndim != 3 or f.shape != frames[0].shape for f in frames):
+        raise ValueError(f"pvm/observation frames differ in size or are not colour images: {[f.shape for f in frames]}")
+    return from_frames(np.stack(frames), msg.mode)
 
 
 def ros_argv(argv: list[str] | None = None) -> list[str]:

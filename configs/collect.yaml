@@ -1,0 +1,47 @@
+# sugarl-launch configs/collect.yaml: actor groups (bridge + pvm + policy + recorder) in lockstep,
+# every step recorded into runs/collect/bags/<group>/. Keys starting with x- are YAML anchors only. The policy explores as DrQ-v2 does (uniform
+# random actions during the warm-up); give it a checkpoint to collect with a trained agent.
+#   sugarl-launch configs/collect.yaml                       # one group, until Ctrl-C
+#   sugarl-launch configs/collect.yaml --set actors=2 --set nodes.recorder.parameters.max_episodes=4
+name: collect
+runs_dir: runs
+actors: 1
+seed: 0
+
+x-timing: &timing           # shared by the bridge and the policy (the Twist conversion needs them)
+  action_repeat: 2
+  control_freq: 20.0
+  camera_max_translation: 0.01
+  camera_max_rotation_deg: 5.0
+x-pvm: &pvm                 # shared by the pvm node and the policy
+  pvm_mode: stack
+  frame_stack: 3
+
+nodes:
+  - name: sim_bridge
+    required: true
+    parameters:
+      <<: *timing
+      task: Lift
+      horizon: 500            # control steps: 250 agent steps per episode
+      seed: "{seed}"
+  - name: pvm_node
+    respawn: true
+    parameters:
+      <<: *pvm
+  - name: policy_node
+    respawn: true
+    respawn_delay: 0.5
+    parameters:
+      <<: [*timing, *pvm]
+      mode: train
+      seed: "{seed}"
+      state_file: "{run_dir}/{group}/policy_state.json"
+      min_command_subscribers: 2    # the bridge and the recorder: no step goes unrecorded
+  - name: recorder
+    required: true            # it ends the launch once max_episodes are recorded (exit 0) ...
+    respawn: true             # ... and is restarted when it crashes (it salvages its unfinished bag)
+    parameters:
+      bag_dir: "{run_dir}/bags/{group}"
+      episodes_per_bag: 5
+      max_episodes: 0         # 0: record until Ctrl-C

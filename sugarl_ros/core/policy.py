@@ -1,0 +1,181 @@
+"""What the policy node decides (pure: no rclpy): acting, the agent-step counter, checkpoint reloads.
+
+One `PolicyCore.act` call per observation, never two for one stamp. In `train` mode it is an agent
+step of DrQ-v2 exploration (uniform before `learning_starts`, then mean + N(0, std^2) noise on the
+std schedule) and the step counter, which drives both, is kept in `state_file` so a restarted
+(respawned) policy goes on where it stopped. In `eval` mode it takes the means and counts nothing.
+"""
+from __future__ import annotations
+
+import json
+import os
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from sugarl_ros.core import params
+from sugarl_ros.core.agent import CheckpointError, SugarlAgent, load_policy_weights
+from sugarl_ros.core.camera import CameraLimits
+from sugarl_ros.core.config import AgentConfig
+
+MODES = ("train", "eval")
+DEVICES = ("auto", "cpu", "cuda")
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """Everything the policy node is configured with; its ROS parameters are these fields, flattened
+    (the AgentConfig fields keep their own names, so one YAML block can feed policy and trainer)."""
+
+    agent: AgentConfig = field(default_factory=AgentConfig, metadata={"prefix": ""})  # the agent (networks, exploration, camera policy)
+    mode: str = "train"                # train: DrQ-v2 exploration, counts agent steps | eval: mean actions
+    checkpoint: str = ""               # checkpoint to start from ('' : fresh weights, e.g. the warm-up)
+    watch_checkpoint: bool = True      # reload `checkpoint` when its file changes (besides the announcements)
+    checkpoint_topic: str = "/trainer/checkpoint"  # where the trainer announces new checkpoints
+    device: str = "auto"               # auto (cuda when present) | cpu | cuda
+    seed: int = 0                      # seed of the networks' init and the exploration noise
+    task: str = "Lift"                 # the env task (sets the default beta of a fresh agent)
+    motor_dim: int = 7                 # motor action size (Panda OSC_POSE: 7)
+    action_repeat: int = 2             # as the bridge: simulator steps per agent step
+    control_freq: float = 20.0         # as the bridge: Hz of the simulator controller
+    camera_max_translation: float = 0.01   # as the bridge: m per agent step along each camera axis
+    camera_max_rotation_deg: float = 5.0   # as the bridge: deg per agent step in yaw and in pitch
+    state_file: str = ""               # where the agent-step counter survives restarts ('' : not kept)
+    min_command_subscribers: int = 1   # act only while motor/command has this many subscribers (2: bridge + recorder)
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"parameter mode must be one of {MODES}, got {self.mode!r}")
+        if self.device not in DEVICES:
+            raise ValueError(f"parameter device must be one of {DEVICES}, got {self.device!r}")
+        if self.motor_dim < 1 or self.action_repeat < 1 or self.min_command_subscribers < 0:
+            raise ValueError("parameters motor_dim and action_repeat must be >= 1, min_command_subscribers >= 0")
+        if not self.control_freq > 0:
+            raise ValueError(f"parameter control_freq must be positive, got {self.control_freq}")
+        CameraLimits(self.camera_max_translation, self.camera_max_rotation_deg)   # validates them
+
+    @property
+    def step_duration(self) -> float:
+        return self.action_repeat / self.control_freq
+
+    @property
+    def limits(self) -> CameraLimits:
+        return CameraLimits(self.camera_max_translation, self.camera_max_rotation_deg)
+
+
+def params_yaml() -> str:
+    return params.ros_params_yaml(PolicyConfig, "policy_node", "python -m sugarl_ros.core.policy > config/policy_node.yaml")
+
+
+class PolicyCore:
+    """An agent that answers observations, one action per stamp; see the module docstring."""
+
+    def __init__(self, cfg: PolicyConfig) -> None:
+        self.cfg = cfg
+        self.device = None if cfg.device == "auto" else cfg.device
+        if self.device == "cuda" and not torch.cuda.is_available():
+            raise ValueError("parameter device is cuda, but no CUDA device is available")
+        self.agent: SugarlAgent | None = None          # built at the first observation (its size)
+        self.step = self._load_state()                 # agent steps taken (train mode)
+        self.answered: OrderedDict[int, tuple[np.ndarray, np.ndarray]] = OrderedDict()
+        self.checkpoint: str = ""                      # the checkpoint in use ('' : fresh weights)
+        self.checkpoint_step = 0
+        self.pending_checkpoint: str = cfg.checkpoint  # loaded before the next action
+        self._mtime: float | None = None
+
+    # --- the step counter ------------------------------------------------------------------------
+    def _load_state(self) -> int:
+        path = self.cfg.state_file
+        if not path or not os.path.exists(path):
+            return 0
+        try:
+            step = json.loads(Path(path).read_text())["agent_step"]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ValueError(f"state_file {path} is damaged ({exc}); delete it to count steps from 0") from exc
+        if not isinstance(step, int) or step < 0:
+            raise ValueError(f"state_file {path}: agent_step must be an integer >= 0, got {step!r}")
+        return step
+
+    def _save_state(self) -> None:
+        path = self.cfg.state_file
+        if not path:
+            return
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        tmp = f"{path}.tmp"
+        Path(tmp).write_text(json.dumps({"agent_step": self.step, "checkpoint": self.checkpoint}))
+        os.replace(tmp, path)
+
+    # --- checkpoints ------------------------------------------------------------------------------
+    def announce(self, path: str) -> None:
+        """A new checkpoint to use from the next action on."""
+        self.pending_checkpoint = path
+
+    def checkpoint_changed(self) -> bool:
+        """The watched checkpoint file was rewritten since it was loaded (it is then loaded next)."""
+        path = self.checkpoint or self.cfg.checkpoint
+        if not self.cfg.watch_checkpoint or not path:
+            return False
+        try:
+            mtime = os.stat(path).st_mtime_ns
+        except OSError:
+            return False
+        if self._mtime is not None and mtime != self._mtime and not self.pending_checkpoint:
+            self.pending_checkpoint = path
+            return True
+        return False
+
+    def _load_pending(self) -> str | None:
+        """Load the pending checkpoint into the agent; returns a line to log, or raises CheckpointError
+        (the previous weights stay in use)."""
+        path, self.pending_checkpoint = self.pending_checkpoint, ""
+        if not path:
+            return None
+        mtime = os.stat(path).st_mtime_ns if os.path.exists(path) else None
+        self.checkpoint_step = load_policy_weights(self.agent, path)
+        self.checkpoint, self._mtime = path, mtime
+        return f"loaded checkpoint {path} (trained to agent step {self.checkpoint_step}); used from agent step {self.step} on"
+
+    # --- acting -----------------------------------------------------------------------------------
+    def _build(self, obs: np.ndarray) -> None:
+        h, w = obs.shape[-2:]
+        if h != w:
+            raise ValueError(f"the agent's encoder needs square images, got {w}x{h}")
+        self.agent = SugarlAgent(self.cfg.motor_dim, h, self.cfg.agent, self.cfg.task, self.device,
+                                 action_repeat=self.cfg.action_repeat, seed=self.cfg.seed)
+
+    def act(self, stamp: int, obs: np.ndarray, episode_step: int) -> tuple[np.ndarray, np.ndarray, list[str]]:
+        """The actions (motor (m,), sensory (5,)) answering observation `stamp`, and lines to log.
+
+        Loads a pending checkpoint first (a bad one is reported and the old weights act). Raises
+        ValueError for a stamp already answered or an observation the agent cannot take."""
+        if stamp in self.answered:
+            raise ValueError(f"observation {stamp} was already answered")
+        if self.agent is None:
+            self._build(obs)
+        log = []
+        try:
+            line = self._load_pending()
+            if line:
+                log.append(line)
+        except (CheckpointError, OSError) as exc:
+            log.append(f"kept the previous weights: {exc}")
+        train = self.cfg.mode == "train"
+        # the schedule follows the further of this policy's steps and the steps the checkpoint was trained on
+        self.agent.step = max(self.step, self.checkpoint_step) if train else self.step
+        motor, sensory = self.agent.act(obs, explore=train, episode_step=episode_step)
+        if train:
+            self.step += 1
+            self._save_state()
+        self.answered[stamp] = (motor, sensory)
+        while len(self.answered) > 64:
+            self.answered.popitem(last=False)
+        return motor, sensory, log
+
+
+if __name__ == "__main__":
+    from sugarl_ros.core import policy   # the importable module (not __main__), so the header names it
+
+    print(policy.params_yaml(), end="")

@@ -1,0 +1,242 @@
+"""The recorder's rules (pure: no rclpy): which bag a message goes to, once, at which log time.
+
+- Every stream of DESIGN.md "Bags" is written as the CDR bytes received, with the message's
+  header stamp (sim time) as log time. A Twist has no header: it is logged at the stamp of the
+  motor/command that follows it (the policy sends the Twist, then the command; the bridge applies
+  that Twist in that step), or, when no command follows before the next observation (a person
+  driving the camera), at the stamp of the observation it was received under.
+- A stamped message is written once per (topic, stamp): the bridge repeats a pending observation
+  set for late joiners, and a repeat is not a new step.
+- Bags rotate every `episodes_per_bag` episodes: a message goes to the bag of its stamp's episode
+  (known from `sim/step_info`; pieces that arrive before it wait for it), and a bag is finished once
+  the next episode has begun and its last observation set is complete (or `close_grace` seconds
+  later), so finished bags can be consumed while recording goes on.
+- After `max_episodes` episodes have ended (0: never) everything is finished and `done` is set.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from sugarl_ros.core import params
+from sugarl_ros.core.bags import COMPRESSIONS, OBSERVATION_TOPICS, STORAGES, TOPICS, UNSTAMPED, BagWriter, header_stamp, next_bag_index
+
+
+@dataclass(frozen=True)
+class RecorderConfig:
+    """The recorder node's parameters."""
+
+    bag_dir: str = "bags/recording"    # bag_NNNN/ (finished) and in_progress/ go here
+    storage: str = "mcap"              # mcap | sqlite3
+    compression: str = "none"          # none | zstd (mcap chunk compression)
+    episodes_per_bag: int = 10         # a new bag every this many episodes
+    max_episodes: int = 0              # exit after this many episodes have ended (0: record until stopped)
+    exclude: str = ""                  # comma-separated streams not to record (e.g. camera/depth)
+
+    def __post_init__(self) -> None:
+        if self.storage not in STORAGES:
+            raise ValueError(f"parameter storage must be one of {sorted(STORAGES)}, got {self.storage!r}")
+        if self.compression not in COMPRESSIONS:
+            raise ValueError(f"parameter compression must be one of {COMPRESSIONS}, got {self.compression!r}")
+        if self.compression == "zstd" and self.storage != "mcap":
+            raise ValueError("parameter compression zstd needs storage mcap (sqlite3 has no chunks)")
+        if self.episodes_per_bag < 1 or self.max_episodes < 0:
+            raise ValueError("parameters episodes_per_bag must be >= 1 and max_episodes >= 0")
+        unknown = sorted(set(self.excluded) - set(TOPICS))
+        if unknown:
+            raise ValueError(f"parameter exclude names unknown streams {unknown} (streams: {sorted(TOPICS)})")
+        if "sim/step_info" in self.excluded:
+            raise ValueError("parameter exclude cannot drop sim/step_info: the bags are aligned by it")
+
+    @property
+    def excluded(self) -> list[str]:
+        return [t.strip() for t in self.exclude.split(",") if t.strip()]
+
+    @property
+    def topic_list(self) -> tuple[str, ...]:
+        return tuple(t for t in TOPICS if t not in self.excluded)
+
+
+def params_yaml() -> str:
+    return params.ros_params_yaml(RecorderConfig, "recorder", "python -m sugarl_ros.core.recording > config/recorder.yaml")
+
+
+@dataclass
+class RecorderCounters:
+    written: int = 0
+    repeats: int = 0                # republished messages not written again
+    bags_finished: int = 0
+    episodes_ended: int = 0
+    waiting: int = 0                # messages waiting for their stamp's step_info
+    by_topic: dict[str, int] = field(default_factory=dict)
+
+
+class _OpenBag:
+    def __init__(self, writer: BagWriter, first_episode: int) -> None:
+        self.writer, self.first_episode = writer, first_episode
+        self.last_stamp: int | None = None
+        self.last_complete = True
+        self.due_since: float | None = None    # the next episode began at this wall time
+
+
+class EpisodeRecorder:
+    """Routes raw messages of one actor group into rotating bags under `bag_dir`.
+
+    `names` maps each DESIGN.md topic (relative, e.g. "camera/image_raw") to the name written in
+    the bag (the resolved one, e.g. "/actor_0/camera/image_raw"). Call `on_message` for every
+    message (with the decoded step info for sim/step_info), `tick(now)` about once a second (it also
+    flushes), and `close()` at the end.
+    """
+
+    def __init__(self, bag_dir: str | os.PathLike, names: dict[str, str], episodes_per_bag: int = 10,
+                 max_episodes: int = 0, storage: str = "mcap", compression: str = "none",
+                 close_grace: float = 2.0, topics: tuple[str, ...] = tuple(TOPICS)) -> None:
+        if episodes_per_bag < 1:
+            raise ValueError(f"episodes_per_bag must be >= 1, got {episodes_per_bag}")
+        if max_episodes < 0:
+            raise ValueError(f"max_episodes must be >= 0, got {max_episodes}")
+        unknown = sorted(set(topics) - set(TOPICS))
+        if unknown:
+            raise ValueError(f"topics {unknown} are not streams of DESIGN.md (known: {sorted(TOPICS)})")
+        self.bag_dir, self.topics = Path(bag_dir), tuple(topics)
+        self.names = {t: names[t] for t in self.topics}
+        self.episodes_per_bag, self.max_episodes = episodes_per_bag, max_episodes
+        self.storage, self.compression, self.close_grace = storage, compression, close_grace
+        self.observation_topics = tuple(t for t in OBSERVATION_TOPICS if t in self.topics)
+        self.counters = RecorderCounters()
+        self.bags: list[_OpenBag] = []                    # open bags, oldest first
+        self.episode_of: dict[int, int] = {}              # stamp -> episode, from sim/step_info
+        self.written: dict[int, set[str]] = {}            # stamp -> topics written
+        self.waiting: dict[int, list[tuple[str, bytes]]] = {}
+        self.newest_stamp: int | None = None              # newest observation stamp
+        self.twist: bytes | None = None                   # a Twist waiting for the command it goes with
+        self.done = False
+        self.finished: list[Path] = []
+
+    # --- input ---------------------------------------------------------------------------------
+    def on_message(self, topic: str, raw: bytes, now: float, step_info: tuple[int, int, bool] | None = None) -> None:
+        """One received message; step_info = (episode_id, step, episode over) for sim/step_info."""
+        if self.done or topic not in self.names:
+            return
+        if topic in UNSTAMPED:
+            self._flush_twist()               # an earlier Twist that no command followed
+            self.twist = raw
+            return
+        stamp = header_stamp(raw)
+        if topic == "motor/command" and self.twist is not None:
+            twist, self.twist = self.twist, None
+            self._accept("camera/cmd_vel", stamp, twist)
+        if topic == "sim/step_info":
+            episode, _, over = step_info
+            if stamp not in self.episode_of:
+                self._flush_twist()
+                self.episode_of[stamp] = episode
+                self.newest_stamp = stamp if self.newest_stamp is None else max(self.newest_stamp, stamp)
+                self._route_episode(episode, now)
+                if over:
+                    self.counters.episodes_ended += 1
+        self._accept(topic, stamp, raw)
+        self._finish_due(now)
+
+    def _flush_twist(self) -> None:
+        if self.twist is not None and self.newest_stamp is not None:
+            twist, self.twist = self.twist, None
+            self._accept("camera/cmd_vel", self.newest_stamp, twist)
+
+    def _accept(self, topic: str, stamp: int, raw: bytes) -> None:
+        if stamp in self.episode_of:
+            self._write(topic, stamp, raw)
+            for waiting_topic, waiting_raw in self.waiting.pop(stamp, []):
+                self._write(waiting_topic, stamp, waiting_raw)
+        else:
+            self.waiting.setdefault(stamp, []).append((topic, raw))
+        self.counters.waiting = sum(len(v) for v in self.waiting.values())
+
+    def tick(self, now: float) -> None:
+        """Flush the open bags and finish those that are due."""
+        for bag in self.bags:
+            bag.writer.flush()
+        self._finish_due(now)
+
+    # --- bags ----------------------------------------------------------------------------------
+    def _route_episode(self, episode: int, now: float) -> None:
+        current = self.bags[-1] if self.bags else None
+        if current is not None and episode < current.first_episode + self.episodes_per_bag:
+            return
+        if current is not None and current.due_since is None:
+            current.due_since = now
+        if self.max_episodes and self.counters.episodes_ended >= self.max_episodes:
+            return                            # no new bag after the last episode
+        path = self.bag_dir / f"bag_{next_bag_index(self.bag_dir):04d}"
+        writer = BagWriter(path, {self.names[t]: TOPICS[t] for t in self.topics}, self.storage, self.compression).open()
+        self.bags.append(_OpenBag(writer, episode))
+
+    def _bag_for(self, episode: int) -> _OpenBag | None:
+        for bag in reversed(self.bags):
+            if episode >= bag.first_episode:
+                return bag
+        return self.bags[0] if self.bags else None
+
+    def _write(self, topic: str, stamp: int, raw: bytes) -> None:
+        seen = self.written.setdefault(stamp, set())
+        if topic in seen and topic not in UNSTAMPED:
+            self.counters.repeats += 1
+            return
+        bag = self._bag_for(self.episode_of[stamp])
+        if bag is None:                       # after the last episode: nothing is open any more
+            return
+        seen.add(topic)
+        bag.writer.write(self.names[topic], stamp, raw)
+        self.counters.written += 1
+        self.counters.by_topic[topic] = self.counters.by_topic.get(topic, 0) + 1
+        if bag.last_stamp is None or stamp >= bag.last_stamp:
+            bag.last_stamp = stamp
+        if len(self.written) > 256:           # keep the repeat filter small
+            for old in sorted(self.written)[:-128]:
+                del self.written[old]
+                self.episode_of.pop(old, None)
+
+    @property
+    def ready(self) -> bool:
+        """A complete observation set has been written."""
+        return any(self._complete(stamp) for stamp in self.written)
+
+    def _complete(self, stamp: int | None) -> bool:
+        return stamp is None or all(t in self.written.get(stamp, ()) for t in self.observation_topics)
+
+    def _finish_due(self, now: float) -> None:
+        for bag in list(self.bags):
+            if bag.due_since is None:
+                continue
+            if self._complete(bag.last_stamp) or now - bag.due_since > self.close_grace:
+                self._finish(bag)
+        if self.max_episodes and self.counters.episodes_ended >= self.max_episodes and not self.done:
+            last = self.bags[-1] if self.bags else None
+            if last is None or self._complete(last.last_stamp):
+                self.close(keep_waiting=False)   # what waits belongs to the next episode: not recorded
+
+    def _finish(self, bag: _OpenBag) -> None:
+        self.bags.remove(bag)
+        self.finished.append(bag.writer.close())
+        self.counters.bags_finished += 1
+
+    def close(self, keep_waiting: bool = True) -> list[Path]:
+        """Finish every open bag (messages still waiting for a step_info go to the newest bag)."""
+        self._flush_twist()
+        if self.bags and keep_waiting:
+            newest = self.bags[-1]
+            for stamp, items in sorted(self.waiting.items()):
+                for topic, raw in items:
+                    newest.writer.write(self.names[topic], stamp, raw)
+            self.waiting.clear()
+        for bag in list(self.bags):
+            self._finish(bag)
+        self.done = True
+        return self.finished
+
+
+if __name__ == "__main__":
+    from sugarl_ros.core import recording   # the importable module (not __main__), so the header names it
+
+    print(recording.params_yaml(), end="")

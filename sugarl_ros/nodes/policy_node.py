@@ -1,0 +1,130 @@
+"""policy_node: the SUGARL-DrQ agent answering each observation with a camera Twist and a motor command.
+
+For every PVM observation (matched by stamp with its sim/step_info) it acts once (`PolicyCore`) and
+publishes the sensory action as a Twist on camera/cmd_vel (`ros_io.sensory_action_twist`, the one
+conversion) and then motor/command stamped with the observation's stamp, which makes the bridge step.
+It does not answer an episode's last observation (the bridge starts the next episode by itself), an
+observation it already answered, or anything while motor/command has fewer than
+`min_command_subscribers` subscribers (so a recorder that is not up yet misses no step).
+
+Checkpoints: `checkpoint` is loaded before the first action; a path announced on `checkpoint_topic`
+(or, with `watch_checkpoint`, a rewrite of the file in use) is loaded before the next action, so no
+step is lost; a bad checkpoint is reported and the previous weights go on acting.
+
+Subscribes: pvm/observation (sugarl_msgs/PvmObservation), sim/step_info, /trainer/checkpoint (std_msgs/String).
+Publishes: camera/cmd_vel (geometry_msgs/Twist), motor/command (sugarl_msgs/MotorCommand), /diagnostics.
+Parameters: the fields of sugarl_ros.core.policy.PolicyConfig (config/policy_node.yaml).
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Twist
+from rclpy.node import Node
+from std_msgs.msg import String
+from sugarl_msgs.msg import MotorCommand, PvmObservation, StepInfo
+
+from sugarl_ros.core.policy import PolicyConfig, PolicyCore
+from sugarl_ros.core.stepsync import NEW, StampMatcher
+from sugarl_ros.ros import ros_io
+from sugarl_ros.ros.node_main import run_node
+from sugarl_ros.ros.parameters import declare_config
+
+
+class PolicyNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("policy_node", **kwargs)
+        self.config: PolicyConfig = declare_config(self, PolicyConfig)
+        self.core = PolicyCore(self.config)
+        self.matcher = StampMatcher(("pvm/observation", "sim/step_info"), timeout=5.0, last_topic="pvm/observation")
+        self.waiting: tuple[int, PvmObservation, StepInfo] | None = None   # an observation held back (no subscribers)
+        self.actions = 0
+        self.skipped_last = 0
+        self.errors = 0
+        self._wait_logged = 0.0
+
+        qos = ros_io.RELIABLE
+        self.pub_twist = self.create_publisher(Twist, "camera/cmd_vel", qos)
+        self.pub_motor = self.create_publisher(MotorCommand, "motor/command", qos)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos)
+        self.create_subscription(PvmObservation, "pvm/observation", lambda m: self._on_piece("pvm/observation", m), qos)
+        self.create_subscription(StepInfo, "sim/step_info", lambda m: self._on_piece("sim/step_info", m), qos)
+        self.create_subscription(String, self.config.checkpoint_topic, self._on_checkpoint, qos)
+        ros_io.wall_timer(self, 0.2, self._on_timer)
+        ros_io.wall_timer(self, 1.0, self._publish_diagnostics)
+        self.get_logger().info(f"{self.config.mode} mode, sensory policy {self.config.agent.sensory_policy}, "
+                               f"agent step {self.core.step}" + (f", checkpoint {self.config.checkpoint}" if self.config.checkpoint else ""))
+
+    # --- inputs -----------------------------------------------------------------------------------
+    def _on_checkpoint(self, msg: String) -> None:
+        self.core.announce(msg.data)
+        self.get_logger().info(f"checkpoint announced: {msg.data}")
+
+    def _on_piece(self, topic: str, msg) -> None:
+        for kind, stamp, pieces in self.matcher.add(topic, ros_io.from_time(msg.header.stamp), msg, time.monotonic()):
+            if kind == NEW:   # a repeat was answered already (or skipped as an episode's last)
+                self._answer(stamp, pieces["pvm/observation"], pieces["sim/step_info"])
+
+    def _on_timer(self) -> None:
+        self.matcher.expire(time.monotonic())
+        self.core.checkpoint_changed()
+        if self.waiting is not None:
+            self._answer(*self.waiting)
+
+    # --- acting -------------------------------------------------------------------------------------
+    def _answer(self, stamp: int, obs_msg: PvmObservation, info: StepInfo) -> None:
+        if info.terminated or info.truncated:
+            self.skipped_last += 1     # the bridge resets by itself; a command would be stale
+            return
+        subscribers = self.pub_motor.get_subscription_count()
+        if subscribers < self.config.min_command_subscribers:
+            self.waiting = (stamp, obs_msg, info)
+            now = time.monotonic()
+            if now - self._wait_logged > 5.0:
+                self._wait_logged = now
+                self.get_logger().info(f"waiting: motor/command has {subscribers} of {self.config.min_command_subscribers} "
+                                       "subscribers (bridge, recorder)")
+            return
+        self.waiting = None
+        if obs_msg.mode != self.config.agent.pvm_mode:
+            self.errors += 1
+            self.get_logger().error(f"pvm/observation is {obs_msg.mode!r}, the policy's pvm_mode is "
+                                    f"{self.config.agent.pvm_mode!r}: not answered")
+            return
+        try:
+            obs = ros_io.pvm_observation_to_numpy(obs_msg)
+            motor, sensory, log = self.core.act(stamp, obs, int(info.step))
+        except ValueError as exc:
+            self.errors += 1
+            self.get_logger().error(f"observation {stamp} ns not answered: {exc}")
+            return
+        for line in log:
+            self.get_logger().info(line)
+        self.pub_twist.publish(ros_io.sensory_action_twist(sensory, self.config.step_duration, self.config.limits))
+        command = MotorCommand(action=[float(v) for v in motor])
+        command.header.stamp = obs_msg.header.stamp
+        self.pub_motor.publish(command)
+        self.actions += 1
+
+    def _publish_diagnostics(self) -> None:
+        values = {"mode": self.config.mode, "agent_step": self.core.step, "actions": self.actions,
+                  "checkpoint": self.core.checkpoint or "(fresh weights)", "skipped_last_observations": self.skipped_last,
+                  "errors": self.errors, "incomplete": self.matcher.counters.incomplete,
+                  "waiting_for_subscribers": self.waiting is not None}
+        level = DiagnosticStatus.WARN if self.errors else DiagnosticStatus.OK
+        status = DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=f"{self.config.mode} policy",
+                                  values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(msg)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the `policy_node` executable."""
+    return run_node(PolicyNode, "policy_node", argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,113 @@
+"""pvm_node: fuses the recent frames of an actor group into the policy's observation.
+
+Each observation set of the bridge (one stamp on every camera topic and sim/step_info) is matched
+by stamp (`StampMatcher`), pushed into the PVM (`PVMBuffer`, the module the trainer uses too; it
+starts afresh at every episode) and published fused, with the newest frame's stamp. A set the bridge
+repeats for late joiners is not pushed again; the last observation is published again instead, so a
+restarted policy gets it. A set that stays incomplete for `incomplete_timeout` seconds is dropped,
+logged and counted (/diagnostics), and never blocks the next one.
+
+Subscribes: camera/image_raw, camera/depth (reproject modes), camera/camera_info, camera/pose,
+    sim/step_info.
+Publishes: pvm/observation (sugarl_msgs/PvmObservation), /diagnostics.
+Parameters: the fields of sugarl_ros.core.pvm.PvmConfig (config/pvm_node.yaml).
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image
+from sugarl_msgs.msg import PvmObservation, StepInfo
+
+from sugarl_ros.core.pvm import PVMBuffer, PvmConfig
+from sugarl_ros.core.stepsync import NEW, REPEAT, StampMatcher
+from sugarl_ros.ros import ros_io
+from sugarl_ros.ros.node_main import run_node
+from sugarl_ros.ros.parameters import declare_config
+
+
+class PvmNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("pvm_node", **kwargs)
+        self.config: PvmConfig = declare_config(self, PvmConfig)
+        self.pvm = PVMBuffer(self.config.frame_stack, self.config.pvm_mode)
+        topics = {"camera/image_raw": Image, "camera/camera_info": CameraInfo, "camera/pose": PoseStamped,
+                  "sim/step_info": StepInfo}
+        if self.config.needs_depth:
+            topics["camera/depth"] = Image
+        self.matcher = StampMatcher(tuple(topics), self.config.incomplete_timeout, last_topic="sim/step_info")
+        self.published = 0
+        self.bad_sets = 0
+        self.last_msg: PvmObservation | None = None
+
+        qos = ros_io.RELIABLE
+        self.pub = self.create_publisher(PvmObservation, "pvm/observation", qos)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos)
+        for topic, kind in topics.items():
+            self.create_subscription(kind, topic, lambda msg, t=topic: self._on_piece(t, msg), qos)
+        ros_io.wall_timer(self, 0.5, self._expire)
+        ros_io.wall_timer(self, 1.0, self._publish_diagnostics)
+        self.get_logger().info(f"fusing {self.config.frame_stack} frames ({self.config.pvm_mode})")
+
+    def _on_piece(self, topic: str, msg) -> None:
+        for event in self.matcher.add(topic, ros_io.from_time(msg.header.stamp), msg, time.monotonic()):
+            self._on_event(*event)
+
+    def _on_event(self, kind: str, stamp: int, pieces) -> None:
+        if kind == REPEAT:
+            if self.last_msg is not None and ros_io.from_time(self.last_msg.header.stamp) == stamp:
+                self.pub.publish(self.last_msg)
+            return
+        assert kind == NEW
+        try:
+            msg = self._fuse(stamp, pieces)
+        except ValueError as exc:
+            self.bad_sets += 1
+            self.get_logger().error(f"observation set {stamp} ns dropped: {exc}")
+            return
+        self.last_msg = msg
+        self.pub.publish(msg)
+        self.published += 1
+
+    def _fuse(self, stamp: int, pieces: dict) -> PvmObservation:
+        info: StepInfo = pieces["sim/step_info"]
+        rgb = ros_io.image_to_numpy(pieces["camera/image_raw"])
+        depth = ros_io.image_to_numpy(pieces["camera/depth"]) if "camera/depth" in pieces else None
+        k = np.asarray(pieces["camera/camera_info"].k, np.float64).reshape(3, 3)
+        self.pvm.add(info.episode_id, rgb, depth, ros_io.pose_to_matrix(pieces["camera/pose"].pose), stamp)
+        fused = self.pvm.observation(k)
+        return ros_io.pvm_observation(fused, self.config.pvm_mode, self.pvm.valid, self.pvm.poses, self.pvm.stamps, stamp)
+
+    def _expire(self) -> None:
+        dropped, events = self.matcher.expire(time.monotonic())
+        for stamp, missing in dropped:
+            self.get_logger().warning(f"observation set {stamp} ns stayed incomplete for {self.config.incomplete_timeout} s "
+                                      f"(missing {missing}): dropped")
+        for event in events:
+            self._on_event(*event)
+
+    def _publish_diagnostics(self) -> None:
+        c = self.matcher.counters
+        values = {"published": self.published, "repeats": c.repeats, "late": c.late, "incomplete": c.incomplete,
+                  "bad_sets": self.bad_sets, "pending_sets": len(self.matcher.pending)}
+        values.update({f"incomplete.missing.{t}": n for t, n in c.incomplete_missing.items()})
+        level = DiagnosticStatus.WARN if c.incomplete or self.bad_sets else DiagnosticStatus.OK
+        status = DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=f"{self.config.pvm_mode} PVM",
+                                  values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(msg)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the `pvm_node` executable."""
+    return run_node(PvmNode, "pvm_node", argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

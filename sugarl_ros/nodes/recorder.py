@@ -1,0 +1,127 @@
+"""recorder: writes every raw stream of one actor group into rotating rosbag2 bags.
+
+It subscribes raw (the CDR bytes are written unchanged, as rosbag2 does) to DESIGN.md's streams and
+hands them to `EpisodeRecorder` (which bag, once per stamp, log time = sim stamp). Bags rotate every
+`episodes_per_bag` episodes into `<bag_dir>/bag_NNNN` (finished: closed, metadata written, renamed out
+of `<bag_dir>/in_progress/`); what is written is flushed to disk about once a second, so a SIGKILL
+loses at most about the last second. At start, bags a killed recorder left in `in_progress/` are
+salvaged (or reported, named, when nothing in them is readable).
+
+It subscribes to motor/command last, once its first complete observation set has arrived: a
+policy that waits for the recorder among motor/command's subscribers (`min_command_subscribers`)
+thus never steps before the recorder can see the step.
+
+Subscribes: camera/image_raw, camera/depth, camera/camera_info, camera/pose, sim/step_info,
+    camera/cmd_vel, motor/command (all raw).
+Publishes: /diagnostics.
+Parameters: the fields of sugarl_ros.core.recording.RecorderConfig (config/recorder.yaml).
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped, Twist
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import CameraInfo, Image
+from sugarl_msgs.msg import MotorCommand, StepInfo
+
+from sugarl_ros.core.bags import BagError, salvage, unfinished_bags
+from sugarl_ros.core.recording import EpisodeRecorder, RecorderConfig
+from sugarl_ros.ros import ros_io
+from sugarl_ros.ros.node_main import run_node
+from sugarl_ros.ros.parameters import declare_config
+
+TYPES = {"camera/image_raw": Image, "camera/depth": Image, "camera/camera_info": CameraInfo,
+         "camera/pose": PoseStamped, "sim/step_info": StepInfo, "camera/cmd_vel": Twist, "motor/command": MotorCommand}
+
+
+class RecorderNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("recorder", **kwargs)
+        self.config: RecorderConfig = declare_config(self, RecorderConfig)
+        for partial in unfinished_bags(self.config.bag_dir):
+            try:
+                report = salvage(partial)
+            except BagError as exc:
+                self.get_logger().error(f"cannot salvage {partial}: {exc}")
+                continue
+            (self.get_logger().warning if report.bag is not None else self.get_logger().error)(report.describe())
+        topics = self.config.topic_list
+        names = {t: self.resolve_topic_name(t) for t in topics}
+        self.recorder = EpisodeRecorder(self.config.bag_dir, names, self.config.episodes_per_bag, self.config.max_episodes,
+                                        self.config.storage, self.config.compression, topics=topics)
+        self.qos = ros_io.RELIABLE
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", self.qos)
+        self.subscriptions_by_topic = {}
+        for topic in topics:   # in this order: an executor takes ready ones in creation order
+            if topic != "motor/command":
+                self._subscribe(topic)
+        ros_io.wall_timer(self, 1.0, self._on_timer)
+        self.get_logger().info(f"recording {len(topics)} streams into {self.config.bag_dir} "
+                               f"({self.config.storage}, {self.config.episodes_per_bag} episodes per bag)")
+
+    def _subscribe(self, topic: str) -> None:
+        self.subscriptions_by_topic[topic] = self.create_subscription(
+            TYPES[topic], topic, lambda raw, t=topic: self._on_raw(t, raw), self.qos, raw=True)
+
+    def _on_raw(self, topic: str, raw: bytes) -> None:
+        info = None
+        if topic == "sim/step_info":
+            msg = deserialize_message(raw, StepInfo)
+            info = (msg.episode_id, msg.step, msg.terminated or msg.truncated)
+        try:
+            self.recorder.on_message(topic, raw, time.monotonic(), info)
+        except (BagError, ValueError) as exc:
+            self.get_logger().error(f"{topic}: {exc}")
+        if "motor/command" not in self.subscriptions_by_topic and "motor/command" in self.recorder.topics \
+                and self.recorder.ready:
+            self._subscribe("motor/command")   # ready: the first observation set is in
+        self._finish_if_done()
+
+    def _on_timer(self) -> None:
+        try:
+            self.recorder.tick(time.monotonic())
+        except BagError as exc:
+            self.get_logger().error(str(exc))
+        self._publish_diagnostics()
+        self._finish_if_done()
+
+    def _finish_if_done(self) -> None:
+        if self.recorder.done:
+            for path in self.recorder.finished:
+                self.get_logger().info(f"finished bag {path}")
+            self.get_logger().info(f"{self.recorder.counters.episodes_ended} episodes recorded (max_episodes): exiting")
+            raise ExternalShutdownException()
+
+    def _publish_diagnostics(self) -> None:
+        c = self.recorder.counters
+        values = {"written": c.written, "repeats_skipped": c.repeats, "bags_finished": c.bags_finished,
+                  "episodes_ended": c.episodes_ended, "waiting_for_step_info": c.waiting}
+        values.update({f"written.{t}": n for t, n in c.by_topic.items()})
+        status = DiagnosticStatus(level=DiagnosticStatus.OK, name=self.get_fully_qualified_name(), message="recording",
+                                  values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(msg)
+
+    def destroy_node(self) -> None:
+        try:
+            if not self.recorder.done:
+                for path in self.recorder.close():
+                    self.get_logger().info(f"finished bag {path}")
+        except BagError as exc:
+            self.get_logger().error(str(exc))
+        super().destroy_node()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the `recorder` executable."""
+    return run_node(RecorderNode, "recorder", argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,388 @@
+"""`sugarl-launch CONFIG.yaml`: start the node processes of a config, as `ros2 launch` would.
+
+- Each node is a process in its own process group, its parameters passed as a params file; its
+  output lines are printed prefixed with its name (`[actor_0/policy_node] ...`) and kept in
+  `runs/<name>/logs/<group>.<node>.log`.
+- `respawn`, `respawn_delay`, `respawn_max_retries` restart a node that exits; a `required` node's
+  exit ends the launch.
+- Ctrl-C or SIGTERM: SIGINT to every node, SIGTERM 5 s later to those still running, SIGKILL 5 s
+  after that; the launcher returns only once every process is gone.
+- `actors: N` starts the actor nodes N times, under namespaces actor_0 .. actor_{N-1}, each group
+  on its own bridge's clock (/clock remapped into the group) and with seed = seed + k.
+  `--only actors|learner` starts one role, so one config serves one machine or several.
+- `--set key=value` overrides a config value (YAML value; `nodes.NAME.parameters.KEY` reaches a
+  node's parameter).
+- The run directory `runs/<name>/` gets the resolved config, each node's params file and log, and
+  `pids.json` (the process ids, kept current).
+
+Exit code: 0 when every node that ended by itself ended with 0 (or the launch was stopped by a
+signal and every node then shut down cleanly), the exit code of a failed required node, 1 for any
+other failure, 2 for a bad config or command line.
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+BAD_CONFIG = 2
+EXECUTABLES = {   # node executable -> the module its process runs
+    "sim_bridge": "sim_bridge.node",
+    "pvm_node": "sugarl_ros.nodes.pvm_node",
+    "policy_node": "sugarl_ros.nodes.policy_node",
+    "recorder": "sugarl_ros.nodes.recorder",
+    "trainer": "sugarl_ros.nodes.trainer",
+}
+ROLES = ("actor", "learner")
+SIGINT_GRACE = 5.0     # s after SIGINT before SIGTERM
+SIGTERM_GRACE = 5.0    # s after SIGTERM before SIGKILL
+
+
+class ConfigError(ValueError):
+    """A launch config that cannot be started; the message names the file and the key."""
+
+
+@dataclass
+class NodeSpec:
+    """One node of a launch config."""
+
+    name: str                          # node name (and the default executable)
+    executable: str = ""               # sim_bridge | pvm_node | policy_node | recorder | trainer ('' : the name)
+    role: str = "actor"                # actor: one per group under its namespace | learner: one, at the root
+    required: bool = False             # its exit ends the launch (with respawn: its clean exit; a crash restarts it)
+    respawn: bool = False              # restart it when it exits
+    respawn_delay: float = 1.0         # seconds before a restart
+    respawn_max_retries: int = -1      # restarts allowed (-1: unlimited)
+    sim_time: bool = True              # use_sim_time (actor nodes other than the bridge: its /clock)
+    parameters: dict = field(default_factory=dict)   # ROS parameters; {group}, {seed}, {run_dir} are substituted
+
+
+@dataclass
+class LaunchConfig:
+    """A launch config file (YAML)."""
+
+    name: str = "run"                  # the run: runs_dir/name/ holds the resolved config, params, logs, bags
+    runs_dir: str = "runs"             # where run directories go (relative to the working directory)
+    actors: int = 1                    # actor groups actor_0 .. actor_{N-1}
+    seed: int = 0                      # group k's {seed} is seed + k
+    nodes: list = field(default_factory=list)   # NodeSpec mappings, started in this order
+
+
+def _check_keys(where: str, mapping: dict, cls: type) -> None:
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(k for k in set(mapping) - known if not str(k).startswith("x-"))   # x-: anchors only
+    if unknown:
+        raise ConfigError(f"{where}: unknown keys {unknown} (known: {sorted(known)})")
+
+
+def _typed(where: str, value: Any, kind: type) -> Any:
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+        raise ConfigError(f"{where} must be {kind.__name__}, got {value!r}")
+    return value
+
+
+def parse_config(raw: Any, source: str) -> LaunchConfig:
+    """LaunchConfig of a loaded YAML mapping; ConfigError names the file and the key."""
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{source}: a launch config is a YAML mapping, got {type(raw).__name__}")
+    _check_keys(source, raw, LaunchConfig)
+    defaults = LaunchConfig()
+    cfg = LaunchConfig(**{f.name: copy.deepcopy(raw.get(f.name, getattr(defaults, f.name))) for f in dataclasses.fields(LaunchConfig)})
+    cfg.name = _typed(f"{source}: name", cfg.name, str)
+    cfg.runs_dir = _typed(f"{source}: runs_dir", cfg.runs_dir, str)
+    cfg.actors = _typed(f"{source}: actors", cfg.actors, int)
+    cfg.seed = _typed(f"{source}: seed", cfg.seed, int)
+    if cfg.actors < 0 or not cfg.name or "/" in cfg.name:
+        raise ConfigError(f"{source}: actors must be >= 0 and name a plain non-empty name, got {cfg.actors}, {cfg.name!r}")
+    if not isinstance(cfg.nodes, list) or not cfg.nodes:
+        raise ConfigError(f"{source}: nodes must be a non-empty list of node mappings")
+    specs, names = [], set()
+    for i, node in enumerate(cfg.nodes):
+        where = f"{source}: nodes[{i}]"
+        if not isinstance(node, dict) or "name" not in node:
+            raise ConfigError(f"{where} must be a mapping with a name")
+        _check_keys(where, node, NodeSpec)
+        spec = NodeSpec(**node)
+        where = f"{source}: node {spec.name}"
+        spec.executable = spec.executable or spec.name
+        for key, kind in (("name", str), ("executable", str), ("role", str), ("required", bool), ("respawn", bool),
+                          ("respawn_delay", float), ("respawn_max_retries", int), ("sim_time", bool), ("parameters", dict)):
+            setattr(spec, key, _typed(f"{where}: {key}", getattr(spec, key) if getattr(spec, key) is not None else {}, kind))
+        if spec.executable not in EXECUTABLES:
+            raise ConfigError(f"{where}: executable {spec.executable!r} is not one of {sorted(EXECUTABLES)}")
+        if spec.role not in ROLES:
+            raise ConfigError(f"{where}: role must be one of {ROLES}, got {spec.role!r}")
+        if spec.name in names:
+            raise ConfigError(f"{where}: two nodes have this name")
+        if spec.respawn_delay < 0 or spec.respawn_max_retries < -1:
+            raise ConfigError(f"{where}: respawn_delay must be >= 0 and respawn_max_retries >= -1")
+        names.add(spec.name)
+        specs.append(spec)
+    cfg.nodes = specs
+    return cfg
+
+
+def apply_override(raw: dict, assignment: str) -> None:
+    """Apply `key=value` to a loaded config: dotted keys, list items of `nodes` by their name."""
+    if "=" not in assignment:
+        raise ConfigError(f"--set {assignment!r}: expected key=value")
+    key, text = assignment.split("=", 1)
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"--set {key}: value {text!r} is not YAML: {exc}") from exc
+    parts, target = key.split("."), raw
+    for i, part in enumerate(parts[:-1]):
+        if isinstance(target, list):
+            match = [n for n in target if isinstance(n, dict) and n.get("name") == part]
+            if not match:
+                raise ConfigError(f"--set {key}: no node named {part!r}")
+            target = match[0]
+        else:
+            if part not in target:
+                target[part] = {}
+            target = target[part]
+        if not isinstance(target, (dict, list)):
+            raise ConfigError(f"--set {key}: {'.'.join(parts[:i + 1])} is not a mapping")
+    if not isinstance(target, dict):
+        raise ConfigError(f"--set {key}: the last part must name a key of a mapping")
+    target[parts[-1]] = value
+
+
+def _substitute(value: Any, values: dict[str, Any]) -> Any:
+    if isinstance(value, str):
+        for key, sub in values.items():
+            if value == "{" + key + "}":
+                return sub        # a whole-value placeholder keeps its type (e.g. an int seed)
+            value = value.replace("{" + key + "}", str(sub))
+        return value
+    if isinstance(value, list):
+        return [_substitute(v, values) for v in value]
+    if isinstance(value, dict):
+        return {k: _substitute(v, values) for k, v in value.items()}
+    return value
+
+
+@dataclass
+class Process:
+    """One node process of the launch and its restarts."""
+
+    spec: NodeSpec
+    group: str                         # namespace ('' : root)
+    command: list[str]
+    log_path: Path
+    popen: subprocess.Popen | None = None
+    retries: int = 0
+    restart_at: float | None = None
+    finished: bool = False             # ended and will not be restarted
+    returncode: int | None = None
+
+    @property
+    def label(self) -> str:
+        return f"{self.group}/{self.spec.name}" if self.group else self.spec.name
+
+
+class Launcher:
+    def __init__(self, cfg: LaunchConfig, only: str | None = None, out=sys.stdout) -> None:
+        self.cfg, self.only, self.out = cfg, only, out
+        self.run_dir = Path(cfg.runs_dir) / cfg.name
+        self.processes: list[Process] = []
+        self.stop_requested = False
+        self.exit_code = 0
+        self._print_lock = threading.Lock()
+        self._threads: list[threading.Thread] = []
+
+    def say(self, line: str, label: str = "launch") -> None:
+        with self._print_lock:
+            print(f"[{label}] {line}", file=self.out, flush=True)
+
+    # --- the processes ------------------------------------------------------------------------
+    def plan(self) -> list[Process]:
+        """Every process of the config (for --only, of one role), with its params file written."""
+        (self.run_dir / "logs").mkdir(parents=True, exist_ok=True)
+        (self.run_dir / "params").mkdir(parents=True, exist_ok=True)
+        groups = [f"actor_{k}" for k in range(self.cfg.actors)]
+        for spec in self.cfg.nodes:
+            if self.only is not None and spec.role != {"actors": "actor", "learner": "learner"}[self.only]:
+                continue
+            targets = [(g, self.cfg.seed + k) for k, g in enumerate(groups)] if spec.role == "actor" else [("", self.cfg.seed)]
+            for group, seed in targets:
+                values = {"group": group or "learner", "seed": seed, "run_dir": str(self.run_dir.resolve()),
+                          "actors": self.cfg.actors}
+                params = _substitute(spec.parameters, values)
+                fqn = f"/{group}/{spec.name}" if group else f"/{spec.name}"
+                stem = f"{group}.{spec.name}" if group else spec.name
+                params_file = self.run_dir / "params" / f"{stem}.yaml"
+                params_file.write_text(yaml.safe_dump({fqn: {"ros__parameters": params}}, sort_keys=False))
+                command = [sys.executable, "-m", EXECUTABLES[spec.executable], "--ros-args", "-r", f"__node:={spec.name}"]
+                if group:
+                    command += ["-r", f"__ns:=/{group}", "-r", f"/clock:=/{group}/clock"]
+                command += ["--params-file", str(params_file)]
+                if spec.sim_time and group and spec.executable != "sim_bridge":
+                    command += ["-p", "use_sim_time:=true"]
+                self.processes.append(Process(spec, group, command, self.run_dir / "logs" / f"{stem}.log"))
+        return self.processes
+
+    def _start(self, proc: Process) -> None:
+        env = dict(os.environ, PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0", RCUTILS_LOGGING_BUFFERED_STREAM="1")
+        log = open(proc.log_path, "a", buffering=1)
+        log.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} start {proc.retries}: {' '.join(proc.command)}\n")
+        proc.popen = subprocess.Popen(proc.command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                      start_new_session=True, env=env, text=True, errors="replace", bufsize=1)
+        proc.restart_at = None
+        thread = threading.Thread(target=self._forward, args=(proc, proc.popen, log), daemon=True)
+        thread.start()
+        self._threads.append(thread)
+        self.say(f"started {proc.label} (pid {proc.popen.pid})")
+        self._write_pids()
+
+    def _forward(self, proc: Process, popen: subprocess.Popen, log) -> None:
+        for line in popen.stdout:
+            line = line.rstrip("\n")
+            log.write(line + "\n")
+            self.say(line, proc.label)
+        log.close()
+
+    def _write_pids(self) -> None:
+        pids = {p.label: (p.popen.pid if p.popen is not None and p.popen.poll() is None else None) for p in self.processes}
+        tmp = self.run_dir / "pids.json.tmp"
+        tmp.write_text(json.dumps(pids, indent=1))
+        os.replace(tmp, self.run_dir / "pids.json")
+
+    def _running(self) -> list[Process]:
+        return [p for p in self.processes if p.popen is not None and p.popen.poll() is None]
+
+    # --- the loop -----------------------------------------------------------------------------
+    def run(self) -> int:
+        if not self.plan():
+            self.say(f"nothing to start (--only {self.only})")
+            return BAD_CONFIG
+        self.say(f"run directory {self.run_dir}")
+        for proc in self.processes:
+            self._start(proc)
+        while not self.stop_requested:
+            now = time.monotonic()
+            for proc in self.processes:
+                if proc.popen is not None and proc.returncode is None and proc.popen.poll() is not None:
+                    self._exited(proc, now)
+                if proc.restart_at is not None and now >= proc.restart_at and not self.stop_requested:
+                    self._start(proc)
+                    proc.returncode = None
+            if all(p.finished for p in self.processes):
+                self.say("every node has ended")
+                break
+            time.sleep(0.05)
+        self.shutdown()
+        return self.exit_code
+
+    def _exited(self, proc: Process, now: float) -> None:
+        code = proc.popen.returncode
+        proc.returncode = code
+        self._write_pids()
+        described = f"signal {-code}" if code < 0 else f"code {code}"
+        if self.stop_requested:
+            return
+        retries_left = proc.spec.respawn_max_retries < 0 or proc.retries < proc.spec.respawn_max_retries
+        if proc.spec.required and not (proc.spec.respawn and code != 0 and retries_left):
+            self.say(f"{proc.label} exited with {described}; it is required: stopping the launch")
+            if code != 0:
+                self.exit_code = 128 - code if code < 0 else code
+            proc.finished = True
+            self.stop_requested = True
+            return
+        if proc.spec.respawn and retries_left:
+            proc.retries += 1
+            proc.restart_at = now + proc.spec.respawn_delay
+            self.say(f"{proc.label} exited with {described}; respawning in {proc.spec.respawn_delay} s (restart {proc.retries})")
+            return
+        self.say(f"{proc.label} exited with {described}" + ("; no restarts left" if proc.spec.respawn else ""))
+        proc.finished = True
+        if code != 0:
+            self.exit_code = self.exit_code or 1
+
+    def request_stop(self, signum, _frame) -> None:
+        if not self.stop_requested:
+            self.say(f"{signal.Signals(signum).name}: stopping every node")
+        self.stop_requested = True
+
+    def shutdown(self) -> None:
+        """SIGINT, then SIGTERM after SIGINT_GRACE, then SIGKILL after SIGTERM_GRACE; waits for all."""
+        for sig, grace in ((signal.SIGINT, SIGINT_GRACE), (signal.SIGTERM, SIGTERM_GRACE), (signal.SIGKILL, 5.0)):
+            running = self._running()
+            if not running:
+                break
+            if sig != signal.SIGINT:
+                self.say(f"{', '.join(p.label for p in running)} still running: {sig.name}")
+                self.exit_code = self.exit_code or 1
+            for proc in running:
+                try:
+                    os.killpg(proc.popen.pid, sig)
+                except ProcessLookupError:
+                    pass
+            end = time.monotonic() + grace
+            while time.monotonic() < end and self._running():
+                time.sleep(0.05)
+        for proc in self.processes:
+            if proc.popen is not None:
+                proc.popen.wait()
+                try:   # anything the node left in its process group goes too
+                    os.killpg(proc.popen.pid, signal.SIGKILL)
+                except (ProcessLookupError, PermissionError):
+                    pass
+        for thread in self._threads:
+            thread.join(timeout=2)
+        self._write_pids()
+        self.say(f"stopped (exit code {self.exit_code})")
+
+
+def load(path: str, overrides: list[str]) -> tuple[dict, LaunchConfig]:
+    try:
+        raw = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ConfigError(f"cannot read launch config {path}: {exc}") from exc
+    raw = raw if isinstance(raw, dict) else raw
+    for assignment in overrides:
+        if not isinstance(raw, dict):
+            break
+        apply_override(raw, assignment)
+    return raw, parse_config(raw, path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="sugarl-launch", description=__doc__.split("\n")[0])
+    parser.add_argument("config", help="launch config YAML (e.g. configs/collect.yaml)")
+    parser.add_argument("--only", choices=("actors", "learner"), help="start only the nodes of one role")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a config value, e.g. actors=2 or nodes.recorder.parameters.max_episodes=5")
+    args = parser.parse_args(argv)
+    try:
+        raw, cfg = load(args.config, args.set)
+    except ConfigError as exc:
+        print(f"sugarl-launch: {exc}", file=sys.stderr)
+        return BAD_CONFIG
+    launcher = Launcher(cfg, args.only)
+    launcher.run_dir.mkdir(parents=True, exist_ok=True)
+    resolved = dict(raw, nodes=[dataclasses.asdict(n) for n in cfg.nodes], actors=cfg.actors, seed=cfg.seed)
+    (launcher.run_dir / "config.yaml").write_text(
+        f"# resolved from {args.config}" + "".join(f" --set {s}" for s in args.set) + "\n" + yaml.safe_dump(resolved, sort_keys=False))
+    signal.signal(signal.SIGINT, launcher.request_stop)
+    signal.signal(signal.SIGTERM, launcher.request_stop)
+    return launcher.run()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
