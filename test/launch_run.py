@@ -50,7 +50,8 @@ class Launch:
         raise TimeoutError(f"{label} did not start within {timeout} s; launch log:\n{self.output()[-3000:]}")
 
     def output(self) -> str:
-        self._out.flush()
+        if not self._out.closed:
+            self._out.flush()
         return self.log.read_text()
 
     def wait(self, timeout: float) -> int:
@@ -94,6 +95,7 @@ class Listener(Node):
         self.lock = threading.Lock()
         self.pvm: dict[int, PvmObservation] = {}
         self.infos: list[StepInfo] = []
+        self.arrivals: list[tuple[float, int, int]] = []   # (monotonic time, episode, step) of each step_info
         self.create_subscription(PvmObservation, f"/{group}/pvm/observation", self._on_pvm, ros_io.RELIABLE)
         self.create_subscription(StepInfo, f"/{group}/sim/step_info", self._on_info, ros_io.RELIABLE)
         self.announce = self.create_publisher(String, "/trainer/checkpoint", ros_io.RELIABLE)
@@ -105,6 +107,7 @@ class Listener(Node):
     def _on_info(self, msg: StepInfo) -> None:
         with self.lock:
             self.infos.append(msg)
+            self.arrivals.append((time.monotonic(), msg.episode_id, msg.step))
 
     def wait_for(self, predicate, timeout: float, what: str) -> None:
         end = time.monotonic() + timeout

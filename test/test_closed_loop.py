@@ -2,10 +2,14 @@
 recorder in lockstep, every step in the bag once, the PVM node equal to the PVM module offline."""
 from __future__ import annotations
 
-import numpy as np
-import pytest
+import os
+import signal
+import time
 
-from launch_run import Launch, Listener, group_bags, read_bag
+import numpy as np
+from rosbags.highlevel import AnyReader
+
+from launch_run import Launch, Listener, alive, group_bags, read_bag
 from sugarl_ros.core.pvm import PVMBuffer
 from sugarl_ros.ros import ros_io
 
@@ -68,3 +72,122 @@ def test_two_lockstep_episodes_are_recorded_once_per_step_and_the_pvm_node_equal
         assert list(online.valid) == pvm.valid and [ros_io.from_time(t) for t in online.stamps] == pvm.stamps
     assert seen >= len(obs_stamps) - 1, f"the listener saw {seen} of {len(obs_stamps)} PVM observations"
     assert expected.any() and not np.array_equal(expected[:3], expected[6:]), "a moving camera's PVM is not trivial"
+
+
+def steps_of(bag) -> list[tuple[int, int]]:
+    return [(m.episode_id, m.step) for _, _, m in bag["sim/step_info"]]
+
+
+def test_sigkill_of_the_policy_is_waited_out_respawned_mid_episode_and_sigint_stops_every_process(tmp_path, ros_context):
+    listener = ros_context.add(Listener(ros_context.context))
+    with Launch(tmp_path, "nodes.sim_bridge.parameters.horizon=60", "nodes.policy_node.respawn_delay=2.0") as run:
+        policy = run.wait_pid("actor_0/policy_node")
+        listener.wait_for(lambda s: any(i.step >= 5 for i in s.infos), 120, "step 5")
+        first_pids = set(run.pids().values())
+        os.kill(policy, signal.SIGKILL)
+        killed_at = max(i.step for i in listener.infos)
+        respawned = run.wait_pid("actor_0/policy_node", 60, other_than=policy)
+        listener.wait_for(lambda s: any(i.episode_id == 1 and i.step >= 3 for i in s.infos), 120, "the next episode")
+        pids = first_pids | set(run.pids().values()) | {respawned}
+        pids.discard(None)
+        start = time.monotonic()
+        run.proc.send_signal(signal.SIGINT)
+        assert run.wait(15) == 0, run.output()[-3000:]
+        assert time.monotonic() - start < 15
+    assert not [pid for pid in pids if alive(pid)], "a node process outlived the launcher"
+    log = run.output()
+    assert "waiting" in log and "for the motor/command answering stamp" in log, "the bridge did not say it waits"
+    assert "respawning" in log
+    bag = read_bag(group_bags(run.run_dir)[0])
+    episode0 = [s for e, s in steps_of(bag) if e == 0]
+    assert episode0 == list(range(31)), f"episode 0 has a gap or a repeat around step {killed_at}: {episode0}"
+    assert len(stamps(bag["motor/command"])) == len(set(stamps(bag["motor/command"])))
+    state = (run.run_dir / "actor_0" / "policy_state.json").read_text()
+    assert f'"agent_step": {len(stamps(bag["motor/command"]))}' in state, "the respawned policy lost its step count"
+
+
+def test_sigkill_of_the_recorder_loses_at_most_about_a_second_and_the_restart_salvages_it(tmp_path, ros_context):
+    listener = ros_context.add(Listener(ros_context.context))
+    with Launch(tmp_path, "nodes.sim_bridge.parameters.horizon=400") as run:
+        recorder = run.wait_pid("actor_0/recorder")
+        stepping = lambda s: [t for t, _, step in s.arrivals if step > 0]  # noqa: E731 (step 0 is repeated while waiting)
+        listener.wait_for(lambda s: len(stepping(s)) > 1 and stepping(s)[-1] - stepping(s)[0] > 4.0, 120, "4 s of stepping")
+        killed = time.monotonic()
+        os.kill(recorder, signal.SIGKILL)
+        with listener.lock:
+            # the newest step the bridge had published 2 s before the kill (flushes come once a second)
+            before = max(step for t, episode, step in listener.arrivals if t < killed - 2.0 and episode == 0)
+            at_kill = max(step for t, episode, step in listener.arrivals if episode == 0)
+        run.wait_pid("actor_0/recorder", 60, other_than=recorder)
+        end = time.monotonic() + 60
+        new_bag = run.run_dir / "bags" / "actor_0" / "in_progress" / "bag_0001"
+        while not ("salvaged unfinished bag" in run.output() and new_bag.exists()) and time.monotonic() < end:
+            time.sleep(0.2)
+    log = run.output()
+    assert "salvaged unfinished bag" in log and "in_progress/bag_0000" in log, log[-3000:]
+    bags = group_bags(run.run_dir)
+    salvaged = read_bag(bags[0])
+    steps = [s for e, s in steps_of(salvaged) if e == 0]
+    assert steps == list(range(len(steps))), "the salvaged part has a gap"
+    assert before <= steps[-1] <= at_kill, f"salvaged up to step {steps[-1]}; 2 s before the kill at step {at_kill}: {before}"
+    assert len(bags) >= 2, "the restarted recorder started a bag of its own"
+
+
+def test_two_actor_groups_record_their_own_streams_and_group_k_equals_a_single_group_with_its_seed(tmp_path, ros_domain):
+    with Launch(tmp_path, *SHORT, "actors=2", "nodes.recorder.parameters.max_episodes=1", name="two") as two:
+        assert two.wait(240) == 0, two.output()[-3000:]
+    with Launch(tmp_path, *SHORT, "seed=1", "nodes.recorder.parameters.max_episodes=1", name="one") as one:
+        assert one.wait(180) == 0, one.output()[-3000:]
+    groups = {g: read_bag(group_bags(two.run_dir, g)[0]) for g in ("actor_0", "actor_1")}
+    for group in groups:
+        bag_dir = group_bags(two.run_dir, group)[0]
+        with AnyReader([bag_dir]) as reader:
+            assert {c.topic.split("/")[1] for c in reader.connections} == {group}, "a group's bag holds another's streams"
+        obs = stamps(groups[group]["sim/step_info"])
+        assert obs == sorted(set(obs)) and obs[0] > 0, f"{group}: stamps not monotonic"
+    single = read_bag(group_bags(one.run_dir)[0])
+    ours = [bytes(m.data) for _, _, m in groups["actor_1"]["camera/image_raw"]]
+    theirs = [bytes(m.data) for _, _, m in single["camera/image_raw"]]
+    common = min(len(ours), len(theirs))
+    assert common >= 5, f"too few common steps ({len(ours)}, {len(theirs)})"
+    assert ours[:common] == theirs[:common], "group 1 differs from a single group run with its seed"
+    other = [bytes(m.data) for _, _, m in groups["actor_0"]["camera/image_raw"]]
+    assert other[1:common] != ours[1:common], "the groups got the same seed"
+
+
+def test_a_checkpoint_announced_mid_episode_acts_from_the_next_step_and_no_step_is_lost(tmp_path, ros_context):
+    from std_msgs.msg import String
+
+    from sugarl_ros.core.agent import SugarlAgent, load_agent
+
+    paths = {}
+    for name, seed in (("a", 1), ("b", 2)):
+        paths[name] = tmp_path / f"{name}.pt"
+        SugarlAgent(7, 84, seed=seed).save(paths[name])
+    listener = ros_context.add(Listener(ros_context.context))
+    with Launch(tmp_path, "nodes.sim_bridge.parameters.horizon=40", "nodes.recorder.parameters.max_episodes=1",
+                "nodes.policy_node.parameters.mode=eval", f"nodes.policy_node.parameters.checkpoint={paths['a']}") as run:
+        listener.wait_for(lambda s: any(i.step >= 4 for i in s.infos), 120, "step 4")
+        listener.announce.publish(String(data=str(paths["b"])))
+        with listener.lock:
+            announced_at = max(i.step for i in listener.infos)
+        assert run.wait(120) == 0, run.output()[-3000:]
+    bag = read_bag(group_bags(run.run_dir)[0])
+    infos = [m for _, _, m in bag["sim/step_info"]]
+    assert [i.step for i in infos] == list(range(21)), "a step was lost"
+    agents = {name: load_agent(path) for name, path in paths.items()}
+    pvm, used = PVMBuffer(3, "stack"), []
+    commands = {stamp: np.asarray(m.action) for _, stamp, m in bag["motor/command"]}
+    for (_, stamp, image), info in zip(bag["camera/image_raw"], infos):
+        pvm.add(info.episode_id, ros_io.image_to_numpy(image), None, np.eye(4), stamp)
+        if stamp not in commands:
+            continue
+        obs = pvm.observation(np.eye(3))
+        match = [n for n, agent in agents.items()
+                 if np.allclose(agent.act(obs, explore=False, episode_step=info.step)[0], commands[stamp], atol=1e-5)]
+        assert len(match) == 1, f"step {info.step}: the command is neither checkpoint's mean action"
+        used.append(match[0])
+    switch = used.index("b")
+    assert used == ["a"] * switch + ["b"] * (len(used) - switch), used
+    assert announced_at <= switch <= announced_at + 2, f"announced at step {announced_at}, used from step {switch}"
+    assert "loaded checkpoint" in run.output() and str(paths["b"]) in run.output()

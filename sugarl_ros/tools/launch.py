@@ -60,6 +60,7 @@ class NodeSpec:
 
     name: str                          # node name (and the default executable)
     executable: str = ""               # sim_bridge | pvm_node | policy_node | recorder | trainer ('' : the name)
+    module: str = ""                   # a Python module to run instead (your own node); executable is then free
     role: str = "actor"                # actor: one per group under its namespace | learner: one, at the root
     required: bool = False             # its exit ends the launch (with respawn: its clean exit; a crash restarts it)
     respawn: bool = False              # restart it when it exits
@@ -119,10 +120,10 @@ def parse_config(raw: Any, source: str) -> LaunchConfig:
         spec = NodeSpec(**node)
         where = f"{source}: node {spec.name}"
         spec.executable = spec.executable or spec.name
-        for key, kind in (("name", str), ("executable", str), ("role", str), ("required", bool), ("respawn", bool),
+        for key, kind in (("name", str), ("executable", str), ("module", str), ("role", str), ("required", bool), ("respawn", bool),
                           ("respawn_delay", float), ("respawn_max_retries", int), ("sim_time", bool), ("parameters", dict)):
             setattr(spec, key, _typed(f"{where}: {key}", getattr(spec, key) if getattr(spec, key) is not None else {}, kind))
-        if spec.executable not in EXECUTABLES:
+        if spec.executable not in EXECUTABLES and not spec.module:
             raise ConfigError(f"{where}: executable {spec.executable!r} is not one of {sorted(EXECUTABLES)}")
         if spec.role not in ROLES:
             raise ConfigError(f"{where}: role must be one of {ROLES}, got {spec.role!r}")
@@ -228,7 +229,7 @@ class Launcher:
                 stem = f"{group}.{spec.name}" if group else spec.name
                 params_file = self.run_dir / "params" / f"{stem}.yaml"
                 params_file.write_text(yaml.safe_dump({fqn: {"ros__parameters": params}}, sort_keys=False))
-                command = [sys.executable, "-m", EXECUTABLES[spec.executable], "--ros-args", "-r", f"__node:={spec.name}"]
+                command = [sys.executable, "-m", spec.module or EXECUTABLES[spec.executable], "--ros-args", "-r", f"__node:={spec.name}"]
                 if group:
                     command += ["-r", f"__ns:=/{group}", "-r", f"/clock:=/{group}/clock"]
                 command += ["--params-file", str(params_file)]

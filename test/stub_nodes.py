@@ -1,0 +1,17 @@
+"""A process for launcher tests, run as a node module; its node name says what it does:
+`fail` exits with code 3, `stubborn` ignores SIGINT and SIGTERM (only SIGKILL stops it), others idle."""
+import signal
+import sys
+import time
+
+if __name__ == "__main__":
+    name = next((a.split(":=", 1)[1] for a in sys.argv if a.startswith("__node:=")), "idle")
+    if name == "fail":
+        print("failing on purpose", flush=True)
+        sys.exit(3)
+    if name == "stubborn":
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    print(f"{name} up", flush=True)
+    while True:
+        time.sleep(0.1)
