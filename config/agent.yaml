@@ -20,7 +20,7 @@ frame_stack: 3                    # PVM memory length B (1: the no-PVM ablation)
 lstm_neck: 128                    # LSTM modes: per-frame Linear+LayerNorm+tanh from conv features to this
 lstm_hidden: 256                  # LSTM modes: hidden size of the LSTM over the B frames
 sugarl_reward: negative           # negative | positive (naive ablation) | none (no r_sugarl)
-beta: null                        # per agent step; None: the task's per-control-step value x action_repeat
+beta: -1.0                        # per agent step; negative: the task's per-control-step value x action_repeat
 inverse_input: own_encoder        # own_encoder: its own conv on frame pairs | shared_features: MLP on detached shared features
 joint_learning: true              # Q^o + Q^s on one target; False: each head its own target
 single_policy: false              # one head over concat(motor, sensory), env reward only

@@ -50,7 +50,7 @@ class AgentConfig:
     lstm_hidden: int = 256             # LSTM modes: hidden size of the LSTM over the B frames
     # SUGARL: sensorimotor reward r = -mean squared inverse-model error, weighted by beta
     sugarl_reward: str = "negative"   # negative | positive (naive ablation) | none (no r_sugarl)
-    beta: float | None = None          # per agent step; None: the task's per-control-step value x action_repeat
+    beta: float = -1.0                 # per agent step; negative: the task's per-control-step value x action_repeat
     inverse_input: str = "own_encoder" # own_encoder: its own conv on frame pairs | shared_features: MLP on detached shared features
     joint_learning: bool = True        # Q^o + Q^s on one target; False: each head its own target
     single_policy: bool = False        # one head over concat(motor, sensory), env reward only
@@ -83,15 +83,17 @@ class AgentConfig:
                 and self.sugarl_reward == "none":
             raise ValueError("joint_learning false with sugarl_reward none leaves the sensory critic Q^s without any "
                              "reward: use joint learning, a sugarl_reward or a scripted sensory_policy")
-        if self.beta is not None and not self.beta >= 0:
-            raise ValueError(f"beta must be >= 0, got {self.beta!r}")
+        if self.beta is None:             # the earlier spelling of "the task's value" (a ROS parameter cannot be null)
+            object.__setattr__(self, "beta", -1.0)
+        if not isinstance(self.beta, (int, float)) or isinstance(self.beta, bool) or self.beta != self.beta:
+            raise ValueError(f"beta must be a number (negative: the task's value), got {self.beta!r}")
 
     def beta_for(self, task: str, action_repeat: int) -> float:
         """beta per agent step: the configured value, else the paper's per-control-step value of the task
         (Lift 0.3, other robosuite tasks 0.2) times action_repeat, since an agent step's env reward sums
         action_repeat control steps."""
-        if self.beta is not None:
-            return self.beta
+        if self.beta >= 0:
+            return float(self.beta)
         if action_repeat < 1:
             raise ValueError(f"action_repeat must be >= 1, got {action_repeat}")
         return TASK_BETA.get(task, DEFAULT_BETA) * action_repeat

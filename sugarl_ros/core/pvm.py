@@ -180,3 +180,16 @@ def from_frames(frames: np.ndarray, mode: str) -> np.ndarray:
     """The inverse of `to_frames`: the observation the agent acts on."""
     chw = np.asarray(frames, np.uint8).transpose(0, 3, 1, 2)
     return np.ascontiguousarray(chw if sequence_mode(mode) else chw.reshape(-1, *chw.shape[-2:]))
+
+
+def params_yaml() -> str:
+    """config/pvm_node.yaml: every parameter of the pvm node with its default and description."""
+    from sugarl_ros.core import params
+
+    return params.ros_params_yaml(PvmConfig, "pvm_node", "python -m sugarl_ros.core.pvm > config/pvm_node.yaml")
+
+
+if __name__ == "__main__":
+    from sugarl_ros.core import pvm   # the importable module (not __main__), so the header names it
+
+    print(pvm.params_yaml(), end="")

@@ -54,8 +54,9 @@ class PolicyNode(Node):
         self.create_subscription(String, self.config.checkpoint_topic, self._on_checkpoint, qos)
         ros_io.wall_timer(self, 0.2, self._on_timer)
         ros_io.wall_timer(self, 1.0, self._publish_diagnostics)
+        start = f", checkpoint {self.config.checkpoint}" if self.config.checkpoint else ", fresh weights"
         self.get_logger().info(f"{self.config.mode} mode, sensory policy {self.config.agent.sensory_policy}, "
-                               f"agent step {self.core.step}" + (f", checkpoint {self.config.checkpoint}" if self.config.checkpoint else ""))
+                               f"agent step {self.core.step}{start}")
 
     # --- inputs -----------------------------------------------------------------------------------
     def _on_checkpoint(self, msg: String) -> None:

@@ -1,0 +1,90 @@
+"""BagWriter: finished only when closed, rosbag2's QoS metadata, flushed data survives SIGKILL, salvage."""
+from __future__ import annotations
+
+import os
+import signal
+
+import numpy as np
+import pytest
+import yaml
+from rclpy.serialization import serialize_message
+from rosbags.highlevel import AnyReader
+
+from sugarl_ros.core.bags import (BagError, BagWriter, finished_bags, header_stamp, next_bag_index, salvage, typestore,
+                                  unfinished_bags)
+from sugarl_ros.ros import ros_io
+
+IMAGE = "/g/camera/image_raw"
+
+
+def image(i: int) -> bytes:
+    return serialize_message(ros_io.rgb_to_image(np.full((8, 8, 3), i % 256, np.uint8), (i + 1) * 100_000_000))
+
+
+def read(path):
+    with AnyReader([path], default_typestore=typestore()) as reader:
+        return [(c.topic, t, bytes(raw)) for c, t, raw in reader.messages()]
+
+
+def test_header_stamp_reads_the_cdr_header_without_deserialising():
+    assert header_stamp(image(41)) == 4_200_000_000
+    with pytest.raises(ValueError):
+        header_stamp(b"\x00\x01\x00")
+
+
+@pytest.mark.parametrize("storage, compression", [("mcap", "none"), ("mcap", "zstd"), ("sqlite3", "none")])
+def test_a_bag_is_finished_only_when_closed_with_rosbag2_qos_metadata(tmp_path, storage, compression):
+    path = tmp_path / "bags" / "bag_0000"
+    with BagWriter(path, {IMAGE: "sensor_msgs/msg/Image"}, storage, compression) as bag:
+        for i in range(5):
+            bag.write(IMAGE, (i + 1) * 100_000_000, image(i))
+        assert finished_bags(tmp_path / "bags") == []
+        assert unfinished_bags(tmp_path / "bags") == [tmp_path / "bags" / "in_progress" / "bag_0000"]
+    assert finished_bags(tmp_path / "bags") == [path] and unfinished_bags(tmp_path / "bags") == []
+    assert [raw for _, _, raw in read(path)] == [image(i) for i in range(5)]
+    meta = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    qos = meta["topics_with_message_count"][0]["topic_metadata"]["offered_qos_profiles"][0]
+    assert (qos["reliability"], qos["history"], qos["durability"]) == ("reliable", "keep_last", "volatile")
+    assert qos["deadline"] == qos["lifespan"] == qos["liveliness_lease_duration"] == {"sec": 0, "nsec": 0}
+    assert meta["storage_identifier"] == storage
+    assert next_bag_index(tmp_path / "bags") == 1
+
+
+def test_bad_arguments_and_an_existing_bag_are_errors_naming_the_path(tmp_path):
+    with pytest.raises(BagError, match="zstd.*mcap"):
+        BagWriter(tmp_path / "b", {IMAGE: "sensor_msgs/msg/Image"}, "sqlite3", "zstd")
+    (tmp_path / "b").mkdir()
+    with pytest.raises(BagError, match=str(tmp_path / "b")):
+        BagWriter(tmp_path / "b", {IMAGE: "sensor_msgs/msg/Image"}).open()
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_what_was_flushed_survives_a_sigkill_and_salvage_recovers_it_into_a_finished_bag(tmp_path, storage):
+    bag_dir = tmp_path / "bags"
+    pid = os.fork()
+    if pid == 0:   # a writer killed mid-bag: 30 messages flushed, 7 more written but not flushed
+        try:
+            writer = BagWriter(bag_dir / "bag_0003", {IMAGE: "sensor_msgs/msg/Image"}, storage).open()
+            for i in range(37):
+                writer.write(IMAGE, (i + 1) * 100_000_000, image(i))
+                if i == 29:
+                    writer.flush()
+        finally:
+            os.kill(os.getpid(), signal.SIGKILL)
+    os.waitpid(pid, 0)
+    assert finished_bags(bag_dir) == [] and len(unfinished_bags(bag_dir)) == 1
+    report = salvage(unfinished_bags(bag_dir)[0])
+    assert report.bag == bag_dir / "bag_0003" and finished_bags(bag_dir) == [report.bag]
+    recovered = [raw for _, _, raw in read(report.bag)]
+    assert 30 <= len(recovered) <= 37 and recovered == [image(i) for i in range(len(recovered))]
+    assert "in_progress/bag_0003" in report.describe() and str(len(recovered)) in report.describe()
+    assert unfinished_bags(bag_dir) == []
+
+
+def test_an_unreadable_unfinished_bag_is_reported_and_kept(tmp_path):
+    partial = tmp_path / "bags" / "in_progress" / "bag_0000"
+    partial.mkdir(parents=True)
+    (partial / "bag_0000.mcap").write_bytes(b"\x89MCAP0\r\n" + b"\xff" * 40)
+    report = salvage(partial)
+    assert report.bag is None and "nothing readable" in report.describe() and str(partial) in report.describe()
+    assert partial.exists() and finished_bags(tmp_path / "bags") == []

@@ -1,0 +1,74 @@
+"""PolicyCore: one action per stamp, the step counter kept across restarts, checkpoints loaded safely."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sugarl_ros.core.agent import SugarlAgent
+from sugarl_ros.core.config import AgentConfig
+from sugarl_ros.core.policy import PolicyConfig, PolicyCore
+
+SMALL = AgentConfig(feature_dim=16, hidden_dim=32, learning_starts=3, bf16=False)
+
+
+def obs(seed: int) -> np.ndarray:
+    return np.random.default_rng(seed).integers(0, 255, (9, 32, 32), dtype=np.uint8)
+
+
+def core(tmp_path, **kw) -> PolicyCore:
+    return PolicyCore(PolicyConfig(agent=SMALL, state_file=str(tmp_path / "state.json"), **kw))
+
+
+def test_train_mode_counts_steps_across_restarts_and_warms_up_uniformly(tmp_path):
+    first = core(tmp_path)
+    for stamp in range(5):
+        first.act(stamp, obs(stamp), stamp)
+    assert first.step == 5
+    again = core(tmp_path)
+    assert again.step == 5, "a restarted policy lost its step count"
+    again.act(10, obs(10), 0)
+    assert again.agent.step == 6 and again.step == 6     # past learning_starts: the agent acts on its std schedule
+    with pytest.raises(ValueError, match="already answered"):
+        again.act(10, obs(10), 0)
+    ev = core(tmp_path, mode="eval")
+    m1, s1, _ = ev.act(20, obs(1), 0)
+    m2, s2, _ = ev.act(21, obs(1), 0)
+    assert ev.step == 6 and np.array_equal(m1, m2) and np.array_equal(s1, s2), "eval takes the means and counts nothing"
+
+
+def test_a_damaged_state_file_names_itself(tmp_path):
+    (tmp_path / "state.json").write_text("{not json")
+    with pytest.raises(ValueError, match="state.json"):
+        core(tmp_path)
+
+
+def test_checkpoints_load_before_the_next_action_and_a_bad_one_keeps_the_old_weights(tmp_path):
+    policy = core(tmp_path, mode="eval", seed=5)
+    before = policy.act(0, obs(0), 0)[0]
+    trained = SugarlAgent(7, 32, SMALL, seed=9)
+    trained.step = 1234
+    trained.save(tmp_path / "good.pt")
+    (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
+    SugarlAgent(7, 32, AgentConfig(feature_dim=16, hidden_dim=32, pvm_mode="max", bf16=False)).save(tmp_path / "other.pt")
+    for stamp, name, reason in ((1, "bad.pt", "damaged"), (2, "other.pt", "pvm_mode")):
+        policy.announce(str(tmp_path / name))
+        motor, _, log = policy.act(stamp, obs(0), 0)
+        assert np.array_equal(motor, before), f"{name} changed the weights"
+        assert "kept the previous weights" in log[0] and name in log[0] and reason in log[0], log
+    policy.announce(str(tmp_path / "good.pt"))
+    motor, _, log = policy.act(9000, obs(0), 0)
+    assert np.allclose(motor, trained.act(obs(0), explore=False)[0]) and "good.pt" in log[0]
+    assert policy.checkpoint_step == 1234
+
+
+def test_a_rewritten_checkpoint_file_is_reloaded_when_watched(tmp_path):
+    path = tmp_path / "ckpt.pt"
+    SugarlAgent(7, 32, SMALL, seed=1).save(path)
+    policy = core(tmp_path, mode="eval", checkpoint=str(path))
+    first = policy.act(0, obs(0), 0)[0]
+    assert not policy.checkpoint_changed()
+    newer = SugarlAgent(7, 32, SMALL, seed=2)
+    newer.save(path)
+    assert policy.checkpoint_changed()
+    motor, _, log = policy.act(1, obs(0), 0)
+    assert not np.allclose(motor, first) and np.allclose(motor, newer.act(obs(0), explore=False)[0]) and log

@@ -1,0 +1,93 @@
+"""EpisodeRecorder: each message once, in the bag of its episode, Twists at the step they answer,
+bags rotating every N episodes and finished only when complete, max_episodes."""
+from __future__ import annotations
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import CameraInfo
+from sugarl_msgs.msg import MotorCommand, StepInfo
+
+from launch_run import read_bag
+from sugarl_ros.core.bags import TOPICS, finished_bags, unfinished_bags
+from sugarl_ros.core.recording import EpisodeRecorder
+from sugarl_ros.ros import ros_io
+
+NAMES = {t: f"/actor_0/{t}" for t in TOPICS}
+STEP_NS = 100_000_000
+
+
+def observation(stamp: int, episode: int, step: int, over: bool) -> list[tuple[str, bytes, tuple | None]]:
+    info = StepInfo(episode_id=episode, step=step, truncated=over)
+    info.header.stamp = ros_io.to_time(stamp)
+    pose = PoseStamped()
+    pose.header.stamp = ros_io.to_time(stamp)
+    caminfo = CameraInfo()
+    caminfo.header.stamp = ros_io.to_time(stamp)
+    rgb = np.full((4, 4, 3), (stamp // STEP_NS) % 256, np.uint8)
+    return [("camera/image_raw", serialize_message(ros_io.rgb_to_image(rgb, stamp)), None),
+            ("camera/depth", serialize_message(ros_io.depth_to_image(np.ones((4, 4)), stamp)), None),
+            ("camera/camera_info", serialize_message(caminfo), None), ("camera/pose", serialize_message(pose), None),
+            ("sim/step_info", serialize_message(info), (episode, step, over))]
+
+
+def answer(stamp: int, value: float) -> list[tuple[str, bytes, None]]:
+    command = MotorCommand(action=[value] * 7)
+    command.header.stamp = ros_io.to_time(stamp)
+    return [("camera/cmd_vel", serialize_message(ros_io.twist(yaw_rate=value)), None), ("motor/command", serialize_message(command), None)]
+
+
+def episodes(count: int, steps: int, start_stamp: int = STEP_NS):
+    """The bridge's stream: each observation set (republished once), then the policy's answer."""
+    stamp = start_stamp
+    for episode in range(count):
+        for step in range(steps + 1):
+            over = step == steps
+            obs = observation(stamp, episode, step, over)
+            yield obs
+            yield obs                       # the bridge repeats a pending set for late joiners
+            if not over:
+                yield answer(stamp, step / steps)
+            stamp += STEP_NS
+        stamp += STEP_NS                    # sim time moves on at a reset too
+
+
+def test_rotating_bags_hold_each_message_once_in_its_episode_with_twists_at_the_step_they_answer(tmp_path):
+    rec = EpisodeRecorder(tmp_path, NAMES, episodes_per_bag=2)
+    now, consumable = 0.0, False
+    for batch in episodes(5, 3):
+        for topic, raw, info in batch:
+            rec.on_message(topic, raw, now, info)
+        now += 0.01
+        consumable |= bool(finished_bags(tmp_path) and unfinished_bags(tmp_path))
+    assert consumable, "no bag was finished while recording went on"
+    rec.close()
+    bags = finished_bags(tmp_path)
+    assert [b.name for b in bags] == ["bag_0000", "bag_0001", "bag_0002"]
+    for bag_path, episodes_in in zip(bags, ([0, 1], [2, 3], [4])):
+        bag = read_bag(bag_path)
+        infos = [m for _, _, m in bag["sim/step_info"]]
+        assert sorted({i.episode_id for i in infos}) == episodes_in
+        assert [(i.episode_id, i.step) for i in infos] == [(e, s) for e in episodes_in for s in range(4)]
+        obs = [stamp for _, stamp, _ in bag["sim/step_info"]]
+        for topic in ("camera/image_raw", "camera/depth", "camera/camera_info", "camera/pose"):
+            assert [stamp for _, stamp, _ in bag[topic]] == obs, topic
+        commands = [stamp for _, stamp, _ in bag["motor/command"]]
+        assert commands == [s for s, i in zip(obs, infos) if not i.truncated]
+        assert [t for t, _, _ in bag["camera/cmd_vel"]] == commands
+        for (_, _, twist), (_, _, command) in zip(bag["camera/cmd_vel"], bag["motor/command"]):
+            assert np.float32(twist.angular.z) == command.action[0], "a Twist is logged at the step it answers"
+    assert rec.counters.repeats == 5 * 4 * 5
+
+
+def test_pieces_that_arrive_before_their_step_info_wait_for_it_and_max_episodes_ends_the_recording(tmp_path):
+    rec = EpisodeRecorder(tmp_path, NAMES, episodes_per_bag=10, max_episodes=2)
+    for batch in episodes(3, 2):
+        for topic, raw, info in reversed(batch):   # sim/step_info first, or last: the order must not matter
+            rec.on_message(topic, raw, 0.0, info)
+    assert rec.done
+    bags = finished_bags(tmp_path)
+    assert len(bags) == 1 and unfinished_bags(tmp_path) == []
+    bag = read_bag(bags[0])
+    assert [(m.episode_id, m.step) for _, _, m in bag["sim/step_info"]] == [(e, s) for e in (0, 1) for s in range(3)]
+    assert len(bag["camera/image_raw"]) == 6, "nothing of the third episode is recorded"
