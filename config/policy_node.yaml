@@ -35,6 +35,7 @@
     watch_checkpoint: true            # reload `checkpoint` when its file changes (besides the announcements)
     checkpoint_topic: /trainer/checkpoint  # where the trainer announces new checkpoints
     device: auto                      # auto (cuda when present) | cpu | cuda
+    torch_threads: 1                  # CPU threads of torch (1: the graph's other processes need the cores; 0: torch's choice)
     seed: 0                           # seed of the networks' init and the exploration noise
     task: Lift                        # the env task (sets the default beta of a fresh agent)
     motor_dim: 7                      # motor action size (Panda OSC_POSE: 7)

@@ -434,8 +434,8 @@ def test_reprojecting_pvm_trains_from_a_replay_with_geometry(mode):
     replay = filled_replay(cfg, geometry=True)
     b = replay.sample(4)
     assert b.obs_depth.shape == (4, 3, SIZE, SIZE) and b.seq_pose.shape == (4, 4, 4, 4)
-    with pytest.raises(ValueError, match="intrinsics"):
-        SugarlAgent(7, SIZE, cfg)
+    with pytest.raises(ValueError, match="intrinsics"):   # acting needs none (the pvm node fuses); learning does
+        SugarlAgent(7, SIZE, cfg).update(b)
     agent = SugarlAgent(7, SIZE, cfg, intrinsics=k)
     assert np.isfinite(agent.update(b)["critic_loss"])
 

@@ -2,6 +2,7 @@
 recorder in lockstep, every step in the bag once, the PVM node equal to the PVM module offline."""
 from __future__ import annotations
 
+import json
 import os
 import signal
 import time
@@ -102,8 +103,8 @@ def test_sigkill_of_the_policy_is_waited_out_respawned_mid_episode_and_sigint_st
     episode0 = [s for e, s in steps_of(bag) if e == 0]
     assert episode0 == list(range(31)), f"episode 0 has a gap or a repeat around step {killed_at}: {episode0}"
     assert len(stamps(bag["motor/command"])) == len(set(stamps(bag["motor/command"])))
-    state = (run.run_dir / "actor_0" / "policy_state.json").read_text()
-    assert f'"agent_step": {len(stamps(bag["motor/command"]))}' in state, "the respawned policy lost its step count"
+    state = json.loads((run.run_dir / "actor_0" / "policy_state.json").read_text())
+    assert state["agent_step"] == len(stamps(bag["motor/command"])), "the respawned policy lost its step count"
 
 
 def test_sigkill_of_the_recorder_loses_at_most_about_a_second_and_the_restart_salvages_it(tmp_path, ros_context):

@@ -36,6 +36,7 @@ class PolicyConfig:
     watch_checkpoint: bool = True      # reload `checkpoint` when its file changes (besides the announcements)
     checkpoint_topic: str = "/trainer/checkpoint"  # where the trainer announces new checkpoints
     device: str = "auto"               # auto (cuda when present) | cpu | cuda
+    torch_threads: int = 1             # CPU threads of torch (1: the graph's other processes need the cores; 0: torch's choice)
     seed: int = 0                      # seed of the networks' init and the exploration noise
     task: str = "Lift"                 # the env task (sets the default beta of a fresh agent)
     motor_dim: int = 7                 # motor action size (Panda OSC_POSE: 7)
@@ -51,8 +52,8 @@ class PolicyConfig:
             raise ValueError(f"parameter mode must be one of {MODES}, got {self.mode!r}")
         if self.device not in DEVICES:
             raise ValueError(f"parameter device must be one of {DEVICES}, got {self.device!r}")
-        if self.motor_dim < 1 or self.action_repeat < 1 or self.min_command_subscribers < 0:
-            raise ValueError("parameters motor_dim and action_repeat must be >= 1, min_command_subscribers >= 0")
+        if self.motor_dim < 1 or self.action_repeat < 1 or self.min_command_subscribers < 0 or self.torch_threads < 0:
+            raise ValueError("parameters motor_dim and action_repeat must be >= 1, min_command_subscribers and torch_threads >= 0")
         if not self.control_freq > 0:
             raise ValueError(f"parameter control_freq must be positive, got {self.control_freq}")
         CameraLimits(self.camera_max_translation, self.camera_max_rotation_deg)   # validates them
@@ -76,9 +77,12 @@ class PolicyCore:
     def __init__(self, cfg: PolicyConfig) -> None:
         self.cfg = cfg
         self.device = None if cfg.device == "auto" else cfg.device
+        if cfg.torch_threads:   # batch-1 acting gains little from threads, and spinning threads slow the bridge
+            torch.set_num_threads(cfg.torch_threads)
         if self.device == "cuda" and not torch.cuda.is_available():
             raise ValueError("parameter device is cuda, but no CUDA device is available")
         self.agent: SugarlAgent | None = None          # built at the first observation (its size)
+        self._state_fd: int | None = None
         self.step = self._load_state()                 # agent steps taken (train mode)
         self.answered: OrderedDict[int, tuple[np.ndarray, np.ndarray]] = OrderedDict()
         self.checkpoint: str = ""                      # the checkpoint in use ('' : fresh weights)
@@ -100,13 +104,14 @@ class PolicyCore:
         return step
 
     def _save_state(self) -> None:
-        path = self.cfg.state_file
-        if not path:
+        """Overwrite the counter in place: one fixed-size write of a few bytes per step (a rename per step
+        costs more than the step's own work on a busy machine), still a valid JSON file at any time."""
+        if not self.cfg.state_file:
             return
-        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-        tmp = f"{path}.tmp"
-        Path(tmp).write_text(json.dumps({"agent_step": self.step, "checkpoint": self.checkpoint}))
-        os.replace(tmp, path)
+        if self._state_fd is None:
+            os.makedirs(os.path.dirname(os.path.abspath(self.cfg.state_file)), exist_ok=True)
+            self._state_fd = os.open(self.cfg.state_file, os.O_RDWR | os.O_CREAT, 0o644)
+        os.pwrite(self._state_fd, b'{"agent_step": %-20d}\n' % self.step, 0)
 
     # --- checkpoints ------------------------------------------------------------------------------
     def announce(self, path: str) -> None:

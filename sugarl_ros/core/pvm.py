@@ -149,8 +149,9 @@ class PVMBuffer:
         """Stamp (ns) of each slot, oldest first (0 for an empty slot)."""
         return [0] * (self.frames - len(self._stamp)) + list(self._stamp)
 
-    def observation(self, k: np.ndarray) -> np.ndarray:
-        """The fused observation of the frames so far: HxWx3 slices as (C,H,W) uint8 (see `fuse`)."""
+    def observation(self, k: np.ndarray | None = None) -> np.ndarray:
+        """The fused observation of the frames so far: HxWx3 slices as (C,H,W) uint8 (see `fuse`); the
+        reproject modes need the intrinsics k."""
         if not self._rgb:
             raise RuntimeError("PVM has no frame yet")
         h, w, _ = self._rgb[-1].shape
@@ -158,9 +159,9 @@ class PVMBuffer:
         rgb = [np.zeros((h, w, 3), np.uint8)] * missing + list(self._rgb)
         depth = [np.zeros((h, w), np.float32)] * missing + list(self._depth)
         pose = self.poses
-        frames = torch.from_numpy(np.stack(rgb)).permute(0, 3, 1, 2)[None]
+        frames = torch.from_numpy(np.ascontiguousarray(np.stack(rgb).transpose(0, 3, 1, 2)))[None]   # fused as a view
         fused = fuse(frames, self.mode, torch.from_numpy(np.stack(depth))[None],
-                     torch.from_numpy(np.stack(pose))[None], torch.from_numpy(np.array(k, np.float64)))
+                     torch.from_numpy(np.stack(pose))[None], None if k is None else torch.from_numpy(np.array(k, np.float64)))
         return fused[0].numpy()
 
 

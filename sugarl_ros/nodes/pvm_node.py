@@ -7,8 +7,8 @@ repeats for late joiners is not pushed again; the last observation is published 
 restarted policy gets it. A set that stays incomplete for `incomplete_timeout` seconds is dropped,
 logged and counted (/diagnostics), and never blocks the next one.
 
-Subscribes: camera/image_raw, camera/depth (reproject modes), camera/camera_info, camera/pose,
-    sim/step_info.
+Subscribes: camera/image_raw, camera/pose, sim/step_info; camera/depth and camera/camera_info in the
+    reproject modes.
 Publishes: pvm/observation (sugarl_msgs/PvmObservation), /diagnostics.
 Parameters: the fields of sugarl_ros.core.pvm.PvmConfig (config/pvm_node.yaml).
 """
@@ -18,6 +18,7 @@ import sys
 import time
 
 import numpy as np
+import torch
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
@@ -35,11 +36,11 @@ class PvmNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("pvm_node", **kwargs)
         self.config: PvmConfig = declare_config(self, PvmConfig)
+        torch.set_num_threads(1)   # fusing one observation needs no thread pool, and idle-spinning threads slow the bridge
         self.pvm = PVMBuffer(self.config.frame_stack, self.config.pvm_mode)
-        topics = {"camera/image_raw": Image, "camera/camera_info": CameraInfo, "camera/pose": PoseStamped,
-                  "sim/step_info": StepInfo}
-        if self.config.needs_depth:
-            topics["camera/depth"] = Image
+        topics = {"camera/image_raw": Image, "camera/pose": PoseStamped, "sim/step_info": StepInfo}
+        if self.config.needs_depth:   # reprojection needs depth and intrinsics; the other modes only the frames
+            topics.update({"camera/depth": Image, "camera/camera_info": CameraInfo})
         self.matcher = StampMatcher(tuple(topics), self.config.incomplete_timeout, last_topic="sim/step_info")
         self.published = 0
         self.bad_sets = 0
@@ -78,7 +79,7 @@ class PvmNode(Node):
         info: StepInfo = pieces["sim/step_info"]
         rgb = ros_io.image_to_numpy(pieces["camera/image_raw"])
         depth = ros_io.image_to_numpy(pieces["camera/depth"]) if "camera/depth" in pieces else None
-        k = np.asarray(pieces["camera/camera_info"].k, np.float64).reshape(3, 3)
+        k = np.asarray(pieces["camera/camera_info"].k, np.float64).reshape(3, 3) if "camera/camera_info" in pieces else None
         self.pvm.add(info.episode_id, rgb, depth, ros_io.pose_to_matrix(pieces["camera/pose"].pose), stamp)
         fused = self.pvm.observation(k)
         return ros_io.pvm_observation(fused, self.config.pvm_mode, self.pvm.valid, self.pvm.poses, self.pvm.stamps, stamp)
