@@ -44,6 +44,7 @@ bench: setup
 	$(PY) bench/sim_step.py
 	$(PY) bench/update.py
 	$(PY) bench/inverse_input.py
+	$(PY) bench/loop.py
 
 clean:
 	rm -rf build $(VENV) demo_output
