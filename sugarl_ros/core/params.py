@@ -67,6 +67,9 @@ def _coerce(name: str, value: Any, default: Any) -> Any:
     elif isinstance(default, float):
         ok = _number(value)
         value = float(value) if ok else value
+    elif isinstance(default, tuple) and default and all(isinstance(v, str) for v in default):
+        ok = isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value)
+        value = tuple(value) if ok else value
     elif isinstance(default, tuple):
         ok = isinstance(value, (list, tuple)) and all(_number(v) for v in value)
         value = tuple(float(v) for v in value) if ok else value

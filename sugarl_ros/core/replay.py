@@ -84,11 +84,12 @@ class ReplayBuffer:
     def __len__(self) -> int:
         return min(self.total, self.capacity)
 
-    def add_first(self, frame: np.ndarray, depth: np.ndarray | None = None, pose: np.ndarray | None = None) -> None:
-        """First observation of an episode (HxWx3 uint8)."""
+    def add_first(self, frame: np.ndarray, depth: np.ndarray | None = None, pose: np.ndarray | None = None,
+                  episode_step: int = 0) -> None:
+        """First observation of an episode (HxWx3 uint8); `episode_step` > 0 when a recording began mid-episode."""
         self._episode += 1
         self._open = True
-        self._write(frame, depth, pose, 0)
+        self._write(frame, depth, pose, episode_step)
 
     def add_step(self, motor: np.ndarray, sensory: np.ndarray, reward: float, next_frame: np.ndarray,
                  terminated: bool, truncated: bool, depth: np.ndarray | None = None, pose: np.ndarray | None = None) -> None:

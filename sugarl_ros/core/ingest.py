@@ -1,0 +1,184 @@
+"""From a bag's raw streams to the replay's transitions (pure: rosbags, no rclpy).
+
+A bag (recorded by this stack, written by another tool, or on a robot) must hold DESIGN.md's
+streams under any one namespace, `sim/step_info` and `camera/image_raw` at least. Its observations
+are aligned by `sim/step_info`: observation k of an episode is the image (and pose, depth, camera
+info) with the step info's stamp; the transition k -> k+1 takes the actions *as applied* and the
+reward, terminated and truncated flags from step info k+1. Commands (`motor/command`,
+`camera/cmd_vel`) are what was asked, not what was done, and are not needed.
+
+`read_episodes` validates while it reads and raises `BagError` naming the bag and the reason for a
+bag that must not be used: unreadable, a stream of the wrong type, two groups in one bag, an
+observation without its step info (or the other way round), a repeated stamp, stamps going back, a
+gap in an episode's steps. Only an incomplete *last* observation set (a salvaged bag cut mid-write)
+is dropped, and said so in `Episodes.notes`.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sugarl_ros.core.bags import TOPICS, BagError, typestore
+from sugarl_ros.core.camera import quat_wxyz_to_matrix
+
+REQUIRED = ("camera/image_raw", "sim/step_info")
+
+
+@dataclass
+class Observation:
+    stamp: int
+    episode: int
+    step: int
+    rgb: np.ndarray                       # HxWx3 uint8
+    depth: np.ndarray | None              # HxW float32 (metres), when recorded
+    pose: np.ndarray | None               # 4x4 world_from_optical, when recorded
+    reward: float                         # env reward of the step that led here (0 at an episode start)
+    terminated: bool
+    truncated: bool
+    success: bool
+    motor: np.ndarray                     # motor action applied in that step (empty at an episode start)
+    sensory: np.ndarray                   # sensory action applied in that step
+
+
+@dataclass
+class Episodes:
+    """The episodes (or episode fragments) of one bag, each a list of consecutive observations."""
+
+    bag: Path
+    episodes: list[list[Observation]] = field(default_factory=list)
+    intrinsics: np.ndarray | None = None
+    notes: list[str] = field(default_factory=list)   # what was trimmed or is worth knowing
+
+    @property
+    def transitions(self) -> int:
+        return sum(len(e) - 1 for e in self.episodes)
+
+
+def _suffix(topic: str) -> str | None:
+    for name in TOPICS:
+        if topic == name or topic.endswith("/" + name):
+            return name
+    return None
+
+
+def _image(msg, path: Path, stamp: int) -> np.ndarray:
+    data = np.asarray(msg.data, np.uint8)
+    if msg.encoding in ("rgb8", "bgr8") and len(data) == msg.height * msg.width * 3:
+        rgb = data.reshape(msg.height, msg.width, 3)
+        return rgb[..., ::-1].copy() if msg.encoding == "bgr8" else rgb
+    if msg.encoding == "32FC1" and len(data) == msg.height * msg.width * 4:
+        return data.view(">f4" if msg.is_bigendian else "<f4").astype(np.float32).reshape(msg.height, msg.width)
+    raise BagError(f"bag {path}: image at stamp {stamp} ns is {msg.encoding} {msg.width}x{msg.height} with {len(data)} bytes")
+
+
+def _pose(msg) -> np.ndarray:
+    p, o = msg.pose.position, msg.pose.orientation
+    t = np.eye(4)
+    t[:3, :3] = quat_wxyz_to_matrix(np.array([o.w, o.x, o.y, o.z]))
+    t[:3, 3] = [p.x, p.y, p.z]
+    return t
+
+
+def read_episodes(path: str | os.PathLike) -> Episodes:
+    """The validated episodes of a finished bag; BagError names the bag and what is wrong with it."""
+    from rosbags.highlevel import AnyReader
+
+    path = Path(path)
+    out = Episodes(path)
+    by_stamp: dict[int, dict[str, object]] = {}
+    try:
+        with AnyReader([path], default_typestore=typestore()) as reader:
+            connections, namespaces = [], set()
+            for c in reader.connections:
+                name = _suffix(c.topic)
+                if name is None:
+                    continue
+                if c.msgtype != TOPICS[name]:
+                    raise BagError(f"bag {path}: topic {c.topic} has type {c.msgtype}, expected {TOPICS[name]}")
+                namespaces.add(c.topic[: len(c.topic) - len(name)])
+                connections.append(c)
+            if len(namespaces) > 1:
+                raise BagError(f"bag {path}: streams of several groups {sorted(namespaces)}; one bag per group")
+            missing = [t for t in REQUIRED if not any(_suffix(c.topic) == t for c in connections)]
+            if missing:
+                raise BagError(f"bag {path}: no {', '.join(missing)} stream")
+            for c, timestamp, raw in reader.messages(connections=connections):
+                name = _suffix(c.topic)
+                if name in ("camera/cmd_vel", "motor/command"):
+                    continue
+                msg = reader.deserialize(raw, c.msgtype)
+                stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                pieces = by_stamp.setdefault(stamp, {})
+                if name in pieces:
+                    raise BagError(f"bag {path}: two {name} messages at stamp {stamp} ns")
+                pieces[name] = msg
+    except BagError:
+        raise
+    except Exception as exc:   # rosbags' reader and deserialiser errors: a damaged or truncated bag
+        raise BagError(f"bag {path}: unreadable ({type(exc).__name__}: {exc})") from exc
+    _assemble(out, by_stamp)
+    return out
+
+
+def _assemble(out: Episodes, by_stamp: dict[int, dict[str, object]]) -> None:
+    path, stamps = out.bag, sorted(by_stamp)
+    if stamps and set(REQUIRED) - set(by_stamp[stamps[-1]]):
+        have = sorted(by_stamp[stamps[-1]])
+        out.notes.append(f"dropped the incomplete last observation at stamp {stamps[-1]} ns (has only {have})")
+        stamps = stamps[:-1]
+    current: list[Observation] = []
+    for stamp in stamps:
+        pieces = by_stamp[stamp]
+        absent = [t for t in REQUIRED if t not in pieces]
+        if absent:
+            raise BagError(f"bag {path}: the observation at stamp {stamp} ns has no {', '.join(absent)}")
+        info = pieces["sim/step_info"]
+        if "camera/camera_info" in pieces and out.intrinsics is None:
+            out.intrinsics = np.array(pieces["camera/camera_info"].k, np.float64).reshape(3, 3)
+        obs = Observation(
+            stamp=stamp, episode=int(info.episode_id), step=int(info.step),
+            rgb=_image(pieces["camera/image_raw"], path, stamp),
+            depth=_image(pieces["camera/depth"], path, stamp) if "camera/depth" in pieces else None,
+            pose=_pose(pieces["camera/pose"]) if "camera/pose" in pieces else None,
+            reward=float(info.reward), terminated=bool(info.terminated), truncated=bool(info.truncated),
+            success=bool(info.success), motor=np.asarray(info.motor_action, np.float32),
+            sensory=np.asarray(info.sensory_action, np.float32))
+        if current and obs.episode == current[-1].episode:
+            if obs.step != current[-1].step + 1:
+                raise BagError(f"bag {path}: episode {obs.episode} jumps from step {current[-1].step} to {obs.step} "
+                               f"at stamp {stamp} ns (a gap)")
+            if current[-1].terminated or current[-1].truncated:
+                raise BagError(f"bag {path}: episode {obs.episode} goes on after its end at step {current[-1].step}")
+        else:
+            if current:
+                out.episodes.append(current)
+            if obs.step != 0:
+                out.notes.append(f"episode {obs.episode} starts at step {obs.step} (recording began mid-episode)")
+            current = []
+        current.append(obs)
+    if current:
+        out.episodes.append(current)
+
+
+def fill_replay(replay, episodes: Episodes) -> int:
+    """Add a bag's episodes to the replay; returns the transitions added. BagError (nothing added) when
+    the bag's actions or images do not fit the replay."""
+    motor_dim, frame_shape = replay.motor.shape[1], replay.frames.shape[2:]
+    for episode in episodes.episodes:
+        for obs in episode[1:]:
+            if obs.motor.shape != (motor_dim,):
+                raise BagError(f"bag {episodes.bag}: motor actions of size {obs.motor.size}, the agent's is {motor_dim}")
+        if episode[0].rgb.shape[:2] != tuple(frame_shape):
+            raise BagError(f"bag {episodes.bag}: images of {episode[0].rgb.shape[1]}x{episode[0].rgb.shape[0]}, "
+                           f"the replay's are {frame_shape[1]}x{frame_shape[0]}")
+    added = 0
+    for episode in episodes.episodes:
+        first = episode[0]
+        replay.add_first(first.rgb, first.depth, first.pose, episode_step=first.step)
+        for obs in episode[1:]:
+            replay.add_step(obs.motor, obs.sensory, obs.reward, obs.rgb, obs.terminated, obs.truncated, obs.depth, obs.pose)
+            added += 1
+    return added

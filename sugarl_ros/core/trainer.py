@@ -1,0 +1,277 @@
+"""The trainer's work (pure: no rclpy): finished bags -> replay -> SUGARL-DrQ updates -> checkpoints.
+
+- `scan()` reads every finished bag of `bag_dirs` not seen yet (`ingest.read_episodes`), in name
+  order, and adds its episodes to the uint8 replay. A damaged bag is reported with its path and the
+  reason and skipped; the other bags train as usual.
+- Updates follow the paper's schedule on the transitions ingested so far (each is one agent step:
+  one update at `learning_starts`, then one every `update_every`); offline (`watch` false) with
+  `max_updates` > 0 it runs exactly that many on the bags it has.
+- A checkpoint (`<checkpoint_dir>/agent.pt`: everything `SugarlAgent.save` holds, with the replay's
+  sampling RNG; atomic) is written every `checkpoint_every` updates and at the end. Started again with
+  one there, the trainer resumes from it: counters, RNG states, and the replay rebuilt from the bags.
+- Metrics: one CSV row per update (`metrics/updates.csv`) and per ingested episode
+  (`metrics/episodes.csv`), the same to TensorBoard event files when tensorboard is installed, and
+  `metrics/learning_curves.png` from `plot()`.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from sugarl_ros.core import params
+from sugarl_ros.core.agent import CheckpointError, SugarlAgent, load_agent
+from sugarl_ros.core.bags import BagError, finished_bags
+from sugarl_ros.core.config import AgentConfig
+from sugarl_ros.core.ingest import Episodes, fill_replay, read_episodes
+from sugarl_ros.core.replay import ReplayBuffer
+
+DEVICES = ("auto", "cpu", "cuda")
+UPDATE_FIELDS = ("update", "agent_step", "wall_s", "critic_loss", "actor_loss", "inverse_loss", "r_sugarl", "q",
+                 "reward_env", "std", "updates_per_s")
+EPISODE_FIELDS = ("bag", "episode", "first_step", "steps", "return", "success", "agent_step")
+
+
+@dataclass(frozen=True)
+class TrainerConfig:
+    """The trainer node's parameters (the AgentConfig fields keep their own names, as the policy's)."""
+
+    agent: AgentConfig = field(default_factory=AgentConfig, metadata={"prefix": ""})  # the agent it trains
+    bag_dirs: tuple[str, ...] = ("bags/recording",)   # directories of finished bags (one per actor group is normal)
+    checkpoint_dir: str = "checkpoints/run"   # agent.pt and metrics/ go here; an agent.pt there is resumed
+    max_updates: int = 0               # stop after this many updates in all (0: none; offline: the schedule's count)
+    watch: bool = False                # keep running and train on bags as they are finished
+    watch_period: float = 2.0          # seconds between scans for newly finished bags
+    checkpoint_every: int = 50         # updates between checkpoints (one is also written at the end)
+    checkpoint_topic: str = "/trainer/checkpoint"  # where checkpoints are announced (absolute: every group hears it)
+    device: str = "auto"               # auto (cuda when present) | cpu | cuda
+    seed: int = 0                      # seed of the networks, the replay's sampling and the augmentation
+    task: str = "Lift"                 # the env task of the bags (its beta)
+    action_repeat: int = 2             # simulator steps per agent step in the bags (beta scales with it)
+    torch_threads: int = 0             # CPU threads of torch (0: torch's choice)
+
+    def __post_init__(self) -> None:
+        if self.device not in DEVICES:
+            raise ValueError(f"parameter device must be one of {DEVICES}, got {self.device!r}")
+        if not self.bag_dirs or any(not d for d in self.bag_dirs):
+            raise ValueError(f"parameter bag_dirs must name at least one directory, got {list(self.bag_dirs)!r}")
+        for name in ("max_updates", "torch_threads"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"parameter {name} must be >= 0, got {getattr(self, name)}")
+        if self.checkpoint_every < 1 or self.action_repeat < 1 or not self.watch_period > 0:
+            raise ValueError("parameters checkpoint_every and action_repeat must be >= 1, watch_period positive")
+
+
+def params_yaml() -> str:
+    return params.ros_params_yaml(TrainerConfig, "trainer", "python -m sugarl_ros.core.trainer > config/trainer.yaml")
+
+
+class MetricsLog:
+    """CSV files (and TensorBoard events when available) under `folder`; rows are appended, so a resumed
+    run continues the same files."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        folder.mkdir(parents=True, exist_ok=True)
+        self._files = {}
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+            self.tb = SummaryWriter(str(folder / "tensorboard"))
+        except ImportError:
+            self.tb = None
+
+    def row(self, table: str, fields: tuple[str, ...], values: dict, step: int) -> None:
+        path = self.folder / f"{table}.csv"
+        if table not in self._files:
+            new = not path.exists() or path.stat().st_size == 0
+            self._files[table] = open(path, "a", newline="")
+            if new:
+                csv.writer(self._files[table]).writerow(fields)
+        csv.writer(self._files[table]).writerow([values.get(f, "") for f in fields])
+        self._files[table].flush()
+        if self.tb is not None:
+            for key, value in values.items():
+                if isinstance(value, (int, float)) and key not in ("update", "agent_step", "episode"):
+                    self.tb.add_scalar(f"{table}/{key}", value, step)
+
+    def close(self) -> None:
+        for f in self._files.values():
+            f.close()
+        if self.tb is not None:
+            self.tb.close()
+
+
+class TrainerCore:
+    def __init__(self, cfg: TrainerConfig, log=print) -> None:
+        self.cfg, self.log = cfg, log
+        if cfg.torch_threads:
+            torch.set_num_threads(cfg.torch_threads)
+        self.device = None if cfg.device == "auto" else cfg.device
+        if self.device == "cuda" and not torch.cuda.is_available():
+            raise ValueError("parameter device is cuda, but no CUDA device is available")
+        self.folder = Path(cfg.checkpoint_dir)
+        self.checkpoint = self.folder / "agent.pt"
+        self.metrics = MetricsLog(self.folder / "metrics")
+        self.agent: SugarlAgent | None = None
+        self.replay: ReplayBuffer | None = None
+        self.seen: dict[str, str] = {}            # bag path -> "" (ingested) or why it was skipped
+        self.transitions = 0                      # agent steps in the bags ingested
+        self.started = time.monotonic()
+        self._last_update_time = time.monotonic()
+        self.resumed_updates = 0
+        self.saved_updates = -1                   # updates of the newest checkpoint written
+        if self.checkpoint.exists():
+            self._resume()
+
+    # --- agent and replay ------------------------------------------------------------------------
+    def _resume(self) -> None:
+        try:
+            probe = load_agent(self.checkpoint, "cpu")
+        except CheckpointError as exc:
+            raise ValueError(f"cannot resume: {exc} (move it away to start afresh)") from exc
+        self.replay = ReplayBuffer.for_agent(probe.cfg, (probe.image_size, probe.image_size), probe.motor_dim, seed=self.cfg.seed)
+        self.agent = load_agent(self.checkpoint, self.device, replay=self.replay)
+        self.resumed_updates = self.saved_updates = self.agent.updates
+        if self.agent.cfg != self.cfg.agent:
+            self.log(f"resuming with the checkpoint's agent config; the parameters given differ in "
+                     f"{[k for k, v in vars(self.cfg.agent).items() if getattr(self.agent.cfg, k) != v]}")
+        self.log(f"resuming from {self.checkpoint}: update {self.agent.updates}, agent step {self.agent.step}; "
+                 "rebuilding the replay from the bags")
+
+    def _build(self, episodes: Episodes) -> None:
+        first = episodes.episodes[0][0]
+        h, w = first.rgb.shape[:2]
+        if h != w:
+            raise BagError(f"bag {episodes.bag}: the agent's encoder needs square images, got {w}x{h}")
+        motor_dim = next((len(o.motor) for e in episodes.episodes for o in e[1:]), None)
+        if motor_dim is None:
+            raise BagError(f"bag {episodes.bag}: no transition to learn the motor action size from")
+        self.agent = SugarlAgent(motor_dim, h, self.cfg.agent, self.cfg.task, self.device, episodes.intrinsics,
+                                 self.cfg.action_repeat, self.cfg.seed)
+        self.replay = ReplayBuffer.for_agent(self.cfg.agent, (h, w), motor_dim, seed=self.cfg.seed)
+
+    # --- bags ----------------------------------------------------------------------------------------
+    def pending_bags(self) -> list[Path]:
+        bags = [b for d in self.cfg.bag_dirs for b in finished_bags(d)]
+        return sorted((b for b in bags if str(b) not in self.seen), key=lambda b: (b.name, str(b)))
+
+    def scan(self) -> int:
+        """Ingest the finished bags not seen yet; returns the transitions added."""
+        added = 0
+        for bag in self.pending_bags():
+            try:
+                episodes = read_episodes(bag)
+                if not episodes.episodes:
+                    raise BagError(f"bag {bag}: no observation")
+                if self.agent is None:
+                    self._build(episodes)
+                if self.agent.intrinsics is None and episodes.intrinsics is not None:
+                    self.agent.intrinsics = episodes.intrinsics
+                n = fill_replay(self.replay, episodes)
+            except BagError as exc:
+                self.seen[str(bag)] = str(exc)
+                self.log(f"skipped: {exc}")
+                continue
+            self.seen[str(bag)] = ""
+            for note in episodes.notes:
+                self.log(f"bag {bag}: {note}")
+            for episode in episodes.episodes:
+                self.transitions += len(episode) - 1
+                self.metrics.row("episodes", EPISODE_FIELDS, {
+                    "bag": bag.name, "episode": episode[0].episode, "first_step": episode[0].step, "steps": len(episode) - 1,
+                    "return": float(sum(o.reward for o in episode[1:])), "success": int(any(o.success for o in episode)),
+                    "agent_step": self.transitions}, self.transitions)
+            added += n
+            self.log(f"ingested {bag}: {len(episodes.episodes)} episodes, {n} transitions (replay {len(self.replay)})")
+        return added
+
+    # --- updates -------------------------------------------------------------------------------------
+    def due(self) -> int:
+        """Updates owed now (see the module docstring)."""
+        if self.agent is None or not len(self.replay.valid_indices()):
+            return 0
+        self.agent.step = self.transitions
+        limit = self.cfg.max_updates
+        if not self.cfg.watch and limit:
+            return max(0, limit - self.agent.updates)
+        n = self.agent.updates_due()
+        return min(n, limit - self.agent.updates) if limit else n
+
+    @property
+    def finished(self) -> bool:
+        return not self.cfg.watch and self.due() == 0
+
+    def train(self, budget_s: float = 1.0) -> list[Path]:
+        """Run due updates for up to about `budget_s` seconds; returns the checkpoints written."""
+        written, end = [], time.monotonic() + budget_s
+        while self.due() and time.monotonic() < end:
+            metrics = self.agent.update(self.replay.sample())
+            now = time.monotonic()
+            metrics.update(update=self.agent.updates, agent_step=self.agent.step, wall_s=round(now - self.started, 3),
+                           updates_per_s=1.0 / max(now - self._last_update_time, 1e-9))
+            self._last_update_time = now
+            self.metrics.row("updates", UPDATE_FIELDS, metrics, self.agent.updates)
+            if self.agent.updates % self.cfg.checkpoint_every == 0:
+                written.append(self.save())
+        return written
+
+    def save(self) -> Path:
+        """Write the checkpoint (atomic) and the trainer's state beside it."""
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.agent.save(self.checkpoint, replay=self.replay)
+        self.saved_updates = self.agent.updates
+        state = {"updates": self.agent.updates, "agent_step": self.agent.step, "transitions": self.transitions,
+                 "bags": {path: reason for path, reason in sorted(self.seen.items())}}
+        tmp = self.folder / "trainer_state.json.tmp"
+        tmp.write_text(json.dumps(state, indent=1))
+        os.replace(tmp, self.folder / "trainer_state.json")
+        return self.checkpoint
+
+    def plot(self) -> Path | None:
+        """metrics/learning_curves.png of the update and episode CSVs (None without updates)."""
+        path = self.folder / "metrics" / "updates.csv"
+        if not path.exists():
+            return None
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        rows = list(csv.DictReader(open(path)))
+        if not rows:
+            return None
+        episodes = list(csv.DictReader(open(self.folder / "metrics" / "episodes.csv"))) if \
+            (self.folder / "metrics" / "episodes.csv").exists() else []
+        panels = [("critic_loss", "critic loss"), ("actor_loss", "actor loss"), ("inverse_loss", "inverse-model error"),
+                  ("r_sugarl", "r_sugarl (batch mean)")]
+        fig, axes = plt.subplots(1, len(panels) + 1, figsize=(4 * (len(panels) + 1), 3.2))
+        x = np.array([float(r["update"]) for r in rows])
+        for ax, (key, title) in zip(axes, panels):
+            y = np.array([float(r[key]) if r[key] not in ("", None) else np.nan for r in rows])
+            ax.plot(x, y, lw=0.8)
+            ax.set_title(title)
+            ax.set_xlabel("update")
+        ax = axes[-1]
+        if episodes:
+            ax.plot([float(e["agent_step"]) for e in episodes], [float(e["return"]) for e in episodes], "o-", ms=3)
+        ax.set_title("episode return (collected)")
+        ax.set_xlabel("agent step")
+        fig.tight_layout()
+        out = self.folder / "metrics" / "learning_curves.png"
+        fig.savefig(out, dpi=90)
+        plt.close(fig)
+        return out
+
+    def close(self) -> None:
+        self.metrics.close()
+
+
+if __name__ == "__main__":
+    from sugarl_ros.core import trainer   # the importable module (not __main__), so the header names it
+
+    print(trainer.params_yaml(), end="")

@@ -1,0 +1,111 @@
+"""trainer: learns SUGARL-DrQ from finished bags and announces its checkpoints.
+
+It needs no graph: `trainer --params-file F` trains on the bags of `bag_dirs` alone. In a graph
+(`watch: true`) it picks up bags as recorders finish them, trains on the paper's schedule, and
+announces every checkpoint on `/trainer/checkpoint`, from which every policy hot-reloads. The work
+is `TrainerCore` (sugarl_ros/core/trainer.py); this shell runs it on a timer in slices of about a
+second so announcements and shutdown stay responsive, shows a progress bar on a terminal, and logs
+through the ROS logger. It exits by itself once an offline run has done its updates, after the last
+checkpoint and `metrics/learning_curves.png` are written (also on Ctrl-C).
+
+Subscribes: nothing.
+Publishes: /trainer/checkpoint (std_msgs/String, absolute path of each new checkpoint), /diagnostics.
+Parameters: the fields of sugarl_ros.core.trainer.TrainerConfig (config/trainer.yaml).
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from std_msgs.msg import String
+from tqdm import tqdm
+
+from sugarl_ros.core.trainer import TrainerConfig, TrainerCore
+from sugarl_ros.ros import ros_io
+from sugarl_ros.ros.node_main import run_node
+from sugarl_ros.ros.parameters import declare_config
+
+
+class TrainerNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("trainer", **kwargs)
+        self.config: TrainerConfig = declare_config(self, TrainerConfig)
+        self.core = TrainerCore(self.config, log=self.get_logger().info)
+        qos = ros_io.RELIABLE
+        self.pub = self.create_publisher(String, self.config.checkpoint_topic, qos)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos)
+        self.progress = tqdm(desc="updates", unit="upd", disable=None, initial=self.core.resumed_updates,
+                             total=self.config.max_updates or None, dynamic_ncols=True)
+        self._scanned = -1e9
+        self._logged_updates = self.core.resumed_updates
+        self._closed = False
+        ros_io.wall_timer(self, 0.05, self._work)
+        ros_io.wall_timer(self, 1.0, self._publish_diagnostics)
+        self.get_logger().info(f"training from {list(self.config.bag_dirs)} into {self.config.checkpoint_dir}"
+                               f"{' (watching for new bags)' if self.config.watch else ''}")
+
+    def _work(self) -> None:
+        now = time.monotonic()
+        if now - self._scanned >= self.config.watch_period:
+            self._scanned = now
+            self.core.scan()
+        before = self.core.agent.updates if self.core.agent else 0
+        for path in self.core.train(budget_s=1.0):
+            self._announce(path)
+        done = (self.core.agent.updates if self.core.agent else 0) - before
+        self.progress.update(done)
+        if self.core.agent and self.core.agent.updates - self._logged_updates >= self.config.checkpoint_every:
+            self._logged_updates = self.core.agent.updates
+            self.get_logger().info(f"update {self.core.agent.updates}, agent step {self.core.agent.step}, "
+                                   f"replay {len(self.core.replay)}")
+        if self.core.finished:
+            self._finish()
+            raise ExternalShutdownException()
+
+    def _announce(self, path) -> None:
+        self.pub.publish(String(data=str(path.resolve())))
+        self.get_logger().info(f"checkpoint {path.resolve()} (update {self.core.agent.updates})")
+
+    def _finish(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self.progress.close()
+        if self.core.agent is not None and self.core.agent.updates:
+            if self.core.saved_updates != self.core.agent.updates:
+                self._announce(self.core.save())
+            plot = self.core.plot()
+            if plot:
+                self.get_logger().info(f"learning curves: {plot}")
+        skipped = {p: r for p, r in self.core.seen.items() if r}
+        self.get_logger().info(f"{len(self.core.seen) - len(skipped)} bags trained on, {len(skipped)} skipped, "
+                               f"{self.core.agent.updates if self.core.agent else 0} updates")
+        self.core.close()
+
+    def _publish_diagnostics(self) -> None:
+        agent = self.core.agent
+        values = {"updates": agent.updates if agent else 0, "agent_step": self.core.transitions,
+                  "replay": len(self.core.replay) if self.core.replay else 0,
+                  "bags": sum(1 for r in self.core.seen.values() if not r),
+                  "bags_skipped": sum(1 for r in self.core.seen.values() if r), "due": self.core.due()}
+        status = DiagnosticStatus(level=DiagnosticStatus.OK, name=self.get_fully_qualified_name(), message="training",
+                                  values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(msg)
+
+    def destroy_node(self) -> None:
+        self._finish()
+        super().destroy_node()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the `trainer` executable."""
+    return run_node(TrainerNode, "trainer", argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
