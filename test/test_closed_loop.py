@@ -109,7 +109,10 @@ def test_sigkill_of_the_policy_is_waited_out_respawned_mid_episode_and_sigint_st
 
 def test_sigkill_of_the_recorder_loses_at_most_about_a_second_and_the_restart_salvages_it(tmp_path, ros_context):
     listener = ros_context.add(Listener(ros_context.context))
-    with Launch(tmp_path, "nodes.sim_bridge.parameters.horizon=400") as run:
+    # 32x32 images: rosbags closes an MCAP chunk by itself only every 1 MB (> 100 steps here), so what is
+    # salvaged comes from the recorder's own flushes
+    small = ("nodes.sim_bridge.parameters.image_width=32", "nodes.sim_bridge.parameters.image_height=32")
+    with Launch(tmp_path, "nodes.sim_bridge.parameters.horizon=400", *small) as run:
         recorder = run.wait_pid("actor_0/recorder")
         stepping = lambda s: [t for t, _, step in s.arrivals if step > 0]  # noqa: E731 (step 0 is repeated while waiting)
         listener.wait_for(lambda s: len(stepping(s)) > 1 and stepping(s)[-1] - stepping(s)[0] > 4.0, 120, "4 s of stepping")

@@ -1,0 +1,165 @@
+"""The trainer learns from bags: any tool's bag trains the same, damaged bags are named and skipped,
+a killed trainer resumes from its last checkpoint, and a short run from recorded Lift bags learns."""
+from __future__ import annotations
+
+import csv
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import StoragePlugin, Writer
+
+from launch_run import Launch, group_bags
+from sugarl_ros.core.agent import load_agent
+from sugarl_ros.core.bags import RELIABLE_QOS, TOPICS, BagError, typestore
+from sugarl_ros.core.config import AgentConfig
+from sugarl_ros.core.ingest import fill_replay, read_episodes
+from sugarl_ros.core.replay import ReplayBuffer
+from sugarl_ros.core.trainer import TrainerConfig, TrainerCore
+
+SMALL = dict(hidden_dim=64, feature_dim=32, batch_size=32, learning_starts=0, bf16=False)
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory, ros_domain) -> Path:
+    """Three 15-step Lift episodes recorded by the stack itself (uniform random actions: the warm-up)."""
+    runs = tmp_path_factory.mktemp("runs")
+    with Launch(runs, "nodes.sim_bridge.parameters.horizon=30", "nodes.recorder.parameters.max_episodes=3") as run:
+        assert run.wait(240) == 0, run.output()[-3000:]
+    (bag,) = group_bags(run.run_dir)
+    return bag
+
+
+def rewrite(src: Path, dst: Path, drop=lambda topic, stamp, i: False, retype: str | None = None,
+            storage=StoragePlugin.SQLITE3) -> None:
+    """The messages of `src`, re-serialised by rosbags into a bag of another layout: no namespace,
+    sqlite3, log times of a receiving clock (not the stamps), and no command streams."""
+    store = typestore()
+    with AnyReader([src], default_typestore=store) as reader, Writer(dst, version=8, storage_plugin=storage) as writer:
+        connections = {}
+        for c in reader.connections:
+            name = next(t for t in TOPICS if c.topic.endswith(t))
+            if name in ("camera/cmd_vel", "motor/command"):
+                continue
+            kind = "sensor_msgs/msg/CameraInfo" if retype == name else c.msgtype
+            connections[c.topic] = (writer.add_connection("/" + name, kind, typestore=store,
+                                                          offered_qos_profiles=[RELIABLE_QOS]), name, kind)
+        for i, (c, timestamp, raw) in enumerate(reader.messages()):
+            if c.topic not in connections:
+                continue
+            conn, name, kind = connections[c.topic]
+            msg = reader.deserialize(raw, c.msgtype)
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            if drop(name, stamp, i):
+                continue
+            data = raw if kind != c.msgtype else store.serialize_cdr(msg, kind)   # a wrong type keeps the bytes
+            writer.write(conn, 1_700_000_000_000_000_000 + timestamp + 1234, data)
+
+
+def replay_of(*bags: Path) -> ReplayBuffer:
+    episodes = [read_episodes(b) for b in bags]
+    replay = ReplayBuffer.for_agent(AgentConfig(replay_size=1000), (84, 84), 7, seed=0)
+    for e in episodes:
+        fill_replay(replay, e)
+    return replay
+
+
+def test_a_bag_written_by_another_tool_fills_the_replay_exactly_as_the_recorders(recorded, tmp_path):
+    other = tmp_path / "other_tool"
+    rewrite(recorded, other)
+    ours, theirs = replay_of(recorded), replay_of(other)
+    assert ours.total == theirs.total == 3 * 16
+    for name in ("frames", "motor", "sensory", "reward", "terminated", "truncated", "has_action", "episode", "episode_step"):
+        np.testing.assert_array_equal(getattr(ours, name), getattr(theirs, name), err_msg=name)
+    assert ours.frames[:ours.total].any() and ours.truncated.sum() == 3 and np.abs(ours.motor).max() > 0.5
+    # transition t holds the action applied from observation t: the command that answered it, clipped
+    with AnyReader([recorded], default_typestore=typestore()) as reader:
+        commands = [reader.deserialize(raw, c.msgtype).action for c, _, raw in reader.messages()
+                    if c.topic.endswith("motor/command")]
+    np.testing.assert_allclose(ours.motor[ours.has_action], np.clip(commands, -1, 1), atol=1e-6)
+
+
+@pytest.mark.parametrize("damage, reason", [
+    ("truncated", "unreadable"),
+    ("wrong_type", "has type sensor_msgs/msg/CameraInfo, expected sensor_msgs/msg/Image"),
+    ("gap", "jumps from step"),
+    ("missing_step_info", "has no sim/step_info"),
+])
+def test_a_damaged_bag_is_named_with_its_reason_and_training_goes_on_with_the_good_ones(recorded, tmp_path, damage, reason):
+    good, bad = tmp_path / "bags" / "bag_0000", tmp_path / "bags" / "bag_0001"
+    shutil.copytree(recorded, good)
+    if damage == "truncated":
+        shutil.copytree(recorded, bad)
+        data = next(bad.glob("*.mcap"))
+        data.write_bytes(data.read_bytes()[: data.stat().st_size // 2])
+    elif damage == "wrong_type":
+        rewrite(recorded, bad, retype="camera/image_raw")
+    elif damage == "gap":   # the whole observation set of step 5 of the first episode is missing
+        with AnyReader([recorded], default_typestore=typestore()) as reader:
+            stamp5 = sorted({s for c, s, _ in reader.messages() if c.topic.endswith("step_info")})[5]
+        rewrite(recorded, bad, drop=lambda topic, stamp, i: stamp == stamp5)
+    else:
+        with AnyReader([recorded], default_typestore=typestore()) as reader:
+            stamp7 = sorted({s for c, s, _ in reader.messages() if c.topic.endswith("step_info")})[7]
+        rewrite(recorded, bad, drop=lambda topic, stamp, i: topic == "sim/step_info" and stamp == stamp7)
+    with pytest.raises(BagError) as err:
+        read_episodes(bad)
+    assert str(bad) in str(err.value) and reason in str(err.value), str(err.value)
+    logged = []
+    core = TrainerCore(TrainerConfig(agent=AgentConfig(**SMALL), bag_dirs=(str(tmp_path / "bags"),),
+                                     checkpoint_dir=str(tmp_path / "ckpt"), max_updates=3), log=logged.append)
+    core.scan()
+    assert core.seen == {str(good): "", str(bad): str(err.value)}
+    assert any(str(bad) in line and reason in line for line in logged), logged
+    core.train(budget_s=60)
+    assert core.agent.updates == 3 and core.transitions == 45 and core.finished
+
+
+def trainer(tmp_path: Path, bag_dir: Path, *params: str) -> subprocess.Popen:
+    args = [sys.executable, "-m", "sugarl_ros.nodes.trainer", "--ros-args", "-p", f"bag_dirs:=['{bag_dir}']",
+            "-p", f"checkpoint_dir:={tmp_path / 'ckpt'}", "-p", "hidden_dim:=64", "-p", "feature_dim:=32",
+            "-p", "batch_size:=32", "-p", "learning_starts:=0", "-p", "bf16:=false"]
+    for p in params:
+        args += ["-p", p]
+    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def test_a_sigkilled_trainer_resumes_from_its_last_checkpoint_with_its_counters(recorded, tmp_path):
+    ckpt = tmp_path / "ckpt" / "agent.pt"
+    first = trainer(tmp_path, recorded.parent, "max_updates:=60", "checkpoint_every:=5")
+    end = time.monotonic() + 120
+    while time.monotonic() < end and not (ckpt.exists() and load_agent(ckpt).updates >= 10):
+        time.sleep(0.05)
+    first.send_signal(signal.SIGKILL)
+    first.wait()
+    saved = load_agent(ckpt)                     # loads: a checkpoint is never half-written
+    assert saved.updates >= 10 and saved.updates % 5 == 0 and saved.step == 45
+    second = trainer(tmp_path, recorded.parent, "max_updates:=60", "checkpoint_every:=5")
+    out, _ = second.communicate(timeout=300)
+    assert second.returncode == 0, out[-3000:]
+    assert f"resuming from {ckpt}: update {saved.updates}, agent step 45" in out, out[-3000:]
+    final = load_agent(ckpt)
+    assert final.updates == 60 and final.step == 45
+    rows = list(csv.DictReader(open(tmp_path / "ckpt" / "metrics" / "updates.csv")))
+    updates = [int(r["update"]) for r in rows]
+    assert updates[-(60 - saved.updates):] == list(range(saved.updates + 1, 61)), "the resumed run continues its counters"
+    assert (tmp_path / "ckpt" / "metrics" / "learning_curves.png").stat().st_size > 1000
+
+
+def test_a_short_run_from_recorded_lift_bags_learns_the_inverse_model(recorded, tmp_path):
+    core = TrainerCore(TrainerConfig(agent=AgentConfig(**SMALL), bag_dirs=(str(recorded.parent),),
+                                     checkpoint_dir=str(tmp_path / "ckpt"), max_updates=150))
+    core.scan()
+    core.train(budget_s=600)
+    rows = list(csv.DictReader(open(tmp_path / "ckpt" / "metrics" / "updates.csv")))
+    inverse = np.array([float(r["inverse_loss"]) for r in rows])
+    losses = np.array([[float(r[k]) for k in ("critic_loss", "actor_loss", "inverse_loss")] for r in rows])
+    assert len(rows) == 150 and np.all(np.isfinite(losses))
+    start, end = inverse[:10].mean(), inverse[-10:].mean()
+    assert end < 0.5 * start, f"inverse-model error {start:.3f} -> {end:.3f}"
