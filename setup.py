@@ -12,7 +12,7 @@ setup(
         (f"share/{package_name}", ["package.xml"]),
         (f"share/{package_name}/config", ["config/sim_bridge.yaml", "config/pvm_node.yaml", "config/policy_node.yaml",
                                            "config/recorder.yaml", "config/trainer.yaml", "config/agent.yaml"]),
-        (f"share/{package_name}/configs", ["configs/collect.yaml"]),
+        (f"share/{package_name}/configs", ["configs/collect.yaml", "configs/train.yaml"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

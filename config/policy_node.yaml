@@ -31,7 +31,7 @@
     bf16: true                        # bfloat16 convolutions (CPU with AMX, or CUDA); heads, Q and losses fp32
     channels_last: true               # channels_last memory format for the convolutions
     mode: train                       # train: DrQ-v2 exploration, counts agent steps | eval: mean actions
-    checkpoint: ''                    # checkpoint to start from ('' : fresh weights, e.g. the warm-up)
+    checkpoint: ''                    # checkpoint to act with ('' : fresh weights); one not written yet is waited for
     watch_checkpoint: true            # reload `checkpoint` when its file changes (besides the announcements)
     checkpoint_topic: /trainer/checkpoint  # where the trainer announces new checkpoints
     device: auto                      # auto (cuda when present) | cpu | cuda
@@ -45,3 +45,5 @@
     camera_max_rotation_deg: 5.0      # as the bridge: deg per agent step in yaw and in pitch
     state_file: ''                    # where the agent-step counter survives restarts ('' : not kept)
     min_command_subscribers: 1        # act only while motor/command has this many subscribers (2: bridge + recorder)
+    max_due_updates: -1               # wait while the trainer owes more updates than this (-1: never; 0: alternate strictly)
+    due_topic: /trainer/due           # where the trainer publishes the updates it owes

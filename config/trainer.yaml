@@ -30,13 +30,14 @@
     sensory_policy: learned           # learned | fixed (camera holds still) | random | raster (yaw x pitch sweep)
     bf16: true                        # bfloat16 convolutions (CPU with AMX, or CUDA); heads, Q and losses fp32
     channels_last: true               # channels_last memory format for the convolutions
-    bag_dirs: [bags/recording]        # directories of finished bags (one per actor group is normal)
+    bag_dirs: [bags/recording]        # directories of finished bags, glob patterns too (e.g. run/bags/*)
     checkpoint_dir: checkpoints/run   # agent.pt and metrics/ go here; an agent.pt there is resumed
     max_updates: 0                    # stop after this many updates in all (0: none; offline: the schedule's count)
     watch: false                      # keep running and train on bags as they are finished
     watch_period: 2.0                 # seconds between scans for newly finished bags
     checkpoint_every: 50              # updates between checkpoints (one is also written at the end)
     checkpoint_topic: /trainer/checkpoint  # where checkpoints are announced (absolute: every group hears it)
+    due_topic: /trainer/due           # where the updates still owed are published (policies may wait on it)
     device: auto                      # auto (cuda when present) | cpu | cuda
     seed: 0                           # seed of the networks, the replay's sampling and the augmentation
     task: Lift                        # the env task of the bags (its beta)

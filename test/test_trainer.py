@@ -3,6 +3,7 @@ a killed trainer resumes from its last checkpoint, and a short run from recorded
 from __future__ import annotations
 
 import csv
+import json
 import shutil
 import signal
 import subprocess
@@ -163,3 +164,22 @@ def test_a_short_run_from_recorded_lift_bags_learns_the_inverse_model(recorded, 
     assert len(rows) == 150 and np.all(np.isfinite(losses))
     start, end = inverse[:10].mean(), inverse[-10:].mean()
     assert end < 0.5 * start, f"inverse-model error {start:.3f} -> {end:.3f}"
+
+
+def test_train_yaml_alternates_collecting_and_training_on_the_papers_schedule_with_hot_reloads(tmp_path, ros_domain):
+    sets = ["nodes.sim_bridge.parameters.horizon=40", "nodes.sim_bridge.parameters.image_width=48",
+            "nodes.sim_bridge.parameters.image_height=48", "nodes.trainer.parameters.max_updates=40",
+            "nodes.trainer.parameters.checkpoint_every=10", "nodes.trainer.parameters.watch_period=0.5",
+            "nodes.policy_node.parameters.max_due_updates=0"]
+    sets += [f"nodes.{n}.parameters.{k}={v}" for n in ("policy_node", "trainer")
+             for k, v in dict(SMALL, learning_starts=40).items()]
+    with Launch(tmp_path, *sets, config=Path(__file__).resolve().parents[1] / "configs" / "train.yaml", name="train") as run:
+        assert run.wait(400) == 0, run.output()[-3000:]
+    log = run.output()
+    assert log.count("loaded checkpoint") >= 2, "the policy did not hot-reload the trainer's checkpoints"
+    assert "required: stopping the launch" in log and "[trainer]" in log
+    state = json.loads((run.run_dir / "checkpoints" / "trainer_state.json").read_text())
+    assert state["updates"] == 40 and all(reason == "" for reason in state["bags"].values())
+    # alternating: the policy collected no further than the schedule allows (40 updates ~ 40 + 2*40 steps,
+    # plus the episode under way while a bag was being finished)
+    assert 40 + 2 * 39 <= state["transitions"] <= 40 + 2 * 40 + 3 * 20, state["transitions"]

@@ -32,7 +32,7 @@ class PolicyConfig:
 
     agent: AgentConfig = field(default_factory=AgentConfig, metadata={"prefix": ""})  # the agent (networks, exploration, camera policy)
     mode: str = "train"                # train: DrQ-v2 exploration, counts agent steps | eval: mean actions
-    checkpoint: str = ""               # checkpoint to start from ('' : fresh weights, e.g. the warm-up)
+    checkpoint: str = ""               # checkpoint to act with ('' : fresh weights); one not written yet is waited for
     watch_checkpoint: bool = True      # reload `checkpoint` when its file changes (besides the announcements)
     checkpoint_topic: str = "/trainer/checkpoint"  # where the trainer announces new checkpoints
     device: str = "auto"               # auto (cuda when present) | cpu | cuda
@@ -46,14 +46,18 @@ class PolicyConfig:
     camera_max_rotation_deg: float = 5.0   # as the bridge: deg per agent step in yaw and in pitch
     state_file: str = ""               # where the agent-step counter survives restarts ('' : not kept)
     min_command_subscribers: int = 1   # act only while motor/command has this many subscribers (2: bridge + recorder)
+    max_due_updates: int = -1          # wait while the trainer owes more updates than this (-1: never; 0: alternate strictly)
+    due_topic: str = "/trainer/due"    # where the trainer publishes the updates it owes
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"parameter mode must be one of {MODES}, got {self.mode!r}")
         if self.device not in DEVICES:
             raise ValueError(f"parameter device must be one of {DEVICES}, got {self.device!r}")
-        if self.motor_dim < 1 or self.action_repeat < 1 or self.min_command_subscribers < 0 or self.torch_threads < 0:
-            raise ValueError("parameters motor_dim and action_repeat must be >= 1, min_command_subscribers and torch_threads >= 0")
+        if self.motor_dim < 1 or self.action_repeat < 1 or self.min_command_subscribers < 0 or self.torch_threads < 0 \
+                or self.max_due_updates < -1:
+            raise ValueError("parameters motor_dim and action_repeat must be >= 1, min_command_subscribers and torch_threads "
+                             ">= 0, max_due_updates >= -1")
         if not self.control_freq > 0:
             raise ValueError(f"parameter control_freq must be positive, got {self.control_freq}")
         CameraLimits(self.camera_max_translation, self.camera_max_rotation_deg)   # validates them
@@ -87,7 +91,8 @@ class PolicyCore:
         self.answered: OrderedDict[int, tuple[np.ndarray, np.ndarray]] = OrderedDict()
         self.checkpoint: str = ""                      # the checkpoint in use ('' : fresh weights)
         self.checkpoint_step = 0
-        self.pending_checkpoint: str = cfg.checkpoint  # loaded before the next action
+        # loaded before the next action; one that does not exist yet (a trainer will write it) is watched for
+        self.pending_checkpoint: str = cfg.checkpoint if cfg.checkpoint and os.path.exists(cfg.checkpoint) else ""
         self._mtime: float | None = None
 
     # --- the step counter ------------------------------------------------------------------------
@@ -127,7 +132,7 @@ class PolicyCore:
             mtime = os.stat(path).st_mtime_ns
         except OSError:
             return False
-        if self._mtime is not None and mtime != self._mtime and not self.pending_checkpoint:
+        if mtime != self._mtime and not self.pending_checkpoint:   # rewritten, or written for the first time
             self.pending_checkpoint = path
             return True
         return False

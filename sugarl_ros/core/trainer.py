@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import csv
+import glob
 import json
 import os
 import time
@@ -43,13 +44,14 @@ class TrainerConfig:
     """The trainer node's parameters (the AgentConfig fields keep their own names, as the policy's)."""
 
     agent: AgentConfig = field(default_factory=AgentConfig, metadata={"prefix": ""})  # the agent it trains
-    bag_dirs: tuple[str, ...] = ("bags/recording",)   # directories of finished bags (one per actor group is normal)
+    bag_dirs: tuple[str, ...] = ("bags/recording",)   # directories of finished bags, glob patterns too (e.g. run/bags/*)
     checkpoint_dir: str = "checkpoints/run"   # agent.pt and metrics/ go here; an agent.pt there is resumed
     max_updates: int = 0               # stop after this many updates in all (0: none; offline: the schedule's count)
     watch: bool = False                # keep running and train on bags as they are finished
     watch_period: float = 2.0          # seconds between scans for newly finished bags
     checkpoint_every: int = 50         # updates between checkpoints (one is also written at the end)
     checkpoint_topic: str = "/trainer/checkpoint"  # where checkpoints are announced (absolute: every group hears it)
+    due_topic: str = "/trainer/due"    # where the updates still owed are published (policies may wait on it)
     device: str = "auto"               # auto (cuda when present) | cpu | cuda
     seed: int = 0                      # seed of the networks, the replay's sampling and the augmentation
     task: str = "Lift"                 # the env task of the bags (its beta)
@@ -158,7 +160,8 @@ class TrainerCore:
 
     # --- bags ----------------------------------------------------------------------------------------
     def pending_bags(self) -> list[Path]:
-        bags = [b for d in self.cfg.bag_dirs for b in finished_bags(d)]
+        dirs = [Path(p) for d in self.cfg.bag_dirs for p in (sorted(glob.glob(d)) if glob.has_magic(d) else [d])]
+        bags = [b for d in dirs for b in finished_bags(d)]
         return sorted((b for b in bags if str(b) not in self.seen), key=lambda b: (b.name, str(b)))
 
     def scan(self) -> int:
@@ -205,6 +208,9 @@ class TrainerCore:
 
     @property
     def finished(self) -> bool:
+        """Offline: every due update done; watching: max_updates reached (never without one)."""
+        if self.cfg.max_updates and self.agent is not None and self.agent.updates >= self.cfg.max_updates:
+            return True
         return not self.cfg.watch and self.due() == 0
 
     def train(self, budget_s: float = 1.0) -> list[Path]:

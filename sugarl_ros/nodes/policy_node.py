@@ -5,13 +5,16 @@ publishes the sensory action as a Twist on camera/cmd_vel (`ros_io.sensory_actio
 conversion) and then motor/command stamped with the observation's stamp, which makes the bridge step.
 It does not answer an episode's last observation (the bridge starts the next episode by itself), an
 observation it already answered, or anything while motor/command has fewer than
-`min_command_subscribers` subscribers (so a recorder that is not up yet misses no step).
+`min_command_subscribers` subscribers (so a recorder that is not up yet misses no step) or, with
+`max_due_updates` >= 0, while the trainer owes more updates than that (collecting and training then
+alternate on the paper's schedule of one update per `update_every` agent steps).
 
 Checkpoints: `checkpoint` is loaded before the first action; a path announced on `checkpoint_topic`
 (or, with `watch_checkpoint`, a rewrite of the file in use) is loaded before the next action, so no
 step is lost; a bad checkpoint is reported and the previous weights go on acting.
 
-Subscribes: pvm/observation (sugarl_msgs/PvmObservation), sim/step_info, /trainer/checkpoint (std_msgs/String).
+Subscribes: pvm/observation (sugarl_msgs/PvmObservation), sim/step_info, /trainer/checkpoint (std_msgs/String),
+    /trainer/due (std_msgs/UInt32).
 Publishes: camera/cmd_vel (geometry_msgs/Twist), motor/command (sugarl_msgs/MotorCommand), /diagnostics.
 Parameters: the fields of sugarl_ros.core.policy.PolicyConfig (config/policy_node.yaml).
 """
@@ -23,7 +26,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist
 from rclpy.node import Node
-from std_msgs.msg import String
+from std_msgs.msg import String, UInt32
 from sugarl_msgs.msg import MotorCommand, PvmObservation, StepInfo
 
 from sugarl_ros.core.policy import PolicyConfig, PolicyCore
@@ -52,6 +55,8 @@ class PolicyNode(Node):
         self.create_subscription(PvmObservation, "pvm/observation", lambda m: self._on_piece("pvm/observation", m), qos)
         self.create_subscription(StepInfo, "sim/step_info", lambda m: self._on_piece("sim/step_info", m), qos)
         self.create_subscription(String, self.config.checkpoint_topic, self._on_checkpoint, qos)
+        self.create_subscription(UInt32, self.config.due_topic, self._on_due, qos)
+        self.trainer_due, self._due_at = 0, -1e9
         ros_io.wall_timer(self, 0.2, self._on_timer)
         ros_io.wall_timer(self, 1.0, self._publish_diagnostics)
         start = f", checkpoint {self.config.checkpoint}" if self.config.checkpoint else ", fresh weights"
@@ -62,6 +67,21 @@ class PolicyNode(Node):
     def _on_checkpoint(self, msg: String) -> None:
         self.core.announce(msg.data)
         self.get_logger().info(f"checkpoint announced: {msg.data}")
+
+    def _on_due(self, msg: UInt32) -> None:
+        self.trainer_due, self._due_at = int(msg.data), time.monotonic()
+        if self.waiting is not None and not self._held_back():
+            self._answer(*self.waiting)
+
+    def _held_back(self) -> str:
+        """Why the next observation must wait ('' : it need not)."""
+        subscribers = self.pub_motor.get_subscription_count()
+        if subscribers < self.config.min_command_subscribers:
+            return f"motor/command has {subscribers} of {self.config.min_command_subscribers} subscribers (bridge, recorder)"
+        fresh = time.monotonic() - self._due_at < 5.0     # a trainer that went quiet holds nobody back
+        if self.config.max_due_updates >= 0 and fresh and self.trainer_due > self.config.max_due_updates:
+            return f"the trainer owes {self.trainer_due} updates (max_due_updates {self.config.max_due_updates})"
+        return ""
 
     def _on_piece(self, topic: str, msg) -> None:
         for kind, stamp, pieces in self.matcher.add(topic, ros_io.from_time(msg.header.stamp), msg, time.monotonic()):
@@ -79,14 +99,13 @@ class PolicyNode(Node):
         if info.terminated or info.truncated:
             self.skipped_last += 1     # the bridge resets by itself; a command would be stale
             return
-        subscribers = self.pub_motor.get_subscription_count()
-        if subscribers < self.config.min_command_subscribers:
+        reason = self._held_back()
+        if reason:
             self.waiting = (stamp, obs_msg, info)
             now = time.monotonic()
             if now - self._wait_logged > 5.0:
                 self._wait_logged = now
-                self.get_logger().info(f"waiting: motor/command has {subscribers} of {self.config.min_command_subscribers} "
-                                       "subscribers (bridge, recorder)")
+                self.get_logger().info(f"waiting: {reason}")
             return
         self.waiting = None
         if obs_msg.mode != self.config.agent.pvm_mode:

@@ -9,7 +9,9 @@ through the ROS logger. It exits by itself once an offline run has done its upda
 checkpoint and `metrics/learning_curves.png` are written (also on Ctrl-C).
 
 Subscribes: nothing.
-Publishes: /trainer/checkpoint (std_msgs/String, absolute path of each new checkpoint), /diagnostics.
+Publishes: /trainer/checkpoint (std_msgs/String, absolute path of each new checkpoint), /trainer/due
+    (std_msgs/UInt32, the updates it owes on the paper's schedule: policies with max_due_updates wait on it),
+    /diagnostics.
 Parameters: the fields of sugarl_ros.core.trainer.TrainerConfig (config/trainer.yaml).
 """
 from __future__ import annotations
@@ -20,7 +22,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from std_msgs.msg import String
+from std_msgs.msg import String, UInt32
 from tqdm import tqdm
 
 from sugarl_ros.core.trainer import TrainerConfig, TrainerCore
@@ -36,6 +38,7 @@ class TrainerNode(Node):
         self.core = TrainerCore(self.config, log=self.get_logger().info)
         qos = ros_io.RELIABLE
         self.pub = self.create_publisher(String, self.config.checkpoint_topic, qos)
+        self.pub_due = self.create_publisher(UInt32, self.config.due_topic, qos)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos)
         self.progress = tqdm(desc="updates", unit="upd", disable=None, initial=self.core.resumed_updates,
                              total=self.config.max_updates or None, dynamic_ncols=True)
@@ -56,6 +59,7 @@ class TrainerNode(Node):
         for path in self.core.train(budget_s=1.0):
             self._announce(path)
         done = (self.core.agent.updates if self.core.agent else 0) - before
+        self.pub_due.publish(UInt32(data=min(self.core.due(), 2**32 - 1)))
         self.progress.update(done)
         if self.core.agent and self.core.agent.updates - self._logged_updates >= self.config.checkpoint_every:
             self._logged_updates = self.core.agent.updates
