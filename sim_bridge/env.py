@@ -13,6 +13,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 
 from sugarl_ros.core.camera import SENSORY_DIM, CameraLimits, CameraPose, apply_sensory_action, intrinsics
@@ -39,6 +40,7 @@ class EnvConfig:
     render: RenderSettings = field(default_factory=RenderSettings)    # visual effects of the camera
     depth: bool = field(default=True, metadata={"param": "publish_depth"})  # render and publish camera/depth
     model_seed: int = 0                 # seeds what robosuite randomises once at construction (e.g. Lift's cube size)
+    start_yaw_deg: float = 0.0          # the start view's yaw from sideview (deg, positive turns left): e.g. a look-away view
 
     def __post_init__(self) -> None:
         for name in ("image_width", "image_height", "action_repeat", "horizon"):
@@ -149,6 +151,7 @@ class ActiveCameraEnv(gym.Env):
         self._camera_id = self._sim.model.camera_name2id(ACTIVE_CAMERA)
         self._initial_pose = CameraPose.from_mujoco(self._model.cam_pos[self._camera_id].copy(),
                                                     self._model.cam_quat[self._camera_id].copy())
+        self._initial_pose.yaw += math.radians(config.start_yaw_deg)
         self.camera_pose = self._initial_pose.copy()
         self._renderer = CameraRenderer(self._model, self._camera_id, config.image_width, config.image_height, config.render)
         fovy = float(self._model.cam_fovy[self._camera_id])
@@ -226,6 +229,21 @@ class ActiveCameraEnv(gym.Env):
         self._needs_reset = terminated or truncated
         normalised = applied / self.config.camera.step_limits
         return self._observe(), reward, terminated, truncated, self._info(applied, normalised, motor)
+
+    def segmentation(self) -> np.ndarray:
+        """The model geom id seen at each pixel of the current camera view (HxW int32, -1 for none)."""
+        return self._renderer.segment(self._data)
+
+    def part_geoms(self) -> dict[str, np.ndarray]:
+        """Model geom ids of the robot's gripper, of its arm (the robot's links, gripper excluded) and of
+        the task's objects, by the naming prefixes robosuite gives their bodies."""
+        env, m = self._env, self.model
+        bodies = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(b)) or "" for b in m.geom_bodyid]
+        grippers = tuple(g.naming_prefix for r in env.robots for g in r.gripper.values())
+        arms = tuple(r.robot_model.naming_prefix for r in env.robots)
+        objects = tuple(o.naming_prefix for o in env.model.mujoco_objects)
+        pick = lambda prefixes: np.array([i for i, b in enumerate(bodies) if b.startswith(prefixes)], np.int32)  # noqa: E731
+        return {"gripper": pick(grippers), "arm": pick(arms), "object": pick(objects)}
 
     def render_camera(self, pose: CameraPose) -> dict:
         """Render the current scene from another camera pose without changing the env (for tests and tools)."""

@@ -79,6 +79,30 @@ class CameraRenderer:
         metric = self._near * self._far / (self._far - d * (self._far - self._near))
         return rgb, metric.astype(np.float32)
 
+    def segment(self, data: mujoco.MjData) -> np.ndarray:
+        """Draw the camera's segmentation: the model geom id seen at each pixel (HxW int32, -1 for none),
+        top row first (MuJoCo's segmentation pass colours each scene geom by its index)."""
+        with self._lock:
+            if self._gl is None:
+                raise RuntimeError("segment() after close()")
+            self._gl.make_current()
+            mujoco.mjv_updateScene(self._model, data, self._option, None, self._camera,
+                                   mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+            flags = self._scene.flags
+            saved = flags[mujoco.mjtRndFlag.mjRND_SEGMENT], flags[mujoco.mjtRndFlag.mjRND_IDCOLOR]
+            flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = 1
+            try:
+                mujoco.mjr_render(self._rect, self._scene, self._context)
+                mujoco.mjr_readPixels(self._rgb, None, self._rect, self._context)
+            finally:
+                flags[mujoco.mjtRndFlag.mjRND_SEGMENT], flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = saved
+            scene_ids = (self._rgb[::-1].astype(np.int64) @ np.array([1, 1 << 8, 1 << 16])) - 1
+            geoms = np.array([g.objid if g.objtype == mujoco.mjtObj.mjOBJ_GEOM else -1
+                              for g in self._scene.geoms[: self._scene.ngeom]] + [-1], np.int64)
+            self._release()
+        scene_ids = np.where((scene_ids >= 0) & (scene_ids < len(geoms) - 1), scene_ids, -1)
+        return geoms[scene_ids].astype(np.int32)
+
     def _release(self) -> None:
         """Un-current the GL context so the next render may come from another thread (ROS executors)."""
         if type(self._gl).__module__ == "mujoco.egl":

@@ -1,6 +1,8 @@
 """A process for launcher tests, run as a node module; its node name says what it does:
-`fail` exits with code 3, `stubborn` ignores SIGINT and SIGTERM (only SIGKILL stops it), others idle."""
+`fail` exits with code 3, `stubborn` ignores SIGINT and SIGTERM (only SIGKILL stops it), `parent` starts
+a child that ignores both (and prints its pid), others idle."""
 import signal
+import subprocess
 import sys
 import time
 
@@ -9,6 +11,12 @@ if __name__ == "__main__":
     if name == "fail":
         print("failing on purpose", flush=True)
         sys.exit(3)
+    if name == "parent":
+        child = subprocess.Popen([sys.executable, "-c", "import signal, time; signal.signal(2, signal.SIG_IGN); "
+                                  "signal.signal(15, signal.SIG_IGN); print('ready', flush=True); time.sleep(300)"],
+                                 stdout=subprocess.PIPE, text=True)
+        child.stdout.readline()          # its handlers are in place
+        print(f"child {child.pid}", flush=True)
     if name == "stubborn":
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)

@@ -114,6 +114,22 @@ def test_ctrl_c_escalates_to_sigterm_and_sigkill_and_leaves_no_process_behind(tm
     assert not [p for p in pids.values() if p and alive(p)]
 
 
+def test_sigterm_stops_the_launch_and_whatever_a_node_left_in_its_process_group(tmp_path):
+    proc = launch(tmp_path, {"name": "parent", "nodes": [stub("parent")]})
+    child, out = None, ""
+    end = time.monotonic() + 30
+    while child is None and time.monotonic() < end:
+        line = proc.stdout.readline()
+        out += line
+        if "] child " in line:
+            child = int(line.rsplit(" ", 1)[1])
+    assert child and alive(child), out
+    proc.send_signal(signal.SIGTERM)
+    rest, _ = proc.communicate(timeout=30)
+    assert "SIGTERM: stopping every node" in rest, out + rest
+    assert not alive(child), "a child the node left behind outlived the launcher"
+
+
 @pytest.mark.parametrize("args, word", [(["--set", "actors"], "key=value"), (["--only", "learner"], "nothing to start")])
 def test_bad_command_lines_exit_with_2(tmp_path, args, word):
     proc = launch(tmp_path, {"name": "bad", "nodes": [stub("idle")]}, *args)

@@ -148,8 +148,9 @@ def test_a_sigkilled_trainer_resumes_from_its_last_checkpoint_with_its_counters(
     final = load_agent(ckpt)
     assert final.updates == 60 and final.step == 45
     rows = list(csv.DictReader(open(tmp_path / "ckpt" / "metrics" / "updates.csv")))
-    updates = [int(r["update"]) for r in rows]
-    assert updates[-(60 - saved.updates):] == list(range(saved.updates + 1, 61)), "the resumed run continues its counters"
+    assert [int(r["update"]) for r in rows] == list(range(1, 61)), "the metrics go on from the checkpoint, none twice"
+    episodes = list(csv.DictReader(open(tmp_path / "ckpt" / "metrics" / "episodes.csv")))
+    assert len(episodes) == 3, "the bags read again at the resume are not logged again"
     assert (tmp_path / "ckpt" / "metrics" / "learning_curves.png").stat().st_size > 1000
 
 

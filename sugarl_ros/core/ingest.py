@@ -9,9 +9,11 @@ reward, terminated and truncated flags from step info k+1. Commands (`motor/comm
 
 `read_episodes` validates while it reads and raises `BagError` naming the bag and the reason for a
 bag that must not be used: unreadable, a stream of the wrong type, two groups in one bag, an
-observation without its step info (or the other way round), a repeated stamp, stamps going back, a
-gap in an episode's steps. Only an incomplete *last* observation set (a salvaged bag cut mid-write)
-is dropped, and said so in `Episodes.notes`.
+observation without its step info (or the other way round), a repeated stamp, a gap in an episode's
+steps, an episode going on after its end, non-finite rewards, actions or poses. Only an incomplete
+*last* observation set (a salvaged bag cut mid-write) is dropped, and said so in `Episodes.notes`.
+`fill_replay` also refuses (before adding anything) images or actions of another size than the
+replay's, and, for the reproject PVM, observations without depth, pose or camera info.
 """
 from __future__ import annotations
 
@@ -146,6 +148,11 @@ def _assemble(out: Episodes, by_stamp: dict[int, dict[str, object]]) -> None:
             reward=float(info.reward), terminated=bool(info.terminated), truncated=bool(info.truncated),
             success=bool(info.success), motor=np.asarray(info.motor_action, np.float32),
             sensory=np.asarray(info.sensory_action, np.float32))
+        finite = [np.isfinite(obs.reward), np.all(np.isfinite(obs.motor)), np.all(np.isfinite(obs.sensory)),
+                  obs.pose is None or np.all(np.isfinite(obs.pose))]
+        if not all(finite):
+            raise BagError(f"bag {path}: the observation at stamp {stamp} ns has a non-finite "
+                           f"{['reward', 'motor action', 'sensory action', 'camera pose'][finite.index(False)]}")
         if current and obs.episode == current[-1].episode:
             if obs.step != current[-1].step + 1:
                 raise BagError(f"bag {path}: episode {obs.episode} jumps from step {current[-1].step} to {obs.step} "
@@ -166,14 +173,20 @@ def _assemble(out: Episodes, by_stamp: dict[int, dict[str, object]]) -> None:
 def fill_replay(replay, episodes: Episodes) -> int:
     """Add a bag's episodes to the replay; returns the transitions added. BagError (nothing added) when
     the bag's actions or images do not fit the replay."""
-    motor_dim, frame_shape = replay.motor.shape[1], replay.frames.shape[2:]
+    motor_dim, frame_shape = replay.motor.shape[1], tuple(replay.frames.shape[2:])
+    geometry = replay.depth is not None
     for episode in episodes.episodes:
-        for obs in episode[1:]:
-            if obs.motor.shape != (motor_dim,):
+        for obs in episode:
+            if obs.step > episode[0].step and obs.motor.shape != (motor_dim,):
                 raise BagError(f"bag {episodes.bag}: motor actions of size {obs.motor.size}, the agent's is {motor_dim}")
-        if episode[0].rgb.shape[:2] != tuple(frame_shape):
-            raise BagError(f"bag {episodes.bag}: images of {episode[0].rgb.shape[1]}x{episode[0].rgb.shape[0]}, "
-                           f"the replay's are {frame_shape[1]}x{frame_shape[0]}")
+            if obs.rgb.shape[:2] != frame_shape:
+                raise BagError(f"bag {episodes.bag}: an image of {obs.rgb.shape[1]}x{obs.rgb.shape[0]} at stamp {obs.stamp} ns, "
+                               f"the replay's are {frame_shape[1]}x{frame_shape[0]}")
+            if geometry and (obs.depth is None or obs.pose is None or obs.depth.shape != frame_shape):
+                raise BagError(f"bag {episodes.bag}: the reproject PVM needs camera/depth (of the image's size) and "
+                               f"camera/pose at every observation; stamp {obs.stamp} ns has not")
+    if geometry and episodes.intrinsics is None:
+        raise BagError(f"bag {episodes.bag}: the reproject PVM needs camera/camera_info")
     added = 0
     for episode in episodes.episodes:
         first = episode[0]

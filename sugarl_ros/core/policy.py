@@ -155,6 +155,9 @@ class PolicyCore:
             raise ValueError(f"the agent's encoder needs square images, got {w}x{h}")
         self.agent = SugarlAgent(self.cfg.motor_dim, h, self.cfg.agent, self.cfg.task, self.device,
                                  action_repeat=self.cfg.action_repeat, seed=self.cfg.seed)
+        if self.step:   # a restarted policy must not replay the noise it already used: reseed by (seed, step)
+            self.agent.generator.manual_seed(hash((self.cfg.seed, self.step)) & 0x7FFF_FFFF_FFFF)
+            self.agent.rng = np.random.default_rng([self.cfg.seed, self.step])
 
     def act(self, stamp: int, obs: np.ndarray, episode_step: int) -> tuple[np.ndarray, np.ndarray, list[str]]:
         """The actions (motor (m,), sensory (5,)) answering observation `stamp`, and lines to log.

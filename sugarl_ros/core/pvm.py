@@ -140,6 +140,11 @@ class PVMBuffer:
         return [False] * missing + [True] * len(self._rgb)
 
     @property
+    def frame_shape(self) -> tuple[int, ...] | None:
+        """Shape of the frames held (None when empty)."""
+        return self._rgb[-1].shape if self._rgb else None
+
+    @property
     def poses(self) -> list[np.ndarray]:
         """Camera pose of each slot, oldest first (an empty slot repeats the oldest frame's pose)."""
         return [self._pose[0]] * (self.frames - len(self._pose)) + list(self._pose)

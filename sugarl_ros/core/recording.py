@@ -69,6 +69,7 @@ class RecorderCounters:
     bags_finished: int = 0
     episodes_ended: int = 0
     waiting: int = 0                # messages waiting for their stamp's step_info
+    not_recorded: int = 0           # pieces of an episode past max_episodes or of a bag already finished
     by_topic: dict[str, int] = field(default_factory=dict)
 
 
@@ -112,6 +113,7 @@ class EpisodeRecorder:
         self.newest_stamp: int | None = None              # newest observation stamp
         self.twist: bytes | None = None                   # a Twist waiting for the command it goes with
         self.done = False
+        self.final_episode: int | None = None             # the last episode recorded (max_episodes reached)
         self.finished: list[Path] = []
 
     # --- input ---------------------------------------------------------------------------------
@@ -136,6 +138,8 @@ class EpisodeRecorder:
                 self._route_episode(episode, now)
                 if over:
                     self.counters.episodes_ended += 1
+                    if self.max_episodes and self.counters.episodes_ended >= self.max_episodes and self.final_episode is None:
+                        self.final_episode = episode
         self._accept(topic, stamp, raw)
         self._finish_due(now)
 
@@ -173,10 +177,14 @@ class EpisodeRecorder:
         self.bags.append(_OpenBag(writer, episode))
 
     def _bag_for(self, episode: int) -> _OpenBag | None:
+        """The open bag of an episode; None for an episode past the last one recorded (max_episodes) or
+        one whose bag is already finished (a piece that came too late: counted, not misfiled)."""
+        if self.final_episode is not None and episode > self.final_episode:
+            return None
         for bag in reversed(self.bags):
-            if episode >= bag.first_episode:
+            if bag.first_episode <= episode < bag.first_episode + self.episodes_per_bag:
                 return bag
-        return self.bags[0] if self.bags else None
+        return None
 
     def _write(self, topic: str, stamp: int, raw: bytes) -> None:
         seen = self.written.setdefault(stamp, set())
@@ -184,7 +192,8 @@ class EpisodeRecorder:
             self.counters.repeats += 1
             return
         bag = self._bag_for(self.episode_of[stamp])
-        if bag is None:                       # after the last episode: nothing is open any more
+        if bag is None:
+            self.counters.not_recorded += 1
             return
         seen.add(topic)
         bag.writer.write(self.names[topic], stamp, raw)

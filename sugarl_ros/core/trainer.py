@@ -28,7 +28,7 @@ import torch
 
 from sugarl_ros.core import params
 from sugarl_ros.core.agent import CheckpointError, SugarlAgent, load_agent
-from sugarl_ros.core.bags import BagError, finished_bags
+from sugarl_ros.core.bags import BagError, finished_bags, unfinished_bags
 from sugarl_ros.core.config import AgentConfig
 from sugarl_ros.core.ingest import Episodes, fill_replay, read_episodes
 from sugarl_ros.core.replay import ReplayBuffer
@@ -102,6 +102,19 @@ class MetricsLog:
                 if isinstance(value, (int, float)) and key not in ("update", "agent_step", "episode"):
                     self.tb.add_scalar(f"{table}/{key}", value, step)
 
+    def truncate(self, table: str, key: str, last: int) -> None:
+        """Drop the rows of a CSV whose `key` column exceeds `last` (work a resumed run redoes)."""
+        path = self.folder / f"{table}.csv"
+        if not path.exists():
+            return
+        rows = list(csv.reader(open(path)))
+        if not rows:
+            return
+        column = rows[0].index(key)
+        kept = [rows[0]] + [r for r in rows[1:] if r and int(float(r[column])) <= last]
+        with open(path, "w", newline="") as f:
+            csv.writer(f).writerows(kept)
+
     def close(self) -> None:
         for f in self._files.values():
             f.close()
@@ -128,6 +141,8 @@ class TrainerCore:
         self._last_update_time = time.monotonic()
         self.resumed_updates = 0
         self.saved_updates = -1                   # updates of the newest checkpoint written
+        self.logged_bags: set[str] = set()
+        self.reported_unfinished: set[str] = set()
         if self.checkpoint.exists():
             self._resume()
 
@@ -140,6 +155,10 @@ class TrainerCore:
         self.replay = ReplayBuffer.for_agent(probe.cfg, (probe.image_size, probe.image_size), probe.motor_dim, seed=self.cfg.seed)
         self.agent = load_agent(self.checkpoint, self.device, replay=self.replay)
         self.resumed_updates = self.saved_updates = self.agent.updates
+        state_file = self.folder / "trainer_state.json"
+        state = json.loads(state_file.read_text()) if state_file.exists() else {}
+        self.logged_bags = set(state.get("bags", {}))            # their episodes are in episodes.csv already
+        self.metrics.truncate("updates", "update", self.agent.updates)   # rows after the checkpoint are redone
         if self.agent.cfg != self.cfg.agent:
             self.log(f"resuming with the checkpoint's agent config; the parameters given differ in "
                      f"{[k for k, v in vars(self.cfg.agent).items() if getattr(self.agent.cfg, k) != v]}")
@@ -162,6 +181,11 @@ class TrainerCore:
     def pending_bags(self) -> list[Path]:
         dirs = [Path(p) for d in self.cfg.bag_dirs for p in (sorted(glob.glob(d)) if glob.has_magic(d) else [d])]
         bags = [b for d in dirs for b in finished_bags(d)]
+        for partial in (p for d in dirs for p in unfinished_bags(d)):
+            if str(partial) not in self.reported_unfinished:
+                self.reported_unfinished.add(str(partial))
+                self.log(f"unfinished bag {partial} (being written, or left by a killed recorder that has not been "
+                         "restarted to salvage it): not used until it is finished")
         return sorted((b for b in bags if str(b) not in self.seen), key=lambda b: (b.name, str(b)))
 
     def scan(self) -> int:
@@ -186,6 +210,8 @@ class TrainerCore:
                 self.log(f"bag {bag}: {note}")
             for episode in episodes.episodes:
                 self.transitions += len(episode) - 1
+                if str(bag) in self.logged_bags:
+                    continue
                 self.metrics.row("episodes", EPISODE_FIELDS, {
                     "bag": bag.name, "episode": episode[0].episode, "first_step": episode[0].step, "steps": len(episode) - 1,
                     "return": float(sum(o.reward for o in episode[1:])), "success": int(any(o.success for o in episode)),

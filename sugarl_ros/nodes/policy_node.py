@@ -23,6 +23,7 @@ from __future__ import annotations
 import sys
 import time
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist
 from rclpy.node import Node
@@ -89,7 +90,12 @@ class PolicyNode(Node):
                 self._answer(stamp, pieces["pvm/observation"], pieces["sim/step_info"])
 
     def _on_timer(self) -> None:
-        self.matcher.expire(time.monotonic())
+        dropped, events = self.matcher.expire(time.monotonic())
+        for stamp, missing in dropped:
+            self.get_logger().warning(f"observation {stamp} ns never completed (no {missing}): not answered")
+        for kind, stamp, pieces in events:   # complete observations that waited behind the dropped one
+            if kind == NEW:
+                self._answer(stamp, pieces["pvm/observation"], pieces["sim/step_info"])
         self.core.checkpoint_changed()
         if self.waiting is not None:
             self._answer(*self.waiting)
@@ -108,17 +114,19 @@ class PolicyNode(Node):
                 self.get_logger().info(f"waiting: {reason}")
             return
         self.waiting = None
-        if obs_msg.mode != self.config.agent.pvm_mode:
-            self.errors += 1
-            self.get_logger().error(f"pvm/observation is {obs_msg.mode!r}, the policy's pvm_mode is "
-                                    f"{self.config.agent.pvm_mode!r}: not answered")
+        agent = self.config.agent
+        if obs_msg.mode != agent.pvm_mode or obs_msg.num_frames != agent.frame_stack:
+            self._error(f"pvm/observation is {obs_msg.mode!r} of {obs_msg.num_frames} frames, the policy's agent takes "
+                        f"{agent.pvm_mode!r} of {agent.frame_stack} (pvm_mode, frame_stack): not answered")
             return
         try:
             obs = ros_io.pvm_observation_to_numpy(obs_msg)
             motor, sensory, log = self.core.act(stamp, obs, int(info.step))
-        except ValueError as exc:
-            self.errors += 1
-            self.get_logger().error(f"observation {stamp} ns not answered: {exc}")
+        except Exception as exc:   # a malformed observation or a failing network: reported, the node goes on
+            self._error(f"observation {stamp} ns not answered: {type(exc).__name__}: {exc}")
+            return
+        if not (np.all(np.isfinite(motor)) and np.all(np.isfinite(sensory))):
+            self._error(f"observation {stamp} ns not answered: the agent's action is not finite (a diverged checkpoint?)")
             return
         for line in log:
             self.get_logger().info(line)
@@ -127,6 +135,11 @@ class PolicyNode(Node):
         command.header.stamp = obs_msg.header.stamp
         self.pub_motor.publish(command)
         self.actions += 1
+
+    def _error(self, message: str) -> None:
+        self.errors += 1
+        if self.errors <= 5 or self.errors % 100 == 0:
+            self.get_logger().error(f"{message} ({self.errors} errors so far)")
 
     def _publish_diagnostics(self) -> None:
         values = {"mode": self.config.mode, "agent_step": self.core.step, "actions": self.actions,

@@ -67,9 +67,9 @@ class PvmNode(Node):
         assert kind == NEW
         try:
             msg = self._fuse(stamp, pieces)
-        except ValueError as exc:
+        except Exception as exc:   # malformed pieces: reported and counted, the node goes on
             self.bad_sets += 1
-            self.get_logger().error(f"observation set {stamp} ns dropped: {exc}")
+            self.get_logger().error(f"observation set {stamp} ns dropped: {type(exc).__name__}: {exc}")
             return
         self.last_msg = msg
         self.pub.publish(msg)
@@ -80,7 +80,17 @@ class PvmNode(Node):
         rgb = ros_io.image_to_numpy(pieces["camera/image_raw"])
         depth = ros_io.image_to_numpy(pieces["camera/depth"]) if "camera/depth" in pieces else None
         k = np.asarray(pieces["camera/camera_info"].k, np.float64).reshape(3, 3) if "camera/camera_info" in pieces else None
-        self.pvm.add(info.episode_id, rgb, depth, ros_io.pose_to_matrix(pieces["camera/pose"].pose), stamp)
+        pose = ros_io.pose_to_matrix(pieces["camera/pose"].pose)
+        # checked before the frame joins the memory, so a bad set leaves the PVM as it was
+        if rgb.ndim != 3:
+            raise ValueError(f"camera/image_raw is not a colour image ({pieces['camera/image_raw'].encoding})")
+        if depth is not None and depth.shape != rgb.shape[:2]:
+            raise ValueError(f"camera/depth is {depth.shape[1]}x{depth.shape[0]}, the image {rgb.shape[1]}x{rgb.shape[0]}")
+        if self.pvm.episode == info.episode_id and self.pvm.frame_shape not in (None, rgb.shape):
+            raise ValueError(f"image size changed within episode {info.episode_id}")
+        if not np.all(np.isfinite(pose)) or (k is not None and not np.all(np.isfinite(k))):
+            raise ValueError("camera/pose or camera/camera_info is not finite")
+        self.pvm.add(info.episode_id, rgb, depth, pose, stamp)
         fused = self.pvm.observation(k)
         return ros_io.pvm_observation(fused, self.config.pvm_mode, self.pvm.valid, self.pvm.poses, self.pvm.stamps, stamp)
 

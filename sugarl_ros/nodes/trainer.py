@@ -45,12 +45,26 @@ class TrainerNode(Node):
         self._scanned = -1e9
         self._logged_updates = self.core.resumed_updates
         self._closed = False
+        self.failures = 0
         ros_io.wall_timer(self, 0.05, self._work)
         ros_io.wall_timer(self, 1.0, self._publish_diagnostics)
         self.get_logger().info(f"training from {list(self.config.bag_dirs)} into {self.config.checkpoint_dir}"
                                f"{' (watching for new bags)' if self.config.watch else ''}")
 
     def _work(self) -> None:
+        try:
+            self._step()
+        except ExternalShutdownException:
+            raise
+        except Exception as exc:   # a failing update or bag must not crash-loop a respawning trainer
+            self.failures += 1
+            self.get_logger().error(f"training step failed ({self.failures} so far): {type(exc).__name__}: {exc}")
+            if self.failures >= 3:
+                self.get_logger().fatal("three failures in a row: stopping (the last checkpoint stays as it is)")
+                self._finish()
+                raise ExternalShutdownException() from exc
+
+    def _step(self) -> None:
         now = time.monotonic()
         if now - self._scanned >= self.config.watch_period:
             self._scanned = now
@@ -65,6 +79,7 @@ class TrainerNode(Node):
             self._logged_updates = self.core.agent.updates
             self.get_logger().info(f"update {self.core.agent.updates}, agent step {self.core.agent.step}, "
                                    f"replay {len(self.core.replay)}")
+        self.failures = 0
         if self.core.finished:
             self._finish()
             raise ExternalShutdownException()

@@ -10,7 +10,7 @@ from typing import Callable
 
 import rclpy
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -19,31 +19,43 @@ from sugarl_ros.ros.ros_io import ros_argv
 BAD_PARAMETERS = 2
 
 
-def _interrupt(signum, frame) -> None:
-    raise KeyboardInterrupt(signal.Signals(signum).name)
+class _Stop:
+    """Set by SIGINT/SIGTERM; the spin loop checks it between callbacks, so no callback is cut short."""
+
+    def __init__(self) -> None:
+        self.signal: str | None = None
+
+    def __call__(self, signum, frame) -> None:
+        self.signal = signal.Signals(signum).name
 
 
 def run_node(make_node: Callable[[], Node], name: str, argv: list[str] | None = None) -> int:
-    """Run the node `make_node()` builds until Ctrl-C or shutdown; returns the process exit code.
+    """Run the node `make_node()` builds until Ctrl-C, SIGTERM or shutdown; returns the process exit code.
 
-    SIGINT and SIGTERM end the spin with the ROS context still valid, so `destroy_node` can finish its
-    work (the recorder closes its bags) and still log through rosout; rclpy's own handlers would shut
-    the context down first. Every node has a timer of at most a second, so the spin notices promptly.
+    SIGINT and SIGTERM stop the spin between two callbacks, with the ROS context still valid, so
+    `destroy_node` can finish its work (the recorder closes its bags, the trainer saves a checkpoint of
+    a finished update) and still log through rosout; rclpy's own handlers would shut the context down
+    first and interrupt whatever ran. A signal during start-up ends the node before it spins.
     """
+    stop = _Stop()
     rclpy.init(args=ros_argv(argv), signal_handler_options=SignalHandlerOptions.NO)    # Jazzy: returns None
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
     try:
         node = make_node()
     except (ValueError, TypeError, ParameterException) as exc:
         rclpy.logging.get_logger(name).fatal(f"bad configuration: {exc}")
         rclpy.try_shutdown()
         return BAD_PARAMETERS
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
     try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        while stop.signal is None and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except ExternalShutdownException:
         pass
     finally:
+        executor.remove_node(node)
         node.destroy_node()
         rclpy.try_shutdown()
     return 0

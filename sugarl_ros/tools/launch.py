@@ -273,21 +273,26 @@ class Launcher:
             self.say(f"nothing to start (--only {self.only})")
             return BAD_CONFIG
         self.say(f"run directory {self.run_dir}")
-        for proc in self.processes:
-            self._start(proc)
-        while not self.stop_requested:
-            now = time.monotonic()
+        try:
             for proc in self.processes:
-                if proc.popen is not None and proc.returncode is None and proc.popen.poll() is not None:
-                    self._exited(proc, now)
-                if proc.restart_at is not None and now >= proc.restart_at and not self.stop_requested:
-                    self._start(proc)
-                    proc.returncode = None
-            if all(p.finished for p in self.processes):
-                self.say("every node has ended")
-                break
-            time.sleep(0.05)
-        self.shutdown()
+                self._start(proc)
+            while not self.stop_requested:
+                now = time.monotonic()
+                for proc in self.processes:
+                    if proc.popen is not None and proc.returncode is None and proc.popen.poll() is not None:
+                        self._exited(proc, now)
+                    if proc.restart_at is not None and now >= proc.restart_at and not self.stop_requested:
+                        self._start(proc)
+                        proc.returncode = None
+                if all(p.finished for p in self.processes):
+                    self.say("every node has ended")
+                    break
+                time.sleep(0.05)
+        except Exception as exc:   # the launcher's own failure (a log or pid file, a start): stop every node
+            self.say(f"launcher error: {type(exc).__name__}: {exc}; stopping every node")
+            self.exit_code = self.exit_code or 1
+        finally:
+            self.shutdown()
         return self.exit_code
 
     def _exited(self, proc: Process, now: float) -> None:
@@ -339,7 +344,12 @@ class Launcher:
                 time.sleep(0.05)
         for proc in self.processes:
             if proc.popen is not None:
-                proc.popen.wait()
+                code = proc.popen.wait()
+                if proc.returncode is None and code != 0:    # it failed while shutting down
+                    self.say(f"{proc.label} exited with {'signal ' + str(-code) if code < 0 else 'code ' + str(code)} "
+                             "while stopping")
+                    self.exit_code = self.exit_code or 1
+                proc.returncode = code
                 try:   # anything the node left in its process group goes too
                     os.killpg(proc.popen.pid, signal.SIGKILL)
                 except (ProcessLookupError, PermissionError):

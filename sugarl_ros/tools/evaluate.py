@@ -1,0 +1,178 @@
+"""`sugarl-eval CHECKPOINT`: how a trained agent acts and where it looks, against scripted-view baselines.
+
+For each camera policy — the checkpoint's own (`learned`), a `random` view and the `fixed` start view,
+all with the checkpoint's motor policy (mean actions) — and each start view — Robosuite's `sideview`
+(the paper's) and `look_away` (turned `--look-away-deg` from it, so that arm and object are out of
+view and learning to look can show) — it runs N episodes in the env directly and writes
+`metrics.json`:
+
+- `mean_return`: the mean env return of an episode; `success_rate`: episodes in which the task's
+  success check held at some step;
+- `gripper_in_view_rate`, `object_in_view_rate`: the fraction of steps in which at least
+  `min_fraction` of the image shows the gripper (the task's objects). Visibility is judged from a
+  segmentation render of the camera (MuJoCo geom ids per pixel), not from projecting one point: a
+  projected grip site is hidden by its own fingers;
+- `arm_visible_fraction`: the fraction of steps in which the arm (its links or gripper) is in view,
+  which is what lets the inverse model predict the motor action.
+
+and `gaze.png`: a heat map of where the optical axis met the table, per camera policy and start view.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from sim_bridge.env import ActiveCameraEnv, EnvConfig
+from sugarl_ros.core.agent import CheckpointError, load_agent
+from sugarl_ros.core.pvm import PVMBuffer
+
+CAMERA_POLICIES = ("learned", "random", "fixed")
+DEFINITIONS = {
+    "mean_return": "mean env return of an episode",
+    "success_rate": "fraction of episodes in which the task's success check held at some step",
+    "gripper_in_view_rate": "fraction of steps in which at least min_fraction of the image shows the gripper (segmentation)",
+    "arm_visible_fraction": "fraction of steps in which at least min_fraction of the image shows the arm (links or gripper)",
+    "object_in_view_rate": "fraction of steps in which at least min_fraction of the image shows the task's objects",
+}
+START_VIEWS = ("sideview", "look_away")
+
+
+def gaze_point(world_from_optical: np.ndarray, table_z: float) -> np.ndarray | None:
+    """Where the optical axis (+z of the optical frame) meets the plane z = table_z; None if it points away."""
+    origin, axis = world_from_optical[:3, 3], world_from_optical[:3, 2]
+    if axis[2] >= -1e-6:
+        return None
+    t = (table_z - origin[2]) / axis[2]
+    return origin + t * axis
+
+
+def run_episodes(agent, env: ActiveCameraEnv, camera: str, episodes: int, seed: int, min_fraction: float,
+                 progress=None) -> tuple[dict, list[np.ndarray]]:
+    """Episodes of one camera policy from the env's start view; returns the metrics and the gaze points."""
+    parts = env.part_geoms()
+    rng = np.random.default_rng(seed + 99)
+    table_z = float(env.robosuite_env.table_offset[2]) if hasattr(env.robosuite_env, "table_offset") else 0.8
+    returns, successes, gripper, objects, arm, gaze = [], [], [], [], [], []
+    for episode in range(episodes):
+        obs, info = env.reset(seed=seed + episode)
+        pvm = PVMBuffer(agent.cfg.frame_stack, agent.cfg.pvm_mode)
+        total, success, step, done = 0.0, False, 0, False
+        while not done:
+            seg = env.segmentation()
+            threshold = min_fraction * seg.size
+            gripper.append(np.isin(seg, parts["gripper"]).sum() >= threshold)
+            objects.append(np.isin(seg, parts["object"]).sum() >= threshold)
+            arm.append(np.isin(seg, np.concatenate([parts["arm"], parts["gripper"]])).sum() >= threshold)
+            point = gaze_point(obs["pose"], table_z)
+            if point is not None:
+                gaze.append(point[:2])
+            pvm.add(episode, obs["rgb"], obs["depth"], obs["pose"])
+            motor, sensory = agent.act(pvm.observation(env.intrinsics), explore=False, episode_step=step)
+            if camera == "random":
+                sensory = rng.uniform(-1, 1, sensory.shape)
+            elif camera == "fixed":
+                sensory = np.zeros_like(sensory)
+            obs, reward, terminated, truncated, info = env.step(np.concatenate([motor, sensory]))
+            total += reward
+            success |= info["success"]
+            step += 1
+            done = terminated or truncated
+            if progress is not None:
+                progress.update(1)
+        returns.append(total)
+        successes.append(success)
+    metrics = {"mean_return": float(np.mean(returns)), "success_rate": float(np.mean(successes)),
+               "gripper_in_view_rate": float(np.mean(gripper)), "arm_visible_fraction": float(np.mean(arm)),
+               "object_in_view_rate": float(np.mean(objects)), "episodes": episodes, "steps": len(gripper),
+               "returns": [float(r) for r in returns]}
+    return metrics, gaze
+
+
+def gaze_map(gaze: dict[tuple[str, str], list[np.ndarray]], path: Path, table_xy=(0.0, 0.0)) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    views = sorted({v for _, v in gaze}, key=START_VIEWS.index)
+    cameras = [c for c in CAMERA_POLICIES if any(k[0] == c for k in gaze)]
+    fig, axes = plt.subplots(len(views), len(cameras), figsize=(3.2 * len(cameras), 3.0 * len(views)), squeeze=False)
+    extent = (table_xy[0] - 1.5, table_xy[0] + 1.5, table_xy[1] - 1.5, table_xy[1] + 1.5)
+    for i, view in enumerate(views):
+        for j, camera in enumerate(cameras):
+            ax = axes[i][j]
+            points = np.array(gaze.get((camera, view), [])).reshape(-1, 2)
+            hist, _, _ = np.histogram2d(points[:, 0], points[:, 1], bins=40, range=[extent[:2], extent[2:]])
+            ax.imshow(np.log1p(hist.T), origin="lower", extent=extent, cmap="magma")
+            ax.plot([-0.4, 0.4, 0.4, -0.4, -0.4], [-0.4, -0.4, 0.4, 0.4, -0.4], "c-", lw=0.8)   # the table top
+            ax.set_title(f"{camera} camera, {view}", fontsize=9)
+            ax.set_xlabel("x (m)", fontsize=8)
+            ax.set_ylabel("y (m)", fontsize=8)
+    fig.suptitle("where the optical axis met the table plane (log counts)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def evaluate(checkpoint: str, out: Path, episodes: int, horizon: int, seed: int, look_away_deg: float,
+             min_fraction: float, cameras=CAMERA_POLICIES, views=START_VIEWS) -> dict:
+    agent = load_agent(checkpoint, "cpu")
+    out.mkdir(parents=True, exist_ok=True)
+    results, gaze = {}, {}
+    total = len(cameras) * len(views) * episodes * math.ceil(horizon / agent.action_repeat)
+    with tqdm(total=total, desc="evaluating", unit="step", disable=None) as progress:
+        for view in views:
+            config = EnvConfig(task=agent.task, image_width=agent.image_size, image_height=agent.image_size,
+                               action_repeat=agent.action_repeat, horizon=horizon,
+                               start_yaw_deg=look_away_deg if view == "look_away" else 0.0)
+            env = ActiveCameraEnv(config)
+            try:
+                for camera in cameras:
+                    metrics, points = run_episodes(agent, env, camera, episodes, seed, min_fraction, progress)
+                    results.setdefault(camera, {})[view] = metrics
+                    gaze[(camera, view)] = points
+            finally:
+                env.close()
+    report = {"checkpoint": str(Path(checkpoint).resolve()), "updates": agent.updates, "agent_step": agent.step,
+              "task": agent.task, "episodes": episodes, "horizon": horizon, "seed": seed,
+              "look_away_deg": look_away_deg, "min_fraction": min_fraction, "results": results,
+              "definitions": DEFINITIONS}
+    (out / "metrics.json").write_text(json.dumps(report, indent=1))
+    gaze_map(gaze, out / "gaze.png")
+    return report
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="sugarl-eval", description=__doc__.split("\n")[0])
+    parser.add_argument("checkpoint", help="agent checkpoint (e.g. runs/train/checkpoints/agent.pt)")
+    parser.add_argument("--out", default="eval", help="folder for metrics.json and gaze.png")
+    parser.add_argument("--episodes", type=int, default=5, help="episodes per camera policy and start view")
+    parser.add_argument("--horizon", type=int, default=500, help="simulator control steps per episode")
+    parser.add_argument("--seed", type=int, default=1000, help="seed of the first episode (then +1 each)")
+    parser.add_argument("--look-away-deg", type=float, default=60.0, help="yaw of the look-away start view from sideview")
+    parser.add_argument("--min-fraction", type=float, default=0.0015,
+                        help="fraction of the image a part must cover to count as in view (0.0015: ~11 px at 84x84)")
+    args = parser.parse_args(argv)
+    if args.episodes < 1 or args.horizon < 1 or not 0 < args.min_fraction < 1:
+        parser.error("--episodes and --horizon must be >= 1 and --min-fraction in (0, 1)")
+    try:
+        report = evaluate(args.checkpoint, Path(args.out), args.episodes, args.horizon, args.seed, args.look_away_deg,
+                          args.min_fraction)
+    except CheckpointError as exc:
+        print(f"sugarl-eval: {exc}", file=sys.stderr)
+        return 2
+    for camera, views in report["results"].items():
+        for view, m in views.items():
+            print(f"{camera:8s} {view:10s} return {m['mean_return']:7.2f}  success {m['success_rate']:.2f}  gripper in view "
+                  f"{m['gripper_in_view_rate']:.2f}  arm {m['arm_visible_fraction']:.2f}  object {m['object_in_view_rate']:.2f}")
+    print(f"wrote {Path(args.out) / 'metrics.json'} and {Path(args.out) / 'gaze.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
