@@ -38,7 +38,7 @@ test: setup
 	$(PY) -m pytest test
 
 demo: setup
-	$(PY) -m sugarl_ros.tools.demo --out demo_output
+	$(PY) -m sugarl_ros.tools.demo --out runs/demo
 
 bench: setup
 	$(PY) bench/sim_step.py
@@ -47,4 +47,4 @@ bench: setup
 	$(PY) bench/loop.py
 
 clean:
-	rm -rf build $(VENV) demo_output
+	rm -rf build $(VENV) runs/demo

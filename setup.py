@@ -29,6 +29,7 @@ setup(
             "trainer = sugarl_ros.nodes.trainer:main",
             "sugarl-teleop = sugarl_ros.tools.teleop:main",
             "sugarl-launch = sugarl_ros.tools.launch:main",
+            "sugarl-eval = sugarl_ros.tools.evaluate:main",
         ],
     },
 )

@@ -1,0 +1,57 @@
+"""sugarl-eval: visibility from a segmentation render, the gaze point, and metrics.json of a checkpoint
+against the random-view and fixed-view baselines from both start views."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from sim_bridge.env import make_env
+from sugarl_ros.core.agent import SugarlAgent
+from sugarl_ros.core.config import AgentConfig
+from sugarl_ros.tools.evaluate import gaze_point, main
+
+
+def test_the_segmentation_sees_arm_gripper_and_cube_from_sideview_and_none_of_them_looking_away():
+    for yaw, visible in ((0.0, True), (60.0, False)):
+        env = make_env(start_yaw_deg=yaw)
+        try:
+            env.reset(seed=0)
+            seg, parts = env.segmentation(), env.part_geoms()
+            counts = {name: int(np.isin(seg, ids).sum()) for name, ids in parts.items()}
+            assert all(len(ids) for ids in parts.values()), parts
+            if visible:
+                assert counts["arm"] > 300 and counts["gripper"] > 10 and counts["object"] > 5, counts
+                assert (seg >= 0).mean() > 0.9, "table and floor are geoms too"
+            else:
+                assert counts == {"gripper": 0, "arm": 0, "object": 0}, counts
+        finally:
+            env.close()
+
+
+def test_the_gaze_point_is_where_the_optical_axis_meets_the_table():
+    down = np.eye(4)
+    down[:3, :3] = np.diag([1.0, -1.0, -1.0])      # optical z pointing down
+    down[:3, 3] = [0.3, -0.2, 2.0]
+    np.testing.assert_allclose(gaze_point(down, 0.8), [0.3, -0.2, 0.8])
+    up = down.copy()
+    up[:3, :3] = np.eye(3)
+    assert gaze_point(up, 0.8) is None
+
+
+def test_metrics_json_compares_the_checkpoint_with_random_and_fixed_views_from_both_start_views(tmp_path):
+    SugarlAgent(7, 48, AgentConfig(hidden_dim=32, feature_dim=16, bf16=False), seed=0).save(tmp_path / "agent.pt")
+    assert main([str(tmp_path / "agent.pt"), "--out", str(tmp_path / "eval"), "--episodes", "1", "--horizon", "16"]) == 0
+    report = json.loads((tmp_path / "eval" / "metrics.json").read_text())
+    results = report["results"]
+    assert set(results) == {"learned", "random", "fixed"}
+    for camera in results.values():
+        assert set(camera) == {"sideview", "look_away"}
+        for m in camera.values():
+            for key in ("mean_return", "success_rate", "gripper_in_view_rate", "arm_visible_fraction", "object_in_view_rate"):
+                assert key in m and np.isfinite(m[key])
+            assert m["steps"] == 8 and 0 <= m["gripper_in_view_rate"] <= m["arm_visible_fraction"] <= 1
+    assert results["fixed"]["sideview"]["arm_visible_fraction"] == 1.0
+    assert results["fixed"]["look_away"]["arm_visible_fraction"] == 0.0
+    assert (tmp_path / "eval" / "gaze.png").stat().st_size > 5000
+    assert main([str(tmp_path / "missing.pt"), "--out", str(tmp_path / "x")]) == 2
