@@ -45,6 +45,8 @@ bench: setup
 	$(PY) bench/update.py
 	$(PY) bench/inverse_input.py
 	$(PY) bench/loop.py
+	$(PY) bench/train.py
+	$(PY) bench/ingest.py
 
 clean:
 	rm -rf build $(VENV) runs/demo

@@ -84,8 +84,9 @@ def _pose(msg) -> np.ndarray:
     return t
 
 
-def read_episodes(path: str | os.PathLike) -> Episodes:
-    """The validated episodes of a finished bag; BagError names the bag and what is wrong with it."""
+def read_episodes(path: str | os.PathLike, geometry: bool = True) -> Episodes:
+    """The validated episodes of a finished bag; BagError names the bag and what is wrong with it.
+    geometry=False leaves camera/depth unread (only the reproject PVM modes need it)."""
     from rosbags.highlevel import AnyReader
 
     path = Path(path)
@@ -107,10 +108,10 @@ def read_episodes(path: str | os.PathLike) -> Episodes:
             missing = [t for t in REQUIRED if not any(_suffix(c.topic) == t for c in connections)]
             if missing:
                 raise BagError(f"bag {path}: no {', '.join(missing)} stream")
-            for c, timestamp, raw in reader.messages(connections=connections):
+            skipped = ("camera/cmd_vel", "motor/command") + (() if geometry else ("camera/depth",))
+            wanted = [c for c in connections if _suffix(c.topic) not in skipped]
+            for c, timestamp, raw in reader.messages(connections=wanted):
                 name = _suffix(c.topic)
-                if name in ("camera/cmd_vel", "motor/command"):
-                    continue
                 msg = reader.deserialize(raw, c.msgtype)
                 stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
                 pieces = by_stamp.setdefault(stamp, {})

@@ -193,7 +193,7 @@ class TrainerCore:
         added = 0
         for bag in self.pending_bags():
             try:
-                episodes = read_episodes(bag)
+                episodes = read_episodes(bag, geometry=self.cfg.agent.pvm_mode.startswith("reproject"))
                 if not episodes.episodes:
                     raise BagError(f"bag {bag}: no observation")
                 if self.agent is None:
