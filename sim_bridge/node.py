@@ -13,6 +13,7 @@ Parameters: the fields of sim_bridge.bridge.BridgeConfig, flattened (listed with
 from __future__ import annotations
 
 import sys
+import threading
 import time
 
 import numpy as np
@@ -46,6 +47,8 @@ class SimBridgeNode(Node):
         self.publish_depth = config.depth
         self.get_logger().info(f"building {config.task} with {config.robot} ({config.image_width}x{config.image_height}, {self.mode})")
         self.core = BridgeCore(ActiveCameraEnv(config), self.mode, self.config.auto_reset)
+        self._stepping = threading.Lock()   # held while the env steps; destroy_node closes it in between
+        self._closed = False
 
         qos = ros_io.RELIABLE
         self.pub_image = self.create_publisher(Image, "camera/image_raw", qos)
@@ -82,6 +85,11 @@ class SimBridgeNode(Node):
             self._log_rejection(exc)
 
     def _on_motor(self, msg: MotorCommand) -> None:
+        with self._stepping:
+            if not self._closed:
+                self._step_on(msg)
+
+    def _step_on(self, msg: MotorCommand) -> None:
         if self.mode == "lockstep":
             self._drain_twists()  # a Twist sent just before this command must count for this step
         observations = []
@@ -95,6 +103,13 @@ class SimBridgeNode(Node):
         self._publish_stepped(observations)
 
     def _on_reset(self, request: Reset.Request, response: Reset.Response) -> Reset.Response:
+        with self._stepping:
+            if self._closed:
+                response.success, response.message = False, "sim_bridge is shutting down"
+                return response
+            return self._reset(request, response)
+
+    def _reset(self, request: Reset.Request, response: Reset.Response) -> Reset.Response:
         obs = self.core.reset(seed=request.seed if request.seed >= 0 else None)
         self._drain_twists(discard=True)
         self._publish(obs)
@@ -121,7 +136,9 @@ class SimBridgeNode(Node):
 
     # --- stepping -------------------------------------------------------------------------------
     def _free_run_step(self) -> None:
-        self._publish_stepped(self.core.free_run_tick(time.monotonic(), self.config.cmd_timeout))
+        with self._stepping:
+            if not self._closed:
+                self._publish_stepped(self.core.free_run_tick(time.monotonic(), self.config.cmd_timeout))
 
     def _publish_stepped(self, observations: list[Observation]) -> None:
         if observations and self.mode == "lockstep":
@@ -199,7 +216,12 @@ class SimBridgeNode(Node):
             self.get_logger().warning(f"rejected: {exc} (further '{exc.kind}' rejections are only counted)")
 
     def destroy_node(self) -> None:
-        self.core.env.close()
+        # An executor in another thread may still be running a step: wait for it, then let none start.
+        with self._stepping:
+            self._closed = True
+            for timer in list(self.timers):
+                timer.cancel()
+            self.core.env.close()
         super().destroy_node()
 
 

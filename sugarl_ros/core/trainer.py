@@ -36,7 +36,7 @@ from sugarl_ros.core.replay import ReplayBuffer
 DEVICES = ("auto", "cpu", "cuda")
 UPDATE_FIELDS = ("update", "agent_step", "wall_s", "critic_loss", "actor_loss", "inverse_loss", "r_sugarl", "q",
                  "reward_env", "std", "updates_per_s")
-EPISODE_FIELDS = ("bag", "episode", "first_step", "steps", "return", "success", "agent_step")
+EPISODE_FIELDS = ("bag", "episode", "first_step", "steps", "return", "success", "agent_step", "wall_s", "steps_per_s")
 
 
 @dataclass(frozen=True)
@@ -139,6 +139,7 @@ class TrainerCore:
         self.transitions = 0                      # agent steps in the bags ingested
         self.started = time.monotonic()
         self._last_update_time = time.monotonic()
+        self._last_ingest: float | None = None
         self.resumed_updates = 0
         self.saved_updates = -1                   # updates of the newest checkpoint written
         self.logged_bags: set[str] = set()
@@ -206,6 +207,10 @@ class TrainerCore:
                 self.log(f"skipped: {exc}")
                 continue
             self.seen[str(bag)] = ""
+            now = time.monotonic()
+            # agent steps per second arriving in bags since the previous one (the collection rate the trainer sees)
+            rate = episodes.transitions / max(now - self._last_ingest, 1e-9) if self._last_ingest is not None else ""
+            self._last_ingest = now
             for note in episodes.notes:
                 self.log(f"bag {bag}: {note}")
             for episode in episodes.episodes:
@@ -215,7 +220,7 @@ class TrainerCore:
                 self.metrics.row("episodes", EPISODE_FIELDS, {
                     "bag": bag.name, "episode": episode[0].episode, "first_step": episode[0].step, "steps": len(episode) - 1,
                     "return": float(sum(o.reward for o in episode[1:])), "success": int(any(o.success for o in episode)),
-                    "agent_step": self.transitions}, self.transitions)
+                    "agent_step": self.transitions, "wall_s": round(now - self.started, 3), "steps_per_s": rate}, self.transitions)
             added += n
             self.log(f"ingested {bag}: {len(episodes.episodes)} episodes, {n} transitions (replay {len(self.replay)})")
         return added

@@ -345,7 +345,8 @@ class Launcher:
         for proc in self.processes:
             if proc.popen is not None:
                 code = proc.popen.wait()
-                if proc.returncode is None and code != 0:    # it failed while shutting down
+                if proc.returncode is None and code > 0:    # it failed while shutting down (a death by the
+                    # signal sent to stop it is not a failure: e.g. SIGINT racing a clean exit)
                     self.say(f"{proc.label} exited with {'signal ' + str(-code) if code < 0 else 'code ' + str(code)} "
                              "while stopping")
                     self.exit_code = self.exit_code or 1
