@@ -48,7 +48,8 @@ def test_metrics_json_compares_the_checkpoint_with_random_and_fixed_views_from_b
     for camera in results.values():
         assert set(camera) == {"sideview", "look_away"}
         for m in camera.values():
-            for key in ("mean_return", "success_rate", "gripper_in_view_rate", "arm_visible_fraction", "object_in_view_rate"):
+            for key in ("mean_return", "success_rate", "gripper_in_view_rate", "arm_visible_fraction", "object_in_view_rate",
+                        "motor_abs_mean"):
                 assert key in m and np.isfinite(m[key])
             assert m["steps"] == 8 and 0 <= m["gripper_in_view_rate"] <= m["arm_visible_fraction"] <= 1
     assert results["fixed"]["sideview"]["arm_visible_fraction"] == 1.0

@@ -168,6 +168,11 @@ def write_report(out: Path, overrides: dict, train_s: float, eval_s: float) -> P
                 if learned[key] <= other[key]:
                     worse.append(f"- {view}: {key} {learned[key]:.2f} (learned) vs {other[key]:.2f} ({baseline} view)")
     lines += worse or ["- nowhere: the learned camera beats both baselines on return and visibility from both start views."]
+    saturation = float(np.mean([m["motor_abs_mean"] for views in metrics["results"].values() for m in views.values()]))
+    if saturation > 0.8:
+        lines += ["", f"The motor policy's mean actions are near saturation (mean |action| {saturation:.2f}): it pushes the "
+                  "same way whatever it sees, so its camera matters little and a constant action is easy for the inverse "
+                  "model to predict without looking. A longer run (configs/train.yaml) is what this needs."]
     lines += ["", "Visibility is judged from a segmentation render of the camera (a part counts as in view when it covers "
               f"at least {metrics['min_fraction'] * 100:.2f}% of the image).", "",
               "![evaluation](eval/eval.png)", "", "![gaze](eval/gaze.png)", "",

@@ -39,6 +39,7 @@ DEFINITIONS = {
     "gripper_in_view_rate": "fraction of steps in which at least min_fraction of the image shows the gripper (segmentation)",
     "arm_visible_fraction": "fraction of steps in which at least min_fraction of the image shows the arm (links or gripper)",
     "object_in_view_rate": "fraction of steps in which at least min_fraction of the image shows the task's objects",
+    "motor_abs_mean": "mean |motor action| of the policy's means (near 1: saturated, the same push whatever it sees)",
 }
 START_VIEWS = ("sideview", "look_away")
 
@@ -58,7 +59,7 @@ def run_episodes(agent, env: ActiveCameraEnv, camera: str, episodes: int, seed: 
     parts = env.part_geoms()
     rng = np.random.default_rng(seed + 99)
     table_z = float(env.robosuite_env.table_offset[2]) if hasattr(env.robosuite_env, "table_offset") else 0.8
-    returns, successes, gripper, objects, arm, gaze = [], [], [], [], [], []
+    returns, successes, gripper, objects, arm, gaze, motor_abs = [], [], [], [], [], [], []
     for episode in range(episodes):
         obs, info = env.reset(seed=seed + episode)
         pvm = PVMBuffer(agent.cfg.frame_stack, agent.cfg.pvm_mode)
@@ -74,6 +75,7 @@ def run_episodes(agent, env: ActiveCameraEnv, camera: str, episodes: int, seed: 
                 gaze.append(point[:2])
             pvm.add(episode, obs["rgb"], obs["depth"], obs["pose"])
             motor, sensory = agent.act(pvm.observation(env.intrinsics), explore=False, episode_step=step)
+            motor_abs.append(float(np.abs(motor).mean()))
             if camera == "random":
                 sensory = rng.uniform(-1, 1, sensory.shape)
             elif camera == "fixed":
@@ -89,7 +91,8 @@ def run_episodes(agent, env: ActiveCameraEnv, camera: str, episodes: int, seed: 
         successes.append(success)
     metrics = {"mean_return": float(np.mean(returns)), "success_rate": float(np.mean(successes)),
                "gripper_in_view_rate": float(np.mean(gripper)), "arm_visible_fraction": float(np.mean(arm)),
-               "object_in_view_rate": float(np.mean(objects)), "episodes": episodes, "steps": len(gripper),
+               "object_in_view_rate": float(np.mean(objects)), "motor_abs_mean": float(np.mean(motor_abs)),
+               "episodes": episodes, "steps": len(gripper),
                "returns": [float(r) for r in returns]}
     return metrics, gaze
 
