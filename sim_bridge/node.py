@@ -17,7 +17,7 @@ import threading
 import time
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Twist
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -204,12 +204,8 @@ class SimBridgeNode(Node):
                   "rejected_motor_commands": str(c.rejected_motor_commands),
                   "clipped_motor_commands": str(c.clipped_motor_commands), "rejected_cmd_vel": str(c.rejected_cmd_vel)}
         values.update({f"rejected.{k}": str(v) for k, v in c.reasons.items()})
-        status = DiagnosticStatus(level=DiagnosticStatus.OK, name="sim_bridge", hardware_id="robosuite",
-                                  message="stepping" if rate > 0 else "waiting for motor/command",
-                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(msg)
+        ros_io.publish_diagnostics(self, self.pub_diag, "stepping" if rate > 0 else "waiting for motor/command", values,
+                                   name="sim_bridge", hardware_id="robosuite")
 
     def _log_rejection(self, exc: InputRejected) -> None:
         if self.core.counters.first(exc.kind):

@@ -8,6 +8,7 @@ learning), and returns images top row first (the ROS convention).
 from __future__ import annotations
 
 import atexit
+import contextlib
 import threading
 from dataclasses import dataclass
 
@@ -60,17 +61,26 @@ class CameraRenderer:
         self._release()
         atexit.register(self.close)
 
-    def render(self, data: mujoco.MjData, depth: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
-        """Draw the camera; returns (rgb HxWx3 uint8, depth HxW float32 metres or None), top row first."""
+    @contextlib.contextmanager
+    def _drawing(self, data: mujoco.MjData, what: str):
+        """Hold the GL context with the scene of `data` updated for this camera; released afterwards
+        (also on an error), so the next draw may come from another thread."""
         with self._lock:
             if self._gl is None:
-                raise RuntimeError("render() after close()")
+                raise RuntimeError(f"{what}() after close()")
             self._gl.make_current()
-            mujoco.mjv_updateScene(self._model, data, self._option, None, self._camera,
-                                   mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+            try:
+                mujoco.mjv_updateScene(self._model, data, self._option, None, self._camera,
+                                       mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+                yield
+            finally:
+                self._release()
+
+    def render(self, data: mujoco.MjData, depth: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """Draw the camera; returns (rgb HxWx3 uint8, depth HxW float32 metres or None), top row first."""
+        with self._drawing(data, "render"):
             mujoco.mjr_render(self._rect, self._scene, self._context)
             mujoco.mjr_readPixels(self._rgb, self._zbuf if depth else None, self._rect, self._context)
-            self._release()
         rgb = np.ascontiguousarray(self._rgb[::-1])
         if not depth:
             return rgb, None
@@ -82,12 +92,7 @@ class CameraRenderer:
     def segment(self, data: mujoco.MjData) -> np.ndarray:
         """Draw the camera's segmentation: the model geom id seen at each pixel (HxW int32, -1 for none),
         top row first (MuJoCo's segmentation pass colours each scene geom by its index)."""
-        with self._lock:
-            if self._gl is None:
-                raise RuntimeError("segment() after close()")
-            self._gl.make_current()
-            mujoco.mjv_updateScene(self._model, data, self._option, None, self._camera,
-                                   mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        with self._drawing(data, "segment"):
             flags = self._scene.flags
             saved = flags[mujoco.mjtRndFlag.mjRND_SEGMENT], flags[mujoco.mjtRndFlag.mjRND_IDCOLOR]
             flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = 1
@@ -99,7 +104,6 @@ class CameraRenderer:
             scene_ids = (self._rgb[::-1].astype(np.int64) @ np.array([1, 1 << 8, 1 << 16])) - 1
             geoms = np.array([g.objid if g.objtype == mujoco.mjtObj.mjOBJ_GEOM else -1
                               for g in self._scene.geoms[: self._scene.ngeom]] + [-1], np.int64)
-            self._release()
         scene_ids = np.where((scene_ids >= 0) & (scene_ids < len(geoms) - 1), scene_ids, -1)
         return geoms[scene_ids].astype(np.int32)
 

@@ -94,7 +94,7 @@ def read_episodes(path: str | os.PathLike, geometry: bool = True) -> Episodes:
     by_stamp: dict[int, dict[str, object]] = {}
     try:
         with AnyReader([path], default_typestore=typestore()) as reader:
-            connections, namespaces = [], set()
+            streams, namespaces = {}, set()   # connection id -> its DESIGN.md stream name, found once
             for c in reader.connections:
                 name = _suffix(c.topic)
                 if name is None:
@@ -102,16 +102,16 @@ def read_episodes(path: str | os.PathLike, geometry: bool = True) -> Episodes:
                 if c.msgtype != TOPICS[name]:
                     raise BagError(f"bag {path}: topic {c.topic} has type {c.msgtype}, expected {TOPICS[name]}")
                 namespaces.add(c.topic[: len(c.topic) - len(name)])
-                connections.append(c)
+                streams[c.id] = name
             if len(namespaces) > 1:
                 raise BagError(f"bag {path}: streams of several groups {sorted(namespaces)}; one bag per group")
-            missing = [t for t in REQUIRED if not any(_suffix(c.topic) == t for c in connections)]
+            missing = [t for t in REQUIRED if t not in streams.values()]
             if missing:
                 raise BagError(f"bag {path}: no {', '.join(missing)} stream")
             skipped = ("camera/cmd_vel", "motor/command") + (() if geometry else ("camera/depth",))
-            wanted = [c for c in connections if _suffix(c.topic) not in skipped]
+            wanted = [c for c in reader.connections if c.id in streams and streams[c.id] not in skipped]
             for c, timestamp, raw in reader.messages(connections=wanted):
-                name = _suffix(c.topic)
+                name = streams[c.id]
                 msg = reader.deserialize(raw, c.msgtype)
                 stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
                 pieces = by_stamp.setdefault(stamp, {})

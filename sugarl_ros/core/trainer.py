@@ -140,6 +140,7 @@ class TrainerCore:
         self.started = time.monotonic()
         self._last_update_time = time.monotonic()
         self._last_ingest: float | None = None
+        self._can_sample, self._scanned_total = False, -1
         self.resumed_updates = 0
         self.saved_updates = -1                   # updates of the newest checkpoint written
         self.logged_bags: set[str] = set()
@@ -228,7 +229,7 @@ class TrainerCore:
     # --- updates -------------------------------------------------------------------------------------
     def due(self) -> int:
         """Updates owed now (see the module docstring)."""
-        if self.agent is None or not len(self.replay.valid_indices()):
+        if self.agent is None or not self._sampleable():
             return 0
         self.agent.step = self.transitions
         limit = self.cfg.max_updates
@@ -236,6 +237,14 @@ class TrainerCore:
             return max(0, limit - self.agent.updates)
         n = self.agent.updates_due()
         return min(n, limit - self.agent.updates) if limit else n
+
+    def _sampleable(self) -> bool:
+        """The replay holds a transition to sample. Scanned once per new data, not per update: once true it
+        stays true (a ring keeps valid transitions)."""
+        if not self._can_sample and self.replay.total != self._scanned_total:
+            self._scanned_total = self.replay.total
+            self._can_sample = len(self.replay.valid_indices()) > 0
+        return self._can_sample
 
     @property
     def finished(self) -> bool:

@@ -24,7 +24,7 @@ import sys
 import time
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 from rclpy.node import Node
 from std_msgs.msg import String, UInt32
@@ -146,12 +146,7 @@ class PolicyNode(Node):
                   "checkpoint": self.core.checkpoint or "(fresh weights)", "skipped_last_observations": self.skipped_last,
                   "errors": self.errors, "incomplete": self.matcher.counters.incomplete,
                   "waiting_for_subscribers": self.waiting is not None}
-        level = DiagnosticStatus.WARN if self.errors else DiagnosticStatus.OK
-        status = DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=f"{self.config.mode} policy",
-                                  values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(msg)
+        ros_io.publish_diagnostics(self, self.pub_diag, f"{self.config.mode} policy", values, warn=bool(self.errors))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 import torch
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
@@ -107,12 +107,8 @@ class PvmNode(Node):
         values = {"published": self.published, "repeats": c.repeats, "late": c.late, "incomplete": c.incomplete,
                   "bad_sets": self.bad_sets, "pending_sets": len(self.matcher.pending)}
         values.update({f"incomplete.missing.{t}": n for t, n in c.incomplete_missing.items()})
-        level = DiagnosticStatus.WARN if c.incomplete or self.bad_sets else DiagnosticStatus.OK
-        status = DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=f"{self.config.pvm_mode} PVM",
-                                  values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(msg)
+        ros_io.publish_diagnostics(self, self.pub_diag, f"{self.config.pvm_mode} PVM", values,
+                                   warn=bool(c.incomplete or self.bad_sets))
 
 
 def main(argv: list[str] | None = None) -> int:

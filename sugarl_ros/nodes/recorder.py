@@ -21,7 +21,7 @@ from __future__ import annotations
 import sys
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Twist
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -102,11 +102,7 @@ class RecorderNode(Node):
         values = {"written": c.written, "repeats_skipped": c.repeats, "bags_finished": c.bags_finished,
                   "episodes_ended": c.episodes_ended, "waiting_for_step_info": c.waiting}
         values.update({f"written.{t}": n for t, n in c.by_topic.items()})
-        status = DiagnosticStatus(level=DiagnosticStatus.OK, name=self.get_fully_qualified_name(), message="recording",
-                                  values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(msg)
+        ros_io.publish_diagnostics(self, self.pub_diag, "recording", values)
 
     def destroy_node(self) -> None:
         try:

@@ -19,7 +19,7 @@ from __future__ import annotations
 import sys
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import String, UInt32
@@ -110,11 +110,7 @@ class TrainerNode(Node):
                   "replay": len(self.core.replay) if self.core.replay else 0,
                   "bags": sum(1 for r in self.core.seen.values() if not r),
                   "bags_skipped": sum(1 for r in self.core.seen.values() if r), "due": self.core.due()}
-        status = DiagnosticStatus(level=DiagnosticStatus.OK, name=self.get_fully_qualified_name(), message="training",
-                                  values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(msg)
+        ros_io.publish_diagnostics(self, self.pub_diag, "training", values)
 
     def destroy_node(self) -> None:
         self._finish()

@@ -6,6 +6,7 @@ import sys
 
 import numpy as np
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Pose, PoseStamped, Twist
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -27,6 +28,18 @@ def wall_timer(node, period: float, callback):
     """A timer on the steady clock: it fires while sim time stands still (a lockstep graph waiting on a
     node is exactly when timers must still run, and every node but the bridge uses sim time)."""
     return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
+def publish_diagnostics(node, publisher, message: str, values: dict, warn: bool = False, name: str | None = None,
+                        hardware_id: str = "") -> None:
+    """One DiagnosticArray with this node's status (named by its fully qualified name unless given),
+    its values as strings, stamped with the node's clock."""
+    status = DiagnosticStatus(level=DiagnosticStatus.WARN if warn else DiagnosticStatus.OK,
+                              name=name or node.get_fully_qualified_name(), hardware_id=hardware_id, message=message,
+                              values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+    msg = DiagnosticArray(status=[status])
+    msg.header.stamp = node.get_clock().now().to_msg()
+    publisher.publish(msg)
 
 
 def to_time(stamp_ns: int) -> Time:

@@ -366,11 +366,9 @@ def load(path: str, overrides: list[str]) -> tuple[dict, LaunchConfig]:
         raw = yaml.safe_load(Path(path).read_text())
     except (OSError, yaml.YAMLError) as exc:
         raise ConfigError(f"cannot read launch config {path}: {exc}") from exc
-    raw = raw if isinstance(raw, dict) else raw
-    for assignment in overrides:
-        if not isinstance(raw, dict):
-            break
-        apply_override(raw, assignment)
+    if isinstance(raw, dict):   # anything else is refused by parse_config, naming the file
+        for assignment in overrides:
+            apply_override(raw, assignment)
     return raw, parse_config(raw, path)
 
 
