@@ -83,6 +83,21 @@ def test_stacks_are_rebuilt_from_single_frames_with_zero_fill_at_episode_start()
     assert batch.obs.dtype == np.uint8 and rb.frames.dtype == np.uint8
 
 
+def test_sampling_copies_no_frames_and_the_blank_slot_stays_zero():
+    """A batch indexes the replay's frame store (the agent gathers its windows from it in one copy); the
+    spare slot that stands for "no frame" is never written, also when the ring wraps around."""
+    rb = ReplayBuffer(10, (4, 4), motor_dim=2, frame_stack=B, n_step=N, seed=0)
+    rb.add_first(frame(0))
+    for k in range(20):
+        rb.add_step(np.zeros(2), np.zeros(5), 1.0, frame(k + 1), False, k % 4 == 3)
+        if k % 4 == 3:
+            rb.add_first(frame(k + 1))
+    batch = rb.sample(8)
+    assert batch.frame_store is rb.frames and rb.frames.shape[0] == rb.capacity + 1
+    assert not rb.frames[-1].any(), "the blank slot was written"
+    assert not any(isinstance(v, np.ndarray) and v.ndim >= 4 for k, v in vars(batch).items() if k != "frame_store")
+
+
 def test_a_full_ring_samples_only_transitions_whose_frames_are_all_still_stored():
     """Capacity 12, four episodes of 5 observations (stream indices 0..19): slots of 0..7 are overwritten.
     An observation whose B-1 predecessors in its episode were overwritten is not sampled (a zero-filled

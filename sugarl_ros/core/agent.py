@@ -314,9 +314,16 @@ class InverseModel(nn.Module):
     def forward(self, first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
         """own_encoder: frames (N,3,H,W) uint8; shared_features: shared-encoder features (N, repr_dim)."""
         if self.own_encoder:
-            pair = torch.cat([first, second], dim=1).contiguous(memory_format=torch.channels_last)
-            return torch.tanh(self.head(self.trunk(self.encoder(pair))))
-        return torch.tanh(self.head(self.trunk(torch.cat([first, second], dim=-1))))
+            return self.pairs(torch.cat([first, second], dim=1))
+        # the trunk's Linear on [first, second] as two matmuls on its weight's halves: the same sum,
+        # without writing a (N, 2 repr_dim) concatenation of the features first
+        linear, half = self.trunk[0], first.shape[-1]
+        joined = F.linear(first, linear.weight[:, :half]) + F.linear(second, linear.weight[:, half:], linear.bias)
+        return torch.tanh(self.head(self.trunk[1:](joined)))
+
+    def pairs(self, frames: torch.Tensor) -> torch.Tensor:
+        """own_encoder on frame pairs already joined: (N,6,H,W) uint8, o_t's channels then o_{t+1}'s."""
+        return torch.tanh(self.head(self.trunk(self.encoder(frames))))
 
 
 # --- the agent -----------------------------------------------------------------------------------
@@ -426,8 +433,8 @@ class SugarlAgent:
     # --- learning ---------------------------------------------------------------------------
     def _check(self, batch: Batch) -> None:
         cfg = self.cfg
-        if batch.rewards.shape[1] != cfg.n_step or batch.obs.shape[1] != cfg.frame_stack:
-            raise ValueError(f"batch has n={batch.rewards.shape[1]}, B={batch.obs.shape[1]} but the agent's config "
+        if batch.rewards.shape[1] != cfg.n_step or batch.obs_slots.shape[1] != cfg.frame_stack:
+            raise ValueError(f"batch has n={batch.rewards.shape[1]}, B={batch.obs_slots.shape[1]} but the agent's config "
                              f"has n_step={cfg.n_step}, frame_stack={cfg.frame_stack}: build the replay with "
                              "ReplayBuffer.for_agent(cfg, ...)")
 
@@ -441,25 +448,23 @@ class SugarlAgent:
         shift per sample for all its windows, so consecutive observations stay aligned for the inverse
         model; own_encoder: independent shifts of o_t and o_{t+n'}, as DrQ-v2.
         """
-        b, n, size = self.cfg.frame_stack, self.cfg.n_step, len(batch.obs)
+        b, n, size = self.cfg.frame_stack, self.cfg.n_step, len(batch)
         steps = np.asarray(batch.steps, np.int64)
         ends = np.broadcast_to(np.arange(n + 1), (size, n + 1)) if self.cfg.inverse_input == "shared_features" \
             else np.stack([np.zeros(size, np.int64), steps], axis=1)
         frame_index = ends[:, :, None] + np.arange(b)[None, None]                # (N, K, B) into history + window
-        rows = np.arange(size)[:, None, None]
-
-        def pick(past, seq):
-            return None if past is None else np.concatenate([past[:, : b - 1], seq], axis=1)[rows, frame_index]
-
-        frames, depths, poses = (pick(batch.obs, batch.seq_frames), pick(batch.obs_depth, batch.seq_depth),
-                                 pick(batch.obs_pose, batch.seq_pose))
-        flat = lambda a: None if a is None else torch.as_tensor(a.reshape(-1, *a.shape[2:]))  # noqa: E731
-        if self.cfg.pvm_mode.startswith("reproject") and self.intrinsics is None:
-            raise ValueError("learning with pvm_mode reproject needs the camera intrinsics: SugarlAgent(..., intrinsics=K)")
-        k = None if self.intrinsics is None else torch.as_tensor(self.intrinsics)
-        fused = fuse(flat(frames), self.cfg.pvm_mode, flat(depths), flat(poses), k)
-        fused = fused.reshape(size, ends.shape[1], -1, *fused.shape[-2:]).transpose(0, 1).to(self.device)
-        index = steps if ends.shape[1] == n + 1 else np.ones(size, np.int64)
+        history_and_window = np.concatenate([batch.obs_slots[:, : b - 1], batch.seq_slots], axis=1)
+        slots = history_and_window[np.arange(size)[:, None, None], frame_index].transpose(1, 0, 2)  # (K, N, B)
+        frames = torch.as_tensor(batch.gather_frames(slots)).flatten(0, 1)      # (K N, B, 3, H, W): the one gather
+        depths = poses = k = None
+        if self.cfg.pvm_mode.startswith("reproject"):
+            if self.intrinsics is None:
+                raise ValueError("learning with pvm_mode reproject needs the camera intrinsics: SugarlAgent(..., intrinsics=K)")
+            depths, poses = (torch.as_tensor(a).flatten(0, 1) for a in batch.gather_geometry(slots))
+            k = torch.as_tensor(self.intrinsics)
+        fused = fuse(frames, self.cfg.pvm_mode, depths, poses, k)
+        fused = fused.reshape(len(slots), size, -1, *fused.shape[-2:]).to(self.device)
+        index = steps if len(slots) == n + 1 else np.ones(size, np.int64)
         shifted = random_shift(fused, self.cfg.shift_pad, self.generator, shared=self.cfg.inverse_input == "shared_features")
         return shifted, torch.as_tensor(index, device=self.device)
 
@@ -473,18 +478,19 @@ class SugarlAgent:
         """
         motor = torch.as_tensor(batch.seq_motor).to(self.device).float()
         n, steps = motor.shape[:2]
-        if self.inverse.own_encoder:     # single frames o_t..o_{t+n}, step-major: (n+1, N, 3, H, W)
-            seq = torch.as_tensor(batch.seq_frames).to(self.device).transpose(0, 1)
-            first_pair, later_pairs = (seq[0], seq[1]), (seq[1:-1], seq[2:])
+        if self.inverse.own_encoder:     # the pairs (o_t+k, o_t+k+1) gathered joined, step-major: (n, N, 6, H, W)
+            pair_slots = np.stack([batch.seq_slots[:, :-1], batch.seq_slots[:, 1:]], axis=-1).transpose(1, 0, 2)
+            pairs = torch.as_tensor(batch.gather_frames(pair_slots)).flatten(2, 3).to(self.device)
+            first, run_later = self.inverse.pairs(pairs[0]), lambda: self.inverse.pairs(pairs[1:].flatten(0, 1))  # noqa: E731
         else:                            # detached shared features: no gradient into the encoder
             h, later = h.detach(), later.detach()
-            first_pair, later_pairs = (h, later[0]), (later[:-1], later[1:])
-        first = self.inverse(*first_pair)
+            first = self.inverse(h, later[0])
+            run_later = lambda: self.inverse(later[:-1].flatten(0, 1), later[1:].flatten(0, 1))  # noqa: E731
         loss = F.mse_loss(first, motor[:, 0])
         predicted = first.detach()[:, None]
         if steps > 1:
             with torch.no_grad():
-                later_pred = self.inverse(*(x.flatten(0, 1) for x in later_pairs)).reshape(steps - 1, n, -1)
+                later_pred = run_later().reshape(steps - 1, n, -1)
                 predicted = torch.cat([predicted, later_pred.transpose(0, 1)], dim=1)
         return sugarl_reward(predicted, motor, self.cfg.sugarl_reward), loss
 
@@ -565,6 +571,8 @@ class SugarlAgent:
         h = self.encoder(windows[0])
         with torch.no_grad():
             later = self.encoder(windows[1:].flatten(0, 1)).reshape(len(windows) - 1, len(h), -1)
+        if len(later) == 1:      # o_t and o_{t+n'} only: the later window is o_{t+n'}
+            return h, later, later[0]
         next_h = later.flatten(0, 1).index_select(0, (next_index - 1) * len(h) + torch.arange(len(h), device=self.device))
         return h, later, next_h
 

@@ -13,28 +13,55 @@ import numpy as np
 from sugarl_ros.core.config import AgentConfig
 
 
+BLANK = -1   # a slot index meaning "no frame": zeros (before an episode start, past its end)
+
+
 @dataclass
 class Batch:
-    """A sampled batch (numpy). B = frame_stack, n = n_step, N = batch size."""
+    """A sampled batch (numpy). B = frame_stack, n = n_step, N = batch size.
 
-    obs: np.ndarray            # (N, B, 3, H, W) uint8 frames t-B+1..t, zero before the episode start
-    next_obs: np.ndarray       # (N, B, 3, H, W) uint8 frames ending at t+n' (n' = steps actually taken)
+    Frames are not copied at sampling: the batch holds slot indices into the replay's frame store
+    (BLANK where a zero frame belongs), and `obs`, `next_obs` and `seq_frames` gather them when read. The
+    agent gathers the windows it trains on straight from the store in one copy (`gather_frames`).
+    """
+
+    frame_store: np.ndarray    # the replay's frames (capacity + 1, 3, H, W) uint8; the last slot stays zero
+    obs_slots: np.ndarray      # (N, B) slots of the frames t-B+1..t (BLANK before the episode start)
+    next_slots: np.ndarray     # (N, B) slots of the frames ending at t+n' (n' = steps actually taken)
+    seq_slots: np.ndarray      # (N, n+1) slots of the single frames o_t..o_{t+n} (BLANK past the end), for r_sugarl
     motor: np.ndarray          # (N, m) motor action at t
     sensory: np.ndarray        # (N, 5) sensory action at t
     rewards: np.ndarray        # (N, n) env rewards r_t..r_{t+n-1}, zero past the episode end
     step_mask: np.ndarray      # (N, n) 1 where step t+k exists in the episode
-    seq_frames: np.ndarray     # (N, n+1, 3, H, W) single frames o_t..o_{t+n} (zero past the end), for r_sugarl
     seq_motor: np.ndarray      # (N, n, m) motor actions a_t..a_{t+n-1}
     steps: np.ndarray          # (N,) n' = steps actually taken (the target bootstraps gamma^n' V(o_{t+n'}))
     bootstrap: np.ndarray      # (N,) bool: no true terminal inside the n' steps (a time limit bootstraps)
     step_index: np.ndarray | None = None       # (N,) agent step of o_t inside its episode (0 = first obs)
     next_step_index: np.ndarray | None = None  # (N,) the same of o_{t+n'}
-    obs_depth: np.ndarray | None = None       # (N, B, H, W) for the reproject PVM modes
-    obs_pose: np.ndarray | None = None        # (N, B, 4, 4)
-    next_depth: np.ndarray | None = None
-    next_pose: np.ndarray | None = None
-    seq_depth: np.ndarray | None = None       # (N, n+1, H, W) depth of o_t..o_{t+n}
-    seq_pose: np.ndarray | None = None        # (N, n+1, 4, 4)
+    depth_store: np.ndarray | None = None      # (capacity + 1, H, W) float16, for the reproject PVM modes
+    pose_store: np.ndarray | None = None       # (capacity + 1, 4, 4) float32
+
+    def __len__(self) -> int:
+        return len(self.motor)
+
+    def gather_frames(self, slots: np.ndarray) -> np.ndarray:
+        """Frames (..., 3, H, W) uint8 at these slots (any shape; BLANK gives zeros): one copy."""
+        return self.frame_store[slots]
+
+    def gather_geometry(self, slots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Depth (..., H, W) float32 and poses (..., 4, 4) at these slots (BLANK: zero depth, identity)."""
+        if self.depth_store is None:
+            raise ValueError("this replay stores no geometry (build it for a reproject PVM mode)")
+        return self.depth_store[slots].astype(np.float32), self.pose_store[slots]
+
+    # the gathered views, for readers that want arrays (tests, tools)
+    obs = property(lambda self: self.gather_frames(self.obs_slots), doc="(N, B, 3, H, W) frames t-B+1..t")
+    next_obs = property(lambda self: self.gather_frames(self.next_slots), doc="(N, B, 3, H, W) ending at t+n'")
+    seq_frames = property(lambda self: self.gather_frames(self.seq_slots), doc="(N, n+1, 3, H, W) o_t..o_{t+n}")
+    obs_depth = property(lambda self: self.gather_geometry(self.obs_slots)[0] if self.depth_store is not None else None)
+    obs_pose = property(lambda self: self.gather_geometry(self.obs_slots)[1] if self.depth_store is not None else None)
+    seq_depth = property(lambda self: self.gather_geometry(self.seq_slots)[0] if self.depth_store is not None else None)
+    seq_pose = property(lambda self: self.gather_geometry(self.seq_slots)[1] if self.depth_store is not None else None)
 
 
 class ReplayBuffer:
@@ -43,6 +70,14 @@ class ReplayBuffer:
     It holds no discount: a batch says how many steps n' each target spans and whether it bootstraps,
     and the agent applies its own gamma (one source). Build it with `for_agent` so its memory length,
     n, capacity and batch size are the agent's.
+
+    Layout: frames are stored channel-first (3, H, W). A sampled frame is copied twice on its way to
+    the encoder: once from the store into the batch's windows (`Batch.gather_frames`, whole frames:
+    memcpy speed), once by the random shift, the copy that augmentation must make anyway, which also
+    writes the channels_last layout the convolutions read. Channel-first storage is what makes that
+    one gather cheap for a stack of B frames: the 3B channels of a pixel are one evenly strided axis
+    (an HWC store splits them into (B, 3) and the same gather took 3x as long; `bench/update.py
+    --layout` measures both).
     """
 
     def __init__(self, capacity: int, frame_shape: tuple[int, int], motor_dim: int, sensory_dim: int = 5,
@@ -52,7 +87,8 @@ class ReplayBuffer:
             raise ValueError(f"replay capacity {capacity} must exceed frame_stack + n_step")
         h, w = frame_shape
         self.capacity, self.frame_stack, self.n_step, self.batch_size = capacity, frame_stack, n_step, batch_size
-        self.frames = np.zeros((capacity, 3, h, w), np.uint8)
+        # one spare slot at the end stays zero: BLANK (-1) indexes it
+        self.frames = np.zeros((capacity + 1, 3, h, w), np.uint8)
         self.motor = np.zeros((capacity, motor_dim), np.float32)
         self.sensory = np.zeros((capacity, sensory_dim), np.float32)
         self.reward = np.zeros(capacity, np.float32)
@@ -61,8 +97,8 @@ class ReplayBuffer:
         self.has_action = np.zeros(capacity, bool)   # an action was taken at i (false for a last obs)
         self.episode = np.full(capacity, -1, np.int64)
         self.episode_step = np.zeros(capacity, np.int32)  # agent step of the observation inside its episode
-        self.depth = np.zeros((capacity, h, w), np.float16) if store_geometry else None
-        self.pose = np.zeros((capacity, 4, 4), np.float32) if store_geometry else None
+        self.depth = np.zeros((capacity + 1, h, w), np.float16) if store_geometry else None
+        self.pose = np.broadcast_to(np.eye(4, dtype=np.float32), (capacity + 1, 4, 4)).copy() if store_geometry else None
         self.total = 0          # observations ever added; slot = index % capacity
         self._episode = -1
         self._open = False
@@ -105,7 +141,7 @@ class ReplayBuffer:
     def _write(self, frame, depth, pose, episode_step: int) -> None:
         i = self.total % self.capacity
         self.episode_step[i] = episode_step
-        self.frames[i] = np.asarray(frame, np.uint8).transpose(2, 0, 1)
+        self.frames[i] = np.asarray(frame, np.uint8).transpose(2, 0, 1)   # CHW: see ReplayBuffer
         self.has_action[i] = self.terminated[i] = self.truncated[i] = False
         self.reward[i] = 0.0
         self.episode[i] = self._episode
@@ -166,38 +202,16 @@ class ReplayBuffer:
             boot &= ~(alive & self.terminated[slot])
             alive &= ~(self.terminated[slot] | self.truncated[slot])
         seq_idx = t[:, None] + np.arange(n + 1)[None]
-        seq_keep = seq_idx <= (t + steps)[:, None]
-        seq_slots = np.minimum(seq_idx, self.total - 1) % cap
-        seq = self.frames[seq_slots]
-        seq[~seq_keep] = 0
-        batch = Batch(obs=self._stack(t), next_obs=self._stack(t + steps), motor=self.motor[t % cap],
-                      sensory=self.sensory[t % cap], rewards=rewards, step_mask=mask, seq_frames=seq,
-                      seq_motor=seq_motor, steps=steps, bootstrap=boot, step_index=self.episode_step[t % cap],
-                      next_step_index=self.episode_step[(t + steps) % cap])
-        if self.depth is not None:
-            batch.obs_depth, batch.obs_pose = self._geometry(t)
-            batch.next_depth, batch.next_pose = self._geometry(t + steps)
-            batch.seq_depth = self.depth[seq_slots].astype(np.float32)
-            batch.seq_depth[~seq_keep] = 0.0
-            batch.seq_pose = self.pose[seq_slots]
-        return batch
+        seq_slots = np.where(seq_idx <= (t + steps)[:, None], np.minimum(seq_idx, self.total - 1) % cap, BLANK)
+        return Batch(frame_store=self.frames, obs_slots=self._history(t), next_slots=self._history(t + steps),
+                     seq_slots=seq_slots, motor=self.motor[t % cap], sensory=self.sensory[t % cap], rewards=rewards,
+                     step_mask=mask, seq_motor=seq_motor, steps=steps, bootstrap=boot,
+                     step_index=self.episode_step[t % cap], next_step_index=self.episode_step[(t + steps) % cap],
+                     depth_store=self.depth, pose_store=self.pose)
 
-    def _history(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Stream indices t-B+1..t (N,B) and whether each is in t's episode."""
+    def _history(self, t: np.ndarray) -> np.ndarray:
+        """Slots (N, B) of the stream indices t-B+1..t; BLANK where one is not in t's episode."""
         idx = t[:, None] + np.arange(-self.frame_stack + 1, 1)[None]
         same = (idx >= max(0, self.total - self.capacity)) & \
                (self.episode[np.maximum(idx, 0) % self.capacity] == self.episode[t % self.capacity][:, None])
-        return np.maximum(idx, 0) % self.capacity, same
-
-    def _stack(self, t: np.ndarray) -> np.ndarray:
-        slots, same = self._history(t)
-        frames = self.frames[slots]
-        frames[~same] = 0
-        return frames
-
-    def _geometry(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        slots, same = self._history(t)
-        depth = self.depth[slots].astype(np.float32)
-        depth[~same] = 0.0
-        pose = self.pose[slots]
-        return depth, pose
+        return np.where(same, np.maximum(idx, 0) % self.capacity, BLANK)

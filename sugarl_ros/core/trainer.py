@@ -31,6 +31,7 @@ from sugarl_ros.core.agent import CheckpointError, SugarlAgent, load_agent
 from sugarl_ros.core.bags import BagError, finished_bags, unfinished_bags
 from sugarl_ros.core.config import AgentConfig
 from sugarl_ros.core.ingest import Episodes, fill_replay, read_episodes
+from sugarl_ros.core.memory import retain_freed_memory
 from sugarl_ros.core.replay import ReplayBuffer
 
 DEVICES = ("auto", "cpu", "cuda")
@@ -57,6 +58,7 @@ class TrainerConfig:
     task: str = "Lift"                 # the env task of the bags (its beta)
     action_repeat: int = 2             # simulator steps per agent step in the bags (beta scales with it)
     torch_threads: int = 0             # CPU threads of torch (0: torch's choice)
+    retain_memory: bool = True         # keep freed memory for the next update (glibc): CPU updates ~25% faster, RSS stays at its peak
 
     def __post_init__(self) -> None:
         if self.device not in DEVICES:
@@ -127,6 +129,8 @@ class TrainerCore:
         self.cfg, self.log = cfg, log
         if cfg.torch_threads:
             torch.set_num_threads(cfg.torch_threads)
+        if cfg.retain_memory and not retain_freed_memory():
+            log("retain_memory: the C library is not glibc; freed memory goes back to the OS as usual")
         self.device = None if cfg.device == "auto" else cfg.device
         if self.device == "cuda" and not torch.cuda.is_available():
             raise ValueError("parameter device is cuda, but no CUDA device is available")

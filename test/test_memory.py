@@ -1,0 +1,45 @@
+"""The trainer's allocator policy (`retain_memory`): an update reuses the memory the last one freed."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+LAST_UPDATE_FAULTS = """
+import resource, sys
+import numpy as np
+from sugarl_ros.core.memory import retain_freed_memory
+if sys.argv[1] == "retain":
+    assert retain_freed_memory(), "glibc's mallopt refused"
+from sugarl_ros.core.agent import SugarlAgent
+from sugarl_ros.core.config import AgentConfig
+from sugarl_ros.core.replay import ReplayBuffer
+
+cfg = AgentConfig(batch_size=192, hidden_dim=256, bf16=False)   # conv activations of 41 MB: above glibc's 32 MB mmap limit
+rng = np.random.default_rng(0)
+replay = ReplayBuffer.for_agent(cfg, (84, 84), motor_dim=7, seed=0)
+replay.add_first(rng.integers(0, 256, (84, 84, 3), dtype=np.uint8))
+for t in range(60):
+    replay.add_step(rng.uniform(-1, 1, 7), rng.uniform(-1, 1, 5), 0.0, rng.integers(0, 256, (84, 84, 3), dtype=np.uint8),
+                    False, t == 59)
+agent = SugarlAgent(7, 84, cfg)
+faults = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(4):
+    batch = replay.sample()
+    before = faults()
+    agent.update(batch)
+print(faults() - before)
+"""
+
+
+def page_faults_of_the_fourth_update(mode: str) -> int:
+    out = subprocess.run([sys.executable, "-c", LAST_UPDATE_FAULTS, mode], capture_output=True, text=True, check=True)
+    return int(out.stdout.strip())
+
+
+def test_an_update_reuses_the_memory_the_last_one_freed():
+    """With glibc's defaults every update's large activations are fresh mmaps, each page faulted in (and
+    zeroed by the kernel) again; with retain_freed_memory the fourth update finds them in the heap."""
+    default, retained = page_faults_of_the_fourth_update("default"), page_faults_of_the_fourth_update("retain")
+    print(f"minor page faults of the 4th update (batch 192, 84x84): default {default}, retained {retained}")
+    assert default > 5000, f"the default allocator faulted only {default} pages: this comparison shows nothing here"
+    assert retained < default / 20, f"with retained memory the update still faulted {retained} pages (default {default})"
