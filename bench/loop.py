@@ -2,7 +2,9 @@
 
 1. Agent steps/s of the full ROS graph (sugarl-launch configs/collect.yaml: bridge + pvm + policy +
    recorder, lockstep, every step recorded) vs the same agent stepping the env directly in one
-   process (env -> PVM -> agent.act -> env). Target: ratio >= 0.8.
+   process (env -> PVM -> agent.act -> env). Target: ratio >= 0.8. The graph runs as shipped (bridge,
+   pvm and policy composed in one process, `container: loop`) and with every node in a process of its
+   own; same nodes, topics and messages.
 2. Observation-to-command latency through the graph: from the arrival of a step's sim/step_info (the
    bridge's last message of an observation set) to the arrival of the motor/command answering it,
    both seen by one listener process, p50 / p99 in ms.
@@ -79,13 +81,16 @@ class Listener(Node):
             return sorted(t for (g, _), t in self.command_at.items() if g == group)
 
 
-def graph_run(steps: int, actors: int, runs: Path) -> tuple[list[float], list[float]]:
+SEPARATE = [a for n in ("sim_bridge", "pvm_node", "policy_node") for a in ("--set", f"nodes.{n}.container=")]
+
+
+def graph_run(steps: int, actors: int, runs: Path, sets: tuple[str, ...] = ()) -> tuple[list[float], list[float]]:
     """Steps/s per group and the latencies (s) of group 0 through sugarl-launch."""
     groups = [f"actor_{k}" for k in range(actors)]
     with spinning_context(int(os.environ["ROS_DOMAIN_ID"])) as ros:
         listener = ros.add(Listener(ros.context, groups))
         command = [sys.executable, "-m", "sugarl_ros.tools.launch", str(ROOT / "configs" / "collect.yaml"),
-                   "--set", f"runs_dir={runs}", "--set", f"name=bench_{actors}", "--set", f"actors={actors}",
+                   "--set", f"runs_dir={runs}", "--set", f"name=bench_{actors}_{len(sets)}", "--set", f"actors={actors}", *sets,
                    "--set", f"nodes.sim_bridge.parameters.horizon={20 * (steps + WARMUP)}",
                    "--set", "nodes.policy_node.parameters.mode=eval"]
         launch = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, cwd=ROOT)
@@ -119,15 +124,19 @@ def main() -> None:
         # the machine's speed drifts: the direct loop is timed before and after the graph, and compared with the mean
         before = {n: direct_rate(args.steps, n) for n in threads}
         one, latencies = graph_run(args.steps, 1, Path(tmp))
+        separate, separate_latencies = graph_run(args.steps, 1, Path(tmp), tuple(SEPARATE))
         after = {n: direct_rate(args.steps, n) for n in threads}
         two, _ = graph_run(args.steps, 2, Path(tmp))
     best = max(threads, key=lambda n: before[n] + after[n])     # torch's default thread count or 1, whichever is faster
     direct = (before[best] + after[best]) / 2
-    p50, p99 = (np.percentile(np.array(latencies) * 1e3, q) for q in (50, 99))
     by = "; ".join(f"{n} torch thread(s): {before[n]:.1f} before, {after[n]:.1f} after" for n in threads)
     print(f"agent steps/s, env + PVM + agent in one process:      {direct:7.1f}   ({by})")
-    print(f"agent steps/s, ROS graph (bridge+pvm+policy+recorder): {one[0]:7.1f}   ratio {one[0] / direct:.2f} (target >= 0.8)")
-    print(f"observation -> command latency through the graph:     p50 {p50:.1f} ms, p99 {p99:.1f} ms ({len(latencies)} steps)")
+    print(f"agent steps/s, ROS graph (bridge+pvm+policy+recorder): {one[0]:7.1f}   ratio {one[0] / direct:.2f} (target >= 0.8), "
+          "bridge + pvm + policy composed (as shipped)")
+    print(f"                                     every node alone: {separate[0]:7.1f}   ratio {separate[0] / direct:.2f}")
+    for label, lat in (("composed", latencies), ("every node alone", separate_latencies)):
+        p50, p99 = (np.percentile(np.array(lat) * 1e3, q) for q in (50, 99))
+        print(f"observation -> command latency, {label + ':':18s} p50 {p50:.1f} ms, p99 {p99:.1f} ms ({len(lat)} steps)")
     print(f"steps/s with 2 actor groups: {' + '.join(f'{r:.1f}' for r in two)} = {sum(two):.1f} in total, "
           f"vs {one[0]:.1f} with 1 group ({sum(two) / one[0]:.2f}x; 2 cores)")
 

@@ -3,6 +3,9 @@
 # random actions during the warm-up); give it a checkpoint to collect with a trained agent.
 #   sugarl-launch configs/collect.yaml                       # one group, until Ctrl-C
 #   sugarl-launch configs/collect.yaml --set actors=2 --set nodes.recorder.parameters.max_episodes=4
+# The bridge, pvm and policy of a group share one process (container: loop; their topics and messages
+# are the same); the policy's respawn then waits for a process of its own:
+#   sugarl-launch configs/collect.yaml --set nodes.policy_node.container=      # policy in its own process
 name: collect
 runs_dir: runs
 actors: 1
@@ -19,6 +22,7 @@ x-pvm: &pvm                 # shared by the pvm node and the policy
 
 nodes:
   - name: sim_bridge
+    container: loop         # bridge, pvm and policy in one process: ~30% more steps/s (bench/loop.py)
     required: true
     parameters:
       <<: *timing
@@ -26,10 +30,12 @@ nodes:
       horizon: 500            # control steps: 250 agent steps per episode
       seed: "{seed}"
   - name: pvm_node
+    container: loop
     respawn: true
     parameters:
       <<: *pvm
   - name: policy_node
+    container: loop
     respawn: true
     respawn_delay: 0.5
     parameters:

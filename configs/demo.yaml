@@ -29,6 +29,7 @@ x-agent: &agent
 
 nodes:
   - name: sim_bridge
+    container: loop         # bridge, pvm and policy in one process: ~30% more steps/s (bench/loop.py)
     required: true
     parameters:
       <<: *timing
@@ -38,11 +39,13 @@ nodes:
       image_height: 64
       seed: "{seed}"
   - name: pvm_node
+    container: loop
     respawn: true
     parameters:
       pvm_mode: stack
       frame_stack: 3
   - name: policy_node
+    container: loop
     respawn: true
     respawn_delay: 0.5
     parameters:

@@ -36,6 +36,7 @@ x-agent: &agent              # shared by the policies and the trainer (one sourc
 
 nodes:
   - name: sim_bridge
+    container: loop         # bridge, pvm and policy in one process: ~30% more steps/s (bench/loop.py)
     required: true
     parameters:
       <<: *timing
@@ -43,11 +44,13 @@ nodes:
       horizon: 500
       seed: "{seed}"
   - name: pvm_node
+    container: loop
     respawn: true
     parameters:
       pvm_mode: stack
       frame_stack: 3
   - name: policy_node
+    container: loop
     respawn: true
     respawn_delay: 0.5
     parameters:

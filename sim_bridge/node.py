@@ -148,13 +148,9 @@ class SimBridgeNode(Node):
 
     def _drain_twists(self, discard: bool = False) -> None:
         """Take the Twists already delivered to the subscription without waiting for the executor."""
-        while True:
-            with self.sub_twist.handle:
-                taken = self.sub_twist.handle.take_message(self.sub_twist.msg_type, self.sub_twist.raw)
-            if taken is None:
-                return
+        for twist in ros_io.take_ready(self.sub_twist):
             if not discard:
-                self._on_twist(taken[0])
+                self._on_twist(twist)
 
     # --- outputs ------------------------------------------------------------------------------
     def _republish_if_waiting(self) -> None:
@@ -219,6 +215,9 @@ class SimBridgeNode(Node):
                 timer.cancel()
             self.core.env.close()
         super().destroy_node()
+
+
+NODE = SimBridgeNode   # what `sugarl_ros.ros.container` composes
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,10 +1,28 @@
 """A process for launcher tests, run as a node module; its node name says what it does:
 `fail` exits with code 3, `stubborn` ignores SIGINT and SIGTERM (only SIGKILL stops it), `parent` starts
-a child that ignores both (and prints its pid), others idle."""
+a child that ignores both (and prints its pid), others idle. `NODE` is a real rclpy node for containers."""
+import os
 import signal
 import subprocess
 import sys
 import time
+
+from rclpy.node import Node
+
+
+class SayNode(Node):
+    """Declares `word` (refusing 'bad') and logs its name, namespace, word, process and sim-time setting."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("say", **kwargs)
+        word = self.declare_parameter("word", "").value
+        if word == "bad":
+            raise ValueError("parameter word must not be 'bad'")
+        self.get_logger().info(f"{self.get_namespace()}/{self.get_name()} says {word} in pid {os.getpid()} "
+                               f"with use_sim_time {self.get_parameter('use_sim_time').value}")
+
+
+NODE = SayNode
 
 if __name__ == "__main__":
     name = next((a.split(":=", 1)[1] for a in sys.argv if a.startswith("__node:=")), "idle")

@@ -82,7 +82,9 @@ def steps_of(bag) -> list[tuple[int, int]]:
 def test_sigkill_of_the_policy_is_waited_out_respawned_mid_episode_and_sigint_stops_every_process(tmp_path, ros_context):
     listener = ros_context.add(Listener(ros_context.context))
     # the respawn waits longer than the bridge's 5 s between "waiting" warnings, so it must warn once
-    with Launch(tmp_path, "nodes.sim_bridge.parameters.horizon=60", "nodes.policy_node.respawn_delay=5.5") as run:
+    # the policy in a process of its own (collect.yaml composes it with the bridge and the pvm)
+    with Launch(tmp_path, "nodes.sim_bridge.parameters.horizon=60", "nodes.policy_node.respawn_delay=5.5",
+                "nodes.policy_node.container=") as run:
         policy = run.wait_pid("actor_0/policy_node")
         listener.wait_for(lambda s: any(i.step >= 5 for i in s.infos), 120, "step 5")
         first_pids = set(run.pids().values())

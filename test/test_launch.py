@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 from launch_run import alive
-from sugarl_ros.tools.launch import ConfigError, Launcher, apply_override, load, parse_config
+from sugarl_ros.tools.launch import ConfigError, Launcher, NodeSpec, apply_override, container_spec, load, parse_config
 
 TEST_DIR = Path(__file__).resolve().parent
 REPO = TEST_DIR.parent
@@ -42,6 +42,9 @@ def stub(name: str, **spec) -> dict:
     ({"nodes": [{"name": "pvm_node", "role": "both"}]}, ["role"]),
     ({"nodes": [{"name": "pvm_node"}, {"name": "pvm_node"}]}, ["two nodes"]),
     ({"nodes": []}, ["nodes"]),
+    ({"nodes": [{"name": "pvm_node", "container": "c"}, {"name": "trainer", "role": "learner", "container": "c"}]},
+     ["container 'c'", "roles"]),
+    ({"nodes": [{"name": "pvm_node", "container": "recorder"}, {"name": "recorder"}]}, ["container 'recorder'", "no node"]),
 ])
 def test_a_bad_config_names_the_key(config, words):
     with pytest.raises(ConfigError) as err:
@@ -61,8 +64,11 @@ def test_overrides_reach_top_level_values_and_node_parameters_by_node_name():
             apply_override(raw, bad)
 
 
+SEPARATE = [f"nodes.{n}.container=" for n in ("sim_bridge", "pvm_node", "policy_node")]   # one process per node
+
+
 def test_actor_groups_get_namespaces_their_own_clock_seeds_and_only_selects_a_role(tmp_path):
-    _, cfg = load(str(REPO / "configs" / "collect.yaml"), ["actors=2", "seed=10", f"runs_dir={tmp_path}"])
+    _, cfg = load(str(REPO / "configs" / "collect.yaml"), ["actors=2", "seed=10", f"runs_dir={tmp_path}", *SEPARATE])
     cfg.nodes.append(parse_config({"nodes": [{"name": "trainer", "role": "learner"}]}, "t").nodes[0])
     procs = Launcher(cfg).plan()
     assert [p.label for p in procs] == [f"actor_{k}/{n}" for n in ("sim_bridge", "pvm_node", "policy_node", "recorder")
@@ -80,6 +86,58 @@ def test_actor_groups_get_namespaces_their_own_clock_seeds_and_only_selects_a_ro
     assert not any(a.startswith("__ns") for a in trainer.command)
     assert [p.label for p in Launcher(cfg, only="learner").plan()] == ["trainer"]
     assert len(Launcher(cfg, only="actors").plan()) == 8
+
+
+def test_a_container_is_one_process_per_group_with_each_nodes_own_name_parameters_and_sim_time(tmp_path):
+    """collect.yaml composes the bridge, pvm and policy of each group into one process (container `loop`)."""
+    _, cfg = load(str(REPO / "configs" / "collect.yaml"), ["actors=2", f"runs_dir={tmp_path}"])
+    procs = Launcher(cfg).plan()
+    assert [p.label for p in procs] == [f"actor_{k}/{n}" for n in ("loop", "recorder") for k in (0, 1)]
+    loop1 = next(p for p in procs if p.label == "actor_1/loop")
+    assert loop1.command[1:3] == ["-m", "sugarl_ros.ros.container"]
+    nodes = [loop1.command[i + 1: i + 4] for i, a in enumerate(loop1.command) if a == "--node"]
+    assert [(name, module) for name, module, _ in nodes] == [
+        ("sim_bridge", "sim_bridge.node"), ("pvm_node", "sugarl_ros.nodes.pvm_node"), ("policy_node", "sugarl_ros.nodes.policy_node")]
+    assert yaml.safe_load(Path(nodes[2][2]).read_text())["/actor_1/policy_node"]["ros__parameters"]["seed"] == 1
+    sim_time = [loop1.command[i + 1] for i, a in enumerate(loop1.command) if a == "--sim-time"]
+    assert sim_time == ["pvm_node", "policy_node"], "the bridge publishes the clock; the others run on it"
+    assert loop1.command[loop1.command.index("--ros-args"):] == ["--ros-args", "-r", "__ns:=/actor_1", "-r", "/clock:=/actor_1/clock"]
+    assert loop1.spec.required and not loop1.spec.respawn, "the bridge is required and does not respawn"
+
+
+def test_a_containers_process_settings_combine_its_nodes_conservatively():
+    members = [NodeSpec("a", respawn=True, respawn_delay=0.5, respawn_max_retries=-1),
+               NodeSpec("b", required=True, respawn=True, respawn_delay=2.0, respawn_max_retries=3)]
+    spec = container_spec("c", members)
+    assert (spec.required, spec.respawn, spec.respawn_delay, spec.respawn_max_retries) == (True, True, 2.0, 3)
+    assert not container_spec("c", [*members, NodeSpec("d")]).respawn, "one node that must not restart holds them all"
+
+
+def test_composed_nodes_share_a_process_keep_their_own_names_and_parameters_and_a_bad_one_ends_it_with_2(tmp_path):
+    config = {"name": "composed", "nodes": [stub("hello", container="c", parameters={"word": "hi"}),
+                                             stub("there", container="c", sim_time=False, parameters={"word": "you"}),
+                                             stub("idle")]}
+    proc = launch(tmp_path, config)
+    lines, end = [], time.monotonic() + 60
+    while sum("says" in line for line in lines) < 2 and time.monotonic() < end:
+        lines.append(proc.stdout.readline())
+    proc.send_signal(signal.SIGINT)
+    out = "".join(lines) + proc.communicate(timeout=30)[0]
+    pids = yaml.safe_load((tmp_path / "runs" / "composed" / "pids.json").read_text())
+    assert set(pids) == {"actor_0/c", "actor_0/idle"}, pids
+    said = {line.split(" says ")[0].split()[-1]: line for line in out.splitlines() if "says" in line}
+    assert "in pid" in said["/actor_0/hello"] and "says hi" in said["/actor_0/hello"], out
+    assert "says you" in said["/actor_0/there"], out
+    pid_of = lambda line: line.split("in pid ")[1].split()[0]  # noqa: E731
+    assert pid_of(said["/actor_0/hello"]) == pid_of(said["/actor_0/there"]), "both nodes run in the container's process"
+    assert "use_sim_time True" in said["/actor_0/hello"] and "use_sim_time False" in said["/actor_0/there"]
+    assert proc.returncode == 0, out
+
+    bad = {"name": "bad", "nodes": [stub("hello", container="c", required=True, parameters={"word": "bad"}),
+                                     stub("there", container="c")]}
+    proc = launch(tmp_path, bad)
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 2 and "must not be 'bad'" in out, out
 
 
 def test_a_failing_required_node_is_respawned_up_to_its_retries_then_ends_the_launch_with_its_code(tmp_path):

@@ -53,8 +53,8 @@ class PolicyNode(Node):
         self.pub_twist = self.create_publisher(Twist, "camera/cmd_vel", qos)
         self.pub_motor = self.create_publisher(MotorCommand, "motor/command", qos)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos)
-        self.create_subscription(PvmObservation, "pvm/observation", lambda m: self._on_piece("pvm/observation", m), qos)
-        self.create_subscription(StepInfo, "sim/step_info", lambda m: self._on_piece("sim/step_info", m), qos)
+        self.inputs = {topic: self.create_subscription(kind, topic, lambda m, t=topic: self._on_piece(t, m), qos)
+                       for topic, kind in (("pvm/observation", PvmObservation), ("sim/step_info", StepInfo))}
         self.create_subscription(String, self.config.checkpoint_topic, self._on_checkpoint, qos)
         self.create_subscription(UInt32, self.config.due_topic, self._on_due, qos)
         self.trainer_due, self._due_at = 0, -1e9
@@ -85,6 +85,12 @@ class PolicyNode(Node):
         return ""
 
     def _on_piece(self, topic: str, msg) -> None:
+        self._add(topic, msg)
+        for other, subscription in self.inputs.items():   # the other piece, if delivered: no second wake
+            for piece in ros_io.take_ready(subscription):
+                self._add(other, piece)
+
+    def _add(self, topic: str, msg) -> None:
         for kind, stamp, pieces in self.matcher.add(topic, ros_io.from_time(msg.header.stamp), msg, time.monotonic()):
             if kind == NEW:   # a repeat was answered already (or skipped as an episode's last)
                 self._answer(stamp, pieces["pvm/observation"], pieces["sim/step_info"])
@@ -147,6 +153,9 @@ class PolicyNode(Node):
                   "errors": self.errors, "incomplete": self.matcher.counters.incomplete,
                   "waiting_for_subscribers": self.waiting is not None}
         ros_io.publish_diagnostics(self, self.pub_diag, f"{self.config.mode} policy", values, warn=bool(self.errors))
+
+
+NODE = PolicyNode   # what `sugarl_ros.ros.container` composes
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -49,13 +49,19 @@ class PvmNode(Node):
         qos = ros_io.RELIABLE
         self.pub = self.create_publisher(PvmObservation, "pvm/observation", qos)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos)
-        for topic, kind in topics.items():
-            self.create_subscription(kind, topic, lambda msg, t=topic: self._on_piece(t, msg), qos)
+        self.subscriptions_by_topic = {topic: self.create_subscription(kind, topic, lambda msg, t=topic: self._on_piece(t, msg), qos)
+                                       for topic, kind in topics.items()}
         ros_io.wall_timer(self, 0.5, self._expire)
         ros_io.wall_timer(self, 1.0, self._publish_diagnostics)
         self.get_logger().info(f"fusing {self.config.frame_stack} frames ({self.config.pvm_mode})")
 
     def _on_piece(self, topic: str, msg) -> None:
+        self._add(topic, msg)
+        for other, subscription in self.subscriptions_by_topic.items():   # the rest of the set, if delivered
+            for piece in ros_io.take_ready(subscription):
+                self._add(other, piece)
+
+    def _add(self, topic: str, msg) -> None:
         for event in self.matcher.add(topic, ros_io.from_time(msg.header.stamp), msg, time.monotonic()):
             self._on_event(*event)
 
@@ -109,6 +115,9 @@ class PvmNode(Node):
         values.update({f"incomplete.missing.{t}": n for t, n in c.incomplete_missing.items()})
         ros_io.publish_diagnostics(self, self.pub_diag, f"{self.config.pvm_mode} PVM", values,
                                    warn=bool(c.incomplete or self.bad_sets))
+
+
+NODE = PvmNode   # what `sugarl_ros.ros.container` composes
 
 
 def main(argv: list[str] | None = None) -> int:

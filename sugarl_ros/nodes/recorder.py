@@ -114,6 +114,9 @@ class RecorderNode(Node):
         super().destroy_node()
 
 
+NODE = RecorderNode   # what `sugarl_ros.ros.container` composes
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `recorder` executable."""
     return run_node(RecorderNode, "recorder", argv)

@@ -117,6 +117,9 @@ class TrainerNode(Node):
         super().destroy_node()
 
 
+NODE = TrainerNode   # what `sugarl_ros.ros.container` composes
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `trainer` executable."""
     return run_node(TrainerNode, "trainer", argv)

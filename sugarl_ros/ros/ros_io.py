@@ -162,6 +162,21 @@ def pvm_observation_to_numpy(msg: PvmObservation) -> np.ndarray:
     return from_frames(np.stack(frames), msg.mode)
 
 
+def take_ready(subscription) -> list:
+    """The messages already delivered to `subscription`, taken now without waiting for the executor.
+
+    A callback that handles one piece of an observation set takes the rest this way: one executor wake
+    for the whole set instead of one per message (an executor that had them ready finds nothing left
+    and calls nothing)."""
+    taken = []
+    while True:
+        with subscription.handle:
+            message = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+        if message is None:
+            return taken
+        taken.append(message[0])
+
+
 def ros_argv(argv: list[str] | None = None) -> list[str]:
     """argv with a bare `--params-file F` moved behind `--ros-args`, as `ros2 run ... --ros-args --params-file F` would pass it."""
     argv = list(sys.argv if argv is None else argv)

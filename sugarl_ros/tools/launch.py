@@ -7,6 +7,10 @@
   exit ends the launch.
 - Ctrl-C or SIGTERM: SIGINT to every node, SIGTERM 5 s later to those still running, SIGKILL 5 s
   after that; the launcher returns only once every process is gone.
+- Nodes that name the same `container` run in one process per group (ROS 2 composition,
+  `sugarl_ros.ros.container`): the messages between them are handed over inside the process, without
+  waking another. That process is required if one of them is, respawns only if all of them do (after
+  the longest delay, within the fewest retries), and is labelled and logged by the container's name.
 - `actors: N` starts the actor nodes N times, under namespaces actor_0 .. actor_{N-1}, each group
   on its own bridge's clock (/clock remapped into the group) and with seed = seed + k.
   `--only actors|learner` starts one role, so one config serves one machine or several.
@@ -67,6 +71,7 @@ class NodeSpec:
     respawn_delay: float = 1.0         # seconds before a restart
     respawn_max_retries: int = -1      # restarts allowed (-1: unlimited)
     sim_time: bool = True              # use_sim_time (actor nodes other than the bridge: its /clock)
+    container: str = ""                # nodes naming one container share a process ('' : a process of its own)
     parameters: dict = field(default_factory=dict)   # ROS parameters; {group}, {seed}, {run_dir} are substituted
 
 
@@ -120,9 +125,11 @@ def parse_config(raw: Any, source: str) -> LaunchConfig:
         spec = NodeSpec(**node)
         where = f"{source}: node {spec.name}"
         spec.executable = spec.executable or spec.name
-        for key, kind in (("name", str), ("executable", str), ("module", str), ("role", str), ("required", bool), ("respawn", bool),
-                          ("respawn_delay", float), ("respawn_max_retries", int), ("sim_time", bool), ("parameters", dict)):
-            setattr(spec, key, _typed(f"{where}: {key}", getattr(spec, key) if getattr(spec, key) is not None else {}, kind))
+        for key, kind in (("name", str), ("executable", str), ("module", str), ("role", str), ("required", bool),
+                          ("respawn", bool), ("respawn_delay", float), ("respawn_max_retries", int), ("sim_time", bool),
+                          ("container", str), ("parameters", dict)):
+            value = getattr(spec, key)   # null: the default
+            setattr(spec, key, _typed(f"{where}: {key}", getattr(NodeSpec(name=""), key) if value is None else value, kind))
         if spec.executable not in EXECUTABLES and not spec.module:
             raise ConfigError(f"{where}: executable {spec.executable!r} is not one of {sorted(EXECUTABLES)}")
         if spec.role not in ROLES:
@@ -133,6 +140,13 @@ def parse_config(raw: Any, source: str) -> LaunchConfig:
             raise ConfigError(f"{where}: respawn_delay must be >= 0 and respawn_max_retries >= -1")
         names.add(spec.name)
         specs.append(spec)
+    for container in {s.container for s in specs if s.container}:
+        members = [s for s in specs if s.container == container]
+        if container in names or "/" in container:
+            raise ConfigError(f"{source}: container {container!r} must be a plain name that no node has")
+        if len({s.role for s in members}) > 1:
+            raise ConfigError(f"{source}: container {container!r} mixes roles ({', '.join(f'{s.name}: {s.role}' for s in members)}); "
+                              "one process runs in one place")
     cfg.nodes = specs
     return cfg
 
@@ -178,9 +192,18 @@ def _substitute(value: Any, values: dict[str, Any]) -> Any:
     return value
 
 
+def container_spec(name: str, members: list[NodeSpec]) -> NodeSpec:
+    """The process settings of a container: required if one member is, respawning only if all are (the
+    longest delay, the fewest retries)."""
+    retries = [m.respawn_max_retries for m in members if m.respawn_max_retries >= 0]
+    return NodeSpec(name=name, executable="container", role=members[0].role, required=any(m.required for m in members),
+                    respawn=all(m.respawn for m in members), respawn_delay=max(m.respawn_delay for m in members),
+                    respawn_max_retries=min(retries) if retries else -1, container=name)
+
+
 @dataclass
 class Process:
-    """One node process of the launch and its restarts."""
+    """One node process of the launch (one node, or the nodes of a container) and its restarts."""
 
     spec: NodeSpec
     group: str                         # namespace ('' : root)
@@ -213,30 +236,58 @@ class Launcher:
 
     # --- the processes ------------------------------------------------------------------------
     def plan(self) -> list[Process]:
-        """Every process of the config (for --only, of one role), with its params file written."""
+        """Every process of the config (for --only, of one role), with the params files written."""
         (self.run_dir / "logs").mkdir(parents=True, exist_ok=True)
         (self.run_dir / "params").mkdir(parents=True, exist_ok=True)
         groups = [f"actor_{k}" for k in range(self.cfg.actors)]
+        containers: dict[tuple[str, str], list[tuple[NodeSpec, Path]]] = {}
         for spec in self.cfg.nodes:
             if self.only is not None and spec.role != {"actors": "actor", "learner": "learner"}[self.only]:
                 continue
             targets = [(g, self.cfg.seed + k) for k, g in enumerate(groups)] if spec.role == "actor" else [("", self.cfg.seed)]
             for group, seed in targets:
-                values = {"group": group or "learner", "seed": seed, "run_dir": str(self.run_dir.resolve()),
-                          "actors": self.cfg.actors}
-                params = _substitute(spec.parameters, values)
-                fqn = f"/{group}/{spec.name}" if group else f"/{spec.name}"
-                stem = f"{group}.{spec.name}" if group else spec.name
-                params_file = self.run_dir / "params" / f"{stem}.yaml"
-                params_file.write_text(yaml.safe_dump({fqn: {"ros__parameters": params}}, sort_keys=False))
+                params_file = self._params_file(spec, group, seed)
+                if spec.container:
+                    if (spec.container, group) not in containers:   # the process takes the place of its first node
+                        containers[spec.container, group] = []
+                        self.processes.append(Process(spec, group, [], Path()))
+                    containers[spec.container, group].append((spec, params_file))
+                    continue
                 command = [sys.executable, "-m", spec.module or EXECUTABLES[spec.executable], "--ros-args", "-r", f"__node:={spec.name}"]
-                if group:
-                    command += ["-r", f"__ns:=/{group}", "-r", f"/clock:=/{group}/clock"]
-                command += ["--params-file", str(params_file)]
-                if spec.sim_time and group and spec.executable != "sim_bridge":
+                command += self._group_args(group) + ["--params-file", str(params_file)]
+                if self._uses_sim_time(spec, group):
                     command += ["-p", "use_sim_time:=true"]
-                self.processes.append(Process(spec, group, command, self.run_dir / "logs" / f"{stem}.log"))
+                self.processes.append(Process(spec, group, command, self._log_path(spec.name, group)))
+        for i, proc in enumerate(self.processes):
+            if proc.spec.container:
+                members = containers[proc.spec.container, proc.group]
+                command = [sys.executable, "-m", "sugarl_ros.ros.container"]
+                for spec, params_file in members:
+                    command += ["--node", spec.name, spec.module or EXECUTABLES[spec.executable], str(params_file)]
+                    command += ["--sim-time", spec.name] if self._uses_sim_time(spec, proc.group) else []
+                command += ["--ros-args", *self._group_args(proc.group)]
+                name = proc.spec.container
+                self.processes[i] = Process(container_spec(name, [m for m, _ in members]), proc.group, command,
+                                            self._log_path(name, proc.group))
         return self.processes
+
+    def _params_file(self, spec: NodeSpec, group: str, seed: int) -> Path:
+        values = {"group": group or "learner", "seed": seed, "run_dir": str(self.run_dir.resolve()), "actors": self.cfg.actors}
+        fqn = f"/{group}/{spec.name}" if group else f"/{spec.name}"
+        path = self.run_dir / "params" / (f"{group}.{spec.name}.yaml" if group else f"{spec.name}.yaml")
+        path.write_text(yaml.safe_dump({fqn: {"ros__parameters": _substitute(spec.parameters, values)}}, sort_keys=False))
+        return path
+
+    def _log_path(self, name: str, group: str) -> Path:
+        return self.run_dir / "logs" / (f"{group}.{name}.log" if group else f"{name}.log")
+
+    @staticmethod
+    def _group_args(group: str) -> list[str]:
+        return ["-r", f"__ns:=/{group}", "-r", f"/clock:=/{group}/clock"] if group else []
+
+    @staticmethod
+    def _uses_sim_time(spec: NodeSpec, group: str) -> bool:
+        return bool(spec.sim_time and group and spec.executable != "sim_bridge")
 
     def _start(self, proc: Process) -> None:
         env = dict(os.environ, PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0", RCUTILS_LOGGING_BUFFERED_STREAM="1")
