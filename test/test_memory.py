@@ -23,23 +23,26 @@ for t in range(60):
                     False, t == 59)
 agent = SugarlAgent(7, 84, cfg)
 faults = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-for _ in range(4):
+counts = []
+for _ in range(8):
     batch = replay.sample()
     before = faults()
     agent.update(batch)
-print(faults() - before)
+    counts.append(faults() - before)
+print(min(counts[3:]))   # the steady state: the fewest faults of updates 4..8
 """
 
 
-def page_faults_of_the_fourth_update(mode: str) -> int:
+def steady_page_faults_per_update(mode: str) -> int:
     out = subprocess.run([sys.executable, "-c", LAST_UPDATE_FAULTS, mode], capture_output=True, text=True, check=True)
     return int(out.stdout.strip())
 
 
 def test_an_update_reuses_the_memory_the_last_one_freed():
     """With glibc's defaults every update's large activations are fresh mmaps, each page faulted in (and
-    zeroed by the kernel) again; with retain_freed_memory the fourth update finds them in the heap."""
-    default, retained = page_faults_of_the_fourth_update("default"), page_faults_of_the_fourth_update("retain")
-    print(f"minor page faults of the 4th update (batch 192, 84x84): default {default}, retained {retained}")
+    zeroed by the kernel) again; with retain_freed_memory a later update finds them in the heap."""
+    default, retained = steady_page_faults_per_update("default"), steady_page_faults_per_update("retain")
+    print(f"minor page faults of an update after the third (batch 192, 84x84, fewest of 5): default {default}, "
+          f"retained {retained}")
     assert default > 5000, f"the default allocator faulted only {default} pages: this comparison shows nothing here"
     assert retained < default / 20, f"with retained memory the update still faulted {retained} pages (default {default})"

@@ -1,12 +1,14 @@
 """PolicyCore: one action per stamp, the step counter kept across restarts, checkpoints loaded safely."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from sugarl_ros.core.agent import SugarlAgent
 from sugarl_ros.core.config import AgentConfig
-from sugarl_ros.core.policy import PolicyConfig, PolicyCore
+from sugarl_ros.core.policy import TRAINER_QUIET, PolicyConfig, PolicyCore, trainer_hold
 
 SMALL = AgentConfig(feature_dim=16, hidden_dim=32, learning_starts=3, bf16=False)
 
@@ -72,3 +74,16 @@ def test_a_rewritten_checkpoint_file_is_reloaded_when_watched(tmp_path):
     assert policy.checkpoint_changed()
     motor, _, log = policy.act(1, obs(0), 0)
     assert not np.allclose(motor, first) and np.allclose(motor, newer.act(obs(0), explore=False)[0]) and log
+
+
+def test_the_trainers_schedule_holds_the_policy_only_while_it_owes_updates_or_has_not_been_heard():
+    """max_due_updates 0 alternates strictly; a trainer not heard yet holds the policy from learning_starts
+    on (so one that starts slowly is not outrun), a trainer gone quiet for TRAINER_QUIET s holds nobody."""
+    cfg = PolicyConfig(agent=AgentConfig(learning_starts=40), max_due_updates=0)
+    assert trainer_hold(cfg, 39, 0, None, 100.0) == "", "no update is due before learning_starts"
+    assert "nothing heard" in trainer_hold(cfg, 40, 0, None, 100.0)
+    assert "owes 3" in trainer_hold(cfg, 50, 3, 99.0, 100.0)
+    assert trainer_hold(cfg, 50, 0, 99.0, 100.0) == "", "nothing owed"
+    assert trainer_hold(cfg, 50, 3, 100.0 - TRAINER_QUIET - 0.1, 100.0) == "", "a quiet trainer holds nobody back"
+    assert trainer_hold(replace(cfg, max_due_updates=5), 50, 5, 99.0, 100.0) == ""
+    assert trainer_hold(replace(cfg, max_due_updates=-1), 500, 10**6, None, 100.0) == "", "-1: never waits"

@@ -46,7 +46,7 @@ class PolicyConfig:
     camera_max_rotation_deg: float = 5.0   # as the bridge: deg per agent step in yaw and in pitch
     state_file: str = ""               # where the agent-step counter survives restarts ('' : not kept)
     min_command_subscribers: int = 1   # act only while motor/command has this many subscribers (2: bridge + recorder)
-    max_due_updates: int = -1          # wait while the trainer owes more updates than this (-1: never; 0: alternate strictly)
+    max_due_updates: int = -1          # wait while the trainer owes more updates than this or is not heard yet (-1: never; 0: alternate)
     due_topic: str = "/trainer/due"    # where the trainer publishes the updates it owes
 
     def __post_init__(self) -> None:
@@ -69,6 +69,28 @@ class PolicyConfig:
     @property
     def limits(self) -> CameraLimits:
         return CameraLimits(self.camera_max_translation, self.camera_max_rotation_deg)
+
+
+TRAINER_QUIET = 5.0   # s without a /trainer/due message after which a trainer holds nobody back
+
+
+def trainer_hold(cfg: PolicyConfig, step: int, due: int, heard_at: float | None, now: float) -> str:
+    """Why the trainer's schedule holds the next action back ('' : it does not), with `max_due_updates` >= 0.
+
+    The policy waits while the trainer owes more than `max_due_updates` updates. Past `learning_starts`,
+    where the first update falls due, it also waits until it has heard the trainer at all (`heard_at`
+    None), so a trainer that is still starting is not outrun; a trainer heard once and then quiet for
+    TRAINER_QUIET s holds nobody back (it may have crashed: collection goes on)."""
+    if cfg.max_due_updates < 0:
+        return ""
+    if heard_at is None:
+        if step < cfg.agent.learning_starts:
+            return ""
+        return (f"nothing heard on {cfg.due_topic} yet, at agent step {step} (max_due_updates {cfg.max_due_updates} "
+                "keeps collection on the trainer's schedule: is the trainer up?)")
+    if now - heard_at < TRAINER_QUIET and due > cfg.max_due_updates:
+        return f"the trainer owes {due} updates (max_due_updates {cfg.max_due_updates})"
+    return ""
 
 
 def params_yaml() -> str:

@@ -7,7 +7,8 @@ It does not answer an episode's last observation (the bridge starts the next epi
 observation it already answered, or anything while motor/command has fewer than
 `min_command_subscribers` subscribers (so a recorder that is not up yet misses no step) or, with
 `max_due_updates` >= 0, while the trainer owes more updates than that (collecting and training then
-alternate on the paper's schedule of one update per `update_every` agent steps).
+alternate on the paper's schedule of one update per `update_every` agent steps; past `learning_starts`
+also until the trainer has been heard, `trainer_hold`).
 
 Checkpoints: `checkpoint` is loaded before the first action; a path announced on `checkpoint_topic`
 (or, with `watch_checkpoint`, a rewrite of the file in use) is loaded before the next action, so no
@@ -30,7 +31,7 @@ from rclpy.node import Node
 from std_msgs.msg import String, UInt32
 from sugarl_msgs.msg import MotorCommand, PvmObservation, StepInfo
 
-from sugarl_ros.core.policy import PolicyConfig, PolicyCore
+from sugarl_ros.core.policy import PolicyConfig, PolicyCore, trainer_hold
 from sugarl_ros.core.stepsync import NEW, StampMatcher
 from sugarl_ros.ros import ros_io
 from sugarl_ros.ros.node_main import run_node
@@ -57,7 +58,7 @@ class PolicyNode(Node):
                        for topic, kind in (("pvm/observation", PvmObservation), ("sim/step_info", StepInfo))}
         self.create_subscription(String, self.config.checkpoint_topic, self._on_checkpoint, qos)
         self.create_subscription(UInt32, self.config.due_topic, self._on_due, qos)
-        self.trainer_due, self._due_at = 0, -1e9
+        self.trainer_due, self._due_at = 0, None   # the trainer's last /trainer/due, and when it came
         ros_io.wall_timer(self, 0.2, self._on_timer)
         ros_io.wall_timer(self, 1.0, self._publish_diagnostics)
         start = f", checkpoint {self.config.checkpoint}" if self.config.checkpoint else ", fresh weights"
@@ -79,10 +80,7 @@ class PolicyNode(Node):
         subscribers = self.pub_motor.get_subscription_count()
         if subscribers < self.config.min_command_subscribers:
             return f"motor/command has {subscribers} of {self.config.min_command_subscribers} subscribers (bridge, recorder)"
-        fresh = time.monotonic() - self._due_at < 5.0     # a trainer that went quiet holds nobody back
-        if self.config.max_due_updates >= 0 and fresh and self.trainer_due > self.config.max_due_updates:
-            return f"the trainer owes {self.trainer_due} updates (max_due_updates {self.config.max_due_updates})"
-        return ""
+        return trainer_hold(self.config, self.core.step, self.trainer_due, self._due_at, time.monotonic())
 
     def _on_piece(self, topic: str, msg) -> None:
         self._add(topic, msg)
