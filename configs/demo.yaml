@@ -6,7 +6,7 @@
 #   warm-up 600 agent steps, then 1,200 updates at the paper's one update per 2 agent steps (3,000 steps).
 #   the std schedule 1.0 -> 0.1 reaches its floor half way (1,500 steps), as the paper's 50k of 100k does.
 #   alternating collect and train (max_due_updates 0): on 2 cores overlapping starves the trainer
-#   (bench/train.py: 0.04 updates per agent step instead of 0.5).
+#   (bench/train.py: 0.02 updates per agent step instead of 0.5).
 name: demo
 runs_dir: runs
 actors: 1
