@@ -169,7 +169,7 @@ def test_a_short_run_from_recorded_lift_bags_learns_the_inverse_model(recorded, 
 
 def test_train_yaml_alternates_collecting_and_training_on_the_papers_schedule_with_hot_reloads(tmp_path, ros_domain):
     sets = ["nodes.sim_bridge.parameters.horizon=40", "nodes.sim_bridge.parameters.image_width=48",
-            "nodes.sim_bridge.parameters.image_height=48", "nodes.trainer.parameters.max_updates=40",
+            "nodes.sim_bridge.parameters.image_height=48", "nodes.trainer.parameters.max_updates=80",
             "nodes.trainer.parameters.checkpoint_every=10", "nodes.trainer.parameters.watch_period=0.5",
             "nodes.policy_node.parameters.max_due_updates=0"]
     sets += [f"nodes.{n}.parameters.{k}={v}" for n in ("policy_node", "trainer")
@@ -180,7 +180,9 @@ def test_train_yaml_alternates_collecting_and_training_on_the_papers_schedule_wi
     assert log.count("loaded checkpoint") >= 2, "the policy did not hot-reload the trainer's checkpoints"
     assert "required: stopping the launch" in log and "[trainer]" in log
     state = json.loads((run.run_dir / "checkpoints" / "trainer_state.json").read_text())
-    assert state["updates"] == 40 and all(reason == "" for reason in state["bags"].values())
-    # alternating: the policy collected no further than the schedule allows (40 updates ~ 40 + 2*40 steps,
-    # plus the episode under way while a bag was being finished)
-    assert 40 + 2 * 39 <= state["transitions"] <= 40 + 2 * 40 + 3 * 20, state["transitions"]
+    assert state["updates"] == 80 and all(reason == "" for reason in state["bags"].values())
+    # alternating: the policy collected no further than the schedule allows (80 updates ~ 40 + 2*80 steps), plus
+    # what it collects while a finished bag waits to be ingested (the trainer owes updates for ingested steps
+    # only: a few 20-step episodes). 80 updates leave room for several alternations (hot reloads) after the
+    # catch-up that this lag causes at the start.
+    assert 40 + 2 * 79 <= state["transitions"] <= 40 + 2 * 80 + 3 * 20, state["transitions"]
