@@ -43,4 +43,4 @@
     task: Lift                        # the env task of the bags (its beta)
     action_repeat: 2                  # simulator steps per agent step in the bags (beta scales with it)
     torch_threads: 0                  # CPU threads of torch (0: torch's choice)
-    retain_memory: true               # keep freed memory for the next update (glibc): CPU updates ~25% faster, RSS stays at its peak
+    retain_memory: true               # CPU: keep freed memory for the next update (glibc): updates 1.4-2x faster, RSS stays at its peak

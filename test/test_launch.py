@@ -193,3 +193,24 @@ def test_bad_command_lines_exit_with_2(tmp_path, args, word):
     proc = launch(tmp_path, {"name": "bad", "nodes": [stub("idle")]}, *args)
     out, _ = proc.communicate(timeout=30)
     assert proc.returncode == 2 and word in out, out
+
+
+def test_the_launcher_says_when_a_container_overrules_its_nodes_restart_settings(tmp_path):
+    """collect.yaml's pvm and policy respawn on their own, but in the container of the required bridge
+    (which does not respawn) they cannot: the launch says so once, naming them and the way out."""
+    _, cfg = load(str(REPO / "configs" / "collect.yaml"), ["actors=2", f"runs_dir={tmp_path}"])
+    out = []
+
+    class Lines:
+        def write(self, text):
+            out.append(text)
+
+        def flush(self):
+            pass
+
+    Launcher(cfg, out=Lines()).plan()
+    said = "".join(out)
+    assert said.count("container loop:") == 1, said
+    assert "pvm_node, policy_node" in said and "does not respawn" in said and "container=" in said
+    with pytest.raises(ConfigError, match="non-empty name"):
+        parse_config({"nodes": [{"name": None, "module": "stub_nodes"}]}, "x.yaml")

@@ -1,8 +1,11 @@
 """The trainer's allocator policy (`retain_memory`): an update reuses the memory the last one freed."""
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
+
+import pytest
 
 LAST_UPDATE_FAULTS = """
 import resource, sys
@@ -38,9 +41,13 @@ def steady_page_faults_per_update(mode: str) -> int:
     return int(out.stdout.strip())
 
 
+@pytest.mark.skipif(any(k.startswith("MALLOC_") for k in os.environ) or "LD_PRELOAD" in os.environ,
+                    reason="the allocator is tuned or replaced in this environment: its defaults are not what is compared")
 def test_an_update_reuses_the_memory_the_last_one_freed():
     """With glibc's defaults every update's large activations are fresh mmaps, each page faulted in (and
     zeroed by the kernel) again; with retain_freed_memory a later update finds them in the heap."""
+    if sys.platform != "linux":
+        pytest.skip("glibc's mallopt: Linux only")
     default, retained = steady_page_faults_per_update("default"), steady_page_faults_per_update("retain")
     print(f"minor page faults of an update after the third (batch 192, 84x84, fewest of 5): default {default}, "
           f"retained {retained}")

@@ -114,7 +114,8 @@ def test_a_damaged_bag_is_named_with_its_reason_and_training_goes_on_with_the_go
     assert str(bad) in str(err.value) and reason in str(err.value), str(err.value)
     logged = []
     core = TrainerCore(TrainerConfig(agent=AgentConfig(**SMALL), bag_dirs=(str(tmp_path / "bags"),),
-                                     checkpoint_dir=str(tmp_path / "ckpt"), max_updates=3), log=logged.append)
+                                     checkpoint_dir=str(tmp_path / "ckpt"), max_updates=3, retain_memory=False),
+                       log=logged.append)   # in-process: the test process keeps its own allocator settings
     core.scan()
     assert core.seen == {str(good): "", str(bad): str(err.value)}
     assert any(str(bad) in line and reason in line for line in logged), logged
@@ -156,7 +157,7 @@ def test_a_sigkilled_trainer_resumes_from_its_last_checkpoint_with_its_counters(
 
 def test_a_short_run_from_recorded_lift_bags_learns_the_inverse_model(recorded, tmp_path):
     core = TrainerCore(TrainerConfig(agent=AgentConfig(**SMALL), bag_dirs=(str(recorded.parent),),
-                                     checkpoint_dir=str(tmp_path / "ckpt"), max_updates=150))
+                                     checkpoint_dir=str(tmp_path / "ckpt"), max_updates=150, retain_memory=False))
     core.scan()
     core.train(budget_s=600)
     rows = list(csv.DictReader(open(tmp_path / "ckpt" / "metrics" / "updates.csv")))

@@ -22,7 +22,8 @@ class Batch:
 
     Frames are not copied at sampling: the batch holds slot indices into the replay's frame store
     (BLANK where a zero frame belongs), and `obs`, `next_obs` and `seq_frames` gather them when read. The
-    agent gathers the windows it trains on straight from the store in one copy (`gather_frames`).
+    agent gathers the windows it trains on straight from the store in one copy (`gather_frames`). So a
+    batch is a view of the live replay: use it before adding to the replay again (or copy its frames).
     """
 
     frame_store: np.ndarray    # the replay's frames (capacity + 1, 3, H, W) uint8; the last slot stays zero

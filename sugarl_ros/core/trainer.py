@@ -58,7 +58,7 @@ class TrainerConfig:
     task: str = "Lift"                 # the env task of the bags (its beta)
     action_repeat: int = 2             # simulator steps per agent step in the bags (beta scales with it)
     torch_threads: int = 0             # CPU threads of torch (0: torch's choice)
-    retain_memory: bool = True         # keep freed memory for the next update (glibc): CPU updates ~25% faster, RSS stays at its peak
+    retain_memory: bool = True         # CPU: keep freed memory for the next update (glibc): updates 1.4-2x faster, RSS stays at its peak
 
     def __post_init__(self) -> None:
         if self.device not in DEVICES:
@@ -129,9 +129,10 @@ class TrainerCore:
         self.cfg, self.log = cfg, log
         if cfg.torch_threads:
             torch.set_num_threads(cfg.torch_threads)
-        if cfg.retain_memory and not retain_freed_memory():
-            log("retain_memory: the C library is not glibc; freed memory goes back to the OS as usual")
         self.device = None if cfg.device == "auto" else cfg.device
+        on_cpu = (self.device or ("cuda" if torch.cuda.is_available() else "cpu")) == "cpu"
+        if cfg.retain_memory and on_cpu and not retain_freed_memory():   # on a GPU the activations are not malloc's
+            log("retain_memory: the C library is not glibc; freed memory goes back to the OS as usual")
         if self.device == "cuda" and not torch.cuda.is_available():
             raise ValueError("parameter device is cuda, but no CUDA device is available")
         self.folder = Path(cfg.checkpoint_dir)

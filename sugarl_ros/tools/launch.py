@@ -10,7 +10,9 @@
 - Nodes that name the same `container` run in one process per group (ROS 2 composition,
   `sugarl_ros.ros.container`): the messages between them are handed over inside the process, without
   waking another. That process is required if one of them is, respawns only if all of them do (after
-  the longest delay, within the fewest retries), and is labelled and logged by the container's name.
+  the longest delay, within the fewest retries; the launcher says when this overrules a node's own
+  setting), and is labelled and logged by the container's name. A node that ends its process (the
+  recorder after max_episodes, a finished trainer) ends its container's other nodes with it.
 - `actors: N` starts the actor nodes N times, under namespaces actor_0 .. actor_{N-1}, each group
   on its own bridge's clock (/clock remapped into the group) and with seed = seed + k.
   `--only actors|learner` starts one role, so one config serves one machine or several.
@@ -130,6 +132,8 @@ def parse_config(raw: Any, source: str) -> LaunchConfig:
                           ("container", str), ("parameters", dict)):
             value = getattr(spec, key)   # null: the default
             setattr(spec, key, _typed(f"{where}: {key}", getattr(NodeSpec(name=""), key) if value is None else value, kind))
+        if not spec.name:
+            raise ConfigError(f"{source}: nodes[{i}] needs a non-empty name")
         if spec.executable not in EXECUTABLES and not spec.module:
             raise ConfigError(f"{where}: executable {spec.executable!r} is not one of {sorted(EXECUTABLES)}")
         if spec.role not in ROLES:
@@ -229,6 +233,7 @@ class Launcher:
         self.exit_code = 0
         self._print_lock = threading.Lock()
         self._threads: list[threading.Thread] = []
+        self._warned: set[str] = set()
 
     def say(self, line: str, label: str = "launch") -> None:
         with self._print_lock:
@@ -269,7 +274,18 @@ class Launcher:
                 name = proc.spec.container
                 self.processes[i] = Process(container_spec(name, [m for m, _ in members]), proc.group, command,
                                             self._log_path(name, proc.group))
+                self._warn_if_settings_differ(name, [m for m, _ in members])
         return self.processes
+
+    def _warn_if_settings_differ(self, name: str, members: list[NodeSpec]) -> None:
+        """Say once when a container overrules its nodes' own restart settings."""
+        spec = container_spec(name, members)
+        overruled = [m.name for m in members if m.respawn != spec.respawn or m.required != spec.required]
+        if overruled and name not in self._warned:
+            self._warned.add(name)
+            self.say(f"container {name}: the process is {'required' if spec.required else 'not required'} and "
+                     f"{'respawns' if spec.respawn else 'does not respawn'}, which overrules the settings of "
+                     f"{', '.join(overruled)} (give a node its own process: --set nodes.NODE.container=)")
 
     def _params_file(self, spec: NodeSpec, group: str, seed: int) -> Path:
         values = {"group": group or "learner", "seed": seed, "run_dir": str(self.run_dir.resolve()), "actors": self.cfg.actors}
