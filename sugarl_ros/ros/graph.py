@@ -53,12 +53,24 @@ def spinning_context(domain_id: int) -> Iterator[SpinningContext]:
     context = Context()
     rclpy.init(context=context, domain_id=domain_id)
     executor = SingleThreadedExecutor(context=context)  # spins beside other Python threads
-    spinner = threading.Thread(target=executor.spin, daemon=True)
+    stopping = threading.Event()
+
+    def spin() -> None:
+        try:
+            executor.spin()
+        except Exception:
+            # a callback that ends while the executor shuts down touches its destroyed guard condition
+            # (rclpy raises InvalidHandle from the handler): expected then, a real failure before
+            if not stopping.is_set():
+                raise
+
+    spinner = threading.Thread(target=spin, daemon=True)
     spinner.start()
     holder = SpinningContext(context, executor)
     try:
         yield holder
     finally:
+        stopping.set()
         executor.shutdown(timeout_sec=2)
         for node in holder.nodes:
             node.destroy_node()
