@@ -77,8 +77,8 @@ class ReplayBuffer:
     memcpy speed), once by the random shift, the copy that augmentation must make anyway, which also
     writes the channels_last layout the convolutions read. Channel-first storage is what makes that
     one gather cheap for a stack of B frames: the 3B channels of a pixel are one evenly strided axis
-    (an HWC store splits them into (B, 3) and the same gather took 3x as long; `bench/update.py
-    --layout` measures both).
+    (an HWC store splits them into (B, 3) and the same gather took 2.9-3.6x as long; `bench/update.py`
+    measures both).
     """
 
     def __init__(self, capacity: int, frame_shape: tuple[int, int], motor_dim: int, sensory_dim: int = 5,

@@ -83,10 +83,8 @@ class PolicyNode(Node):
         return trainer_hold(self.config, self.core.step, self.trainer_due, self._due_at, time.monotonic())
 
     def _on_piece(self, topic: str, msg) -> None:
-        self._add(topic, msg)
-        for other, subscription in self.inputs.items():   # the other piece, if delivered: no second wake
-            for piece in ros_io.take_ready(subscription):
-                self._add(other, piece)
+        for piece_topic, piece in ros_io.with_rest_of_set(topic, msg, self.inputs):
+            self._add(piece_topic, piece)
 
     def _add(self, topic: str, msg) -> None:
         for kind, stamp, pieces in self.matcher.add(topic, ros_io.from_time(msg.header.stamp), msg, time.monotonic()):

@@ -56,10 +56,8 @@ class PvmNode(Node):
         self.get_logger().info(f"fusing {self.config.frame_stack} frames ({self.config.pvm_mode})")
 
     def _on_piece(self, topic: str, msg) -> None:
-        self._add(topic, msg)
-        for other, subscription in self.subscriptions_by_topic.items():   # the rest of the set, if delivered
-            for piece in ros_io.take_ready(subscription):
-                self._add(other, piece)
+        for piece_topic, piece in ros_io.with_rest_of_set(topic, msg, self.subscriptions_by_topic):
+            self._add(piece_topic, piece)
 
     def _add(self, topic: str, msg) -> None:
         for event in self.matcher.add(topic, ros_io.from_time(msg.header.stamp), msg, time.monotonic()):

@@ -177,6 +177,12 @@ def take_ready(subscription) -> list:
         taken.append(message[0])
 
 
+def with_rest_of_set(topic: str, msg, subscriptions: dict) -> list:
+    """(topic, message) of the piece a callback got, then of every piece already delivered to
+    `subscriptions` (topic -> subscription), taken now (`take_ready`): one wake for the whole set."""
+    return [(topic, msg)] + [(other, piece) for other, sub in subscriptions.items() for piece in take_ready(sub)]
+
+
 def ros_argv(argv: list[str] | None = None) -> list[str]:
     """argv with a bare `--params-file F` moved behind `--ros-args`, as `ros2 run ... --ros-args --params-file F` would pass it."""
     argv = list(sys.argv if argv is None else argv)

@@ -271,15 +271,14 @@ class Launcher:
                     command += ["--node", spec.name, spec.module or EXECUTABLES[spec.executable], str(params_file)]
                     command += ["--sim-time", spec.name] if self._uses_sim_time(spec, proc.group) else []
                 command += ["--ros-args", *self._group_args(proc.group)]
-                name = proc.spec.container
-                self.processes[i] = Process(container_spec(name, [m for m, _ in members]), proc.group, command,
-                                            self._log_path(name, proc.group))
-                self._warn_if_settings_differ(name, [m for m, _ in members])
+                name, nodes = proc.spec.container, [m for m, _ in members]
+                self.processes[i] = Process(container_spec(name, nodes), proc.group, command, self._log_path(name, proc.group))
+                self._warn_if_settings_differ(self.processes[i].spec, nodes)
         return self.processes
 
-    def _warn_if_settings_differ(self, name: str, members: list[NodeSpec]) -> None:
-        """Say once when a container overrules its nodes' own restart settings."""
-        spec = container_spec(name, members)
+    def _warn_if_settings_differ(self, spec: NodeSpec, members: list[NodeSpec]) -> None:
+        """Say once (not per group) when a container's process settings overrule its nodes' own."""
+        name = spec.container
         overruled = [m.name for m in members if m.respawn != spec.respawn or m.required != spec.required]
         if overruled and name not in self._warned:
             self._warned.add(name)
