@@ -91,3 +91,29 @@ def test_pieces_that_arrive_before_their_step_info_wait_for_it_and_max_episodes_
     bag = read_bag(bags[0])
     assert [(m.episode_id, m.step) for _, _, m in bag["sim/step_info"]] == [(e, s) for e in (0, 1) for s in range(3)]
     assert len(bag["camera/image_raw"]) == 6, "nothing of the third episode is recorded"
+
+
+def test_a_twist_taken_before_the_step_info_it_answers_is_logged_at_that_step_and_one_without_a_command_where_it_came(tmp_path):
+    """The policy's Twist for step k can reach the recorder before the bridge's step_info of k (two writers:
+    no order between them; composed with the bridge it often does). It belongs to k, whose command follows,
+    not to k-1, which was answered already. A Twist that no command follows (a person driving the camera)
+    stays at the observation it was received under."""
+    rec = EpisodeRecorder(tmp_path, NAMES, episodes_per_bag=5)
+    s = [STEP_NS * (k + 1) for k in range(4)]
+
+    def feed(messages):
+        for topic, raw, info in messages:
+            rec.on_message(topic, raw, 0.0, info)
+
+    feed(observation(s[0], 0, 0, False))
+    feed(answer(s[0], 0.1))
+    obs1 = observation(s[1], 0, 1, False)
+    twist1, command1 = answer(s[1], 0.2)
+    feed(obs1[:-1] + [twist1] + obs1[-1:] + [command1])   # the Twist before the step_info it answers
+    feed(observation(s[2], 0, 2, False))
+    feed(answer(s[2], 0.3)[:1])                          # a Twist and no command: someone drives the camera
+    feed(observation(s[3], 0, 3, True))
+    rec.close()
+    bag = read_bag(finished_bags(tmp_path)[0])
+    logged = [(log_time, round(float(twist.angular.z), 3)) for log_time, _, twist in bag["camera/cmd_vel"]]
+    assert logged == [(s[0], 0.1), (s[1], 0.2), (s[2], 0.3)], logged

@@ -4,7 +4,9 @@
   header stamp (sim time) as log time. A Twist has no header: it is logged at the stamp of the
   motor/command that follows it (the policy sends the Twist, then the command; the bridge applies
   that Twist in that step), or, when no command follows before the next observation (a person
-  driving the camera), at the stamp of the observation it was received under.
+  driving the camera), at the stamp of the observation it was received under. A Twist that arrives
+  after the command of the newest observation belongs to the next one, even when it is taken before
+  that observation's step_info.
 - A stamped message is written once per (topic, stamp): the bridge repeats a pending observation
   set for late joiners, and a repeat is not a new step.
 - Bags rotate every `episodes_per_bag` episodes: a message goes to the bag of its stamp's episode
@@ -132,7 +134,8 @@ class EpisodeRecorder:
         if topic == "sim/step_info":
             episode, _, over = step_info
             if stamp not in self.episode_of:
-                self._flush_twist()
+                if not self._answered(self.newest_stamp):
+                    self._flush_twist()   # no command took it: it stays where it was received
                 self.episode_of[stamp] = episode
                 self.newest_stamp = stamp if self.newest_stamp is None else max(self.newest_stamp, stamp)
                 self._route_episode(episode, now)
@@ -142,6 +145,11 @@ class EpisodeRecorder:
                         self.final_episode = episode
         self._accept(topic, stamp, raw)
         self._finish_due(now)
+
+    def _answered(self, stamp: int | None) -> bool:
+        """A motor command for this observation was written: a Twist still pending then answers a later one
+        (the policy's Twist for the next step, taken before that step's step_info: two writers, no order)."""
+        return stamp is not None and "motor/command" in self.written.get(stamp, ())
 
     def _flush_twist(self) -> None:
         if self.twist is not None and self.newest_stamp is not None:
