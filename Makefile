@@ -44,6 +44,7 @@ bench: setup
 	$(PY) bench/sim_step.py
 	$(PY) bench/update.py
 	$(PY) bench/inverse_input.py
+	$(PY) bench/inverse_learnability.py
 	$(PY) bench/loop.py
 	$(PY) bench/train.py
 	$(PY) bench/ingest.py

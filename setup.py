@@ -31,6 +31,7 @@ setup(
             "sugarl-teleop = sugarl_ros.tools.teleop:main",
             "sugarl-launch = sugarl_ros.tools.launch:main",
             "sugarl-eval = sugarl_ros.tools.evaluate:main",
+            "sugarl-experiment = sugarl_ros.tools.experiment:main",
         ],
     },
 )

@@ -124,6 +124,12 @@ def main() -> None:
     p.add_argument("--batch", type=int, default=256)
     p.add_argument("--profile", action="store_true", help="print a torch profile of one update of each path")
     args = p.parse_args()
+    import sugarl_ros.core.agent as agent_module
+
+    native = agent_module.native_bf16(torch.device("cpu"))
+    how = 'natively (AMX or AVX512-BF16)' if native else 'only emulated (no AMX, no AVX512-BF16): agents run fp32 here unless forced'
+    print(f"this CPU computes bfloat16 {how}")
+    agent_module.native_bf16 = lambda device: True   # measure bf16 also where it is emulated
     replay = filled_replay(AgentConfig())
     pair = lambda inverse: {bf16: AgentConfig(bf16=bf16, channels_last=True, inverse_input=inverse)  # noqa: E731
                             for bf16 in (False, True)}

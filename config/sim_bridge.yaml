@@ -25,6 +25,7 @@
     publish_depth: true               # render and publish camera/depth
     model_seed: 0                     # seeds what robosuite randomises once at construction (e.g. Lift's cube size)
     start_yaw_deg: 0.0                # the start view's yaw from sideview (deg, positive turns left): e.g. a look-away view
+    start_yaw_range_deg: 0.0          # each episode starts at a yaw drawn uniformly within +-this of start_yaw_deg
     seed: 0                           # seed of the first episode (-1: unseeded)
     mode: lockstep                    # lockstep | free_run
     auto_reset: true                  # start the next episode right after a terminal or truncated observation

@@ -17,17 +17,28 @@
     std_end: 0.1                      # ... falling linearly to this ...
     std_steps: 50000                  # ... over this many agent steps
     std_clip: 0.3                     # clip of the noise in the TD target and the actor loss only
+    warmup_camera: uniform            # camera before learning_starts: uniform (DrQ-v2) | still (clean pairs for the inverse model)
     shift_pad: 4                      # random-shift augmentation: pad and crop back by up to this many pixels
     pvm_mode: stack                   # stack | max | reproject | lstm | reproject_lstm
     frame_stack: 3                    # PVM memory length B (1: the no-PVM ablation)
     lstm_neck: 128                    # LSTM modes: per-frame Linear+LayerNorm+tanh from conv features to this
     lstm_hidden: 256                  # LSTM modes: hidden size of the LSTM over the B frames
-    sugarl_reward: negative           # negative | positive (naive ablation) | none (no r_sugarl)
+    sugarl_reward: negative           # negative (paper) | information: max(0, blind - error), once it beats blind | positive | none
+    sugarl_heldout: true              # r_sugarl from cross-fitted inverse models not trained on it (false: own samples, paper's code)
+    sugarl_nstep: sum                 # sum: beta r_sugarl of every step of the n-step window (paper) | once: step t only (ref. code)
     beta: -1.0                        # per agent step; negative: the task's per-control-step value x action_repeat
     inverse_input: own_encoder        # own_encoder: its own conv on frame pairs | shared_features: MLP on detached shared features
+    inverse_readout: flatten          # own_encoder: flatten (DrQ-v2's trunk on every conv feature) | pool (channel mean and max)
+    inverse_lr: 0.0001                # Adam learning rate of the inverse models
+    inverse_stabilise: false          # own_encoder: turn o_t into o_t+1's camera orientation (poses, K): the scene's motion, not the turn
     joint_learning: true              # Q^o + Q^s on one target; False: each head its own target
     single_policy: false              # one head over concat(motor, sensory), env reward only
     sensory_policy: learned           # learned | fixed (camera holds still) | random | raster (yaw x pitch sweep)
+    motor_policy: learned             # learned | random: random motor actions (random_motor_scale, _values, _hold)
+    random_motor_scale: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]  # random motor amplitude per dimension (0: held)
+    random_motor_values: uniform      # uniform: in [-amplitude, amplitude] | sign: -amplitude or +amplitude (largest motion)
+    random_motor_hold: 1              # the random motor policy draws a new action every this many agent steps
+    env_reward_weight: 1.0            # weight of r_env in the training reward (0: r_sugarl alone)
     bf16: true                        # bfloat16 convolutions (CPU with AMX, or CUDA); heads, Q and losses fp32
     channels_last: true               # channels_last memory format for the convolutions
     bag_dirs: [bags/recording]        # directories of finished bags, glob patterns too (e.g. run/bags/*)
@@ -36,6 +47,7 @@
     watch: false                      # keep running and train on bags as they are finished
     watch_period: 2.0                 # seconds between scans for newly finished bags
     checkpoint_every: 50              # updates between checkpoints (one is also written at the end)
+    acting_every: 20                  # updates between acting weights (acting.pt: encoder + actor, announced)
     checkpoint_topic: /trainer/checkpoint  # where checkpoints are announced (absolute: every group hears it)
     due_topic: /trainer/due           # where the updates still owed are published (policies may wait on it)
     device: auto                      # auto (cuda when present) | cpu | cuda

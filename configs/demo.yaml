@@ -26,6 +26,8 @@ x-agent: &agent
   hidden_dim: 256
   replay_size: 20000
   std_steps: 1500
+  inverse_readout: pool      # the inverse model generalises sooner on little data (bench/inverse_learnability.py)
+  inverse_lr: 0.001
 
 nodes:
   - name: sim_bridge
@@ -52,7 +54,7 @@ nodes:
       <<: [*timing, *agent]
       mode: train
       seed: "{seed}"
-      checkpoint: "{run_dir}/checkpoints/agent.pt"
+      checkpoint: "{run_dir}/checkpoints/acting.pt"
       state_file: "{run_dir}/{group}/policy_state.json"
       min_command_subscribers: 2
       max_due_updates: 0

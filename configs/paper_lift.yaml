@@ -58,7 +58,7 @@ nodes:
       <<: [*timing, *agent]
       mode: train
       seed: "{seed}"
-      checkpoint: "{run_dir}/checkpoints/agent.pt"   # written and announced by the trainer
+      checkpoint: "{run_dir}/checkpoints/acting.pt"  # acting weights, written and announced by the trainer every acting_every updates
       state_file: "{run_dir}/{group}/policy_state.json"
       min_command_subscribers: 2
       max_due_updates: 100      # wait while the trainer is >100 updates behind the paper's schedule: overlapping

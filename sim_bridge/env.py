@@ -41,6 +41,7 @@ class EnvConfig:
     depth: bool = field(default=True, metadata={"param": "publish_depth"})  # render and publish camera/depth
     model_seed: int = 0                 # seeds what robosuite randomises once at construction (e.g. Lift's cube size)
     start_yaw_deg: float = 0.0          # the start view's yaw from sideview (deg, positive turns left): e.g. a look-away view
+    start_yaw_range_deg: float = 0.0    # each episode starts at a yaw drawn uniformly within +-this of start_yaw_deg
 
     def __post_init__(self) -> None:
         for name in ("image_width", "image_height", "action_repeat", "horizon"):
@@ -51,6 +52,8 @@ class EnvConfig:
             raise ValueError(f"image size must be within 8..4096 pixels, got {self.image_width}x{self.image_height}")
         if not (math.isfinite(self.control_freq) and self.control_freq > 0):
             raise ValueError(f"control_freq must be a positive number of Hz, got {self.control_freq!r}")
+        if not (math.isfinite(self.start_yaw_range_deg) and 0 <= self.start_yaw_range_deg <= 180):
+            raise ValueError(f"start_yaw_range_deg must be within [0, 180], got {self.start_yaw_range_deg!r}")
 
     @property
     def step_duration(self) -> float:
@@ -195,7 +198,7 @@ class ActiveCameraEnv(gym.Env):
         return float(self._data.time)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
-        """Start an episode; a seed makes object placement and robot noise reproducible."""
+        """Start an episode; a seed makes object placement, robot noise and the start yaw reproducible."""
         super().reset(seed=seed)
         if seed is not None:
             self._env.rng.bit_generator.state = np.random.default_rng(seed).bit_generator.state
@@ -203,6 +206,8 @@ class ActiveCameraEnv(gym.Env):
         self._control_steps = 0
         self._needs_reset = False
         self.camera_pose = self._initial_pose.copy()
+        if self.config.start_yaw_range_deg:   # from gymnasium's np_random (seeded by reset), not robosuite's RNG
+            self.camera_pose.yaw += math.radians(self.np_random.uniform(-1, 1) * self.config.start_yaw_range_deg)
         self._place_camera()
         zeros = np.zeros(SENSORY_DIM)
         return self._observe(), self._info(zeros, zeros, np.zeros(self.motor_dim))

@@ -87,10 +87,24 @@ def test_lstm_modes_have_a_small_neck():
     assert params < 6e6, params
 
 
-def test_bf16_runs_the_convolutions_only_heads_and_q_values_stay_fp32():
+def test_bf16_runs_only_where_the_device_computes_it_natively(monkeypatch):
+    import sugarl_ros.core.agent as agent_module
+
+    for native in (False, True):
+        monkeypatch.setattr(agent_module, "native_bf16", lambda device, native=native: native)
+        agent = SugarlAgent(7, SIZE, AgentConfig(**SMALL, bf16=True))
+        encoders = [agent.encoder, *(m.encoder for m in agent.inverse.models)]
+        assert agent.bf16 == native and all(e.bf16 == native for e in encoders)
+    assert not SugarlAgent(7, SIZE, AgentConfig(**SMALL, bf16=False)).bf16
+
+
+def test_bf16_runs_the_convolutions_only_heads_and_q_values_stay_fp32(monkeypatch):
     """At |Q| ~ 60 bf16 steps by 0.25, coarser than beta * r_sugarl: the heads must compute in fp32."""
     import copy
 
+    import sugarl_ros.core.agent as agent_module
+
+    monkeypatch.setattr(agent_module, "native_bf16", lambda device: True)   # bf16 also where it is emulated
     cfg = AgentConfig(**SMALL, bf16=True, shift_pad=0)
     agent = SugarlAgent(7, SIZE, cfg)
     for q in [*agent.critic.q_motor, *agent.critic.q_sensory]:
@@ -104,7 +118,7 @@ def test_bf16_runs_the_convolutions_only_heads_and_q_values_stay_fp32():
         assert q1.dtype == torch.float32 and float(q1.detach().abs().min()) > 50
         torch.testing.assert_close(q1.double(), e1, atol=1e-4, rtol=0)
         torch.testing.assert_close(q2.double(), e2, atol=1e-4, rtol=0)
-    (y,) = agent.targets(batch, torch.zeros(batch.rewards.shape), next_h)
+    (y,), _ = agent.targets(batch, torch.zeros(batch.rewards.shape), next_h)
     assert y.dtype == torch.float32
     with torch.no_grad():
         full = SugarlAgent(7, SIZE, dataclasses.replace(cfg, bf16=False)).encoder
@@ -147,6 +161,15 @@ def test_acting_is_uniform_before_learning_starts_then_unclipped_gaussian_and_ea
     deviation = np.abs(noisy - mean)
     assert (deviation > 0.3).mean() > 0.5, "the acting noise at std ~0.96 is not clipped to 0.3"
     assert np.all(np.abs(noisy) <= 1)
+
+
+def test_a_still_warmup_camera_holds_while_the_arm_explores_then_the_camera_explores_too():
+    agent = SugarlAgent(7, SIZE, AgentConfig(**{**SMALL, "learning_starts": 50}, warmup_camera="still"))
+    o = obs(agent)
+    warmup = [agent.act(o) for _ in range(50)]
+    assert all(np.all(sensory == 0) for _, sensory in warmup) and np.var([m for m, _ in warmup]) > 0.2
+    after = np.array([agent.act(o)[1] for _ in range(50)])
+    assert after.std(0).min() > 0.3, "past the warm-up the camera explores (DrQ-v2 noise)"
 
 
 def test_updates_are_due_from_learning_starts_then_every_update_every_steps():
@@ -215,14 +238,17 @@ def hand_targets(agent: SugarlAgent, batch) -> list[np.ndarray]:
     cfg, n, b = agent.cfg, agent.cfg.n_step, agent.cfg.frame_stack
     full = np.concatenate([batch.obs[:, : b - 1], batch.seq_frames], axis=1)     # frames t-B+1 .. t+n
     stack = lambda k: torch.as_tensor(full[:, k:k + b].reshape(len(full), 3 * b, SIZE, SIZE))  # noqa: E731
+    models = agent.inverse.models
+    scorer = (1 - batch.fold) if len(models) == 2 else np.zeros(len(batch), int)   # the model of the other fold
     with torch.no_grad():
         feats = [agent.encoder(stack(k)) for k in range(n + 1)]
-        if cfg.inverse_input == "own_encoder":
-            seq = torch.as_tensor(batch.seq_frames)
-            pred = [agent.inverse(seq[:, k], seq[:, k + 1]) for k in range(n)]
-        else:
-            pred = [agent.inverse(feats[k], feats[k + 1]) for k in range(n)]
-        r_sugarl = np.stack([-((p.numpy() - batch.seq_motor[:, k]) ** 2).mean(1) for k, p in enumerate(pred)], 1)
+        seq = torch.as_tensor(batch.seq_frames)
+        run = (lambda m, k: m(seq[:, k], seq[:, k + 1])) if cfg.inverse_input == "own_encoder" else \
+            (lambda m, k: m(feats[k], feats[k + 1]))  # noqa: E731
+        pred = [np.stack([run(models[j], k)[i].numpy() for i, j in enumerate(scorer)]) for k in range(n)]
+        r_sugarl = np.stack([-((p - batch.seq_motor[:, k]) ** 2).mean(1) for k, p in enumerate(pred)], 1)
+        if cfg.sugarl_nstep == "once":
+            r_sugarl[:, 1:] = 0.0
         r_env = (batch.rewards * batch.step_mask * cfg.gamma ** np.arange(n)).sum(1)
         r_int = (agent.beta * r_sugarl * batch.step_mask * cfg.gamma ** np.arange(n)).sum(1)
         if not cfg.uses_sugarl:
@@ -239,12 +265,13 @@ def hand_targets(agent: SugarlAgent, batch) -> list[np.ndarray]:
         return [r_env + disc * np.minimum(*q["joint"])]
     if not cfg.joint_learning:
         return [r_env + disc * np.minimum(*q["motor"]), r_int + disc * np.minimum(*q["sensory"])]
-    return [r_env + r_int + disc * (np.minimum(*q["motor"]) + np.minimum(*q["sensory"]))]   # min per head, summed
+    return [r_env + r_int + disc * np.minimum(q["motor"][0] + q["sensory"][0], q["motor"][1] + q["sensory"][1])]   # min of sums
 
 
 @pytest.mark.parametrize("mode", [dict(), dict(inverse_input="shared_features"), dict(joint_learning=False),
                                   dict(sugarl_reward="none"), dict(single_policy=True), dict(sensory_policy="fixed"),
-                                  dict(sensory_policy="raster")], ids=str)
+                                  dict(sensory_policy="raster"), dict(sugarl_nstep="once"), dict(sugarl_heldout=False)],
+                         ids=str)
 def test_td_targets_equal_the_hand_computation(mode):
     cfg = AgentConfig(**SMALL, bf16=False, shift_pad=0, std_start=1e-6, std_end=1e-6, gamma=0.9, beta=0.7, **mode)
     agent = SugarlAgent(7, SIZE, cfg)
@@ -257,14 +284,96 @@ def test_td_targets_equal_the_hand_computation(mode):
     # o_11: an episode's first observation; o_13: 2 steps deep
     batch = replay.gather(np.array([0, 3, 8, 11, 13]))
     assert list(batch.steps) == [3, 2, 2, 3, 3] and list(batch.bootstrap) == [True, False, True, True, True]
+    batch.fold = np.array([0, 1, 0, 1, 1])      # both models score (the episodes' own folds may coincide)
     h, later, next_h = agent.encode(batch)
     r_sugarl = agent.intrinsic_rewards(batch, h, later)[0] if cfg.uses_sugarl else torch.zeros(batch.rewards.shape)
-    got = [y.numpy() for y in agent.targets(batch, r_sugarl, next_h)]
+    got = [y.numpy() for y in agent.targets(batch, r_sugarl, next_h)[0]]
     want = hand_targets(agent, batch)
     assert len(got) == len(want) == (2 if not cfg.joint_learning and not cfg.single_policy else 1)
     for g, w in zip(got, want):
         np.testing.assert_allclose(g, w, rtol=1e-4, atol=1e-4)
     assert np.unique(np.round(got[-1], 4)).size == 5, "every sample has its own target (no batch-mean broadcast)"
+
+
+def test_joint_target_takes_the_min_over_the_summed_twins_whatever_the_split_between_heads():
+    """Only Q^o_i + Q^s_i is fitted, so twins agreeing on the sum may split it between their heads any
+    way: here Q^o = (f, -f), Q^s = (c - f, c + f). The per-head min would give c - 2|f|."""
+    agent = SugarlAgent(7, SIZE, AgentConfig(**SMALL, bf16=False))
+    c, f = 1.5, 4.0
+    for head, bias in zip([*agent.critic.q_motor, *agent.critic.q_sensory], [f, -f, c - f, c + f]):
+        head[-1].weight.data.zero_()
+        head[-1].bias.data.fill_(bias)
+    h, motor, sensory = torch.randn(5, agent.encoder.repr_dim), torch.rand(5, 7), torch.rand(5, 5)
+    (value,) = agent.critic.values(h, motor, sensory)
+    torch.testing.assert_close(value, torch.full((5,), c))
+    assert agent.critic.split_gap(agent.critic.heads(h, motor, sensory)) == pytest.approx(2 * f)
+    for mode in (dict(joint_learning=False), dict(single_policy=True)):   # no joint group: no split to measure
+        other = SugarlAgent(7, SIZE, AgentConfig(**SMALL, **mode))
+        assert other.critic.split_gap(other.critic.heads(h, motor, sensory)) == 0.0
+
+
+@pytest.mark.parametrize("inverse", ["own_encoder", "shared_features"])
+def test_each_inverse_model_trains_on_its_fold_and_scores_only_the_other(inverse):
+    cfg = AgentConfig(**SMALL, bf16=False, shift_pad=0, inverse_input=inverse)
+    agent = SugarlAgent(7, SIZE, cfg)
+    batch = filled_replay(cfg).gather(np.array([0, 1, 2, 8, 11, 12]))
+    batch.fold = np.zeros(6, np.int64)                 # every transition in fold 0
+    models = agent.inverse.models
+    before = [[p.detach().clone() for p in m.parameters()] for m in models]
+    h, later, _ = agent.encode(batch)
+    r_sugarl, _ = agent.update_inverse(batch, h, later)
+    changed = [any(not torch.equal(a, p) for a, p in zip(b, m.parameters())) for b, m in zip(before, models)]
+    assert changed == [True, False], "only fold 0's model learns from fold 0"
+    with torch.no_grad():   # ... and fold 0 is scored by model 1, which never saw it (still its old weights here)
+        if inverse == "own_encoder":
+            seq = torch.as_tensor(batch.seq_frames)
+            predicted = models[1](seq[:, 0], seq[:, 1])
+        else:
+            predicted = models[1](h.detach(), later[0].detach())
+    want = -((predicted - torch.as_tensor(batch.seq_motor[:, 0])) ** 2).mean(1)
+    torch.testing.assert_close(r_sugarl[:, 0], want, rtol=1e-5, atol=1e-5)
+
+
+def test_replay_folds_are_whole_episodes_fixed_by_their_keys():
+    from sugarl_ros.core.replay import fold_of
+
+    cfg = AgentConfig(**SMALL)
+    keys = [f"actor_0/{e}" for e in range(12)]
+    replay = ReplayBuffer.for_agent(cfg, (SIZE, SIZE), 7)
+    frame = np.zeros((SIZE, SIZE, 3), np.uint8)
+    for key in keys:
+        replay.add_first(frame, key=key)
+        for k in range(3):
+            replay.add_step(np.zeros(7), np.zeros(5), 0.0, frame, False, k == 2)
+    batch = replay.gather(replay.valid_indices())
+    assert list(batch.fold) == [fold_of(keys[e]) for e in replay.episode[replay.valid_indices()]]
+    assert set(batch.fold) == {0, 1} and fold_of("actor_0/3") == fold_of("actor_0/3")
+
+
+def test_information_reward_is_zero_until_the_held_out_error_beats_the_blind_guess():
+    cfg = AgentConfig(**SMALL, bf16=False, sugarl_reward="information")
+    agent = SugarlAgent(7, SIZE, cfg)
+    batch = filled_replay(cfg).gather(np.arange(6))
+    h, later, _ = agent.encode(batch)
+    r, _, error = agent.intrinsic_rewards(batch, h, later)
+    assert not agent.inverse.informative and torch.all(r == 0)
+    agent.inverse.blind_error.fill_(0.5)
+    agent.inverse.informative_since.fill_(7)          # the held-out error fell below the blind guess at update 7
+    r, _, error = agent.intrinsic_rewards(batch, h, later)
+    torch.testing.assert_close(r[:, 0], (0.5 - error).clamp(min=0))
+    assert torch.all(r >= 0) and float(r[:, 0].max()) > 0
+
+
+def test_the_blind_guess_and_the_gate_follow_the_held_out_errors():
+    agent = SugarlAgent(7, SIZE, AgentConfig(**SMALL))
+    actions = torch.rand(64, 7) * 2 - 1                 # the blind guess (their mean) errs by ~1/3 per dimension
+    for update in range(40):
+        metrics = agent.inverse.track(torch.full((64,), 0.6), actions, update)
+    assert float(agent.inverse.blind_error) == pytest.approx(float(actions.var(0, unbiased=False).mean()), rel=0.05)
+    assert metrics["inverse_heldout_error"] == pytest.approx(0.6) and not agent.inverse.informative
+    for update in range(40, 400):
+        agent.inverse.track(torch.full((64,), 0.1), actions, update)
+    assert agent.inverse.informative and 40 < int(agent.inverse.informative_since) < 400
 
 
 def recorded_actions(module: torch.nn.Module, run, width: int) -> torch.Tensor:
@@ -284,7 +393,7 @@ def test_target_policy_noise_is_clipped_at_0_3_and_follows_the_std_schedule(wher
     batch = filled_replay(agent.cfg).gather(np.arange(11, 14).repeat(100))     # 300 samples
     h, later, next_h = agent.encode(batch)
     feats = next_h if where == "target" else h.detach()
-    run = (lambda: agent.targets(batch, torch.zeros(batch.rewards.shape), next_h)) if where == "target" else \
+    run = (lambda: agent.targets(batch, torch.zeros(batch.rewards.shape), next_h)[0]) if where == "target" else \
         (lambda: agent.actor_loss(h.detach(), batch.step_index))
     head = (agent.critic_target if where == "target" else agent.critic).q_motor[0]
     with torch.no_grad():
@@ -298,6 +407,37 @@ def test_target_policy_noise_is_clipped_at_0_3_and_follows_the_std_schedule(wher
             assert float((deviation[inside] > 0.3 - 1e-5).float().mean()) > 0.6, "at std 1 most samples hit the clip"
         else:
             assert abs(float(deviation[inside].pow(2).mean().sqrt()) - 0.1) < 0.02, "std 0.1 at the end of the schedule"
+
+
+def test_the_diagnostic_random_motor_policy_acts_at_full_scale_on_its_dimensions_and_holds_its_action():
+    cfg = AgentConfig(**SMALL, motor_policy="random", random_motor_values="sign", random_motor_hold=2,
+                      random_motor_scale=[1, 1, 1, 0, 0, 0, 0.5])
+    agent = SugarlAgent(7, SIZE, cfg)
+    for explore in (True, False):                  # the diagnostic, also when evaluating
+        actions = np.stack([agent.act(obs(agent), explore=explore, episode_step=k)[0] for k in range(40)])
+        assert set(np.abs(actions[:, :3]).ravel()) == {1.0} and np.all(actions[:, 3:6] == 0)
+        assert set(np.abs(actions[:, 6])) == {0.5}
+        np.testing.assert_array_equal(actions[0::2], actions[1::2])   # a new action every 2 steps of the episode
+        assert len({tuple(a) for a in actions[0::2]}) > 5
+    with pytest.raises(ValueError, match="random_motor_scale"):
+        SugarlAgent(2, SIZE, cfg)
+    batch = filled_replay(cfg).gather(np.arange(6).repeat(20))
+    _, _, next_h = agent.encode(batch)
+    seen = recorded_actions(agent.critic_target.q_motor[0], lambda: agent.targets(batch, torch.zeros(batch.rewards.shape), next_h), 7)
+    assert set(np.abs(seen[:, :3].numpy()).ravel()) == {1.0} and torch.all(seen[:, 3:6] == 0), "the TD target's motor action too"
+
+
+def test_the_env_reward_weight_scales_r_env_in_the_target():
+    cfg = AgentConfig(**SMALL, bf16=False, shift_pad=0, std_start=1e-6, std_end=1e-6)
+    batch = filled_replay(cfg).gather(np.array([0, 3, 8]))
+    full, off = SugarlAgent(7, SIZE, cfg), SugarlAgent(7, SIZE, dataclasses.replace(cfg, env_reward_weight=0.0))
+    h, later, next_h = full.encode(batch)
+    zeros = torch.zeros(batch.rewards.shape)
+    (with_env,), m_env = full.targets(batch, zeros, next_h)
+    (without,), m_off = off.targets(batch, zeros, next_h)
+    r_env = (batch.rewards * batch.step_mask * cfg.gamma ** np.arange(cfg.n_step)).sum(1)
+    np.testing.assert_allclose((with_env - without).numpy(), r_env, rtol=1e-5, atol=1e-5)
+    assert m_off["nstep_r_env"] == 0.0 and m_env["nstep_r_env"] == pytest.approx(float(r_env.mean()), rel=1e-5)
 
 
 @pytest.mark.parametrize("policy", ["fixed", "raster"])
@@ -348,7 +488,7 @@ def test_scripted_camera_bootstraps_with_its_own_action_not_the_learned_heads():
     batch = filled_replay(cfg).gather(np.array([0, 10, 13]))
     h, later, next_h = learned.encode(batch)
     zeros = torch.zeros(batch.rewards.shape)
-    assert not torch.allclose(fixed.targets(batch, zeros, next_h)[0], learned.targets(batch, zeros, next_h)[0])
+    assert not torch.allclose(fixed.targets(batch, zeros, next_h)[0][0], learned.targets(batch, zeros, next_h)[0][0])
 
 
 def test_separate_learning_each_policy_climbs_only_its_own_critic():

@@ -1,5 +1,5 @@
-"""`make demo`'s pipeline at toy sizes (--quick): collect -> train -> evaluate -> report, every number
-in the report read from the files the run wrote."""
+"""`make demo`'s pipeline at toy sizes (--quick): for both parts (learning to look, joint SUGARL on Lift)
+collect -> train -> evaluate -> report, every number in the report read from the files the runs wrote."""
 from __future__ import annotations
 
 import csv
@@ -9,19 +9,30 @@ import sys
 from pathlib import Path
 
 
-def test_the_quick_demo_collects_trains_evaluates_and_reports_from_its_own_files(tmp_path, ros_domain):
+def test_the_quick_demo_collects_trains_evaluates_and_reports_both_parts_from_their_own_files(tmp_path, ros_domain):
     out = tmp_path / "runs" / "demo"
     proc = subprocess.run([sys.executable, "-m", "sugarl_ros.tools.demo", "--out", str(out), "--quick"],
-                          capture_output=True, text=True, timeout=900, cwd=Path(__file__).resolve().parents[1])
+                          capture_output=True, text=True, timeout=1500, cwd=Path(__file__).resolve().parents[1])
     assert proc.returncode == 0, (proc.stdout + proc.stderr)[-3000:]
     report = (out / "report.md").read_text()
-    metrics = json.loads((out / "eval" / "metrics.json").read_text())
-    state = json.loads((out / "checkpoints" / "trainer_state.json").read_text())
-    updates = list(csv.DictReader(open(out / "checkpoints" / "metrics" / "updates.csv")))
-    assert state["updates"] == len(updates) == 20
-    assert f"{state['transitions']} agent steps collected" in report and f"{state['updates']} updates" in report
-    fixed = metrics["results"]["fixed"]["sideview"]
-    row = f"| fixed | sideview | {fixed['mean_return']:.2f} | {fixed['success_rate']:.2f} | {fixed['gripper_in_view_rate']:.2f} |"
-    assert row in report
-    for image in ("checkpoints/metrics/learning_curves.png", "eval/eval.png", "eval/gaze.png", "observations.png"):
-        assert f"]({image})" in report and (out / image).stat().st_size > 1000, image
+    for part in ("look", "lift"):
+        run = out / part
+        metrics = json.loads((run / "eval" / "metrics.json").read_text())
+        state = json.loads((run / "checkpoints" / "trainer_state.json").read_text())
+        updates = list(csv.DictReader(open(run / "checkpoints" / "metrics" / "updates.csv")))
+        assert state["updates"] == len(updates) == 20
+        assert f"{state['transitions']} agent steps collected" in report and f"{state['updates']} updates" in report
+        assert set(metrics["results"]) == {"learned", "random", "fixed", "raster"}
+        fixed = metrics["results"]["fixed"]["sideview"]
+        ci = fixed["ci95"]["arm_visible_fraction"]
+        cell = f"| fixed | sideview | {fixed['iqm']['arm_visible_fraction']:.2f} [{ci[0]:.2f}, {ci[1]:.2f}] |"
+        assert cell in report, cell
+        for image in ("checkpoints/metrics/learning_curves.png", "eval/eval.png", "eval/gaze.png",
+                      "observations_first.png", "observations_last.png"):
+            assert f"]({part}/{image})" in report and (run / image).stat().st_size > 1000, (part, image)
+    import yaml
+
+    trainer = next(n for n in yaml.safe_load((out / "look" / "config.yaml").read_text())["nodes"] if n["name"] == "trainer")
+    assert trainer["parameters"]["motor_policy"] == "random" and trainer["parameters"]["env_reward_weight"] == 0.0
+    assert "Learning to look" in report and "Joint SUGARL on Lift" in report
+    assert "never fell below the blind guess" in report or "first fell below the blind guess" in report

@@ -111,7 +111,7 @@ def test_unknown_task_or_robot_names_the_name(overrides, word):
 
 
 @pytest.mark.parametrize("field, value", [("image_width", 0), ("action_repeat", 1.5), ("horizon", -3),
-                                          ("control_freq", float("inf"))])
+                                          ("control_freq", float("inf")), ("start_yaw_range_deg", -5.0)])
 def test_bad_config_values_name_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         EnvConfig(**{field: value})
@@ -181,3 +181,42 @@ def test_the_camera_stays_in_its_workspace_box_and_pitch_range_in_the_env(wide_e
     assert np.all(pose.position >= np.array(limits.workspace_min) - 1e-9)
     assert pose.pitch == pytest.approx(math.radians(limits.pitch_max_deg))
     np.testing.assert_allclose(obs["pose"], pose.world_from_optical)
+
+
+def test_start_yaws_are_drawn_per_episode_within_their_range_and_repeat_with_the_seed():
+    env = make_env(start_yaw_deg=30.0, start_yaw_range_deg=30.0, horizon=4)
+    try:
+        base = make_env(horizon=4)
+        sideview = base.reset(seed=0)[0]["pose"]
+        base.close()
+        heading = lambda pose: math.degrees(math.atan2(pose[1, 2], pose[0, 2]) - math.atan2(sideview[1, 2], sideview[0, 2]))  # noqa: E731
+        yaws = [heading(env.reset(seed=s)[0]["pose"]) for s in range(12)]
+        assert all(-1e-6 <= y <= 60 + 1e-6 for y in yaws) and np.std(yaws) > 10, yaws
+        assert heading(env.reset(seed=3)[0]["pose"]) == pytest.approx(yaws[3]), "the same seed, the same start view"
+        assert len({round(heading(env.reset()[0]["pose"]), 6) for _ in range(3)}) == 3, "unseeded resets keep drawing"
+    finally:
+        env.close()
+
+
+def test_rotate_into_takes_a_camera_turn_out_of_a_frame_pair(lift_env):
+    """What the inverse model's `inverse_stabilise` relies on: a frame turned by the camera's rotation
+    (yaw and pitch, no translation) matches the frame the turned camera renders of the same scene."""
+    import torch
+
+    from sugarl_ros.core.pvm import rotate_into
+
+    lift_env.reset(seed=0)
+    before_pose = lift_env.camera_pose.copy()
+    after_pose = before_pose.copy()
+    after_pose.yaw += math.radians(5.0)
+    after_pose.pitch += math.radians(3.0)
+    before, after = (lift_env.render_camera(p) for p in (before_pose, after_pose))
+    to = lambda o: torch.as_tensor(o["rgb"]).permute(2, 0, 1)[None]  # noqa: E731
+    pose = lambda o: torch.as_tensor(o["pose"])[None]  # noqa: E731
+    turned = rotate_into(to(before), pose(before), pose(after), torch.as_tensor(lift_env.intrinsics))[0]
+    seen = turned.sum(0) > 0                                            # pixels the earlier camera saw too
+    error = lambda img: float((img - to(after)[0].float()).abs().sum(0)[seen].mean())  # noqa: E731
+    assert seen.float().mean() > 0.8
+    assert error(turned) < 0.3 * error(to(before)[0].float()), (error(turned), error(to(before)[0].float()))
+    same = rotate_into(to(before), pose(before), pose(before), torch.as_tensor(lift_env.intrinsics))
+    torch.testing.assert_close(same, to(before).float(), atol=1e-3, rtol=0)   # no turn: the frame itself

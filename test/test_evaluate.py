@@ -39,20 +39,35 @@ def test_the_gaze_point_is_where_the_optical_axis_meets_the_table():
     assert gaze_point(up, 0.8) is None
 
 
-def test_metrics_json_compares_the_checkpoint_with_random_and_fixed_views_from_both_start_views(tmp_path):
-    SugarlAgent(7, 48, AgentConfig(hidden_dim=32, feature_dim=16, bf16=False), seed=0).save(tmp_path / "agent.pt")
-    assert main([str(tmp_path / "agent.pt"), "--out", str(tmp_path / "eval"), "--episodes", "1", "--horizon", "16"]) == 0
+def test_metrics_json_compares_the_checkpoints_with_random_fixed_and_raster_views_from_both_start_views(tmp_path):
+    for seed in (0, 1):
+        SugarlAgent(7, 48, AgentConfig(hidden_dim=32, feature_dim=16, bf16=False), seed=seed).save(tmp_path / f"agent{seed}.pt")
+    checkpoints = [str(tmp_path / "agent0.pt"), str(tmp_path / "agent1.pt")]
+    assert main([*checkpoints, "--out", str(tmp_path / "eval"), "--episodes", "2", "--horizon", "16"]) == 0
     report = json.loads((tmp_path / "eval" / "metrics.json").read_text())
     results = report["results"]
-    assert set(results) == {"learned", "random", "fixed"}
+    assert set(results) == {"learned", "random", "fixed", "raster"} and len(report["checkpoints"]) == 2
     for camera in results.values():
         assert set(camera) == {"sideview", "look_away"}
         for m in camera.values():
             for key in ("mean_return", "success_rate", "gripper_in_view_rate", "arm_visible_fraction", "object_in_view_rate",
                         "motor_abs_mean"):
                 assert key in m and np.isfinite(m[key])
-            assert m["steps"] == 8 and 0 <= m["gripper_in_view_rate"] <= m["arm_visible_fraction"] <= 1
+            assert m["steps"] == 2 * 2 * 8 and 0 <= m["gripper_in_view_rate"] <= m["arm_visible_fraction"] <= 1
+            assert len(m["seeds"]) == 2 and len(m["per_episode"]["arm_visible_fraction"]) == 4
+            low, high = m["ci95"]["arm_visible_fraction"]
+            assert low <= m["iqm"]["arm_visible_fraction"] <= high
     assert results["fixed"]["sideview"]["arm_visible_fraction"] == 1.0
     assert results["fixed"]["look_away"]["arm_visible_fraction"] == 0.0
+    assert results["fixed"]["look_away"]["ci95"]["arm_visible_fraction"] == [0.0, 0.0]
     assert (tmp_path / "eval" / "gaze.png").stat().st_size > 5000
     assert main([str(tmp_path / "missing.pt"), "--out", str(tmp_path / "x")]) == 2
+
+
+def test_the_iqm_and_its_ci_come_from_rliable_over_the_episodes():
+    from sugarl_ros.tools.evaluate import interval_estimates
+
+    scores = [0.0] * 5 + [0.5] * 10 + [1.0] * 5       # the outer quarters drop out: IQM 0.5
+    iqm, (low, high) = interval_estimates(scores)
+    assert iqm == 0.5 and low < 0.5 < high <= 1.0
+    assert interval_estimates(scores) == interval_estimates(scores), "a fixed bootstrap seed: reports repeat"

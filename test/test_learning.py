@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 import torch
 
-from sugarl_ros.core.agent import InverseModel, sugarl_reward
+from sugarl_ros.core.agent import InverseModel, SugarlAgent, sugarl_reward
 from sugarl_ros.core.config import AgentConfig
-from toy_tasks import REACH, TRACK, Reach, Track, run_episodes, train
+from sugarl_ros.core.replay import ReplayBuffer, fold_of
+from toy_tasks import CORRIDOR, REACH, TOY, TRACK, Corridor, Reach, Track, run_episodes, train
 
 SIZE, SQUARE, MAX_SHIFT = 36, 6, 4
 
@@ -38,7 +39,7 @@ def test_inverse_model_learns_the_action_and_prefers_views_of_the_moving_object(
     """Also checks that learning under bfloat16 autocast (the fast CPU path) is unchanged."""
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
-    model = InverseModel(2, SIZE, 0, AgentConfig(hidden_dim=128, feature_dim=32, inverse_input="own_encoder", bf16=bf16))
+    model = InverseModel(2, SIZE, 0, AgentConfig(hidden_dim=128, feature_dim=32, inverse_input="own_encoder"), bf16=bf16)
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
     for _ in range(400):
         f, g, a = pairs(64, rng)
@@ -73,5 +74,49 @@ def test_sensory_policy_learns_to_keep_the_moved_object_in_view_from_r_sugarl_al
     learned = run_episodes(agent, Track(2), 40, explore=False, motor_policy="random")["in_view"]
     random = run_episodes(agent, Track(2), 40, explore=False, motor_policy="random", sensory_policy="random")["in_view"]
     print(f"track: object in view {learned:.2f} with the learned camera, {random:.2f} with a random camera")
-    # measured: learned 0.64, random 0.38; with the critic learning rate set to 0: learned 0.29
+    # measured: learned 0.60, random 0.38; with the critic learning rate set to 0: learned 0.42
     assert learned > random + 0.15, (learned, random)
+
+
+def test_motor_policy_learns_a_far_reward_only_through_the_bootstrap_term():
+    """Corridor: the right end (1.0) lies 5 steps from the start, beyond the 3-step return; the left end
+    (0.1) one step away. Both are true terminals."""
+    agent, _ = train(AgentConfig(**CORRIDOR), Corridor(0), Corridor.size, 1500)
+    learned = run_episodes(agent, Corridor(2), 30, explore=False)
+    random = run_episodes(agent, Corridor(2), 30, explore=False, motor_policy="random")
+    print(f"corridor: far end reached {learned['success']:.2f} (learned) vs {random['success']:.2f} (random)")
+    # measured: learned 1.00, random 0.03; with the bootstrap zeroed (batch.bootstrap all False): learned 0.00
+    assert learned["success"] > 0.8 and random["success"] < 0.3, (learned, random)
+
+
+def test_held_out_r_sugarl_gives_a_memorisable_view_no_advantage_unlike_a_models_own_training_reward():
+    """The motor action is invisible: `textured` episodes show fresh noise unrelated to it (every pair is
+    unique, easy to memorise), `blank` ones show nothing. Scored on its own training samples, a model
+    memorises the textured pairs and pays that view; held out (cross-fitted), neither view tells the
+    action and the textured one earns no more than the blank one."""
+    size, steps = 20, 10
+    rng = np.random.default_rng(0)
+    keys = [f"{view}/{i}" for view in ("textured", "blank") for i in range(8)]
+    assert {fold_of(k) for k in keys[:8]} == {fold_of(k) for k in keys[8:]} == {0, 1}, "both folds hold both views"
+    rewards = {}
+    for heldout in (True, False):
+        cfg = AgentConfig(**{**TOY, "batch_size": 64}, sugarl_heldout=heldout, frame_stack=1)
+        agent = SugarlAgent(2, size, cfg, seed=0)
+        replay = ReplayBuffer.for_agent(cfg, (size, size), 2, seed=0)
+        frame = lambda key: rng.integers(0, 256, (size, size, 3), np.uint8) if key.startswith("textured") \
+            else np.zeros((size, size, 3), np.uint8)  # noqa: E731
+        views = {"textured": [], "blank": []}
+        for key in keys:
+            replay.add_first(frame(key), key=key)
+            for k in range(steps):
+                views[key.split("/")[0]].append(replay.total - 1)
+                replay.add_step(rng.uniform(-1, 1, 2), np.zeros(5), 0.0, frame(key), False, k == steps - 1)
+        for _ in range(300):
+            agent.update_inverse(replay.sample(), None, None)
+        with torch.no_grad():
+            rewards[heldout] = {view: float(agent.intrinsic_rewards(replay.gather(np.array(t)), None, None)[0][:, 0].mean())
+                                for view, t in views.items()}
+    print(f"r_sugarl held out {rewards[True]}, on the model's own training samples {rewards[False]}")
+    # measured: held out textured -0.47 vs blank -0.35; on its own training samples textured -0.018 vs blank -0.33
+    assert rewards[False]["textured"] > rewards[False]["blank"] + 0.1, "the memorising model pays the memorisable view"
+    assert rewards[True]["textured"] <= rewards[True]["blank"] + 0.02, "held out, the memorisable view earns nothing more"

@@ -17,7 +17,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from launch_run import Launch, group_bags
-from sugarl_ros.core.agent import load_agent
+from sugarl_ros.core.agent import CheckpointError, SugarlAgent, load_agent, load_policy_weights
 from sugarl_ros.core.bags import RELIABLE_QOS, TOPICS, BagError, typestore
 from sugarl_ros.core.config import AgentConfig
 from sugarl_ros.core.ingest import fill_replay, read_episodes
@@ -166,6 +166,24 @@ def test_a_short_run_from_recorded_lift_bags_learns_the_inverse_model(recorded, 
     assert len(rows) == 150 and np.all(np.isfinite(losses))
     start, end = inverse[:10].mean(), inverse[-10:].mean()
     assert end < 0.5 * start, f"inverse-model error {start:.3f} -> {end:.3f}"
+
+
+def test_the_trainer_publishes_acting_weights_every_few_updates_apart_from_the_full_checkpoint(recorded, tmp_path):
+    import torch
+
+    core = TrainerCore(TrainerConfig(agent=AgentConfig(**SMALL), bag_dirs=(str(recorded.parent),), checkpoint_dir=str(tmp_path),
+                                     max_updates=12, checkpoint_every=10, acting_every=3, retain_memory=False))
+    core.scan()
+    written = core.train(budget_s=600)
+    assert [p.name for p in written] == ["acting.pt"] * 3 + ["agent.pt", "acting.pt"]   # updates 3, 6, 9, 10, 12
+    policy = SugarlAgent(7, 84, AgentConfig(**SMALL), seed=5)
+    assert load_policy_weights(policy, core.acting) == core.agent.step
+    for name in ("encoder", "actor"):
+        for mine, theirs in zip(getattr(policy, name).state_dict().values(), getattr(core.agent, name).state_dict().values()):
+            assert torch.equal(mine, theirs), f"the acting weights are the current {name}"
+    with pytest.raises(CheckpointError, match="acting weights only"):
+        load_agent(core.acting)
+    assert core.acting.stat().st_size < core.checkpoint.stat().st_size / 2
 
 
 def test_train_yaml_alternates_collecting_and_training_on_the_papers_schedule_with_hot_reloads(tmp_path, ros_domain):

@@ -9,6 +9,10 @@ miniature: a motor action (2-D) and a 5-D sensory action in [-1, 1] per step, an
 - `Track`: a white square moves by the motor action inside a 40x40 world that the agent sees only
   through a 20x20 camera window moved by sensory[0:2] (right, down). Env reward 0: only the
   sensorimotor reward can teach the camera where to look.
+- `Corridor`: a dot on a line, moved by motor[0], starts near the left end. The left end pays 0.1,
+  the right end 1.0, and reaching either *terminates* the episode (a true terminal, not a time limit).
+  The right end lies more steps away than an n-step return spans, so only the bootstrap term
+  gamma^n' Q(o_{t+n'}) can carry its value back to the start: without it the agent settles for 0.1.
 
 `run_episodes` is the actor loop of the stack (PVM -> act -> env -> replay -> updates when due),
 written against the public API the nodes use.
@@ -24,10 +28,16 @@ from sugarl_ros.core.replay import ReplayBuffer
 
 # Small networks, a short schedule and a higher learning rate than the paper's (which is sized for 100k
 # steps): the point is that the real act/update loop learns, not the paper's budget.
-TOY = dict(hidden_dim=128, feature_dim=32, batch_size=128, lr=1e-3, update_every=1, replay_size=20_000, tau=0.02,
+TOY = dict(hidden_dim=128, feature_dim=32, batch_size=128, lr=1e-3, inverse_lr=1e-3, update_every=1, replay_size=20_000, tau=0.02,
            shift_pad=1)   # 1 px of a 20-24 px image: about what 4 px is of 84
 REACH = dict(TOY, gamma=0.9, learning_starts=400, std_steps=3000, frame_stack=1, sensory_policy="fixed")
-TRACK = dict(TOY, gamma=0.8, learning_starts=600, std_steps=2000, frame_stack=2, beta=1.0)
+CORRIDOR = dict(TOY, gamma=0.9, learning_starts=400, std_steps=1500, frame_stack=1, sensory_policy="fixed")
+# Track scores r_sugarl in-sample (the paper's code): in 2,100 steps its held-out inverse models do not beat
+# the blind guess (held-out error 0.27-0.33 against 0.316, flatten or pool readout, negative or information
+# reward; learned camera 0.24-0.31 in view against 0.38 random): the object moves 3 px a step in a 20 px
+# window and the 4-px grid that shows the camera's own motion aliases at its top speed. The held-out
+# reward is tested on its own (test_held_out_r_sugarl_...); this test guards the sensory critic and actor.
+TRACK = dict(TOY, gamma=0.8, learning_starts=600, std_steps=2000, frame_stack=2, beta=1.0, sugarl_heldout=False)
 
 
 class Reach:
@@ -53,6 +63,34 @@ class Reach:
         self.t += 1
         reward = -float(np.linalg.norm(self.pos - self.goal))
         return self.render(), reward, self.t >= self.horizon, {}
+
+
+class Corridor:
+    size, horizon, speed = 24, 20, 0.15
+    start, left_end, right_end = 0.2, 0.05, 0.95
+    left_reward, right_reward = 0.1, 1.0
+
+    def __init__(self, seed: int = 0) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self) -> np.ndarray:
+        self.pos, self.t = self.start + self.rng.uniform(-0.03, 0.03), 0
+        return self.render()
+
+    def render(self) -> np.ndarray:
+        img = np.zeros((self.size, self.size, 3), np.uint8)
+        img[:, :2, 2] = img[:, -2:, 1] = 255                       # blue left end, green right end
+        x = int(round(self.pos * (self.size - 4))) + 1
+        img[10:14, x:x + 3, 0] = 255
+        return img
+
+    def step(self, motor: np.ndarray, sensory: np.ndarray) -> tuple[np.ndarray, float, bool, dict]:
+        self.pos = float(np.clip(self.pos + self.speed * np.clip(motor[0], -1, 1), 0.0, 1.0))
+        self.t += 1
+        at_left, at_right = self.pos <= self.left_end, self.pos >= self.right_end
+        reward = self.left_reward if at_left else self.right_reward if at_right else 0.0
+        terminated = at_left or at_right
+        return self.render(), reward, terminated or self.t >= self.horizon, {"terminated": terminated, "success": at_right}
 
 
 class Track:
@@ -99,9 +137,9 @@ def run_episodes(agent: SugarlAgent, env, episodes: int, replay: ReplayBuffer | 
     """
     rng = rng or np.random.default_rng(0)
     pvm = PVMBuffer(agent.cfg.frame_stack, agent.cfg.pvm_mode)
-    returns, visible, metrics = [], [], {}
+    returns, visible, successes, metrics = [], [], [], {}
     for _ in range(episodes):
-        frame, done, total = env.reset(), False, 0.0
+        frame, done, total, success = env.reset(), False, 0.0, False
         pvm.reset()
         pvm.push(frame, None, np.eye(4))
         if replay is not None:
@@ -115,13 +153,17 @@ def run_episodes(agent: SugarlAgent, env, episodes: int, replay: ReplayBuffer | 
             frame, reward, done, info = env.step(motor, sensory)
             total += reward
             visible.append(info.get("visible", False))
+            success = success or info.get("success", False)
             pvm.push(frame, None, np.eye(4))
             if replay is not None:
-                replay.add_step(motor, sensory, reward, frame, terminated=False, truncated=done)
+                terminated = info.get("terminated", False)
+                replay.add_step(motor, sensory, reward, frame, terminated=terminated, truncated=done and not terminated)
                 for _ in range(agent.updates_due()):
                     metrics = agent.update(replay.sample())
         returns.append(total)
-    return {"return": float(np.mean(returns)), "in_view": float(np.mean(visible)), "metrics": metrics}
+        successes.append(success)
+    return {"return": float(np.mean(returns)), "in_view": float(np.mean(visible)), "success": float(np.mean(successes)),
+            "metrics": metrics}
 
 
 def train(cfg, env, size: int, steps: int, **loop) -> tuple[SugarlAgent, dict]:

@@ -11,8 +11,10 @@
   unclipped when acting; the std_clip applies to the target-policy noise in the TD target and the
   actor loss; the clamp to [-1, 1] passes gradients straight through.
 
-Numerics: the convolutions run in bfloat16 when `bf16` is on; trunks, heads, Q values and losses
-are float32 (bf16 cannot resolve a 0.01 reward difference at |Q| ~ 60).
+Numerics: the convolutions run in bfloat16 when `bf16` is on and the device computes bfloat16
+natively (`native_bf16`: CUDA, or a CPU with AMX or AVX512-BF16; elsewhere oneDNN emulates it at ~1/4
+of fp32's speed, so fp32 runs instead); trunks, heads, Q values and losses are float32 (bf16 cannot
+resolve a 0.01 reward difference at |Q| ~ 60).
 """
 from __future__ import annotations
 
@@ -28,10 +30,11 @@ import torch.nn.functional as F
 
 from sugarl_ros.core.camera import SENSORY_DIM
 from sugarl_ros.core.config import AgentConfig
-from sugarl_ros.core.pvm import fuse
+from sugarl_ros.core.pvm import fuse, rotate_into
 from sugarl_ros.core.replay import Batch
 
-CHECKPOINT_FORMAT = "sugarl_ros.core.agent/2"
+CHECKPOINT_FORMAT = "sugarl_ros.core.agent/3"
+ACTING_FORMAT = "sugarl_ros.core.agent/acting-1"   # encoder + actor only (SugarlAgent.save_acting)
 
 # oneDNN's fused convolution + ReLU (inference only); absent in builds without mkldnn.
 _FUSED_CONV_RELU = getattr(getattr(torch.ops, "mkldnn", None), "_convolution_pointwise", None) \
@@ -39,6 +42,16 @@ _FUSED_CONV_RELU = getattr(getattr(torch.ops, "mkldnn", None), "_convolution_poi
 
 
 # --- pure functions ------------------------------------------------------------------------------
+def native_bf16(device: torch.device) -> bool:
+    """The device computes bfloat16 natively: CUDA with bf16, or a CPU with AMX or AVX512-BF16 (measured on
+    an AVX-512 CPU without them: a bf16 matmul at ~1/4 of fp32's speed)."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    cpu = getattr(torch, "cpu", None)
+    checks = [getattr(cpu, name, None) for name in ("_is_amx_tile_supported", "_is_avx512_bf16_supported")]
+    return any(check() for check in checks if check is not None)
+
+
 def weight_init(m: nn.Module) -> None:
     """DrQ-v2's init: orthogonal weights (ReLU gain for convolutions), zero biases."""
     if isinstance(m, nn.Linear):
@@ -128,13 +141,26 @@ def raster_action(episode_step: np.ndarray | int) -> np.ndarray:
     return cycle[np.asarray(episode_step) % len(cycle)]
 
 
-def sugarl_reward(predicted: torch.Tensor, motor: torch.Tensor, kind: str = "negative") -> torch.Tensor:
+def prediction_error(predicted: torch.Tensor, motor: torch.Tensor) -> torch.Tensor:
+    """Mean squared error over the motor dimensions, per sample (...,), in float32."""
+    return (predicted.float() - motor.float()).pow(2).mean(dim=-1)
+
+
+def sugarl_reward(predicted: torch.Tensor, motor: torch.Tensor, kind: str = "negative",
+                  blind_error: float | None = None) -> torch.Tensor:
     """Per-sample sensorimotor reward from the inverse model's prediction (..., m) of the motor action.
 
     negative: -mean squared error over the motor dimensions (the paper's); positive (naive ablation):
-    exp(-error), always positive. Shape (...,): one value per sample, never averaged over the batch.
+    exp(-error), always positive; information: max(0, blind_error - error), what seeing adds over the
+    blind guess (`blind_error`: the held-out error of predicting the mean action, one number, so the
+    reward never pays a motor action for being far from the mean); a view the model cannot read
+    earns 0, exactly as a blank one. Shape (...,): one value per sample, never averaged over the batch.
     """
-    error = (predicted.float() - motor.float()).pow(2).mean(dim=-1)
+    error = prediction_error(predicted, motor)
+    if kind == "information":
+        if blind_error is None:
+            raise ValueError("the information reward needs the blind guess's error")
+        return (blind_error - error).clamp(min=0.0)
     return -error if kind == "negative" else torch.exp(-error)
 
 
@@ -254,8 +280,10 @@ class Critic(nn.Module):
     The heads form *groups*, each fit to one TD target: joint learning [Q^o + Q^s]; separate [Q^o], [Q^s];
     single policy [Q]. `forward` gives each group's twins (Q_1, Q_2), the sums of its heads' copies i,
     for the critic loss; `values` gives each group's value for the TD target and the actor loss: the
-    sum over its heads of the twin minimum, min_i Q^o_i + min_i Q^s_i (clipped double Q per head, as the
-    reference code does; never above the min over the summed twins).
+    minimum over the twins of those sums, min_i (Q^o_i + Q^s_i) for a joint group. Clipped double Q
+    belongs on what is fitted: only the sums are, so the twins may split a state value f_i(o) between
+    their heads any way, and the per-head min_i Q^o_i + min_i Q^s_i of the reference code subtracts about
+    |f_1 - f_2| from every target, compounding over ~1/(1-gamma) steps (`split_gap` measures it).
     """
 
     def __init__(self, repr_dim: int, motor_dim: int, cfg: AgentConfig) -> None:
@@ -283,29 +311,44 @@ class Critic(nn.Module):
         return [("motor", "sensory")] if self.joint else [("motor",), ("sensory",)]
 
     def forward(self, h: torch.Tensor, motor: torch.Tensor, sensory: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
-        q = self.heads(h, motor, sensory)
+        return self.twins(self.heads(h, motor, sensory))
+
+    def twins(self, q: dict[str, tuple[torch.Tensor, ...]]) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """Each group's twins (Q_1, Q_2) from the raw heads: the sums of its heads' copies i."""
         return [tuple(sum(q[name][i] for name in group) for i in range(2)) for group in self.groups()]
 
     def values(self, h: torch.Tensor, motor: torch.Tensor, sensory: torch.Tensor) -> list[torch.Tensor]:
-        q = self.heads(h, motor, sensory)
-        return [sum(torch.min(*q[name]) for name in group) for group in self.groups()]
+        """Each group's value for the TD target and the actor loss (see the class docstring)."""
+        return [torch.min(*twins) for twins in self.forward(h, motor, sensory)]
+
+    def split_gap(self, q: dict[str, tuple[torch.Tensor, ...]]) -> float:
+        """Mean of min_i (Q^o_i + Q^s_i) - (min_i Q^o_i + min_i Q^s_i) of the joint group, from the raw heads
+        (0 without one): how far a per-head min would pull the target down, because only the sums are
+        fitted and the twins may split a state value between their heads any way."""
+        if self.single or not self.joint:
+            return 0.0
+        (q1, q2), = self.twins(q)
+        return float((torch.min(q1, q2) - torch.min(*q["motor"]) - torch.min(*q["sensory"])).detach().mean())
 
 
 class InverseModel(nn.Module):
     """u(o_t, o_{t+1}) -> motor action a_t (tanh).
 
     own_encoder (the paper's text): its own conv encoder on the two consecutive single frames (6
-    channels), a trunk and an MLP. shared_features (the reference code): a trunk on the concatenated,
-    *detached* shared-encoder features of the PVM observations o_t and o_{t+1} (2 repr_dim ->
-    2 feature_dim), then an MLP.
+    channels), a trunk and an MLP. The trunk reads every conv feature (`inverse_readout: flatten`,
+    DrQ-v2's) or each channel's mean and max over the image (`pool`: where the arm is in the image does
+    not change how a motion looks, and 64 features leave far less to memorise than 39,200).
+    shared_features (the reference code): a trunk on the concatenated, *detached* shared-encoder
+    features of the PVM observations o_t and o_{t+1} (2 repr_dim -> 2 feature_dim), then an MLP.
     """
 
-    def __init__(self, motor_dim: int, image_size: int, repr_dim: int, cfg: AgentConfig) -> None:
+    def __init__(self, motor_dim: int, image_size: int, repr_dim: int, cfg: AgentConfig, bf16: bool = False) -> None:
         super().__init__()
         self.own_encoder = cfg.inverse_input == "own_encoder"
+        self.pool = self.own_encoder and cfg.inverse_readout == "pool"
         if self.own_encoder:
-            self.encoder = Encoder(6, image_size, cfg.bf16)
-            self.trunk = trunk(self.encoder.repr_dim, cfg.feature_dim)
+            self.encoder = Encoder(6, image_size, bf16)
+            self.trunk = trunk(2 * 32 if self.pool else self.encoder.repr_dim, cfg.feature_dim)
             self.head = mlp(cfg.feature_dim, cfg.hidden_dim, motor_dim)
         else:
             self.trunk = trunk(2 * repr_dim, 2 * cfg.feature_dim)
@@ -323,7 +366,66 @@ class InverseModel(nn.Module):
 
     def pairs(self, frames: torch.Tensor) -> torch.Tensor:
         """own_encoder on frame pairs already joined: (N,6,H,W) uint8, o_t's channels then o_{t+1}'s."""
-        return torch.tanh(self.head(self.trunk(self.encoder(frames))))
+        features = self.encoder(frames)
+        if self.pool:   # (N, H'W'32) in (H, W, C) order -> each channel's mean and max over the image
+            maps = features.unflatten(1, (-1, 32))
+            features = torch.cat([maps.mean(1), maps.amax(1)], dim=1)
+        return torch.tanh(self.head(self.trunk(features)))
+
+
+HELDOUT_EMA = 0.02   # update rate of the running held-out and blind errors (about the last 50 updates)
+
+
+class InverseModels(nn.Module):
+    """The inverse models behind r_sugarl and what they are measured by.
+
+    With `sugarl_heldout` there are two, cross-fitted: every episode belongs to one of two folds (a
+    fixed hash, `replay.fold_of`), model k trains only on fold k's transitions and scores only the
+    other fold's. So a transition's reward always comes from a model that never trained on it, and
+    measures what its view shows rather than what a model remembers (a memorising model drives its
+    own training error to ~0 whatever the view). Without it, one model trains on and scores the same
+    samples (the paper's code).
+
+    Running measures (buffers, so checkpoints keep them), all on transitions the scoring model did
+    not train on: `heldout_error` of the inverse models, `blind_error` of the blind guess (the running
+    mean action, which sees no image), and `informative_since`, the update at which the held-out error
+    first fell below the blind guess (-1: not yet). The `information` reward is 0 until then.
+    """
+
+    def __init__(self, motor_dim: int, image_size: int, repr_dim: int, cfg: AgentConfig, bf16: bool = False) -> None:
+        super().__init__()
+        self.models = nn.ModuleList([InverseModel(motor_dim, image_size, repr_dim, cfg, bf16)
+                                     for _ in range(2 if cfg.sugarl_heldout else 1)])
+        self.own_encoder = self.models[0].own_encoder
+        self.register_buffer("action_mean", torch.full((motor_dim,), float("nan")))
+        self.register_buffer("blind_error", torch.tensor(float("nan")))
+        self.register_buffer("heldout_error", torch.tensor(float("nan")))
+        self.register_buffer("informative_since", torch.tensor(-1, dtype=torch.int64))
+
+    @property
+    def crossfit(self) -> bool:
+        return len(self.models) == 2
+
+    @property
+    def informative(self) -> bool:
+        return int(self.informative_since) >= 0
+
+    @torch.no_grad()
+    def track(self, heldout: torch.Tensor, motor: torch.Tensor, update: int) -> dict[str, float]:
+        """Update the running measures from one batch: `heldout` (N,) errors of the scoring models and the
+        motor actions (N, m) they predicted. The blind guess is scored before this batch moves its mean."""
+        first = not bool(torch.isfinite(self.action_mean).all()) or not bool(torch.isfinite(self.heldout_error))
+        blind = prediction_error(self.action_mean.expand_as(motor), motor).mean()
+        if first:
+            self.action_mean.copy_(motor.float().mean(0))
+            self.heldout_error.copy_(heldout.mean())
+            return {"inverse_heldout_error": float(heldout.mean())}
+        self.heldout_error.lerp_(heldout.mean(), HELDOUT_EMA)
+        self.blind_error.copy_(blind if not bool(torch.isfinite(self.blind_error)) else self.blind_error.lerp(blind, HELDOUT_EMA))
+        self.action_mean.lerp_(motor.float().mean(0), HELDOUT_EMA)
+        if not self.informative and bool(self.heldout_error < self.blind_error):
+            self.informative_since.fill_(update)
+        return {"inverse_heldout_error": float(heldout.mean()), "inverse_blind_error": float(blind)}
 
 
 # --- the agent -----------------------------------------------------------------------------------
@@ -345,7 +447,13 @@ class SugarlAgent:
         self.action_repeat, self.seed = action_repeat, seed
         self.intrinsics = None if intrinsics is None else np.asarray(intrinsics, np.float64)
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+        self.bf16 = cfg.bf16 and native_bf16(self.device)   # bf16 convolutions where they are fast
         self.beta = cfg.beta_for(task, action_repeat)
+        if cfg.motor_policy == "random" and len(cfg.random_motor_scale) != motor_dim:
+            raise ValueError(f"random_motor_scale has {len(cfg.random_motor_scale)} amplitudes, the motor action {motor_dim} "
+                             "dimensions")
+        self._motor_scale = np.asarray(cfg.random_motor_scale, np.float32) if cfg.motor_policy == "random" else None
+        self._held_motor: np.ndarray | None = None   # the random motor policy's current action (random_motor_hold)
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             self._build()
@@ -357,14 +465,14 @@ class SugarlAgent:
     def _build(self) -> None:
         cfg = self.cfg
         if cfg.pvm_mode.endswith("lstm"):
-            encoder = LSTMEncoder(cfg.frame_stack, self.image_size, cfg.lstm_neck, cfg.lstm_hidden, cfg.bf16)
+            encoder = LSTMEncoder(cfg.frame_stack, self.image_size, cfg.lstm_neck, cfg.lstm_hidden, self.bf16)
         else:
-            encoder = Encoder(3 if cfg.pvm_mode == "max" else 3 * cfg.frame_stack, self.image_size, cfg.bf16)
+            encoder = Encoder(3 if cfg.pvm_mode == "max" else 3 * cfg.frame_stack, self.image_size, self.bf16)
         self.encoder = encoder
         self.actor = Actor(encoder.repr_dim, self.motor_dim, cfg)
         self.critic = Critic(encoder.repr_dim, self.motor_dim, cfg)
         self.critic_target = Critic(encoder.repr_dim, self.motor_dim, cfg)
-        self.inverse = InverseModel(self.motor_dim, self.image_size, encoder.repr_dim, cfg)
+        self.inverse = InverseModels(self.motor_dim, self.image_size, encoder.repr_dim, cfg, self.bf16)
         for name in ("encoder", "actor", "critic", "inverse"):
             getattr(self, name).apply(weight_init)
         self.critic_target.load_state_dict(self.critic.state_dict())
@@ -374,7 +482,7 @@ class SugarlAgent:
                 module.to(memory_format=torch.channels_last)
         for name in self.OPTIMISERS:   # fused Adam: one kernel per step instead of a loop of elementwise ops
             params = getattr(self, name.removesuffix("_opt")).parameters()
-            setattr(self, name, torch.optim.Adam(params, lr=cfg.lr, fused=True))
+            setattr(self, name, torch.optim.Adam(params, lr=cfg.inverse_lr if name == "inverse_opt" else cfg.lr, fused=True))
 
     # --- acting -------------------------------------------------------------------------------
     @property
@@ -393,13 +501,17 @@ class SugarlAgent:
         """Motor (m,) and sensory (5,) actions in [-1, 1] for one fused PVM observation.
 
         explore=True is one agent step of training (and advances `step`): uniform random actions before
-        `learning_starts`, then the means plus unclipped N(0, std^2) noise, clamped to [-1, 1].
-        explore=False: the means. A scripted sensory policy replaces the sensory action either way;
+        `learning_starts` (the camera held still there with `warmup_camera: still`), then the means plus
+        unclipped N(0, std^2) noise, clamped to [-1, 1].
+        explore=False: the means. A scripted sensory policy replaces the sensory action either way (and
+        the diagnostic random motor policy the motor action);
         `episode_step` (the agent step inside the episode) drives the raster sweep.
         """
         if explore and self.step < self.cfg.learning_starts:
             motor = self.rng.uniform(-1, 1, self.motor_dim).astype(np.float32)
             sensory = self.rng.uniform(-1, 1, SENSORY_DIM).astype(np.float32)
+            if self.cfg.warmup_camera == "still":
+                sensory = np.zeros(SENSORY_DIM, np.float32)
         else:
             x = torch.as_tensor(obs)
             x = self._prep(x.reshape(1, -1, *x.shape[-2:]))   # LSTM sequences (B,3,H,W) flattened too
@@ -411,7 +523,21 @@ class SugarlAgent:
         if explore:
             self.step += 1
         scripted = self.scripted_sensory(np.array([episode_step]))
+        if self.cfg.motor_policy == "random":   # a new random action every random_motor_hold steps of the episode
+            if episode_step % self.cfg.random_motor_hold == 0 or self._held_motor is None:
+                self._held_motor = self.scripted_motor(1)[0]
+            motor = self._held_motor
         return motor, sensory if scripted is None else scripted[0]
+
+    def scripted_motor(self, n: int) -> np.ndarray | None:
+        """The diagnostic random motor policy's fresh actions (n, m) of amplitude random_motor_scale per
+        dimension, uniform or its sign (`random_motor_values`); None for the learned one. (The TD target
+        draws fresh ones for o_{t+n'} whatever `random_motor_hold` says: that policy is not learned.)"""
+        if self.cfg.motor_policy != "random":
+            return None
+        if self.cfg.random_motor_values == "sign":
+            return (self.rng.choice(np.array([-1.0, 1.0], np.float32), (n, self.motor_dim)) * self._motor_scale).astype(np.float32)
+        return (self.rng.uniform(-1, 1, (n, self.motor_dim)) * self._motor_scale).astype(np.float32)
 
     def scripted_sensory(self, episode_steps: np.ndarray) -> np.ndarray | None:
         """The scripted camera policy's actions (N,5) at these episode steps; None for the learned one."""
@@ -468,41 +594,85 @@ class SugarlAgent:
         shifted = random_shift(fused, self.cfg.shift_pad, self.generator, shared=self.cfg.inverse_input == "shared_features")
         return shifted, torch.as_tensor(index, device=self.device)
 
-    def intrinsic_rewards(self, batch: Batch, h: torch.Tensor, later: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(r_sugarl (N, n) for every step of the n-step window, the inverse model's L2 loss).
+    def _inverse_inputs(self, batch: Batch, h: torch.Tensor, later: torch.Tensor, steps: int):
+        """What the inverse models read at each step k < `steps` of the n-step window, as a function
+        (k, sample index) -> prediction with a given model, and the training input of step t.
+
+        own_encoder: the frame pairs (o_t+k, o_t+k+1), gathered joined from the store in one copy,
+        step-major (steps, N, 6, H, W), o_t+k first turned into o_t+k+1's camera orientation with
+        `inverse_stabilise`; the training pairs get one random shift per pair (both frames alike, so the
+        motion between them is kept). shared_features: the detached shared-encoder
+        features of consecutive training windows (already shifted, aligned per sample)."""
+        if self.inverse.own_encoder:
+            pair_slots = np.stack([batch.seq_slots[:, :steps], batch.seq_slots[:, 1:steps + 1]], axis=-1).transpose(1, 0, 2)
+            pairs = torch.as_tensor(batch.gather_frames(pair_slots)).to(self.device)   # (steps, N, 2, 3, H, W)
+            if self.cfg.inverse_stabilise:   # o_t turned into o_t+1's orientation: the pair shows what the scene did
+                if self.intrinsics is None:
+                    raise ValueError("inverse_stabilise needs the camera intrinsics: SugarlAgent(..., intrinsics=K)")
+                poses = torch.as_tensor(batch.gather_poses(pair_slots)).to(self.device).flatten(0, 1)
+                turned = rotate_into(pairs[:, :, 0].flatten(0, 1), poses[:, 0], poses[:, 1], torch.as_tensor(self.intrinsics))
+                pairs = torch.stack([turned.reshape(pairs[:, :, 0].shape), pairs[:, :, 1].float()], dim=2)
+            pairs = pairs.flatten(2, 3)
+            train = random_shift(pairs[0], self.cfg.shift_pad, self.generator)
+            return (lambda model, k, idx: model.pairs(pairs[k][idx])), (lambda model, idx: model.pairs(train[idx]))
+        feats = [h.detach(), *later.detach()]       # o_t, o_t+1, ...: no gradient into the shared encoder
+        return (lambda model, k, idx: model(feats[k][idx], feats[k + 1][idx])), \
+            (lambda model, idx: model(feats[0][idx], feats[1][idx]))
+
+    def intrinsic_rewards(self, batch: Batch, h: torch.Tensor, later: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(r_sugarl (N, n), the inverse models' L2 training loss, the scoring models' errors (N,) at step t).
 
         h (N, repr) are the shared features of o_t and later (K-1, N, repr) those of the other
-        training windows (see `training_windows`); shared_features uses them detached (no gradient to
-        the encoder), own_encoder runs its own encoder on the single frames instead. The loss is on
-        step t; the later steps of the window are scored without a gradient.
+        training windows (see `training_windows`). Each sample trains the model of its fold (all of
+        them the one model without `sugarl_heldout`) on step t, and every step of its window is scored
+        without a gradient by the model of the other fold: one that never trained on this transition.
+        With `sugarl_nstep: once` only step t is scored (the rest of the window is not used).
         """
         motor = torch.as_tensor(batch.seq_motor).to(self.device).float()
-        n, steps = motor.shape[:2]
-        if self.inverse.own_encoder:     # the pairs (o_t+k, o_t+k+1) gathered joined, step-major: (n, N, 6, H, W)
-            pair_slots = np.stack([batch.seq_slots[:, :-1], batch.seq_slots[:, 1:]], axis=-1).transpose(1, 0, 2)
-            pairs = torch.as_tensor(batch.gather_frames(pair_slots)).flatten(2, 3).to(self.device)
-            first, run_later = self.inverse.pairs(pairs[0]), lambda: self.inverse.pairs(pairs[1:].flatten(0, 1))  # noqa: E731
-        else:                            # detached shared features: no gradient into the encoder
-            h, later = h.detach(), later.detach()
-            first = self.inverse(h, later[0])
-            run_later = lambda: self.inverse(later[:-1].flatten(0, 1), later[1:].flatten(0, 1))  # noqa: E731
-        loss = F.mse_loss(first, motor[:, 0])
-        predicted = first.detach()[:, None]
-        if steps > 1:
-            with torch.no_grad():
-                later_pred = run_later().reshape(steps - 1, n, -1)
-                predicted = torch.cat([predicted, later_pred.transpose(0, 1)], dim=1)
-        return sugarl_reward(predicted, motor, self.cfg.sugarl_reward), loss
+        n, window = motor.shape[:2]
+        steps = window if self.cfg.sugarl_nstep == "sum" else 1
+        score, train = self._inverse_inputs(batch, h, later, steps)
+        models = self.inverse.models
+        fold = torch.as_tensor(batch.fold if batch.fold is not None and self.inverse.crossfit else np.zeros(n, np.int64),
+                               device=self.device).long()
+        loss = torch.zeros((), device=self.device)
+        predicted = torch.zeros(n, steps, motor.shape[-1], device=self.device)
+        for k, model in enumerate(models):
+            mine = torch.nonzero(fold == k).squeeze(1)
+            if len(mine):
+                loss = loss + (train(model, mine) - motor[mine, 0]).pow(2).sum() / motor[:, 0].numel()
+            scored = torch.nonzero(fold == (1 - k if self.inverse.crossfit else k)).squeeze(1)
+            if len(scored):
+                with torch.no_grad():
+                    predicted[scored] = torch.stack([score(model, j, scored) for j in range(steps)], dim=1).float()
+        error = prediction_error(predicted[:, 0], motor[:, 0])
+        blind = float(self.inverse.blind_error) if self.inverse.informative else None
+        if self.cfg.sugarl_reward == "information":
+            r = sugarl_reward(predicted, motor[:, :steps], "information", blind) if blind is not None \
+                else torch.zeros(n, steps, device=self.device)
+        else:
+            r = sugarl_reward(predicted, motor[:, :steps], self.cfg.sugarl_reward)
+        if steps < window:   # once: the other steps carry no r_sugarl
+            r = torch.cat([r, torch.zeros(n, window - steps, device=self.device)], dim=1)
+        return r, loss, error
 
     def update_inverse(self, batch: Batch, h: torch.Tensor, later: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
-        """Train the inverse model on the batch; returns r_sugarl (N, n) (zeros without SUGARL) and metrics."""
+        """Train the inverse models on the batch; returns r_sugarl (N, n) (zeros without SUGARL) and metrics:
+        the training loss, the held-out error of the scoring models, the blind guess's error on the same
+        samples, and r_sugarl at step t."""
         if not self.cfg.uses_sugarl:
             return torch.zeros(batch.rewards.shape, device=self.device), {}
-        r_sugarl, loss = self.intrinsic_rewards(batch, h, later)
-        self.inverse_opt.zero_grad(set_to_none=True)
-        loss.backward()
-        self.inverse_opt.step()
-        return r_sugarl, {"inverse_loss": float(loss.detach()), "r_sugarl": float(r_sugarl[:, 0].mean())}
+        r_sugarl, loss, heldout = self.intrinsic_rewards(batch, h, later)
+        if loss.requires_grad:
+            self.inverse_opt.zero_grad(set_to_none=True)
+            loss.backward()
+            self.inverse_opt.step()
+        metrics = self.inverse.track(heldout, torch.as_tensor(batch.motor, device=self.device), self.updates)
+        if not self.inverse.crossfit:   # one model scores its own training samples: nothing is held out
+            metrics.pop("inverse_heldout_error")
+        metrics.update(inverse_loss=float(loss.detach()), r_sugarl=float(r_sugarl[:, 0].mean()),
+                       informative_since=int(self.inverse.informative_since))
+        return r_sugarl, metrics
 
     def _policy_actions(self, h: torch.Tensor, episode_steps: np.ndarray | None) -> tuple[torch.Tensor, torch.Tensor]:
         """Target-policy actions (clipped noise) for the TD target and the actor loss; a scripted camera
@@ -510,6 +680,9 @@ class SugarlAgent:
         camera never takes the learned head's)."""
         motor, sensory = self.actor(h)
         motor = noisy_action(motor, self.std, self.cfg.std_clip, self.generator)
+        scripted_motor = self.scripted_motor(len(h))
+        if scripted_motor is not None:
+            motor = torch.as_tensor(scripted_motor, device=self.device)
         steps = np.zeros(len(h), np.int64) if episode_steps is None else np.asarray(episode_steps)
         scripted = self.scripted_sensory(steps)
         if scripted is None:
@@ -522,20 +695,25 @@ class SugarlAgent:
         per_head = {"joint": r_env, "motor": r_env, "sensory": r_int}
         return [sum(per_head[name] for name in group) for group in self.critic.groups()]
 
-    def targets(self, batch: Batch, r_sugarl: torch.Tensor, next_h: torch.Tensor) -> list[torch.Tensor]:
+    def targets(self, batch: Batch, r_sugarl: torch.Tensor, next_h: torch.Tensor) -> tuple[list[torch.Tensor], dict[str, float]]:
         """TD target of each critic group: R + gamma^n' V'(o_{t+n'}, a') with V' the target critic's group
         value (see Critic) and R the n-step env return, plus beta x the n-step r_sugarl return in the
-        joint target (or as Q^s's own target without joint learning)."""
+        joint target (or as Q^s's own target without joint learning); and metrics: the n-step env and
+        beta r_sugarl returns side by side, and the twins' head-split gap."""
         cfg = self.cfg
         mask = torch.as_tensor(batch.step_mask).to(self.device)
         steps = torch.as_tensor(batch.steps).to(self.device)
         discount = torch.where(torch.as_tensor(batch.bootstrap).to(self.device), cfg.gamma ** steps.double(), 0.0).float()
-        r_env = nstep_return(torch.as_tensor(batch.rewards).to(self.device), mask, cfg.gamma)
+        r_env = cfg.env_reward_weight * nstep_return(torch.as_tensor(batch.rewards).to(self.device), mask, cfg.gamma)
         r_int = nstep_return(self.beta * r_sugarl, mask, cfg.gamma) if cfg.uses_sugarl else torch.zeros_like(r_env)
         with torch.no_grad():
             motor, sensory = self._policy_actions(next_h, batch.next_step_index)
-            values = self.critic_target.values(next_h, motor, sensory)
-            return [r + discount * v for r, v in zip(self._group_rewards(r_env, r_int), values)]
+            q = self.critic_target.heads(next_h, motor, sensory)
+            values = [torch.min(*twins) for twins in self.critic_target.twins(q)]
+            targets = [r + discount * v for r, v in zip(self._group_rewards(r_env, r_int), values)]
+        metrics = {"nstep_r_env": float(r_env.mean()), "nstep_r_sugarl": float(r_int.mean()),
+                   "q_split_gap": self.critic_target.split_gap(q)}
+        return targets, metrics
 
     def update_critic(self, h: torch.Tensor, batch: Batch, targets: list[torch.Tensor]) -> dict[str, float]:
         """Fit every critic group's twins to its target; the encoder learns from this loss only."""
@@ -581,7 +759,9 @@ class SugarlAgent:
         self._check(batch)
         h, later, next_h = self.encode(batch)
         r_sugarl, metrics = self.update_inverse(batch, h, later)
-        metrics.update(self.update_critic(h, batch, self.targets(batch, r_sugarl, next_h)))
+        targets, target_metrics = self.targets(batch, r_sugarl, next_h)
+        metrics.update(target_metrics)
+        metrics.update(self.update_critic(h, batch, targets))
         metrics.update(self.update_actor(h.detach(), batch))
         self._soft_update()
         self.updates += 1
@@ -608,37 +788,52 @@ class SugarlAgent:
         """Write a checkpoint atomically (temp file, fsync, rename, fsync of the directory): readers
         never see a half-written file, and a crash leaves the old or the new one. With `replay`, its
         sampling RNG state is saved too (the frames are rebuilt from the bags)."""
-        path = os.fspath(path)
         state = self.state_dict()
         if replay is not None:
             state["replay_rng"] = replay.rng.bit_generator.state
-        tmp = f"{path}.tmp-{os.getpid()}"
-        with open(tmp, "wb") as f:
-            torch.save(state, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-        with contextlib.suppress(OSError):
-            fd = os.open(os.path.dirname(os.path.abspath(path)), os.O_RDONLY)
-            try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
+        _write_atomically(state, os.fspath(path))
+
+    def save_acting(self, path: str | os.PathLike) -> None:
+        """Write the acting weights (encoder and actor, what a policy needs; ~1/5 of a checkpoint at the
+        paper's sizes) atomically: what the trainer publishes every few tens of updates so that
+        policies act on current weights (`load_policy_weights` reads it; `load_agent` refuses it)."""
+        state = {"encoder": self.encoder.state_dict(), "actor": self.actor.state_dict(), "config": asdict(self.cfg),
+                 "task": self.task, "motor_dim": self.motor_dim, "image_size": self.image_size, "step": self.step,
+                 "updates": self.updates, "format": ACTING_FORMAT}
+        _write_atomically(state, os.fspath(path))
+
+
+def _write_atomically(state: dict, path: str) -> None:
+    tmp = f"{path}.tmp-{os.getpid()}"
+    with open(tmp, "wb") as f:
+        torch.save(state, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    with contextlib.suppress(OSError):
+        fd = os.open(os.path.dirname(os.path.abspath(path)), os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
 
 
 class CheckpointError(ValueError):
     """A checkpoint that cannot be loaded; the message names the file and the reason."""
 
 
-def _read_checkpoint(path: str) -> dict:
+def _read_checkpoint(path: str, formats: tuple[str, ...] = (CHECKPOINT_FORMAT,)) -> dict:
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except FileNotFoundError as exc:
         raise CheckpointError(f"checkpoint {path}: no such file") from exc
     except Exception as exc:
         raise CheckpointError(f"checkpoint {path} is damaged or not a torch checkpoint: {exc}") from exc
-    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        found = state.get("format") if isinstance(state, dict) else None
+    found = state.get("format") if isinstance(state, dict) else None
+    if found == ACTING_FORMAT and ACTING_FORMAT not in formats:
+        raise CheckpointError(f"checkpoint {path} holds acting weights only (encoder and actor): resume or evaluate "
+                              f"from the full checkpoint beside it (agent.pt)")
+    if found not in formats:
         raise CheckpointError(f"checkpoint {path} is not a {CHECKPOINT_FORMAT} checkpoint (format {found!r})")
     return state
 
@@ -650,9 +845,10 @@ OBSERVATION_FIELDS = ("pvm_mode", "frame_stack", "single_policy")
 def load_policy_weights(agent: SugarlAgent, path: str | os.PathLike) -> int:
     """Load the acting networks (encoder and actor) of a checkpoint into `agent`, leaving its counters,
     RNGs and the learning modules alone (what a policy node does on a hot reload). Returns the
-    checkpoint's agent step. CheckpointError names the file and the reason; `agent` is then unchanged."""
+    checkpoint's agent step. Full checkpoints and acting weights (`save_acting`) both load.
+    CheckpointError names the file and the reason; `agent` is then unchanged."""
     path = os.fspath(path)
-    state = _read_checkpoint(path)
+    state = _read_checkpoint(path, (CHECKPOINT_FORMAT, ACTING_FORMAT))
     try:
         theirs = state["config"]
         differ = [f"{k} {theirs[k]!r} (this agent: {getattr(agent.cfg, k)!r})" for k in OBSERVATION_FIELDS

@@ -12,8 +12,13 @@ from sugarl_ros.core import params
 
 PVM_MODES = ("stack", "max", "reproject", "lstm", "reproject_lstm")
 SENSORY_POLICIES = ("learned", "fixed", "random", "raster")
-SUGARL_REWARDS = ("negative", "positive", "none")
+MOTOR_POLICIES = ("learned", "random")
+RANDOM_MOTOR_VALUES = ("uniform", "sign")
+WARMUP_CAMERAS = ("uniform", "still")
+SUGARL_REWARDS = ("negative", "information", "positive", "none")
+SUGARL_NSTEPS = ("sum", "once")
 INVERSE_INPUTS = ("shared_features", "own_encoder")
+INVERSE_READOUTS = ("flatten", "pool")
 # beta: the average env return per *simulator control step* of a reference agent (the paper's tables,
 # action repeat 1): Lift 0.3, the other robosuite tasks 0.2. Scaled by action_repeat per agent step.
 TASK_BETA = {"Lift": 0.3}
@@ -41,6 +46,7 @@ class AgentConfig:
     std_end: float = 0.1               # ... falling linearly to this ...
     std_steps: int = 50_000            # ... over this many agent steps
     std_clip: float = 0.3              # clip of the noise in the TD target and the actor loss only
+    warmup_camera: str = "uniform"     # camera before learning_starts: uniform (DrQ-v2) | still (clean pairs for the inverse model)
     # augmentation
     shift_pad: int = 4                 # random-shift augmentation: pad and crop back by up to this many pixels
     # PVM (reproject_lstm: reprojected frames fed to the LSTM)
@@ -49,19 +55,30 @@ class AgentConfig:
     lstm_neck: int = 128               # LSTM modes: per-frame Linear+LayerNorm+tanh from conv features to this
     lstm_hidden: int = 256             # LSTM modes: hidden size of the LSTM over the B frames
     # SUGARL: sensorimotor reward r = -mean squared inverse-model error, weighted by beta
-    sugarl_reward: str = "negative"   # negative | positive (naive ablation) | none (no r_sugarl)
+    sugarl_reward: str = "negative"    # negative (paper) | information: max(0, blind - error), once it beats blind | positive | none
+    sugarl_heldout: bool = True        # r_sugarl from cross-fitted inverse models not trained on it (false: own samples, paper's code)
+    sugarl_nstep: str = "sum"          # sum: beta r_sugarl of every step of the n-step window (paper) | once: step t only (ref. code)
     beta: float = -1.0                 # per agent step; negative: the task's per-control-step value x action_repeat
     inverse_input: str = "own_encoder" # own_encoder: its own conv on frame pairs | shared_features: MLP on detached shared features
+    inverse_readout: str = "flatten"   # own_encoder: flatten (DrQ-v2's trunk on every conv feature) | pool (channel mean and max)
+    inverse_lr: float = 1e-4           # Adam learning rate of the inverse models
+    inverse_stabilise: bool = False    # own_encoder: turn o_t into o_t+1's camera orientation (poses, K): the scene's motion, not the turn
     joint_learning: bool = True        # Q^o + Q^s on one target; False: each head its own target
     single_policy: bool = False        # one head over concat(motor, sensory), env reward only
     sensory_policy: str = "learned"    # learned | fixed (camera holds still) | random | raster (yaw x pitch sweep)
+    # diagnostics, not paper settings (configs/look.yaml: can the camera learn to look from r_sugarl alone?)
+    motor_policy: str = "learned"      # learned | random: random motor actions (random_motor_scale, _values, _hold)
+    random_motor_scale: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0)  # random motor amplitude per dimension (0: held)
+    random_motor_values: str = "uniform"  # uniform: in [-amplitude, amplitude] | sign: -amplitude or +amplitude (largest motion)
+    random_motor_hold: int = 1         # the random motor policy draws a new action every this many agent steps
+    env_reward_weight: float = 1.0     # weight of r_env in the training reward (0: r_sugarl alone)
     # speed
     bf16: bool = True                  # bfloat16 convolutions (CPU with AMX, or CUDA); heads, Q and losses fp32
     channels_last: bool = True         # channels_last memory format for the convolutions
 
     def __post_init__(self) -> None:
-        positive = ("lr", "batch_size", "n_step", "replay_size", "update_every", "feature_dim", "hidden_dim",
-                    "std_steps", "frame_stack", "lstm_neck", "lstm_hidden")
+        positive = ("lr", "inverse_lr", "random_motor_hold", "batch_size", "n_step", "replay_size", "update_every", "feature_dim",
+                    "hidden_dim", "std_steps", "frame_stack", "lstm_neck", "lstm_hidden")
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
@@ -75,14 +92,25 @@ class AgentConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.replay_size <= self.frame_stack + self.n_step:
             raise ValueError(f"replay_size {self.replay_size} must exceed frame_stack + n_step")
-        for name, allowed in (("pvm_mode", PVM_MODES), ("sugarl_reward", SUGARL_REWARDS),
-                              ("sensory_policy", SENSORY_POLICIES), ("inverse_input", INVERSE_INPUTS)):
+        for name, allowed in (("pvm_mode", PVM_MODES), ("sugarl_reward", SUGARL_REWARDS), ("sugarl_nstep", SUGARL_NSTEPS),
+                              ("sensory_policy", SENSORY_POLICIES), ("inverse_input", INVERSE_INPUTS),
+                              ("motor_policy", MOTOR_POLICIES), ("random_motor_values", RANDOM_MOTOR_VALUES),
+                              ("inverse_readout", INVERSE_READOUTS), ("warmup_camera", WARMUP_CAMERAS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if self.inverse_stabilise and self.inverse_input != "own_encoder":
+            raise ValueError("inverse_stabilise turns the frames of a pair: it needs inverse_input own_encoder")
         if not self.joint_learning and not self.single_policy and self.sensory_policy == "learned" \
                 and self.sugarl_reward == "none":
             raise ValueError("joint_learning false with sugarl_reward none leaves the sensory critic Q^s without any "
                              "reward: use joint learning, a sugarl_reward or a scripted sensory_policy")
+        scale = self.random_motor_scale
+        if not isinstance(scale, (tuple, list)) or not scale or \
+                not all(isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v <= 1 for v in scale):
+            raise ValueError(f"random_motor_scale must be a list of amplitudes in [0, 1], got {scale!r}")
+        object.__setattr__(self, "random_motor_scale", tuple(float(v) for v in scale))   # YAML gives a list
+        if not (isinstance(self.env_reward_weight, (int, float)) and 0 <= self.env_reward_weight < float("inf")):
+            raise ValueError(f"env_reward_weight must be a number >= 0, got {self.env_reward_weight!r}")
         if self.beta is None:             # the earlier spelling of "the task's value" (a ROS parameter cannot be null)
             object.__setattr__(self, "beta", -1.0)
         if not isinstance(self.beta, (int, float)) or isinstance(self.beta, bool) or self.beta != self.beta:

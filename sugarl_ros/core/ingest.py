@@ -175,7 +175,7 @@ def fill_replay(replay, episodes: Episodes) -> int:
     """Add a bag's episodes to the replay; returns the transitions added. BagError (nothing added) when
     the bag's actions or images do not fit the replay."""
     motor_dim, frame_shape = replay.motor.shape[1], tuple(replay.frames.shape[2:])
-    geometry = replay.depth is not None
+    geometry, poses = replay.depth is not None, replay.pose is not None
     for episode in episodes.episodes:
         for obs in episode:
             if obs.step > episode[0].step and obs.motor.shape != (motor_dim,):
@@ -186,12 +186,17 @@ def fill_replay(replay, episodes: Episodes) -> int:
             if geometry and (obs.depth is None or obs.pose is None or obs.depth.shape != frame_shape):
                 raise BagError(f"bag {episodes.bag}: the reproject PVM needs camera/depth (of the image's size) and "
                                f"camera/pose at every observation; stamp {obs.stamp} ns has not")
-    if geometry and episodes.intrinsics is None:
-        raise BagError(f"bag {episodes.bag}: the reproject PVM needs camera/camera_info")
+            if poses and obs.pose is None:
+                raise BagError(f"bag {episodes.bag}: inverse_stabilise needs camera/pose at every observation; "
+                               f"stamp {obs.stamp} ns has none")
+    if (geometry or poses) and episodes.intrinsics is None:
+        raise BagError(f"bag {episodes.bag}: the reproject PVM and inverse_stabilise need camera/camera_info")
     added = 0
     for episode in episodes.episodes:
         first = episode[0]
-        replay.add_first(first.rgb, first.depth, first.pose, episode_step=first.step)
+        # the fold key: the recording group's folder and the bridge's episode id (stable across rebuilds)
+        replay.add_first(first.rgb, first.depth, first.pose, episode_step=first.step,
+                         key=f"{episodes.bag.parent.name}/{first.episode}")
         for obs in episode[1:]:
             replay.add_step(obs.motor, obs.sensory, obs.reward, obs.rgb, obs.terminated, obs.truncated, obs.depth, obs.pose)
             added += 1

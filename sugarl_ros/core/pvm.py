@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from sugarl_ros.core.config import PVM_MODES
 
@@ -50,6 +51,32 @@ def reproject(rgb: torch.Tensor, depth: torch.Tensor, src_pose: torch.Tensor, ds
     mask = torch.zeros(n * h * w, dtype=torch.bool, device=dev)
     mask[target[winner]] = True
     return out.reshape(n, h, w, 3).permute(0, 3, 1, 2).contiguous(), mask.reshape(n, h, w)
+
+
+def rotate_into(rgb: torch.Tensor, src_pose: torch.Tensor, dst_pose: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+    """Source frames as the destination cameras would see them had the cameras only turned.
+
+    rgb (N,3,H,W) any dtype, poses (N,4,4) world_from_optical, k (3,3) -> float32 (N,3,H,W). The warp is
+    the rotation's homography K R_src^T R_dst K^-1: depth-free, exact for a camera that only turns (a
+    pan-tilt head; a translation of t metres would leave a parallax of ~f t / depth pixels). An inverse
+    warp with bilinear sampling, zero where the destination sees past the source's edge. It takes the
+    camera's own turn out of a frame pair, so that what still moves between them is the scene.
+    """
+    n, _, h, w = rgb.shape
+    dev = rgb.device
+    k = k.to(dev, torch.float64)
+    rot = src_pose[:, :3, :3].to(dev, torch.float64).transpose(1, 2) @ dst_pose[:, :3, :3].to(dev, torch.float64)
+    homography = k @ rot @ torch.linalg.inv(k)                                        # dst pixel -> src pixel
+    v, u = torch.meshgrid(torch.arange(h, device=dev, dtype=torch.float64),
+                          torch.arange(w, device=dev, dtype=torch.float64), indexing="ij")
+    pixels = torch.stack([u.reshape(-1), v.reshape(-1), torch.ones(h * w, device=dev, dtype=torch.float64)])
+    p = homography @ pixels                                                            # (N,3,HW)
+    ahead = p[:, 2] > 1e-9
+    z = torch.where(ahead, p[:, 2], torch.ones_like(p[:, 2]))
+    gx = torch.where(ahead, 2 * p[:, 0] / z / (w - 1) - 1, torch.full_like(z, 2.0))   # behind: sampled as zero
+    gy = torch.where(ahead, 2 * p[:, 1] / z / (h - 1) - 1, torch.full_like(z, 2.0))
+    grid = torch.stack([gx, gy], dim=-1).reshape(n, h, w, 2).float()
+    return F.grid_sample(rgb.float(), grid, mode="bilinear", padding_mode="zeros", align_corners=True)
 
 
 def fuse(frames: torch.Tensor, mode: str, depths: torch.Tensor | None = None, poses: torch.Tensor | None = None,

@@ -6,6 +6,7 @@ the episode. A 100k buffer of 84x84 RGB takes ~2.1 GB (the reference code's floa
 """
 from __future__ import annotations
 
+import zlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,6 +15,13 @@ from sugarl_ros.core.config import AgentConfig
 
 
 BLANK = -1   # a slot index meaning "no frame": zeros (before an episode start, past its end)
+
+
+def fold_of(key: object) -> int:
+    """The cross-fitting fold (0 or 1) of an episode: a fixed hash of its key (e.g. "actor_0/17"), so it
+    is the same however and whenever the replay is rebuilt. Whole episodes share a fold: neighbouring
+    steps look alike, and a model that trained on one would not be held out from the next."""
+    return zlib.crc32(str(key).encode()) & 1
 
 
 @dataclass
@@ -39,8 +47,9 @@ class Batch:
     bootstrap: np.ndarray      # (N,) bool: no true terminal inside the n' steps (a time limit bootstraps)
     step_index: np.ndarray | None = None       # (N,) agent step of o_t inside its episode (0 = first obs)
     next_step_index: np.ndarray | None = None  # (N,) the same of o_{t+n'}
+    fold: np.ndarray | None = None             # (N,) cross-fitting fold (0/1) of each transition's episode
     depth_store: np.ndarray | None = None      # (capacity + 1, H, W) float16, for the reproject PVM modes
-    pose_store: np.ndarray | None = None       # (capacity + 1, 4, 4) float32
+    pose_store: np.ndarray | None = None       # (capacity + 1, 4, 4) float32 (reproject modes, inverse_stabilise)
 
     def __len__(self) -> int:
         return len(self.motor)
@@ -54,6 +63,12 @@ class Batch:
         if self.depth_store is None:
             raise ValueError("this replay stores no geometry (build it for a reproject PVM mode)")
         return self.depth_store[slots].astype(np.float32), self.pose_store[slots]
+
+    def gather_poses(self, slots: np.ndarray) -> np.ndarray:
+        """Camera poses (..., 4, 4) world_from_optical at these slots (BLANK: identity)."""
+        if self.pose_store is None:
+            raise ValueError("this replay stores no camera poses (build it for inverse_stabilise or a reproject PVM mode)")
+        return self.pose_store[slots]
 
     # the gathered views, for readers that want arrays (tests, tools)
     obs = property(lambda self: self.gather_frames(self.obs_slots), doc="(N, B, 3, H, W) frames t-B+1..t")
@@ -83,7 +98,7 @@ class ReplayBuffer:
 
     def __init__(self, capacity: int, frame_shape: tuple[int, int], motor_dim: int, sensory_dim: int = 5,
                  frame_stack: int = 3, n_step: int = 3, store_geometry: bool = False,
-                 seed: int | None = None, batch_size: int = 256) -> None:
+                 seed: int | None = None, batch_size: int = 256, store_poses: bool = False) -> None:
         if capacity <= frame_stack + n_step:
             raise ValueError(f"replay capacity {capacity} must exceed frame_stack + n_step")
         h, w = frame_shape
@@ -98,11 +113,14 @@ class ReplayBuffer:
         self.has_action = np.zeros(capacity, bool)   # an action was taken at i (false for a last obs)
         self.episode = np.full(capacity, -1, np.int64)
         self.episode_step = np.zeros(capacity, np.int32)  # agent step of the observation inside its episode
+        self.fold = np.zeros(capacity, np.int8)           # cross-fitting fold of the observation's episode (fold_of)
         self.depth = np.zeros((capacity + 1, h, w), np.float16) if store_geometry else None
-        self.pose = np.broadcast_to(np.eye(4, dtype=np.float32), (capacity + 1, 4, 4)).copy() if store_geometry else None
+        self.pose = np.broadcast_to(np.eye(4, dtype=np.float32), (capacity + 1, 4, 4)).copy() \
+            if store_geometry or store_poses else None
         self.total = 0          # observations ever added; slot = index % capacity
         self._episode = -1
         self._open = False
+        self._fold = 0
         self.rng = np.random.default_rng(seed)
 
     @classmethod
@@ -110,7 +128,8 @@ class ReplayBuffer:
                   seed: int | None = None) -> "ReplayBuffer":
         """The replay an agent with this config learns from (geometry stored for the reproject modes)."""
         return cls(cfg.replay_size, frame_shape, motor_dim, frame_stack=cfg.frame_stack, n_step=cfg.n_step,
-                   store_geometry=cfg.pvm_mode.startswith("reproject"), seed=seed, batch_size=cfg.batch_size)
+                   store_geometry=cfg.pvm_mode.startswith("reproject"), seed=seed, batch_size=cfg.batch_size,
+                   store_poses=cfg.inverse_stabilise)
 
     @property
     def nbytes(self) -> int:
@@ -122,10 +141,12 @@ class ReplayBuffer:
         return min(self.total, self.capacity)
 
     def add_first(self, frame: np.ndarray, depth: np.ndarray | None = None, pose: np.ndarray | None = None,
-                  episode_step: int = 0) -> None:
-        """First observation of an episode (HxWx3 uint8); `episode_step` > 0 when a recording began mid-episode."""
+                  episode_step: int = 0, key: object = None) -> None:
+        """First observation of an episode (HxWx3 uint8); `episode_step` > 0 when a recording began mid-episode.
+        `key` names the episode for its cross-fitting fold (`fold_of`; default: the replay's episode count)."""
         self._episode += 1
         self._open = True
+        self._fold = fold_of(self._episode if key is None else key)
         self._write(frame, depth, pose, episode_step)
 
     def add_step(self, motor: np.ndarray, sensory: np.ndarray, reward: float, next_frame: np.ndarray,
@@ -146,8 +167,10 @@ class ReplayBuffer:
         self.has_action[i] = self.terminated[i] = self.truncated[i] = False
         self.reward[i] = 0.0
         self.episode[i] = self._episode
+        self.fold[i] = self._fold
         if self.depth is not None:
             self.depth[i] = 0 if depth is None else depth
+        if self.pose is not None:
             self.pose[i] = np.eye(4) if pose is None else pose
         self.total += 1
 
@@ -208,6 +231,7 @@ class ReplayBuffer:
                      seq_slots=seq_slots, motor=self.motor[t % cap], sensory=self.sensory[t % cap], rewards=rewards,
                      step_mask=mask, seq_motor=seq_motor, steps=steps, bootstrap=boot,
                      step_index=self.episode_step[t % cap], next_step_index=self.episode_step[(t + steps) % cap],
+                     fold=self.fold[t % cap].astype(np.int64),
                      depth_store=self.depth, pose_store=self.pose)
 
     def _history(self, t: np.ndarray) -> np.ndarray:

@@ -7,7 +7,9 @@
   one update at `learning_starts`, then one every `update_every`); offline (`watch` false) with
   `max_updates` > 0 it runs exactly that many on the bags it has.
 - A checkpoint (`<checkpoint_dir>/agent.pt`: everything `SugarlAgent.save` holds, with the replay's
-  sampling RNG; atomic) is written every `checkpoint_every` updates and at the end. Started again with
+  sampling RNG; atomic) is written every `checkpoint_every` updates and at the end; the acting weights
+  (`acting.pt`: encoder and actor) every `acting_every` updates and with every checkpoint, so that
+  policies act on current weights as in DrQ-v2 rather than on weights up to a checkpoint period old. Started again with
   one there, the trainer resumes from it: counters, RNG states, and the replay rebuilt from the bags.
 - Metrics: one CSV row per update (`metrics/updates.csv`) and per ingested episode
   (`metrics/episodes.csv`), the same to TensorBoard event files when tensorboard is installed, and
@@ -35,7 +37,8 @@ from sugarl_ros.core.memory import retain_freed_memory
 from sugarl_ros.core.replay import ReplayBuffer
 
 DEVICES = ("auto", "cpu", "cuda")
-UPDATE_FIELDS = ("update", "agent_step", "wall_s", "critic_loss", "actor_loss", "inverse_loss", "r_sugarl", "q",
+UPDATE_FIELDS = ("update", "agent_step", "wall_s", "critic_loss", "actor_loss", "inverse_loss", "inverse_heldout_error",
+                 "inverse_blind_error", "informative_since", "r_sugarl", "nstep_r_sugarl", "nstep_r_env", "q", "q_split_gap",
                  "reward_env", "std", "updates_per_s")
 EPISODE_FIELDS = ("bag", "episode", "first_step", "steps", "return", "success", "agent_step", "wall_s", "steps_per_s")
 
@@ -51,6 +54,7 @@ class TrainerConfig:
     watch: bool = False                # keep running and train on bags as they are finished
     watch_period: float = 2.0          # seconds between scans for newly finished bags
     checkpoint_every: int = 50         # updates between checkpoints (one is also written at the end)
+    acting_every: int = 20             # updates between acting weights (acting.pt: encoder + actor, announced)
     checkpoint_topic: str = "/trainer/checkpoint"  # where checkpoints are announced (absolute: every group hears it)
     due_topic: str = "/trainer/due"    # where the updates still owed are published (policies may wait on it)
     device: str = "auto"               # auto (cuda when present) | cpu | cuda
@@ -68,8 +72,8 @@ class TrainerConfig:
         for name in ("max_updates", "torch_threads"):
             if getattr(self, name) < 0:
                 raise ValueError(f"parameter {name} must be >= 0, got {getattr(self, name)}")
-        if self.checkpoint_every < 1 or self.action_repeat < 1 or not self.watch_period > 0:
-            raise ValueError("parameters checkpoint_every and action_repeat must be >= 1, watch_period positive")
+        if self.checkpoint_every < 1 or self.acting_every < 1 or self.action_repeat < 1 or not self.watch_period > 0:
+            raise ValueError("parameters checkpoint_every, acting_every and action_repeat must be >= 1, watch_period positive")
 
 
 def params_yaml() -> str:
@@ -137,6 +141,7 @@ class TrainerCore:
             raise ValueError("parameter device is cuda, but no CUDA device is available")
         self.folder = Path(cfg.checkpoint_dir)
         self.checkpoint = self.folder / "agent.pt"
+        self.acting = self.folder / "acting.pt"
         self.metrics = MetricsLog(self.folder / "metrics")
         self.agent: SugarlAgent | None = None
         self.replay: ReplayBuffer | None = None
@@ -270,12 +275,21 @@ class TrainerCore:
             self.metrics.row("updates", UPDATE_FIELDS, metrics, self.agent.updates)
             if self.agent.updates % self.cfg.checkpoint_every == 0:
                 written.append(self.save())
+            elif self.agent.updates % self.cfg.acting_every == 0:
+                written.append(self.save_acting())
         return written
 
+    def save_acting(self) -> Path:
+        """Write the acting weights (atomic), what the policies reload between full checkpoints."""
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.agent.save_acting(self.acting)
+        return self.acting
+
     def save(self) -> Path:
-        """Write the checkpoint (atomic) and the trainer's state beside it."""
+        """Write the checkpoint (atomic), the acting weights and the trainer's state beside it."""
         self.folder.mkdir(parents=True, exist_ok=True)
         self.agent.save(self.checkpoint, replay=self.replay)
+        self.agent.save_acting(self.acting)
         self.saved_updates = self.agent.updates
         state = {"updates": self.agent.updates, "agent_step": self.agent.step, "transitions": self.transitions,
                  "bags": {path: reason for path, reason in sorted(self.seen.items())}}
@@ -298,13 +312,19 @@ class TrainerCore:
             return None
         episodes = list(csv.DictReader(open(self.folder / "metrics" / "episodes.csv"))) if \
             (self.folder / "metrics" / "episodes.csv").exists() else []
-        panels = [("critic_loss", "critic loss"), ("actor_loss", "actor loss"), ("inverse_loss", "inverse-model error"),
-                  ("r_sugarl", "r_sugarl (batch mean)")]
+        panels = [({"critic_loss": "critic"}, "critic loss"), ({"actor_loss": "actor"}, "actor loss"),
+                  ({"inverse_loss": "training", "inverse_heldout_error": "held-out", "inverse_blind_error": "blind guess"},
+                   "inverse-model error"),
+                  ({"nstep_r_env": "r_env", "nstep_r_sugarl": "beta r_sugarl"}, "n-step returns (batch mean)")]
         fig, axes = plt.subplots(1, len(panels) + 1, figsize=(4 * (len(panels) + 1), 3.2))
         x = np.array([float(r["update"]) for r in rows])
-        for ax, (key, title) in zip(axes, panels):
-            y = np.array([float(r[key]) if r[key] not in ("", None) else np.nan for r in rows])
-            ax.plot(x, y, lw=0.8)
+        for ax, (keys, title) in zip(axes, panels):
+            for key, label in keys.items():
+                y = np.array([float(r[key]) if r.get(key) not in ("", None) else np.nan for r in rows])
+                if np.isfinite(y).any():
+                    ax.plot(x, y, lw=0.8, label=label)
+            if len(keys) > 1:
+                ax.legend(fontsize=7)
             ax.set_title(title)
             ax.set_xlabel("update")
         ax = axes[-1]

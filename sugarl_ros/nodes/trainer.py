@@ -9,7 +9,8 @@ through the ROS logger. It exits by itself once an offline run has done its upda
 checkpoint and `metrics/learning_curves.png` are written (also on Ctrl-C).
 
 Subscribes: nothing.
-Publishes: /trainer/checkpoint (std_msgs/String, absolute path of each new checkpoint), /trainer/due
+Publishes: /trainer/checkpoint (std_msgs/String, absolute path of each new checkpoint and of the acting
+    weights written every `acting_every` updates), /trainer/due
     (std_msgs/UInt32, the updates it owes on the paper's schedule: policies with max_due_updates wait on it),
     /diagnostics.
 Parameters: the fields of sugarl_ros.core.trainer.TrainerConfig (config/trainer.yaml).
@@ -86,7 +87,8 @@ class TrainerNode(Node):
 
     def _announce(self, path) -> None:
         self.pub.publish(String(data=str(path.resolve())))
-        self.get_logger().info(f"checkpoint {path.resolve()} (update {self.core.agent.updates})")
+        log = self.get_logger().debug if path == self.core.acting else self.get_logger().info   # acting: every few s
+        log(f"checkpoint {path.resolve()} (update {self.core.agent.updates})")
 
     def _finish(self) -> None:
         if self._closed:

@@ -1,15 +1,20 @@
-"""`make demo`: collect -> train -> evaluate SUGARL on Lift with the CPU default config, then a report.
+"""`make demo`: does the camera learn to look, and SUGARL on Lift, each collect -> train -> evaluate, then a report.
 
-1. `sugarl-launch configs/demo.yaml`: one actor group (bridge, pvm, policy, recorder) collects in
-   lockstep into bags, the trainer learns from each finished bag and announces checkpoints, the policy
-   hot-reloads them, alternating on the paper's schedule, until the trainer's `max_updates`.
-2. `sugarl-eval` on the last checkpoint: its learned camera against a random view and the fixed start
-   view, from Robosuite's sideview and from a look-away view.
-3. `<out>/report.md`: the learning curves, the evaluation table and chart, the gaze heat map and a
-   strip of the agent's observations. Every number in it is read from the files the run wrote
-   (`checkpoints/metrics/*.csv`, `eval/metrics.json`, the bags).
+1. Learning to look (`configs/look.yaml`, one seed): the arm moves at random, the env reward is off,
+   the camera starts up to 60 deg from sideview and learns from the held-out r_sugarl alone.
+2. Joint SUGARL on Lift (`configs/demo.yaml`): motor and camera policies learn together on the env
+   reward plus beta * r_sugarl, sized for 2 CPU cores.
 
-    .venv/bin/python -m sugarl_ros.tools.demo [--out runs/demo] [--quick]
+Each part is `sugarl-launch CONFIG` (one actor group collecting in lockstep into bags, the trainer
+learning from each finished bag and publishing acting weights, the policy hot-reloading them,
+alternating) until the trainer's `max_updates`, then `sugarl-eval` on the last checkpoint: the learned
+camera against a random view, the fixed start view and a raster sweep, from Robosuite's sideview and
+from a look-away view. `<out>/report.md` has, per part, the learning curves, the evaluation table
+with IQM and 95% CIs, the gaze heat maps and the agent's observations early and late in training.
+Every number in it is read from the files the runs wrote (`*/checkpoints/metrics/*.csv`,
+`*/eval/metrics.json`, the bags), and where a baseline wins, it says so.
+
+    .venv/bin/python -m sugarl_ros.tools.demo [--out runs/demo] [--quick] [--only look|lift]
 """
 from __future__ import annotations
 
@@ -18,24 +23,24 @@ import csv
 import json
 import math
 import os
-import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 from PIL import Image as PILImage
-from tqdm import tqdm
 
 from sugarl_ros.core.bags import finished_bags
 from sugarl_ros.core.ingest import read_episodes
 from sugarl_ros.ros.graph import ros_domain
-from sugarl_ros.tools.evaluate import evaluate
+from sugarl_ros.tools.evaluate import CAMERA_POLICIES, evaluate
+from sugarl_ros.tools.experiment import collect_and_train, max_updates_of
 
 ROOT = Path(__file__).resolve().parents[2]
-CONFIG = ROOT / "configs" / "demo.yaml"
-# --quick: the same pipeline at toy sizes (a minute or two), for tests and a first look
+CONFIGS = {"look": ROOT / "configs" / "look.yaml", "lift": ROOT / "configs" / "demo.yaml"}
+TITLES = {"look": "Learning to look: random arm, env reward off, camera trained by the held-out r_sugarl alone",
+          "lift": "Joint SUGARL on Lift: motor and camera policies learn together"}
+# --quick: the same pipeline at toy sizes (a minute or two per part), for tests and a first look
 QUICK = {"nodes.sim_bridge.parameters.horizon": 40, "nodes.sim_bridge.parameters.image_width": 32,
          "nodes.sim_bridge.parameters.image_height": 32, "nodes.trainer.parameters.max_updates": 20,
          "nodes.trainer.parameters.checkpoint_every": 10,
@@ -56,45 +61,22 @@ def frame_strip(frames: list[np.ndarray], columns: int = 10, scale: int = 2) -> 
     return canvas
 
 
-def collect_and_train(out: Path, overrides: dict, timeout: float) -> float:
-    """Run the launch until the trainer is done; returns its wall time. The launcher's output goes to
-    <out>/launch.log, the trainer's progress to a bar."""
-    sets = [f"runs_dir={out.parent}", f"name={out.name}"] + [f"{k}={v}" for k, v in overrides.items()]
-    command = [sys.executable, "-m", "sugarl_ros.tools.launch", str(CONFIG), *[a for s in sets for a in ("--set", s)]]
-    out.mkdir(parents=True, exist_ok=True)
-    updates_csv = out / "checkpoints" / "metrics" / "updates.csv"
-    total = int(overrides.get("nodes.trainer.parameters.max_updates", 1200))
-    start = time.monotonic()
-    with open(out / "launch.log", "w") as log, tqdm(total=total, desc="collect + train", unit="update") as bar:
-        launch = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
-        try:
-            while launch.poll() is None:
-                if time.monotonic() - start > timeout:
-                    raise TimeoutError(f"collect + train did not finish within {timeout:.0f} s (see {out / 'launch.log'})")
-                done = max(0, sum(1 for _ in open(updates_csv)) - 1) if updates_csv.exists() else 0
-                bar.update(done - bar.n)
-                time.sleep(1.0)
-        finally:
-            if launch.poll() is None:
-                launch.send_signal(signal.SIGINT)
-                launch.wait(timeout=60)
-    if launch.returncode != 0:
-        raise RuntimeError(f"the launch failed with exit code {launch.returncode}; see {out / 'launch.log'}")
-    return time.monotonic() - start
-
-
-def observation_strip(out: Path) -> tuple[Path, str]:
-    """Every 4th observation of the last episode recorded to its end, as the camera saw it."""
+def observation_strips(out: Path) -> list[tuple[Path, str]]:
+    """Every 4th observation of the first and of the last episode recorded to its end, as the camera saw
+    them: before the camera learned anything (the warm-up's random camera) and at the end of training."""
     bags = [b for d in sorted((out / "bags").iterdir()) for b in finished_bags(d)]
-    for bag in reversed(bags):
-        complete = [e for e in read_episodes(bag).episodes if e[-1].terminated or e[-1].truncated]
-        if complete:
-            break
-    episode = complete[-1]
-    frames = [o.rgb for o in episode[::4]][:40]
-    path = out / "observations.png"
-    PILImage.fromarray(frame_strip(frames, columns=10, scale=2)).save(path)
-    return path, f"{bag.name}, episode {episode[0].episode}, every 4th of its {len(episode)} observations"
+    strips = []
+    for label, order in (("first", bags), ("last", list(reversed(bags)))):
+        for bag in order:
+            complete = [e for e in read_episodes(bag).episodes if e[-1].terminated or e[-1].truncated]
+            if complete:
+                break
+        episode = complete[0] if label == "first" else complete[-1]
+        path = out / f"observations_{label}.png"
+        PILImage.fromarray(frame_strip([o.rgb for o in episode[::4]][:40], columns=10, scale=2)).save(path)
+        strips.append((path, f"the {label} episode ({bag.name}, episode {episode[0].episode}): every 4th of its "
+                             f"{len(episode)} observations"))
+    return strips
 
 
 def eval_chart(report: dict, path: Path) -> None:
@@ -102,18 +84,23 @@ def eval_chart(report: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    keys = ("gripper_in_view_rate", "arm_visible_fraction", "object_in_view_rate", "success_rate")
-    cameras = list(report["results"])
+    keys = ("arm_visible_fraction", "gripper_in_view_rate", "object_in_view_rate")
+    cameras = [c for c in CAMERA_POLICIES if c in report["results"]]
     views = list(next(iter(report["results"].values())))
     fig, axes = plt.subplots(1, len(views), figsize=(5 * len(views), 3.2), squeeze=False)
+    width = 0.8 / len(cameras)
     for ax, view in zip(axes[0], views):
         for i, camera in enumerate(cameras):
-            values = [report["results"][camera][view][k] for k in keys]
-            ax.bar(np.arange(len(keys)) + 0.25 * (i - 1), values, 0.25, label=camera)
-        ax.set_xticks(np.arange(len(keys)), [k.replace("_rate", "").replace("_", " ") for k in keys], fontsize=8)
+            m = report["results"][camera][view]
+            iqm = np.array([m["iqm"][k] for k in keys])
+            ci = np.array([m["ci95"][k] for k in keys]).T
+            x = np.arange(len(keys)) + width * (i - (len(cameras) - 1) / 2)
+            ax.bar(x, iqm, width, yerr=np.abs(ci - iqm), capsize=2, label=camera)
+        ax.set_xticks(np.arange(len(keys)), [k.replace("_rate", "").replace("_fraction", "").replace("_", " ") for k in keys],
+                      fontsize=8)
         ax.set_ylim(0, 1.05)
-        ax.set_title(f"start view: {view}")
-        ax.legend(fontsize=8)
+        ax.set_title(f"start view: {view} (IQM, 95% CI)")
+        ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -123,82 +110,125 @@ def _csv(path: Path) -> list[dict]:
     return list(csv.DictReader(open(path))) if path.exists() else []
 
 
-def write_report(out: Path, overrides: dict, train_s: float, eval_s: float) -> Path:
-    metrics = json.loads((out / "eval" / "metrics.json").read_text())
+def _mean(rows: list[dict], key: str) -> float:
+    values = [float(r[key]) for r in rows if r.get(key) not in ("", None)]
+    return float(np.mean(values)) if values else float("nan")
+
+
+def training_lines(out: Path) -> list[str]:
     updates = _csv(out / "checkpoints" / "metrics" / "updates.csv")
     episodes = _csv(out / "checkpoints" / "metrics" / "episodes.csv")
     state = json.loads((out / "checkpoints" / "trainer_state.json").read_text())
-    strip, strip_caption = observation_strip(out)
-    eval_chart(metrics, out / "eval" / "eval.png")
-    window = max(1, len(updates) // 10)
-    first = [float(r["inverse_loss"]) for r in updates[:window] if r["inverse_loss"]]
-    last = [float(r["inverse_loss"]) for r in updates[-window:] if r["inverse_loss"]]
-    lines = [f"# SUGARL on Lift: collect -> train -> evaluate ({out.name})", "",
-             f"Config `configs/demo.yaml`{' with ' + ', '.join(f'`{k}={v}`' for k, v in overrides.items()) if overrides else ''}.",
-             f"Collect + train: {train_s / 60:.1f} min wall; evaluation: {eval_s / 60:.1f} min.", "",
-             "## Training", "",
-             f"- {state['transitions']} agent steps collected in {len(episodes)} episodes, {state['updates']} updates "
+    lines = [f"- {state['transitions']} agent steps collected in {len(episodes)} episodes, {state['updates']} updates "
              f"({state['updates'] / max(state['transitions'], 1):.2f} per agent step), "
-             f"{sum(1 for r in state['bags'].values() if not r)} bags trained on, {sum(1 for r in state['bags'].values() if r)} skipped.",
-             ]
-    if first and last:
-        lines.append(f"- inverse-model error (mean squared, per motor dimension): {np.mean(first):.3f} over the first {window} "
-                     f"updates, {np.mean(last):.3f} over the last {window}.")
+             f"{sum(1 for r in state['bags'].values() if not r)} bags trained on, {sum(1 for r in state['bags'].values() if r)} skipped."]
+    window = max(1, len(updates) // 10)
+    first, last = updates[:window], updates[-window:]
+    if updates and updates[0].get("inverse_loss"):
+        lines.append(f"- inverse-model error (mean squared, per motor dimension) over the first / last {window} updates: "
+                     f"training {_mean(first, 'inverse_loss'):.3f} / {_mean(last, 'inverse_loss'):.3f}, held out "
+                     f"{_mean(first, 'inverse_heldout_error'):.3f} / {_mean(last, 'inverse_heldout_error'):.3f}, "
+                     f"the blind guess (mean action) {_mean(first, 'inverse_blind_error'):.3f} / {_mean(last, 'inverse_blind_error'):.3f}.")
+        since = int(float(updates[-1].get("informative_since") or -1))
+        lines.append(f"- the held-out error first fell below the blind guess at update {since}." if since >= 0 else
+                     "- the held-out error never fell below the blind guess: the camera's reward carried no information "
+                     "about the view in this run.")
+        lines.append(f"- n-step returns in the TD target over the last {window} updates: r_env {_mean(last, 'nstep_r_env'):.3f}, "
+                     f"beta r_sugarl {_mean(last, 'nstep_r_sugarl'):.3f}.")
     if episodes:
         returns = [float(e["return"]) for e in episodes]
         k = max(1, len(returns) // 4)
         lines.append(f"- episode return while collecting: {np.mean(returns[:k]):.2f} (first {k} episodes) -> "
                      f"{np.mean(returns[-k:]):.2f} (last {k}).")
-    lines += ["", "![learning curves](checkpoints/metrics/learning_curves.png)", "",
-              f"## Evaluation ({metrics['episodes']} episodes per row, {metrics['horizon']} control steps each, "
-              f"checkpoint after {metrics['updates']} updates)", "",
-              "| camera | start view | mean return | success | gripper in view | arm visible | object in view |",
-              "|---|---|---|---|---|---|---|"]
-    for camera, views in metrics["results"].items():
-        for view, m in views.items():
-            lines.append(f"| {camera} | {view} | {m['mean_return']:.2f} | {m['success_rate']:.2f} | {m['gripper_in_view_rate']:.2f} "
-                         f"| {m['arm_visible_fraction']:.2f} | {m['object_in_view_rate']:.2f} |")
-    lines += ["", "Where the learned camera does not beat a baseline:", ""]
+    return lines
+
+
+def evaluation_lines(metrics: dict, keys: tuple[str, ...]) -> list[str]:
+    lines = [f"{metrics['episodes']} episodes per row and seed ({len(metrics['checkpoints'])} seed(s)), "
+             f"{metrics['horizon']} control steps each, checkpoint after {metrics['updates']} updates. Values: "
+             "IQM over the episodes [95% stratified-bootstrap CI] (rliable).", "",
+             "| camera | start view | " + " | ".join(k.replace("_", " ") for k in keys) + " | mean return |",
+             "|---|---|" + "---|" * (len(keys) + 1)]
+    for camera in (c for c in CAMERA_POLICIES if c in metrics["results"]):
+        for view, m in metrics["results"][camera].items():
+            cells = [f"{m['iqm'][k]:.2f} [{m['ci95'][k][0]:.2f}, {m['ci95'][k][1]:.2f}]" if k in m["iqm"] else f"{m[k]:.2f}"
+                     for k in keys]   # success_rate: the fraction of episodes, no CI
+            lines.append(f"| {camera} | {view} | " + " | ".join(cells) + f" | {m['mean_return']:.2f} |")
+    lines += ["", "Where the learned camera does not beat a baseline (its IQM not above the baseline's, or the CIs overlap):", ""]
     worse = []
-    for view in next(iter(metrics["results"].values())):
-        learned = metrics["results"]["learned"][view]
-        for baseline in ("random", "fixed"):
+    for view, learned in metrics["results"]["learned"].items():
+        for baseline in (c for c in CAMERA_POLICIES if c != "learned" and c in metrics["results"]):
             other = metrics["results"][baseline][view]
-            for key in ("mean_return", "gripper_in_view_rate", "object_in_view_rate"):
-                if learned[key] <= other[key]:
-                    worse.append(f"- {view}: {key} {learned[key]:.2f} (learned) vs {other[key]:.2f} ({baseline} view)")
-    lines += worse or ["- nowhere: the learned camera beats both baselines on return and visibility from both start views."]
-    saturation = float(np.mean([m["motor_abs_mean"] for views in metrics["results"].values() for m in views.values()]))
-    if saturation > 0.8:
-        lines += ["", f"The motor policy's mean actions are near saturation (mean |action| {saturation:.2f}): it pushes the "
-                  "same way whatever it sees, so its camera matters little and a constant action is easy for the inverse "
-                  "model to predict without looking. A longer run (configs/train.yaml) is what this needs."]
-    lines += ["", "Visibility is judged from a segmentation render of the camera (a part counts as in view when it covers "
+            for key in (k for k in keys if k in learned["iqm"]):
+                if learned["iqm"][key] <= other["iqm"][key]:
+                    worse.append(f"- {view}: {key} {learned['iqm'][key]:.2f} (learned) vs {other['iqm'][key]:.2f} ({baseline}): "
+                                 f"the {baseline} camera wins")
+                elif learned["ci95"][key][0] <= other["ci95"][key][1]:
+                    worse.append(f"- {view}: {key} {learned['iqm'][key]:.2f} (learned) vs {other['iqm'][key]:.2f} ({baseline}): "
+                                 "higher, but the CIs overlap")
+    return lines + (worse or ["- nowhere: the learned camera beats every baseline, with CIs apart, from both start views."])
+
+
+def with_overrides(overrides: dict) -> str:
+    """' with `k=v`, ...' for the report's config line ('' without overrides)."""
+    return " with " + ", ".join(f"`{k}={v}`" for k, v in overrides.items()) if overrides else ""
+
+
+def part_report(part: str, out: Path, overrides: dict, train_s: float, eval_s: float) -> list[str]:
+    metrics = json.loads((out / "eval" / "metrics.json").read_text())
+    eval_chart(metrics, out / "eval" / "eval.png")
+    rel = out.name
+    keys = ("arm_visible_fraction", "gripper_in_view_rate", "object_in_view_rate")
+    lines = [f"## {TITLES[part]}", "",
+             f"Config `configs/{CONFIGS[part].name}`{with_overrides(overrides)}. "
+             f"Collect + train: {train_s / 60:.1f} min wall; evaluation: {eval_s / 60:.1f} min.", "", "### Training", "",
+             *training_lines(out), "", f"![learning curves]({rel}/checkpoints/metrics/learning_curves.png)", "",
+             "### Evaluation", "", *evaluation_lines(metrics, keys + (("success_rate",) if part == "lift" else ())), ""]
+    if part == "lift":
+        saturation = float(np.mean([m["motor_abs_mean"] for views in metrics["results"].values() for m in views.values()]))
+        if saturation > 0.8:
+            lines += [f"The motor policy's mean actions are near saturation (mean |action| {saturation:.2f}): it pushes the "
+                      "same way whatever it sees, so its camera matters little. A longer run (configs/train.yaml) is what "
+                      "this needs.", ""]
+    lines += ["Visibility is judged from a segmentation render of the camera (a part counts as in view when it covers "
               f"at least {metrics['min_fraction'] * 100:.2f}% of the image).", "",
-              "![evaluation](eval/eval.png)", "", "![gaze](eval/gaze.png)", "",
-              f"## What the agent saw ({strip_caption})", "", f"![observations]({strip.name})", ""]
-    path = out / "report.md"
-    path.write_text("\n".join(lines))
-    return path
+              f"![evaluation]({rel}/eval/eval.png)", "", f"![gaze]({rel}/eval/gaze.png)", "", "### What the camera saw", ""]
+    for path, caption in observation_strips(out):
+        lines += [f"{caption[0].upper()}{caption[1:]}:", "", f"![observations]({rel}/{path.name})", ""]
+    return lines
+
+
+def run_part(part: str, out: Path, quick: bool, episodes: int, timeout: float) -> list[str]:
+    overrides = dict(QUICK) if quick else {}
+    if quick and part == "look":
+        overrides["nodes.trainer.parameters.max_updates"] = 20
+    with ros_domain():   # the caller's ROS_DOMAIN_ID, else one no other process on this machine uses
+        train_s = collect_and_train(CONFIGS[part], out, overrides, timeout, max_updates_of(CONFIGS[part], overrides))
+    start = time.monotonic()
+    horizon = int(overrides.get("nodes.sim_bridge.parameters.horizon", 200))
+    evaluate(str(out / "checkpoints" / "agent.pt"), out / "eval", 1 if quick else episodes, horizon,
+             seed=1000, look_away_deg=60.0, min_fraction=0.0015)
+    return part_report(part, out, overrides, train_s, time.monotonic() - start)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--out", type=Path, default=Path("runs/demo"), help="run directory (its parent is the runs dir)")
-    parser.add_argument("--quick", action="store_true", help="toy sizes: the whole pipeline in a minute or two")
-    parser.add_argument("--eval-episodes", type=int, default=3, help="evaluation episodes per camera and start view")
-    parser.add_argument("--timeout", type=float, default=3600, help="seconds collect + train may take")
+    parser.add_argument("--out", type=Path, default=Path("runs/demo"), help="demo directory (one folder per part)")
+    parser.add_argument("--quick", action="store_true", help="toy sizes: the whole pipeline in a few minutes")
+    parser.add_argument("--only", choices=tuple(CONFIGS), help="run one part")
+    parser.add_argument("--eval-episodes", type=int, default=2, help="evaluation episodes per camera and start view")
+    parser.add_argument("--timeout", type=float, default=3600, help="seconds one part's collect + train may take")
     args = parser.parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     out = args.out.resolve()
-    overrides = dict(QUICK) if args.quick else {}
-    with ros_domain():   # the caller's ROS_DOMAIN_ID, else one no other process on this machine uses
-        train_s = collect_and_train(out, overrides, args.timeout)
     start = time.monotonic()
-    horizon = int(overrides.get("nodes.sim_bridge.parameters.horizon", 200))
-    evaluate(str(out / "checkpoints" / "agent.pt"), out / "eval", 1 if args.quick else args.eval_episodes, horizon,
-             seed=1000, look_away_deg=60.0, min_fraction=0.0015)
-    report = write_report(out, overrides, train_s, time.monotonic() - start)
+    lines = []
+    for part in [args.only] if args.only else list(CONFIGS):
+        lines += run_part(part, out / part, args.quick, args.eval_episodes, args.timeout)
+    header = [f"# sugarl_ros demo ({out.name}): does the camera learn to look?", "",
+              f"Both parts ran on {os.cpu_count()} CPU cores in {(time.monotonic() - start) / 60:.1f} min (setup not included).", ""]
+    report = out / "report.md"
+    report.write_text("\n".join(header + lines))
     print(f"wrote {report}")
     return 0
 

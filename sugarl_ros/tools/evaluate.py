@@ -1,9 +1,10 @@
-"""`sugarl-eval CHECKPOINT`: how a trained agent acts and where it looks, against scripted-view baselines.
+"""`sugarl-eval CHECKPOINT [CHECKPOINT ...]`: how a trained agent acts and where it looks, against scripted-view baselines.
 
-For each camera policy — the checkpoint's own (`learned`), a `random` view and the `fixed` start view,
-all with the checkpoint's motor policy (mean actions) — and each start view — Robosuite's `sideview`
-(the paper's) and `look_away` (turned `--look-away-deg` from it, so that arm and object are out of
-view and learning to look can show) — it runs N episodes in the env directly and writes
+For each camera policy — the checkpoint's own (`learned`), a `random` view, the `fixed` start view and
+a `raster` sweep, all with the checkpoint's motor policy (mean actions, or its diagnostic random
+one) — and each start view — Robosuite's `sideview` (the paper's) and `look_away` (turned
+`--look-away-deg` from it, so that arm and object are out of view and learning to look can show) —
+it runs N episodes in the env directly (episode k of every row has the same seed) and writes
 `metrics.json`:
 
 - `mean_return`: the mean env return of an episode; `success_rate`: episodes in which the task's
@@ -16,6 +17,10 @@ view and learning to look can show) — it runs N episodes in the env directly a
   which is what lets the inverse model predict the motor action.
 
 and `gaze.png`: a heat map of where the optical axis met the table, per camera policy and start view.
+
+With several checkpoints (one per training seed) every row pools their episodes, keeps each seed's
+own values under `seeds`, and gives the interquartile mean of the per-episode values over all seeds'
+episodes with a stratified-bootstrap 95% CI (`iqm`, `ci95`; the `rliable` package).
 """
 from __future__ import annotations
 
@@ -29,10 +34,11 @@ import numpy as np
 from tqdm import tqdm
 
 from sim_bridge.env import ActiveCameraEnv, EnvConfig
-from sugarl_ros.core.agent import CheckpointError, load_agent
+from sugarl_ros.core.agent import CheckpointError, load_agent, raster_action
 from sugarl_ros.core.pvm import PVMBuffer
 
-CAMERA_POLICIES = ("learned", "random", "fixed")
+CAMERA_POLICIES = ("learned", "random", "fixed", "raster")
+VISIBILITY = ("arm_visible_fraction", "gripper_in_view_rate", "object_in_view_rate")
 DEFINITIONS = {
     "mean_return": "mean env return of an episode",
     "success_rate": "fraction of episodes in which the task's success check held at some step",
@@ -60,7 +66,9 @@ def run_episodes(agent, env: ActiveCameraEnv, camera: str, episodes: int, seed: 
     rng = np.random.default_rng(seed + 99)
     table_z = float(env.robosuite_env.table_offset[2]) if hasattr(env.robosuite_env, "table_offset") else 0.8
     returns, successes, gripper, objects, arm, gaze, motor_abs = [], [], [], [], [], [], []
+    per_episode = {key: [] for key in VISIBILITY}
     for episode in range(episodes):
+        first = len(arm)
         obs, info = env.reset(seed=seed + episode)
         pvm = PVMBuffer(agent.cfg.frame_stack, agent.cfg.pvm_mode)
         total, success, step, done = 0.0, False, 0, False
@@ -80,6 +88,8 @@ def run_episodes(agent, env: ActiveCameraEnv, camera: str, episodes: int, seed: 
                 sensory = rng.uniform(-1, 1, sensory.shape)
             elif camera == "fixed":
                 sensory = np.zeros_like(sensory)
+            elif camera == "raster":
+                sensory = raster_action(step)
             obs, reward, terminated, truncated, info = env.step(np.concatenate([motor, sensory]))
             total += reward
             success |= info["success"]
@@ -89,11 +99,13 @@ def run_episodes(agent, env: ActiveCameraEnv, camera: str, episodes: int, seed: 
                 progress.update(1)
         returns.append(total)
         successes.append(success)
+        for key, flags in zip(VISIBILITY, (arm, gripper, objects)):
+            per_episode[key].append(float(np.mean(flags[first:])))
     metrics = {"mean_return": float(np.mean(returns)), "success_rate": float(np.mean(successes)),
                "gripper_in_view_rate": float(np.mean(gripper)), "arm_visible_fraction": float(np.mean(arm)),
                "object_in_view_rate": float(np.mean(objects)), "motor_abs_mean": float(np.mean(motor_abs)),
                "episodes": episodes, "steps": len(gripper),
-               "returns": [float(r) for r in returns]}
+               "returns": [float(r) for r in returns], "per_episode": per_episode}
     return metrics, gaze
 
 
@@ -122,29 +134,62 @@ def gaze_map(gaze: dict[tuple[str, str], list[np.ndarray]], path: Path, table_xy
     plt.close(fig)
 
 
-def evaluate(checkpoint: str, out: Path, episodes: int, horizon: int, seed: int, look_away_deg: float,
+def interval_estimates(scores: list[float], reps: int = 2000, seed: int = 0) -> tuple[float, list[float]]:
+    """The interquartile mean of per-episode scores and its stratified-bootstrap 95% CI (rliable)."""
+    from rliable import library as rly
+    from rliable import metrics as rly_metrics
+
+    np.random.seed(seed)   # rliable draws its bootstrap samples from numpy's global RNG
+    point, ci = rly.get_interval_estimates({"x": np.asarray(scores, float)[:, None]},
+                                           lambda x: np.array([rly_metrics.aggregate_iqm(x)]), reps=reps)
+    return float(point["x"][0]), [float(ci["x"][0, 0]), float(ci["x"][1, 0])]
+
+
+def pooled(per_seed: list[dict]) -> dict:
+    """One row from the rows of several checkpoints: step-weighted means, all episodes, IQM and CIs."""
+    steps = sum(m["steps"] for m in per_seed)
+    row = {k: float(sum(m[k] * m["steps"] for m in per_seed) / steps) for k in DEFINITIONS if k not in ("mean_return", "success_rate")}
+    row.update(mean_return=float(np.mean([r for m in per_seed for r in m["returns"]])),
+               success_rate=float(sum(m["success_rate"] * m["episodes"] for m in per_seed) / sum(m["episodes"] for m in per_seed)),
+               episodes=sum(m["episodes"] for m in per_seed), steps=steps,
+               returns=[r for m in per_seed for r in m["returns"]],
+               per_episode={k: [v for m in per_seed for v in m["per_episode"][k]] for k in VISIBILITY})
+    row["iqm"], row["ci95"] = {}, {}
+    for key in VISIBILITY:
+        row["iqm"][key], row["ci95"][key] = interval_estimates(row["per_episode"][key])
+    row["seeds"] = [{k: v for k, v in m.items() if k != "per_episode"} for m in per_seed]
+    return row
+
+
+def evaluate(checkpoints: str | list[str], out: Path, episodes: int, horizon: int, seed: int, look_away_deg: float,
              min_fraction: float, cameras=CAMERA_POLICIES, views=START_VIEWS) -> dict:
-    agent = load_agent(checkpoint, "cpu")
+    checkpoints = [checkpoints] if isinstance(checkpoints, (str, Path)) else list(checkpoints)
+    agents = [load_agent(c, "cpu") for c in checkpoints]
     out.mkdir(parents=True, exist_ok=True)
-    results, gaze = {}, {}
-    total = len(cameras) * len(views) * episodes * math.ceil(horizon / agent.action_repeat)
+    rows, gaze = {}, {}
+    total = len(agents) * len(cameras) * len(views) * episodes * math.ceil(horizon / agents[0].action_repeat)
     with tqdm(total=total, desc="evaluating", unit="step", disable=None) as progress:
         for view in views:
-            config = EnvConfig(task=agent.task, image_width=agent.image_size, image_height=agent.image_size,
-                               action_repeat=agent.action_repeat, horizon=horizon,
-                               start_yaw_deg=look_away_deg if view == "look_away" else 0.0)
-            env = ActiveCameraEnv(config)
-            try:
-                for camera in cameras:
-                    metrics, points = run_episodes(agent, env, camera, episodes, seed, min_fraction, progress)
-                    results.setdefault(camera, {})[view] = metrics
-                    gaze[(camera, view)] = points
-            finally:
-                env.close()
-    report = {"checkpoint": str(Path(checkpoint).resolve()), "updates": agent.updates, "agent_step": agent.step,
-              "task": agent.task, "episodes": episodes, "horizon": horizon, "seed": seed,
-              "look_away_deg": look_away_deg, "min_fraction": min_fraction, "results": results,
-              "definitions": DEFINITIONS}
+            for agent in agents:
+                config = EnvConfig(task=agent.task, image_width=agent.image_size, image_height=agent.image_size,
+                                   action_repeat=agent.action_repeat, horizon=horizon,
+                                   start_yaw_deg=look_away_deg if view == "look_away" else 0.0)
+                env = ActiveCameraEnv(config)
+                try:
+                    for camera in cameras:
+                        metrics, points = run_episodes(agent, env, camera, episodes, seed, min_fraction, progress)
+                        rows.setdefault(camera, {}).setdefault(view, []).append(metrics)
+                        gaze.setdefault((camera, view), []).extend(points)
+                finally:
+                    env.close()
+    results = {camera: {view: pooled(per_seed) for view, per_seed in by_view.items()} for camera, by_view in rows.items()}
+    first = agents[0]
+    report = {"checkpoint": str(Path(checkpoints[0]).resolve()), "checkpoints": [str(Path(c).resolve()) for c in checkpoints],
+              "updates": first.updates, "agent_step": first.step, "task": first.task, "episodes": episodes,
+              "horizon": horizon, "seed": seed, "look_away_deg": look_away_deg, "min_fraction": min_fraction,
+              "results": results, "definitions": DEFINITIONS,
+              "statistics": "iqm / ci95: interquartile mean of the per-episode values over every checkpoint's episodes, "
+                            "stratified-bootstrap 95% CI (rliable, 2000 resamples)"}
     (out / "metrics.json").write_text(json.dumps(report, indent=1))
     gaze_map(gaze, out / "gaze.png")
     return report
@@ -152,7 +197,7 @@ def evaluate(checkpoint: str, out: Path, episodes: int, horizon: int, seed: int,
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="sugarl-eval", description=__doc__.split("\n")[0])
-    parser.add_argument("checkpoint", help="agent checkpoint (e.g. runs/train/checkpoints/agent.pt)")
+    parser.add_argument("checkpoint", nargs="+", help="agent checkpoints, one per training seed (e.g. runs/train/checkpoints/agent.pt)")
     parser.add_argument("--out", default="eval", help="folder for metrics.json and gaze.png")
     parser.add_argument("--episodes", type=int, default=5, help="episodes per camera policy and start view")
     parser.add_argument("--horizon", type=int, default=500, help="simulator control steps per episode")
@@ -171,8 +216,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     for camera, views in report["results"].items():
         for view, m in views.items():
+            low, high = m["ci95"]["arm_visible_fraction"]
             print(f"{camera:8s} {view:10s} return {m['mean_return']:7.2f}  success {m['success_rate']:.2f}  gripper in view "
-                  f"{m['gripper_in_view_rate']:.2f}  arm {m['arm_visible_fraction']:.2f}  object {m['object_in_view_rate']:.2f}")
+                  f"{m['gripper_in_view_rate']:.2f}  arm {m['arm_visible_fraction']:.2f} (IQM {m['iqm']['arm_visible_fraction']:.2f}, "
+                  f"95% CI {low:.2f}-{high:.2f})  object {m['object_in_view_rate']:.2f}")
     print(f"wrote {Path(args.out) / 'metrics.json'} and {Path(args.out) / 'gaze.png'}")
     return 0
 

@@ -1,0 +1,130 @@
+# sugarl-launch configs/look.yaml: does the camera learn to look? SUGARL's mechanism in miniature, a
+# diagnostic (not a paper setting): the arm moves at random and the env reward is off, so the only
+# thing the camera can learn from is r_sugarl, and r_sugarl is high only where the camera sees the arm
+# move well enough for the held-out inverse model to tell the motor action.
+#   sugarl-launch configs/look.yaml                                   # collect + train, alternating
+#   sugarl-eval runs/look/checkpoints/agent.pt --out runs/look/eval   # learned camera vs random, fixed, raster
+#   sugarl-experiment configs/look.yaml --seeds 0 2 4 --out runs/look # 3 seeds (group k runs seed + k), IQM + CIs
+# The choices, and why:
+#   motor_policy random, random_motor_values sign, random_motor_scale [1,0,1,0,0,0,0], random_motor_hold 2:
+#     the arm moves at full scale (+-1) along world x and z, the image plane of sideview, each random
+#     action held for 2 agent steps. Why (measured, bench/inverse_learnability.py and the notes there):
+#     the OSC arm lags a step, moving 0.014 a_t + 0.007 a_t-1 m per agent step, so with a new action
+#     every step half the steps move the gripper by ~half a pixel at 84x84; world y runs along the
+#     sideview optical axis (a ~1% change of scale per step: its held-out error stayed at the blind
+#     guess); rotation and gripper move the image by less than a pixel.
+#   inverse_readout pool, inverse_lr 0.001: the inverse model reads each conv channel's mean and max
+#     and learns at 10x the paper's rate: it generalises sooner on this little data (the bench).
+#   env_reward_weight 0: the camera is trained by beta * r_sugarl alone (beta 1).
+#   start_yaw_deg 15, start_yaw_range_deg 45: each episode starts at a yaw drawn in [-30, 60] deg: from
+#     right of sideview to the look-away view (60 deg, sugarl-eval's). The camera pans in place, and from
+#     sideview the arm is already at the right edge of the image: it is in view from about -40 to +20 deg
+#     (a montage of start frames), so about half the episodes show the arm from their first step (with
+#     start views in [0, 60] only a quarter did, and the inverse model never beat the blind guess) and
+#     the camera has to find the arm, not just stay put.
+#   sugarl_reward information: what seeing adds over the blind guess (0 for a view the model cannot
+#     read, and 0 for every view until the held-out error beats the blind guess).
+#   learning_starts 3000, warmup_camera still: the warm-up's camera holds each episode's start view, so
+#     the inverse model first sees the arm from many yaws without the camera's own motion in the pair
+#     (with DrQ-v2's uniform warm-up camera the views wandered 100 deg and more, few frames showed the
+#     arm and the inverse model's held-out error rose above the blind guess while its training error
+#     fell: it memorised). std 1.0 -> 0.1 over 5,000 steps: ~0.46 when learning starts.
+#   inverse_stabilise true, camera_max_translation 0.0001 (a pan-tilt camera): each pair's earlier frame
+#     is turned into the later one's orientation, so once the camera moves (5 deg a step is ~9 px at
+#     84x84, the arm's own motion 1-2 px) the pair still shows what the arm did; for a camera that only
+#     turns the warp is exact.
+#   sugarl_nstep once: r_sugarl of step t only, as the reference code (with the env reward off the sum
+#     only rescales Q^s), and the update is ~25% cheaper (1.0 s against 1.33 s, bench/update.py sizes).
+#   actors 2: two actor groups collect the 3,000 warm-up steps in half the time (the trainer's core is
+#     idle until learning starts); afterwards the trainer's schedule (max_due_updates) paces both.
+#   gamma 0.95: turning 60 deg takes 12 steps; a horizon of ~20 steps lets the value of a view spread
+#     within the ~1,000 updates a 2-core run affords (the paper's 0.99 is sized for 100k steps).
+name: look
+runs_dir: runs
+actors: 2
+seed: 0
+
+x-timing: &timing
+  action_repeat: 2
+  control_freq: 20.0
+  camera_max_translation: 0.0001  # a pan-tilt camera: it turns (5 deg a step, the paper's) but stays put
+  camera_max_rotation_deg: 5.0
+x-agent: &agent              # shared by the policy and the trainer
+  pvm_mode: stack
+  frame_stack: 3
+  learning_starts: 3000
+  warmup_camera: still
+  update_every: 2
+  batch_size: 64
+  hidden_dim: 256
+  replay_size: 20000
+  std_steps: 5000
+  gamma: 0.95
+  motor_policy: random
+  random_motor_values: sign
+  random_motor_scale: [1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0]
+  random_motor_hold: 2
+  inverse_readout: pool
+  inverse_lr: 0.001
+  inverse_stabilise: true
+  env_reward_weight: 0.0
+  sugarl_reward: information
+  beta: 1.0
+  sugarl_nstep: once
+
+nodes:
+  - name: sim_bridge
+    container: loop
+    required: true
+    parameters:
+      <<: *timing
+      task: Lift
+      horizon: 200            # control steps: 100 agent steps per episode
+      image_width: 84
+      image_height: 84
+      start_yaw_deg: 15.0     # each episode starts between -30 deg and the look-away view (60 deg)
+      start_yaw_range_deg: 45.0
+      publish_depth: false    # the stack PVM needs no depth
+      seed: "{seed}"
+  - name: pvm_node
+    container: loop
+    respawn: true
+    parameters:
+      pvm_mode: stack
+      frame_stack: 3
+  - name: policy_node
+    container: loop
+    respawn: true
+    respawn_delay: 0.5
+    parameters:
+      <<: [*timing, *agent]
+      mode: train
+      seed: "{seed}"
+      checkpoint: "{run_dir}/checkpoints/acting.pt"
+      state_file: "{run_dir}/{group}/policy_state.json"
+      min_command_subscribers: 2
+      max_due_updates: 20     # collect while the trainer trains (one core each), waiting when it is 20 updates behind
+  - name: recorder
+    required: true
+    respawn: true
+    parameters:
+      bag_dir: "{run_dir}/bags/{group}"
+      episodes_per_bag: 1
+      exclude: camera/depth
+  - name: trainer
+    role: learner
+    required: true
+    respawn: true
+    sim_time: false
+    parameters:
+      <<: *agent
+      bag_dirs: ["{run_dir}/bags/*"]
+      checkpoint_dir: "{run_dir}/checkpoints"
+      watch: true
+      watch_period: 0.5
+      checkpoint_every: 100
+      acting_every: 20
+      max_updates: 800
+      torch_threads: 1        # the other core runs the simulation
+      task: Lift
+      action_repeat: 2

@@ -1,0 +1,114 @@
+"""`sugarl-experiment CONFIG --seeds 0 1 2`: one launch config trained once per seed, then evaluated together.
+
+For each seed k, `sugarl-launch CONFIG` runs with `seed=k` into `<out>/seed_<k>/` (bags, checkpoints,
+metrics, logs) until its trainer is done; then `sugarl-eval` takes every seed's final checkpoint at
+once, so `<out>/eval/metrics.json` holds per-seed values and the interquartile mean with
+stratified-bootstrap 95% CIs over all seeds' evaluation episodes (rliable), and `<out>/summary.json`
+the wall times. Nothing is trained outside the launcher: the same nodes, bags and trainer as any run.
+
+    sugarl-experiment configs/look.yaml --seeds 0 1 2 --out runs/look
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from tqdm import tqdm
+
+from sugarl_ros.ros.graph import ros_domain
+from sugarl_ros.tools.evaluate import evaluate
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def collect_and_train(config: Path, out: Path, overrides: dict, timeout: float, max_updates: int | None = None) -> float:
+    """Run `sugarl-launch config` into `out` (its parent is the runs dir) until the trainer is done; returns
+    the wall time. The launcher's output goes to <out>/launch.log, the trainer's progress to a bar."""
+    sets = [f"runs_dir={out.parent}", f"name={out.name}"] + [f"{k}={v}" for k, v in overrides.items()]
+    command = [sys.executable, "-m", "sugarl_ros.tools.launch", str(config), *[a for s in sets for a in ("--set", s)]]
+    out.mkdir(parents=True, exist_ok=True)
+    updates_csv = out / "checkpoints" / "metrics" / "updates.csv"
+    start = time.monotonic()
+    with open(out / "launch.log", "w") as log, tqdm(total=max_updates, desc=f"collect + train {out.name}", unit="update") as bar:
+        launch = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+        try:
+            while launch.poll() is None:
+                if time.monotonic() - start > timeout:
+                    raise TimeoutError(f"collect + train did not finish within {timeout:.0f} s (see {out / 'launch.log'})")
+                done = max(0, sum(1 for _ in open(updates_csv)) - 1) if updates_csv.exists() else 0
+                bar.update(done - bar.n)
+                time.sleep(1.0)
+        finally:
+            if launch.poll() is None:
+                launch.send_signal(signal.SIGINT)
+                launch.wait(timeout=60)
+    if launch.returncode != 0:
+        raise RuntimeError(f"the launch failed with exit code {launch.returncode}; see {out / 'launch.log'}")
+    return time.monotonic() - start
+
+
+def max_updates_of(config: Path, overrides: dict) -> int | None:
+    """The trainer's max_updates in a config (after --set overrides), for the progress bar."""
+    import yaml
+
+    key = "nodes.trainer.parameters.max_updates"
+    if key in overrides:
+        return int(overrides[key])
+    nodes = yaml.safe_load(config.read_text()).get("nodes", [])
+    return next((n.get("parameters", {}).get("max_updates") for n in nodes if n.get("name") == "trainer"), None)
+
+
+def run(config: Path, seeds: list[int], out: Path, overrides: dict, episodes: int, horizon: int, look_away_deg: float,
+        timeout: float, min_fraction: float = 0.0015) -> dict:
+    """Train every seed, evaluate them together; returns the summary (also written to <out>/summary.json)."""
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    total = max_updates_of(config, overrides)
+    train_s = {}
+    for seed in seeds:
+        run_dir = out / f"seed_{seed}"
+        if (run_dir / "checkpoints" / "agent.pt").exists() and (run_dir / "DONE").exists():
+            print(f"{run_dir}: trained already (delete its DONE file to train again)")
+            continue
+        with ros_domain():   # the caller's ROS_DOMAIN_ID, else one no other process on this machine uses
+            train_s[seed] = collect_and_train(config, run_dir, {**overrides, "seed": seed}, timeout, total)
+        (run_dir / "DONE").write_text(f"{train_s[seed]:.1f} s\n")
+    start = time.monotonic()
+    checkpoints = [str(out / f"seed_{seed}" / "checkpoints" / "agent.pt") for seed in seeds]
+    evaluate(checkpoints, out / "eval", episodes, horizon, seed=1000, look_away_deg=look_away_deg, min_fraction=min_fraction)
+    summary = {"config": str(config), "overrides": overrides, "seeds": seeds,
+               "train_s": {str(k): round(v, 1) for k, v in train_s.items()}, "eval_s": round(time.monotonic() - start, 1),
+               "eval_episodes": episodes, "eval_horizon": horizon, "cpu_count": os.cpu_count()}
+    previous = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else {}
+    summary["train_s"] = {**previous.get("train_s", {}), **summary["train_s"]}
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="sugarl-experiment", description=__doc__.split("\n")[0])
+    parser.add_argument("config", type=Path, help="launch config (e.g. configs/look.yaml)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds")
+    parser.add_argument("--out", type=Path, help="experiment directory (default runs/<config name>)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="passed to sugarl-launch")
+    parser.add_argument("--eval-episodes", type=int, default=3, help="evaluation episodes per camera, start view and seed")
+    parser.add_argument("--horizon", type=int, default=200, help="simulator control steps per evaluation episode")
+    parser.add_argument("--look-away-deg", type=float, default=60.0)
+    parser.add_argument("--timeout", type=float, default=7200, help="seconds one seed's collect + train may take")
+    args = parser.parse_args(argv)
+    overrides = dict(s.split("=", 1) for s in args.set)
+    out = (args.out or Path("runs") / args.config.stem).resolve()
+    summary = run(args.config.resolve(), args.seeds, out, overrides, args.eval_episodes, args.horizon, args.look_away_deg,
+                  args.timeout)
+    print(json.dumps(summary, indent=1))
+    print(f"wrote {out / 'eval' / 'metrics.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

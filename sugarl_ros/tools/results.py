@@ -1,0 +1,200 @@
+"""`python -m sugarl_ros.tools.results`: docs/results.md, generated from the metrics files of the runs it names.
+
+Experiments (each `sugarl-experiment CONFIG` with its seeds into `runs/results/<name>/`; `--run NAME`
+trains and evaluates it, `--write` (the default) regenerates the document from whatever has been run):
+
+- `look`: configs/look.yaml, 3 seeds: the camera learns to look from r_sugarl alone (random arm,
+  env reward off), against a random view, the fixed view and a raster sweep.
+- `lift_sugarl`, `lift_random_view`, `lift_single_policy`, `lift_no_sugarl`: joint SUGARL on Lift at a
+  CPU size (configs/demo.yaml) and its baselines, run the same way.
+- `paper_lift`: configs/paper_lift.yaml, the paper's settings; only on a CUDA machine.
+
+Every number in results.md is read from `runs/results/<name>/eval/metrics.json`, `summary.json` and
+each seed's `checkpoints/metrics/updates.csv`; an experiment not run yet is said to be not run. Those
+files (and the plots) are copied beside the document, into `docs/results/<name>/`, so the numbers'
+sources are in the repository (runs/ is not).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import platform
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+RUNS = ROOT / "runs" / "results"
+DOC = ROOT / "docs" / "results.md"
+VIS = ("arm_visible_fraction", "gripper_in_view_rate", "object_in_view_rate")
+AGENT_NODES = ("policy_node", "trainer")   # the nodes that hold an AgentConfig
+EXPERIMENTS = {
+    "look": ("configs/look.yaml", [0, 2, 4], {}),      # actors: 2 (group k runs seed + k): no seed shared
+    "lift_sugarl": ("configs/demo.yaml", [0, 1], {}),
+    "lift_random_view": ("configs/demo.yaml", [0, 1], {f"nodes.{n}.parameters.sensory_policy": "random" for n in AGENT_NODES}),
+    "lift_single_policy": ("configs/demo.yaml", [0, 1], {f"nodes.{n}.parameters.single_policy": "true" for n in AGENT_NODES}),
+    "lift_no_sugarl": ("configs/demo.yaml", [0, 1], {f"nodes.{n}.parameters.sugarl_reward": "none" for n in AGENT_NODES}),
+    "paper_lift": ("configs/paper_lift.yaml", [0], {}),
+}
+
+
+def run(name: str, seeds: list[int] | None) -> None:
+    from sugarl_ros.tools.experiment import run as run_experiment
+
+    config, default_seeds, overrides = EXPERIMENTS[name]
+    if name == "paper_lift":
+        import torch
+
+        if not torch.cuda.is_available():
+            raise SystemExit("paper_lift runs the paper's settings and needs a CUDA machine (this one has none)")
+    run_experiment(ROOT / config, seeds or default_seeds, RUNS / name, overrides, episodes=3, horizon=200,
+                   look_away_deg=60.0, timeout=4 * 3600)
+
+
+def _load(runs: Path, name: str) -> tuple[dict, dict] | None:
+    folder = runs / name
+    if not (folder / "eval" / "metrics.json").exists():
+        return None
+    return json.loads((folder / "eval" / "metrics.json").read_text()), json.loads((folder / "summary.json").read_text())
+
+
+def _curves(runs: Path, name: str, seeds: list[int]) -> dict[int, list[dict]]:
+    out = {}
+    for seed in seeds:
+        path = runs / name / f"seed_{seed}" / "checkpoints" / "metrics" / "updates.csv"
+        if path.exists():
+            out[seed] = list(csv.DictReader(open(path)))
+    return out
+
+
+def _cell(m: dict, key: str) -> str:
+    low, high = m["ci95"][key]
+    return f"{m['iqm'][key]:.2f} [{low:.2f}, {high:.2f}]"
+
+
+def look_section(lines: list[str], runs: Path) -> None:
+    lines += ["## (a) Learning to look (`configs/look.yaml`)", ""]
+    loaded = _load(runs, "look")
+    if loaded is None:
+        lines += ["Not run yet: `python -m sugarl_ros.tools.results --run look`.", ""]
+        return
+    metrics, summary = loaded
+    seeds = summary["seeds"]
+    lines += [f"Command: `python -m sugarl_ros.tools.results --run look` (`sugarl-experiment configs/look.yaml --seeds "
+              f"{' '.join(map(str, seeds))}`). Training wall time per seed: "
+              + ", ".join(f"seed {s}: {float(t) / 60:.1f} min" for s, t in summary["train_s"].items())
+              + f"; evaluation {summary['eval_s'] / 60:.1f} min. {metrics['episodes']} evaluation episodes per camera, start "
+              f"view and seed ({metrics['horizon']} control steps), seeds {metrics['seed']}..{metrics['seed'] + metrics['episodes'] - 1}.",
+              "", "IQM over all seeds' evaluation episodes [stratified-bootstrap 95% CI] (rliable), then the per-seed means:", "",
+              "| camera | start view | arm visible | gripper in view | object in view | arm visible per seed |",
+              "|---|---|---|---|---|---|"]
+    for camera, views in metrics["results"].items():
+        for view, m in views.items():
+            per_seed = ", ".join(f"{s['arm_visible_fraction']:.2f}" for s in m["seeds"])
+            lines.append(f"| {camera} | {view} | {_cell(m, VIS[0])} | {_cell(m, VIS[1])} | {_cell(m, VIS[2])} | {per_seed} |")
+    learned, random = metrics["results"]["learned"]["look_away"], metrics["results"]["random"]["look_away"]
+    ratio = learned["iqm"][VIS[0]] / max(random["iqm"][VIS[0]], 1e-9)
+    apart = learned["ci95"][VIS[0]][0] > random["ci95"][VIS[0]][1]
+    lines += ["", f"Goal: from the look-away start the learned camera keeps the arm in view on >= 2x the steps of the random "
+              f"view with CIs apart. Measured: {ratio:.2f}x, CIs {'apart' if apart else 'overlapping'}: "
+              f"**{'met' if ratio >= 2 and apart else 'not met'}**.", ""]
+    for view in metrics["results"]["learned"]:
+        for baseline in ("random", "fixed", "raster"):
+            if baseline in metrics["results"] and metrics["results"][baseline][view]["iqm"][VIS[0]] >= \
+                    metrics["results"]["learned"][view]["iqm"][VIS[0]]:
+                lines.append(f"- From {view} the {baseline} camera keeps the arm in view at least as often as the learned one.")
+    curves = _curves(runs, "look", seeds)
+    if curves:
+        lines += ["", "Training, per seed (last tenth of the updates): held-out inverse error / blind guess, the update at "
+                  "which the held-out error first beat the blind guess, beta r_sugarl n-step return:", ""]
+        for seed, rows in curves.items():
+            tail = rows[-max(1, len(rows) // 10):]
+            held = np.mean([float(r["inverse_heldout_error"]) for r in tail if r["inverse_heldout_error"]])
+            blind = np.mean([float(r["inverse_blind_error"]) for r in tail if r["inverse_blind_error"]])
+            lines.append(f"- seed {seed}: {held:.3f} / {blind:.3f} = {held / blind:.2f}; informative from update "
+                         f"{int(float(rows[-1]['informative_since']))}; "
+                         f"beta r_sugarl {np.mean([float(r['nstep_r_sugarl']) for r in tail]):.3f} "
+                         f"([curves](results/look/seed_{seed}_learning_curves.png))")
+    lines += ["", "![where the optical axis met the table](results/look/gaze.png)", ""]
+
+
+def lift_section(lines: list[str], runs: Path) -> None:
+    lines += ["## (b) Joint SUGARL on Lift at a CPU size (`configs/demo.yaml`), against its baselines", ""]
+    rows = []
+    for name in ("lift_sugarl", "lift_random_view", "lift_single_policy", "lift_no_sugarl"):
+        loaded = _load(runs, name)
+        if loaded is None:
+            rows.append(f"| {name} | not run yet (`python -m sugarl_ros.tools.results --run {name}`) | | | |")
+            continue
+        metrics, summary = loaded
+        m = metrics["results"]["learned"]
+        rows.append(f"| {name} | {len(summary['seeds'])} | {m['sideview']['mean_return']:.1f} / {m['look_away']['mean_return']:.1f} "
+                    f"| {_cell(m['sideview'], VIS[1])} / {_cell(m['look_away'], VIS[1])} "
+                    f"| {np.mean([float(t) for t in summary['train_s'].values()]) / 60:.0f} min |")
+    lines += ["| run | seeds | return sideview / look-away | gripper in view (IQM [CI]) sideview / look-away | train time per seed |",
+              "|---|---|---|---|---|", *rows, ""]
+
+
+def paper_section(lines: list[str], runs: Path) -> None:
+    lines += ["## (c) The paper's Lift run (`configs/paper_lift.yaml`)", ""]
+    loaded = _load(runs, "paper_lift")
+    if loaded is None:
+        lines += ["Not run: it needs a CUDA machine (`python -m sugarl_ros.tools.results --run paper_lift` there). No GPU "
+                  "was available to this project's runs so far.", ""]
+        return
+    metrics, _ = loaded
+    m = metrics["results"]["learned"]
+    lines += [f"Return sideview {m['sideview']['mean_return']:.1f}, look-away {m['look_away']['mean_return']:.1f}; gripper in "
+              f"view {_cell(m['sideview'], VIS[1])} / {_cell(m['look_away'], VIS[1])}.", ""]
+
+
+def keep_sources(runs: Path, doc: Path) -> None:
+    """Copy each experiment's metrics files and plots into doc's folder (docs/results/<name>/)."""
+    for name in EXPERIMENTS:
+        folder = runs / name
+        if not (folder / "eval" / "metrics.json").exists():
+            continue
+        target = doc.parent / doc.stem / name
+        target.mkdir(parents=True, exist_ok=True)
+        for src, dst in [(folder / "eval" / "metrics.json", "metrics.json"), (folder / "summary.json", "summary.json"),
+                         (folder / "eval" / "gaze.png", "gaze.png")]:
+            if src.exists():
+                shutil.copyfile(src, target / dst)
+        for seed_dir in sorted(folder.glob("seed_*")):
+            for src in ("updates.csv", "episodes.csv", "learning_curves.png"):
+                path = seed_dir / "checkpoints" / "metrics" / src
+                if path.exists():
+                    shutil.copyfile(path, target / f"{seed_dir.name}_{src}")
+
+
+def write(runs: Path = RUNS, doc: Path = DOC) -> Path:
+    lines = ["# Results", "", "Generated by `python -m sugarl_ros.tools.results` from the metrics files of `runs/results/`, "
+             "copied into `docs/results/` (do not edit by hand). Hardware of the runs: "
+             f"{os.cpu_count()} CPU cores ({platform.processor() or platform.machine()}), "
+             "no GPU, unless a section says otherwise.", ""]
+    look_section(lines, runs)
+    lift_section(lines, runs)
+    paper_section(lines, runs)
+    doc.parent.mkdir(parents=True, exist_ok=True)
+    doc.write_text("\n".join(lines))
+    keep_sources(runs, doc)
+    return doc
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--run", choices=list(EXPERIMENTS), action="append", default=[], help="train and evaluate first")
+    parser.add_argument("--seeds", type=int, nargs="+", help="override the experiment's seeds")
+    args = parser.parse_args(argv)
+    for name in args.run:
+        run(name, args.seeds)
+    print(f"wrote {write()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,48 @@
+"""docs/results.md is generated from the metrics files it names: numbers copied from them, the goal's
+verdict computed from them, experiments not run said to be not run, and the sources kept beside it."""
+from __future__ import annotations
+
+import json
+
+from sugarl_ros.tools.results import write
+
+
+def _row(iqm: float, low: float, high: float, per_seed: list[float]) -> dict:
+    keys = ("arm_visible_fraction", "gripper_in_view_rate", "object_in_view_rate")
+    return {"iqm": {k: iqm for k in keys}, "ci95": {k: [low, high] for k in keys}, "mean_return": 0.0,
+            "seeds": [{"arm_visible_fraction": v} for v in per_seed]}
+
+
+def _look(tmp_path, learned: tuple, random: tuple) -> None:
+    folder = tmp_path / "runs" / "look"
+    (folder / "eval").mkdir(parents=True)
+    rows = {"learned": learned, "random": random, "fixed": (0.0, 0.0, 0.0), "raster": (0.1, 0.05, 0.15)}
+    results = {camera: {"sideview": _row(0.9, 0.8, 1.0, [0.9] * 3), "look_away": _row(*values, [values[0]] * 3)}
+               for camera, values in rows.items()}
+    (folder / "eval" / "metrics.json").write_text(json.dumps({"results": results, "episodes": 3, "horizon": 200, "seed": 1000}))
+    (folder / "summary.json").write_text(json.dumps({"seeds": [0, 1, 2], "train_s": {"0": 1200.0, "1": 1260.0, "2": 1230.0},
+                                                     "eval_s": 600.0}))
+    seed = folder / "seed_0" / "checkpoints" / "metrics"
+    seed.mkdir(parents=True)
+    (seed / "updates.csv").write_text("update,inverse_heldout_error,inverse_blind_error,informative_since,nstep_r_sugarl\n"
+                                      "1,0.30,0.286,-1,0.0\n2,0.12,0.286,2,0.25\n")
+
+
+def test_results_md_takes_its_numbers_and_verdicts_from_the_metrics_files(tmp_path):
+    _look(tmp_path, learned=(0.62, 0.5, 0.7), random=(0.2, 0.1, 0.3))
+    doc = write(tmp_path / "runs", tmp_path / "docs" / "results.md")
+    text = doc.read_text()
+    assert "| learned | look_away | 0.62 [0.50, 0.70] |" in text and "| random | look_away | 0.20 [0.10, 0.30] |" in text
+    assert "Measured: 3.10x, CIs apart: **met**" in text
+    assert "seed 0: 20.0 min" in text and "informative from update 2" in text
+    assert "lift_sugarl | not run yet" in text and "(c) The paper's Lift run" in text and "Not run: it needs a CUDA" in text
+    kept = tmp_path / "docs" / "results" / "look"
+    assert json.loads((kept / "metrics.json").read_text())["results"]["learned"]["look_away"]["iqm"]["arm_visible_fraction"] == 0.62
+    assert (kept / "seed_0_updates.csv").exists()
+
+
+def test_a_goal_missed_or_a_baseline_that_wins_is_said_plainly(tmp_path):
+    _look(tmp_path, learned=(0.3, 0.15, 0.45), random=(0.2, 0.1, 0.3))
+    text = write(tmp_path / "runs", tmp_path / "docs" / "results.md").read_text()
+    assert "Measured: 1.50x, CIs overlapping: **not met**" in text
+    assert "From sideview the random camera keeps the arm in view at least as often as the learned one." in text
