@@ -56,7 +56,7 @@ def look_agent_config() -> AgentConfig:
     trainer = next(n for n in nodes if n["name"] == "trainer")["parameters"]
     fields = {f.name for f in dataclasses.fields(AgentConfig)}
     # only step t is scored (sugarl_nstep once): the bench needs no reward for the rest of a window
-    return AgentConfig(**{k: v for k, v in trainer.items() if k in fields}, sugarl_nstep="once")
+    return AgentConfig(**{**{k: v for k, v in trainer.items() if k in fields}, "sugarl_nstep": "once"})
 
 
 def record(out: Path, episodes: int, seed: int) -> Path:

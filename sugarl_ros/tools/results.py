@@ -97,10 +97,12 @@ def look_section(lines: list[str], runs: Path) -> None:
             per_seed = ", ".join(f"{s['arm_visible_fraction']:.2f}" for s in m["seeds"])
             lines.append(f"| {camera} | {view} | {_cell(m, VIS[0])} | {_cell(m, VIS[1])} | {_cell(m, VIS[2])} | {per_seed} |")
     learned, random = metrics["results"]["learned"]["look_away"], metrics["results"]["random"]["look_away"]
-    ratio = learned["iqm"][VIS[0]] / max(random["iqm"][VIS[0]], 1e-9)
+    ratio = learned["iqm"][VIS[0]] / random["iqm"][VIS[0]] if random["iqm"][VIS[0]] > 0 else float("inf")
     apart = learned["ci95"][VIS[0]][0] > random["ci95"][VIS[0]][1]
+    measured = f"{ratio:.2f}x" if ratio < float("inf") else \
+        f"learned {learned['iqm'][VIS[0]]:.2f} against random 0.00 (no ratio)"
     lines += ["", f"Goal: from the look-away start the learned camera keeps the arm in view on >= 2x the steps of the random "
-              f"view with CIs apart. Measured: {ratio:.2f}x, CIs {'apart' if apart else 'overlapping'}: "
+              f"view with CIs apart. Measured: {measured}, CIs {'apart' if apart else 'overlapping'}: "
               f"**{'met' if ratio >= 2 and apart else 'not met'}**.", ""]
     for view in metrics["results"]["learned"]:
         for baseline in ("random", "fixed", "raster"):
