@@ -35,6 +35,7 @@ from sugarl_ros.core.ingest import read_episodes
 from sugarl_ros.ros.graph import ros_domain
 from sugarl_ros.tools.evaluate import CAMERA_POLICIES, evaluate
 from sugarl_ros.tools.experiment import collect_and_train, max_updates_of
+from sugarl_ros.tools.results import iqm_cell
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = {"look": ROOT / "configs" / "look.yaml", "lift": ROOT / "configs" / "demo.yaml"}
@@ -151,8 +152,7 @@ def evaluation_lines(metrics: dict, keys: tuple[str, ...]) -> list[str]:
              "|---|---|" + "---|" * (len(keys) + 1)]
     for camera in (c for c in CAMERA_POLICIES if c in metrics["results"]):
         for view, m in metrics["results"][camera].items():
-            cells = [f"{m['iqm'][k]:.2f} [{m['ci95'][k][0]:.2f}, {m['ci95'][k][1]:.2f}]" if k in m["iqm"] else f"{m[k]:.2f}"
-                     for k in keys]   # success_rate: the fraction of episodes, no CI
+            cells = [iqm_cell(m, k) if k in m["iqm"] else f"{m[k]:.2f}" for k in keys]   # success_rate: a fraction, no CI
             lines.append(f"| {camera} | {view} | " + " | ".join(cells) + f" | {m['mean_return']:.2f} |")
     lines += ["", "Where the learned camera does not beat a baseline (its IQM not above the baseline's, or the CIs overlap):", ""]
     worse = []

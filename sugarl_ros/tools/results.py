@@ -55,6 +55,12 @@ def run(name: str, seeds: list[int] | None) -> None:
                    look_away_deg=60.0, timeout=4 * 3600)
 
 
+def iqm_cell(row: dict, key: str) -> str:
+    """A table cell for one metric of a metrics.json row: 'IQM [CI low, CI high]'."""
+    low, high = row["ci95"][key]
+    return f"{row['iqm'][key]:.2f} [{low:.2f}, {high:.2f}]"
+
+
 def _load(runs: Path, name: str) -> tuple[dict, dict] | None:
     folder = runs / name
     if not (folder / "eval" / "metrics.json").exists():
@@ -69,11 +75,6 @@ def _curves(runs: Path, name: str, seeds: list[int]) -> dict[int, list[dict]]:
         if path.exists():
             out[seed] = list(csv.DictReader(open(path)))
     return out
-
-
-def _cell(m: dict, key: str) -> str:
-    low, high = m["ci95"][key]
-    return f"{m['iqm'][key]:.2f} [{low:.2f}, {high:.2f}]"
 
 
 def look_section(lines: list[str], runs: Path) -> None:
@@ -95,7 +96,7 @@ def look_section(lines: list[str], runs: Path) -> None:
     for camera, views in metrics["results"].items():
         for view, m in views.items():
             per_seed = ", ".join(f"{s['arm_visible_fraction']:.2f}" for s in m["seeds"])
-            lines.append(f"| {camera} | {view} | {_cell(m, VIS[0])} | {_cell(m, VIS[1])} | {_cell(m, VIS[2])} | {per_seed} |")
+            lines.append(f"| {camera} | {view} | {iqm_cell(m, VIS[0])} | {iqm_cell(m, VIS[1])} | {iqm_cell(m, VIS[2])} | {per_seed} |")
     learned, random = metrics["results"]["learned"]["look_away"], metrics["results"]["random"]["look_away"]
     ratio = learned["iqm"][VIS[0]] / random["iqm"][VIS[0]] if random["iqm"][VIS[0]] > 0 else float("inf")
     apart = learned["ci95"][VIS[0]][0] > random["ci95"][VIS[0]][1]
@@ -135,7 +136,7 @@ def lift_section(lines: list[str], runs: Path) -> None:
         metrics, summary = loaded
         m = metrics["results"]["learned"]
         rows.append(f"| {name} | {len(summary['seeds'])} | {m['sideview']['mean_return']:.1f} / {m['look_away']['mean_return']:.1f} "
-                    f"| {_cell(m['sideview'], VIS[1])} / {_cell(m['look_away'], VIS[1])} "
+                    f"| {iqm_cell(m['sideview'], VIS[1])} / {iqm_cell(m['look_away'], VIS[1])} "
                     f"| {np.mean([float(t) for t in summary['train_s'].values()]) / 60:.0f} min |")
     lines += ["| run | seeds | return sideview / look-away | gripper in view (IQM [CI]) sideview / look-away | train time per seed |",
               "|---|---|---|---|---|", *rows, ""]
@@ -151,7 +152,7 @@ def paper_section(lines: list[str], runs: Path) -> None:
     metrics, _ = loaded
     m = metrics["results"]["learned"]
     lines += [f"Return sideview {m['sideview']['mean_return']:.1f}, look-away {m['look_away']['mean_return']:.1f}; gripper in "
-              f"view {_cell(m['sideview'], VIS[1])} / {_cell(m['look_away'], VIS[1])}.", ""]
+              f"view {iqm_cell(m['sideview'], VIS[1])} / {iqm_cell(m['look_away'], VIS[1])}.", ""]
 
 
 def keep_sources(runs: Path, doc: Path) -> None:
