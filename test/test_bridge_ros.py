@@ -2,7 +2,6 @@
 import math
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -183,14 +182,16 @@ def test_free_run_steps_on_its_own_and_honours_cmd_timeout(ros_context):
     bridge, client = start(ros_context, mode="free_run", cmd_timeout=0.3, seed=0)
     client.wait_first()
     client.twist.publish(twist(linear_x=0.1))
-    sent = time.monotonic()
-    wait_until(lambda: time.monotonic() - sent > 1.5, 5, "free-run steps")
-    with client.lock:
-        infos = [i for i in client.step_infos if i.step > 0]
-    moving = [i.sensory_action[0] for i in infos]
-    assert len(infos) >= 5, "free-run steps without motor commands"
-    assert max(moving) == pytest.approx(1.0), "a fresh Twist moves the camera"
-    assert moving[-1] == 0.0 and moving[-3:] == [0.0] * 3, "after cmd_timeout the Twist counts as zero"
+
+    def moving():
+        with client.lock:
+            return [i.sensory_action[0] for i in client.step_infos if i.step > 0]
+
+    # Steps come as fast as this machine renders (a loaded 2-core CI box may manage only a few per second),
+    # so wait for the behaviour instead of a fixed time: the Twist moves the camera, then, once cmd_timeout
+    # has passed, counts as zero. Without the timeout the last steps would stay at 1.0 until the deadline.
+    wait_until(lambda: len(moving()) >= 5 and max(moving()) == pytest.approx(1.0) and moving()[-3:] == [0.0] * 3,
+               30, "free-run steps that move the camera and then stop after cmd_timeout")
 
 
 @pytest.mark.parametrize("params, word", [(dict(mode="bogus"), "mode"), (dict(task="NoSuchTask"), "NoSuchTask"),
