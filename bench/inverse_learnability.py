@@ -20,9 +20,6 @@ import argparse
 import dataclasses
 import json
 import os
-import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -36,6 +33,7 @@ from sugarl_ros.core.ingest import read_episodes
 from sugarl_ros.core.memory import retain_freed_memory
 from sugarl_ros.core.replay import ReplayBuffer
 from sugarl_ros.ros.graph import ros_domain
+from sugarl_ros.tools.experiment import launch_until_done
 
 ROOT = Path(__file__).resolve().parents[1]
 LOOK = ROOT / "configs" / "look.yaml"
@@ -65,21 +63,11 @@ def record(out: Path, episodes: int, seed: int) -> Path:
             "nodes.sim_bridge.parameters.start_yaw_deg": 0.0, "nodes.sim_bridge.parameters.start_yaw_range_deg": 0.0,
             "nodes.policy_node.parameters.sensory_policy": "fixed",
             "nodes.policy_node.parameters.max_due_updates": -1}
-    command = [sys.executable, "-m", "sugarl_ros.tools.launch", str(LOOK), "--only", "actors",
-               *[a for k, v in sets.items() for a in ("--set", f"{k}={v}")]]
     log = out / "recording.log"
-    out.mkdir(parents=True, exist_ok=True)
-    start = time.monotonic()
-    with ros_domain(), open(log, "w") as f:
-        launch = subprocess.Popen(command, stdout=f, stderr=subprocess.STDOUT, cwd=ROOT)
-        try:
-            launch.wait(timeout=3600)
-        finally:
-            if launch.poll() is None:
-                launch.send_signal(signal.SIGINT)
-                launch.wait(timeout=60)
+    with ros_domain():
+        took = launch_until_done(LOOK, sets, log, timeout=3600, only="actors")
     bags = out / "recording" / "bags"
-    print(f"recorded {episodes} episodes into {bags} in {time.monotonic() - start:.0f} s (log: {log})")
+    print(f"recorded {episodes} episodes into {bags} in {took:.0f} s (log: {log})")
     return bags
 
 

@@ -22,6 +22,7 @@ lstm_neck: 128                    # LSTM modes: per-frame Linear+LayerNorm+tanh 
 lstm_hidden: 256                  # LSTM modes: hidden size of the LSTM over the B frames
 sugarl_reward: negative           # negative (paper) | information: max(0, blind - error), once it beats blind | positive | none
 sugarl_heldout: true              # r_sugarl from cross-fitted inverse models not trained on it (false: own samples, paper's code)
+informative_margin: 0.05          # information: r_sugarl starts once held-out error < (1 - this) x blind (not a noisy crossing)
 sugarl_nstep: sum                 # sum: beta r_sugarl of every step of the n-step window (paper) | once: step t only (ref. code)
 beta: -1.0                        # per agent step; negative: the task's per-control-step value x action_repeat
 inverse_input: own_encoder        # own_encoder: its own conv on frame pairs | shared_features: MLP on detached shared features

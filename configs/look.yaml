@@ -3,7 +3,7 @@
 # thing the camera can learn from is r_sugarl, and r_sugarl is high only where the camera sees the arm
 # move well enough for the held-out inverse model to tell the motor action.
 #   sugarl-launch configs/look.yaml                                   # collect + train, alternating
-#   sugarl-eval runs/look/checkpoints/agent.pt --out runs/look/eval   # learned camera vs random, fixed, raster
+#   sugarl-eval runs/look/checkpoints/agent.pt --config configs/look.yaml --out runs/look/eval  # vs random, fixed, raster
 #   sugarl-experiment configs/look.yaml --seeds 0 2 4 --out runs/look # 3 seeds (group k runs seed + k), IQM + CIs
 # The choices, and why:
 #   motor_policy random, random_motor_values sign, random_motor_scale [1,0,1,0,0,0,0], random_motor_hold 2:
@@ -22,6 +22,10 @@
 #     (a montage of start frames), so about half the episodes show the arm from their first step (with
 #     start views in [0, 60] only a quarter did, and the inverse model never beat the blind guess) and
 #     the camera has to find the arm, not just stay put.
+#   camera_pitch_min_deg 7.5, camera_pitch_max_deg 27.5: the camera tilts at most 10 deg from sideview's
+#     17.5 deg down. With the full range (-45..85) the sensory actor drove the pitch to a limit in 24 of
+#     the last 30 training episodes (sky or floor: the arm lost in every seed); here the choice that
+#     matters is where to pan. sugarl-eval --config gives the evaluation's camera the same limits.
 #   sugarl_reward information: what seeing adds over the blind guess (0 for a view the model cannot
 #     read, and 0 for every view until the held-out error beats the blind guess).
 #   learning_starts 3000, warmup_camera still: the warm-up's camera holds each episode's start view, so
@@ -84,6 +88,8 @@ nodes:
       image_height: 84
       start_yaw_deg: 15.0     # each episode starts between -30 deg and the look-away view (60 deg)
       start_yaw_range_deg: 45.0
+      camera_pitch_min_deg: 7.5     # a pan camera with a little tilt: sideview's pitch (17.5 deg down) +-10 deg
+      camera_pitch_max_deg: 27.5
       publish_depth: false    # the stack PVM needs no depth
       seed: "{seed}"
   - name: pvm_node

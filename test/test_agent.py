@@ -371,9 +371,13 @@ def test_the_blind_guess_and_the_gate_follow_the_held_out_errors():
         metrics = agent.inverse.track(torch.full((64,), 0.6), actions, update)
     assert float(agent.inverse.blind_error) == pytest.approx(float(actions.var(0, unbiased=False).mean()), rel=0.05)
     assert metrics["inverse_heldout_error"] == pytest.approx(0.6) and not agent.inverse.informative
-    for update in range(40, 400):
+    barely = 0.98 * float(actions.var(0, unbiased=False).mean())   # below the blind guess, inside the margin
+    for update in range(40, 500):
+        agent.inverse.track(torch.full((64,), barely), actions, update)
+    assert not agent.inverse.informative, "a held-out error within informative_margin of the blind guess opens no gate"
+    for update in range(500, 800):
         agent.inverse.track(torch.full((64,), 0.1), actions, update)
-    assert agent.inverse.informative and 40 < int(agent.inverse.informative_since) < 400
+    assert agent.inverse.informative and 500 < int(agent.inverse.informative_since) < 800
 
 
 def recorded_actions(module: torch.nn.Module, run, width: int) -> torch.Tensor:
@@ -512,6 +516,8 @@ def test_sugarl_reward_variants():
     pred, act = torch.tensor([[0.0, 0.0], [1.0, 1.0]]), torch.zeros(2, 2)
     np.testing.assert_allclose(sugarl_reward(pred, act), [0.0, -1.0])
     np.testing.assert_allclose(sugarl_reward(pred, act, "positive"), [1.0, np.exp(-1.0)], rtol=1e-6)
+    np.testing.assert_allclose(sugarl_reward(pred, act, "information", 0.5), [0.5, 0.0])   # clipped at 0
+    np.testing.assert_allclose(sugarl_reward(pred, act, "information", None), [0.0, 0.0])  # gate closed
     logits = torch.log(torch.tensor([[0.7, 0.3], [0.2, 0.8]]))
     np.testing.assert_allclose(sugarl_reward_discrete(logits, torch.tensor([0, 0])), [-0.3, -0.8], rtol=1e-5)
 

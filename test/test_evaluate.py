@@ -5,11 +5,12 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from sim_bridge.env import make_env
 from sugarl_ros.core.agent import SugarlAgent
 from sugarl_ros.core.config import AgentConfig
-from sugarl_ros.tools.evaluate import gaze_point, main
+from sugarl_ros.tools.evaluate import camera_of, gaze_point, main
 
 
 def test_the_segmentation_sees_arm_gripper_and_cube_from_sideview_and_none_of_them_looking_away():
@@ -62,6 +63,25 @@ def test_metrics_json_compares_the_checkpoints_with_random_fixed_and_raster_view
     assert results["fixed"]["look_away"]["ci95"]["arm_visible_fraction"] == [0.0, 0.0]
     assert (tmp_path / "eval" / "gaze.png").stat().st_size > 5000
     assert main([str(tmp_path / "missing.pt"), "--out", str(tmp_path / "x")]) == 2
+
+
+def test_config_gives_the_evaluation_camera_the_limits_it_was_trained_with(tmp_path):
+    """A pan camera trained with a narrowed tilt must not be evaluated with the bridge's default limits
+    (1 cm of travel and 130 deg of tilt it never had): --config reads them from the launch config."""
+    SugarlAgent(7, 48, AgentConfig(hidden_dim=32, feature_dim=16, bf16=False)).save(tmp_path / "agent.pt")
+    config = tmp_path / "pan.yaml"
+    config.write_text("name: pan\nnodes:\n  - name: sim_bridge\n    parameters: {camera_max_translation: 0.0001, "
+                      "camera_pitch_min_deg: 10.0, camera_pitch_max_deg: 25.0, seed: '{seed}', horizon: 40}\n")
+    out = tmp_path / "eval"
+    assert main([str(tmp_path / "agent.pt"), "--out", str(out), "--episodes", "1", "--horizon", "8", "--config", str(config)]) == 0
+    report = json.loads((out / "metrics.json").read_text())
+    assert report["camera"]["pitch_min_deg"] == 10.0 and report["camera"]["pitch_max_deg"] == 25.0
+    assert report["camera"]["max_translation"] == 0.0001 and report["config"] == str(config)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("nodes:\n  - name: sim_bridge\n    parameters: {camera_pitch_min_deg: 50.0, camera_pitch_max_deg: 20.0}\n")
+    with pytest.raises(ValueError, match="bad.yaml.*pitch"):
+        camera_of(bad)
+    assert main([str(tmp_path / "agent.pt"), "--out", str(out), "--config", str(bad)]) == 2
 
 
 def test_the_iqm_and_its_ci_come_from_rliable_over_the_episodes():

@@ -30,6 +30,7 @@ import torch.nn.functional as F
 
 from sugarl_ros.core.camera import SENSORY_DIM
 from sugarl_ros.core.config import AgentConfig
+from sugarl_ros.core.durable import fsync_dir
 from sugarl_ros.core.pvm import fuse, rotate_into
 from sugarl_ros.core.replay import Batch
 
@@ -154,13 +155,12 @@ def sugarl_reward(predicted: torch.Tensor, motor: torch.Tensor, kind: str = "neg
     exp(-error), always positive; information: max(0, blind_error - error), what seeing adds over the
     blind guess (`blind_error`: the held-out error of predicting the mean action, one number, so the
     reward never pays a motor action for being far from the mean); a view the model cannot read
-    earns 0, exactly as a blank one. Shape (...,): one value per sample, never averaged over the batch.
+    earns 0, exactly as a blank one, and with no `blind_error` (the models have not yet beaten the
+    blind guess) every view earns 0. Shape (...,): one value per sample, never averaged over the batch.
     """
     error = prediction_error(predicted, motor)
     if kind == "information":
-        if blind_error is None:
-            raise ValueError("the information reward needs the blind guess's error")
-        return (blind_error - error).clamp(min=0.0)
+        return torch.zeros_like(error) if blind_error is None else (blind_error - error).clamp(min=0.0)
     return -error if kind == "negative" else torch.exp(-error)
 
 
@@ -389,7 +389,8 @@ class InverseModels(nn.Module):
     Running measures (buffers, so checkpoints keep them), all on transitions the scoring model did
     not train on: `heldout_error` of the inverse models, `blind_error` of the blind guess (the running
     mean action, which sees no image), and `informative_since`, the update at which the held-out error
-    first fell below the blind guess (-1: not yet). The `information` reward is 0 until then.
+    first fell below (1 - `informative_margin`) x the blind guess (-1: not yet; the margin keeps an
+    early noisy crossing from opening the gate). The `information` reward is 0 until then.
     """
 
     def __init__(self, motor_dim: int, image_size: int, repr_dim: int, cfg: AgentConfig, bf16: bool = False) -> None:
@@ -397,6 +398,7 @@ class InverseModels(nn.Module):
         self.models = nn.ModuleList([InverseModel(motor_dim, image_size, repr_dim, cfg, bf16)
                                      for _ in range(2 if cfg.sugarl_heldout else 1)])
         self.own_encoder = self.models[0].own_encoder
+        self.margin = cfg.informative_margin
         self.register_buffer("action_mean", torch.full((motor_dim,), float("nan")))
         self.register_buffer("blind_error", torch.tensor(float("nan")))
         self.register_buffer("heldout_error", torch.tensor(float("nan")))
@@ -423,7 +425,7 @@ class InverseModels(nn.Module):
         self.heldout_error.lerp_(heldout.mean(), HELDOUT_EMA)
         self.blind_error.copy_(blind if not bool(torch.isfinite(self.blind_error)) else self.blind_error.lerp(blind, HELDOUT_EMA))
         self.action_mean.lerp_(motor.float().mean(0), HELDOUT_EMA)
-        if not self.informative and bool(self.heldout_error < self.blind_error):
+        if not self.informative and bool(self.heldout_error < (1.0 - self.margin) * self.blind_error):
             self.informative_since.fill_(update)
         return {"inverse_heldout_error": float(heldout.mean()), "inverse_blind_error": float(blind)}
 
@@ -647,11 +649,7 @@ class SugarlAgent:
                     predicted[scored] = torch.stack([score(model, j, scored) for j in range(steps)], dim=1).float()
         error = prediction_error(predicted[:, 0], motor[:, 0])
         blind = float(self.inverse.blind_error) if self.inverse.informative else None
-        if self.cfg.sugarl_reward == "information":
-            r = sugarl_reward(predicted, motor[:, :steps], "information", blind) if blind is not None \
-                else torch.zeros(n, steps, device=self.device)
-        else:
-            r = sugarl_reward(predicted, motor[:, :steps], self.cfg.sugarl_reward)
+        r = sugarl_reward(predicted, motor[:, :steps], self.cfg.sugarl_reward, blind)
         if steps < window:   # once: the other steps carry no r_sugarl
             r = torch.cat([r, torch.zeros(n, window - steps, device=self.device)], dim=1)
         return r, loss, error
@@ -810,12 +808,7 @@ def _write_atomically(state: dict, path: str) -> None:
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
-    with contextlib.suppress(OSError):
-        fd = os.open(os.path.dirname(os.path.abspath(path)), os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+    fsync_dir(os.path.dirname(os.path.abspath(path)))
 
 
 class CheckpointError(ValueError):

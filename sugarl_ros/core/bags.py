@@ -27,6 +27,8 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer, WriterError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from sugarl_ros.core.durable import fsync_dir
+
 # DESIGN.md "Bags": the raw streams of one actor group (topic relative to the group's namespace)
 TOPICS = {
     "camera/image_raw": "sensor_msgs/msg/Image",
@@ -165,7 +167,7 @@ class BagWriter:
             self._writer = None
         _fsync_tree(self.partial)
         os.replace(self.partial, self.path)
-        _fsync_dir(self.path.parent)
+        fsync_dir(self.path.parent)
         return self.path
 
     @property
@@ -188,22 +190,11 @@ class BagWriter:
             pass
 
 
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 def _fsync_tree(path: Path) -> None:
     for f in path.iterdir():
         with open(f, "rb") as handle:
             os.fsync(handle.fileno())
-    _fsync_dir(path)
+    fsync_dir(path)
 
 
 def finished_bags(bag_dir: str | os.PathLike) -> list[Path]:

@@ -57,6 +57,7 @@ class AgentConfig:
     # SUGARL: sensorimotor reward r = -mean squared inverse-model error, weighted by beta
     sugarl_reward: str = "negative"    # negative (paper) | information: max(0, blind - error), once it beats blind | positive | none
     sugarl_heldout: bool = True        # r_sugarl from cross-fitted inverse models not trained on it (false: own samples, paper's code)
+    informative_margin: float = 0.05   # information: r_sugarl starts once held-out error < (1 - this) x blind (not a noisy crossing)
     sugarl_nstep: str = "sum"          # sum: beta r_sugarl of every step of the n-step window (paper) | once: step t only (ref. code)
     beta: float = -1.0                 # per agent step; negative: the task's per-control-step value x action_repeat
     inverse_input: str = "own_encoder" # own_encoder: its own conv on frame pairs | shared_features: MLP on detached shared features
@@ -82,6 +83,8 @@ class AgentConfig:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
+        if not 0 <= self.informative_margin < 1:
+            raise ValueError(f"informative_margin must be in [0, 1), got {self.informative_margin!r}")
         for name, low, high in (("gamma", 0.0, 1.0), ("tau", 0.0, 1.0), ("std_clip", 0.0, 10.0)):
             if not low < getattr(self, name) <= high:
                 raise ValueError(f"{name} must be in ({low}, {high}], got {getattr(self, name)!r}")

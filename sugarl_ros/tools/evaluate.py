@@ -25,6 +25,7 @@ episodes with a stratified-bootstrap 95% CI (`iqm`, `ci95`; the `rliable` packag
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -48,6 +49,26 @@ DEFINITIONS = {
     "motor_abs_mean": "mean |motor action| of the policy's means (near 1: saturated, the same push whatever it sees)",
 }
 START_VIEWS = ("sideview", "look_away")
+
+
+def camera_of(config: Path | None) -> dict:
+    """The sim_bridge's camera_* and render_* parameters in a launch config ({} without one), so the
+    evaluation's camera moves within the limits it was trained with (a pan-tilt camera stays put, a
+    narrowed pitch range stays narrow). ValueError names the config and the bad parameter."""
+    if config is None:
+        return {}
+    import yaml
+
+    from sugarl_ros.core import params
+
+    try:
+        nodes = yaml.safe_load(Path(config).read_text()).get("nodes", [])
+        bridge = next((n.get("parameters") or {} for n in nodes if n.get("name") == "sim_bridge"), {})
+        values = {k: v for k, v in bridge.items() if k.startswith(("camera_", "render_"))}
+        built = params.from_parameters(EnvConfig, values)
+    except (OSError, yaml.YAMLError, AttributeError, ValueError, TypeError) as exc:
+        raise ValueError(f"{config}: cannot read the sim_bridge camera parameters: {exc}") from exc
+    return {"camera": built.camera, "render": built.render}
 
 
 def gaze_point(world_from_optical: np.ndarray, table_z: float) -> np.ndarray | None:
@@ -162,7 +183,10 @@ def pooled(per_seed: list[dict]) -> dict:
 
 
 def evaluate(checkpoints: str | list[str], out: Path, episodes: int, horizon: int, seed: int, look_away_deg: float,
-             min_fraction: float, cameras=CAMERA_POLICIES, views=START_VIEWS) -> dict:
+             min_fraction: float, cameras=CAMERA_POLICIES, views=START_VIEWS, config: Path | None = None) -> dict:
+    """Every checkpoint x camera policy x start view for `episodes` episodes; writes metrics.json and gaze.png.
+    `config`: the launch config the checkpoints were trained with (its bridge's camera limits, `camera_of`)."""
+    env_params = camera_of(config)
     checkpoints = [checkpoints] if isinstance(checkpoints, (str, Path)) else list(checkpoints)
     agents = [load_agent(c, "cpu") for c in checkpoints]
     out.mkdir(parents=True, exist_ok=True)
@@ -171,10 +195,10 @@ def evaluate(checkpoints: str | list[str], out: Path, episodes: int, horizon: in
     with tqdm(total=total, desc="evaluating", unit="step", disable=None) as progress:
         for view in views:
             for agent in agents:
-                config = EnvConfig(task=agent.task, image_width=agent.image_size, image_height=agent.image_size,
-                                   action_repeat=agent.action_repeat, horizon=horizon,
-                                   start_yaw_deg=look_away_deg if view == "look_away" else 0.0)
-                env = ActiveCameraEnv(config)
+                env_config = EnvConfig(task=agent.task, image_width=agent.image_size, image_height=agent.image_size,
+                                       action_repeat=agent.action_repeat, horizon=horizon,
+                                       start_yaw_deg=look_away_deg if view == "look_away" else 0.0, **env_params)
+                env = ActiveCameraEnv(env_config)
                 try:
                     for camera in cameras:
                         metrics, points = run_episodes(agent, env, camera, episodes, seed, min_fraction, progress)
@@ -186,7 +210,8 @@ def evaluate(checkpoints: str | list[str], out: Path, episodes: int, horizon: in
     first = agents[0]
     report = {"checkpoint": str(Path(checkpoints[0]).resolve()), "checkpoints": [str(Path(c).resolve()) for c in checkpoints],
               "updates": first.updates, "agent_step": first.step, "task": first.task, "episodes": episodes,
-              "horizon": horizon, "seed": seed, "look_away_deg": look_away_deg, "min_fraction": min_fraction,
+              "horizon": horizon, "seed": seed, "config": None if config is None else str(config),
+              "camera": dataclasses.asdict(env_config.camera), "look_away_deg": look_away_deg, "min_fraction": min_fraction,
               "results": results, "definitions": DEFINITIONS,
               "statistics": "iqm / ci95: interquartile mean of the per-episode values over every checkpoint's episodes, "
                             "stratified-bootstrap 95% CI (rliable, 2000 resamples)"}
@@ -203,6 +228,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--horizon", type=int, default=500, help="simulator control steps per episode")
     parser.add_argument("--seed", type=int, default=1000, help="seed of the first episode (then +1 each)")
     parser.add_argument("--look-away-deg", type=float, default=60.0, help="yaw of the look-away start view from sideview")
+    parser.add_argument("--config", type=Path, help="the launch config the checkpoints were trained with: the evaluation's "
+                        "camera gets its sim_bridge's camera_* and render_* parameters (default: the bridge's defaults)")
     parser.add_argument("--min-fraction", type=float, default=0.0015,
                         help="fraction of the image a part must cover to count as in view (0.0015: ~11 px at 84x84)")
     args = parser.parse_args(argv)
@@ -210,8 +237,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--episodes and --horizon must be >= 1 and --min-fraction in (0, 1)")
     try:
         report = evaluate(args.checkpoint, Path(args.out), args.episodes, args.horizon, args.seed, args.look_away_deg,
-                          args.min_fraction)
-    except CheckpointError as exc:
+                          args.min_fraction, config=args.config)
+    except (CheckpointError, ValueError) as exc:
         print(f"sugarl-eval: {exc}", file=sys.stderr)
         return 2
     for camera, views in report["results"].items():

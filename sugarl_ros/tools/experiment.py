@@ -27,30 +27,43 @@ from sugarl_ros.tools.evaluate import evaluate
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def collect_and_train(config: Path, out: Path, overrides: dict, timeout: float, max_updates: int | None = None) -> float:
-    """Run `sugarl-launch config` into `out` (its parent is the runs dir) until the trainer is done; returns
-    the wall time. The launcher's output goes to <out>/launch.log, the trainer's progress to a bar."""
-    sets = [f"runs_dir={out.parent}", f"name={out.name}"] + [f"{k}={v}" for k, v in overrides.items()]
-    command = [sys.executable, "-m", "sugarl_ros.tools.launch", str(config), *[a for s in sets for a in ("--set", s)]]
-    out.mkdir(parents=True, exist_ok=True)
-    updates_csv = out / "checkpoints" / "metrics" / "updates.csv"
+def launch_until_done(config: Path, sets: dict, log: Path, timeout: float, only: str | None = None,
+                      progress=None) -> float:
+    """Run `sugarl-launch config --set k=v ... [--only only]` until it exits by itself; returns the wall
+    time. Its output goes to `log`; `progress()` is called about once a second. A launch still running
+    after `timeout` seconds gets Ctrl-C (TimeoutError); a failed one raises RuntimeError naming the log."""
+    command = [sys.executable, "-m", "sugarl_ros.tools.launch", str(config), *(("--only", only) if only else ()),
+               *[a for k, v in sets.items() for a in ("--set", f"{k}={v}")]]
+    log.parent.mkdir(parents=True, exist_ok=True)
     start = time.monotonic()
-    with open(out / "launch.log", "w") as log, tqdm(total=max_updates, desc=f"collect + train {out.name}", unit="update") as bar:
-        launch = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+    with open(log, "w") as f:
+        launch = subprocess.Popen(command, stdout=f, stderr=subprocess.STDOUT, cwd=ROOT)
         try:
             while launch.poll() is None:
                 if time.monotonic() - start > timeout:
-                    raise TimeoutError(f"collect + train did not finish within {timeout:.0f} s (see {out / 'launch.log'})")
-                done = max(0, sum(1 for _ in open(updates_csv)) - 1) if updates_csv.exists() else 0
-                bar.update(done - bar.n)
+                    raise TimeoutError(f"{config.name} did not finish within {timeout:.0f} s (see {log})")
+                if progress is not None:
+                    progress()
                 time.sleep(1.0)
         finally:
             if launch.poll() is None:
                 launch.send_signal(signal.SIGINT)
                 launch.wait(timeout=60)
     if launch.returncode != 0:
-        raise RuntimeError(f"the launch failed with exit code {launch.returncode}; see {out / 'launch.log'}")
+        raise RuntimeError(f"the launch failed with exit code {launch.returncode}; see {log}")
     return time.monotonic() - start
+
+
+def collect_and_train(config: Path, out: Path, overrides: dict, timeout: float, max_updates: int | None = None) -> float:
+    """Run `sugarl-launch config` into `out` (its parent is the runs dir) until the trainer is done; returns
+    the wall time. The launcher's output goes to <out>/launch.log, the trainer's progress to a bar."""
+    updates_csv = out / "checkpoints" / "metrics" / "updates.csv"
+    with tqdm(total=max_updates, desc=f"collect + train {out.name}", unit="update") as bar:
+        def progress() -> None:
+            done = max(0, sum(1 for _ in open(updates_csv)) - 1) if updates_csv.exists() else 0
+            bar.update(done - bar.n)
+        return launch_until_done(config, {"runs_dir": out.parent, "name": out.name, **overrides}, out / "launch.log",
+                                 timeout, progress=progress)
 
 
 def max_updates_of(config: Path, overrides: dict) -> int | None:
@@ -80,7 +93,8 @@ def run(config: Path, seeds: list[int], out: Path, overrides: dict, episodes: in
         (run_dir / "DONE").write_text(f"{train_s[seed]:.1f} s\n")
     start = time.monotonic()
     checkpoints = [str(out / f"seed_{seed}" / "checkpoints" / "agent.pt") for seed in seeds]
-    evaluate(checkpoints, out / "eval", episodes, horizon, seed=1000, look_away_deg=look_away_deg, min_fraction=min_fraction)
+    evaluate(checkpoints, out / "eval", episodes, horizon, seed=1000, look_away_deg=look_away_deg, min_fraction=min_fraction,
+             config=config)
     summary = {"config": str(config), "overrides": overrides, "seeds": seeds,
                "train_s": {str(k): round(v, 1) for k, v in train_s.items()}, "eval_s": round(time.monotonic() - start, 1),
                "eval_episodes": episodes, "eval_horizon": horizon, "cpu_count": os.cpu_count()}
