@@ -50,9 +50,15 @@ def test_teleop_with_arguments_moves_the_camera_in_free_run(ros_context, ros_dom
     teleop = ROOT / ".venv" / "bin" / "sugarl-teleop"
     cmd = [str(teleop)] if teleop.exists() else [sys.executable, "-m", "sugarl_ros.tools.teleop"]
     subprocess.run(cmd + ["--linear-z", "0.1", "--duration", "1.5"], env=env, check=True, timeout=60)
-    wait_until(lambda: client.latest_stamp() > start + 10**9, 10, "free-run steps after teleop")
+
+    def applied():
+        with client.lock:
+            return [i.sensory_action[2] for i in client.step_infos]
+
+    # the step that answers teleop's final stop (or cmd_timeout) may come a moment after it exits on a
+    # loaded machine: wait for the halt itself, which never comes if neither stops the camera
+    wait_until(lambda: client.latest_stamp() > start + 10**9 and applied()[-1] == 0.0, 10,
+               "free-run steps after teleop, the last with the camera halted")
     rise = client.pose(client.latest_stamp())[2, 3] - client.pose(start)[2, 3]
     assert rise > 0.03, "0.1 m/s up for ~1 s must lift the camera by several centimetres"
-    with client.lock:
-        applied = [i.sensory_action[2] for i in client.step_infos]
-    assert max(applied) == pytest.approx(1.0) and applied[-1] == 0.0, "the final stop (or timeout) halts it"
+    assert max(applied()) == pytest.approx(1.0), "teleop's Twist moved the camera at full speed"
