@@ -77,6 +77,8 @@ def test_config_gives_the_evaluation_camera_the_limits_it_was_trained_with(tmp_p
     report = json.loads((out / "metrics.json").read_text())
     assert report["camera"]["pitch_min_deg"] == 10.0 and report["camera"]["pitch_max_deg"] == 25.0
     assert report["camera"]["max_translation"] == 0.0001 and report["config"] == str(config)
+    overridden = camera_of(config, ["nodes.sim_bridge.parameters.camera_pitch_min_deg=12.0"])["camera"]
+    assert overridden.pitch_min_deg == 12.0, "a --set of the training run reaches the evaluation camera too"
     bad = tmp_path / "bad.yaml"
     bad.write_text("nodes:\n  - name: sim_bridge\n    parameters: {camera_pitch_min_deg: 50.0, camera_pitch_max_deg: 20.0}\n")
     with pytest.raises(ValueError, match="bad.yaml.*pitch"):

@@ -808,7 +808,8 @@ def _write_atomically(state: dict, path: str) -> None:
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
-    fsync_dir(os.path.dirname(os.path.abspath(path)))
+    with contextlib.suppress(OSError):   # the checkpoint itself is synced and in place
+        fsync_dir(os.path.dirname(os.path.abspath(path)))
 
 
 class CheckpointError(ValueError):

@@ -6,15 +6,13 @@ from pathlib import Path
 
 
 def fsync_dir(path: str | Path) -> None:
-    """Flush a directory's entries (a rename or a new file in it) to disk; a filesystem that cannot
-    open or sync a directory is skipped, as the data files themselves are already synced."""
+    """Flush a directory's entries (a rename or a new file in it) to disk; a directory that cannot be
+    opened (a filesystem without directory handles) is skipped, a failed fsync raises OSError."""
     try:
         fd = os.open(path, os.O_RDONLY)
     except OSError:
         return
     try:
         os.fsync(fd)
-    except OSError:
-        pass
     finally:
         os.close(fd)

@@ -207,7 +207,8 @@ def run_part(part: str, out: Path, quick: bool, episodes: int, timeout: float) -
     start = time.monotonic()
     horizon = int(overrides.get("nodes.sim_bridge.parameters.horizon", 200))
     evaluate(str(out / "checkpoints" / "agent.pt"), out / "eval", 1 if quick else episodes, horizon,
-             seed=1000, look_away_deg=60.0, min_fraction=0.0015, config=CONFIGS[part])
+             seed=1000, look_away_deg=60.0, min_fraction=0.0015, config=CONFIGS[part],
+             overrides=[f"{k}={v}" for k, v in overrides.items()])
     return part_report(part, out, overrides, train_s, time.monotonic() - start)
 
 

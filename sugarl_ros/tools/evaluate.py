@@ -51,22 +51,21 @@ DEFINITIONS = {
 START_VIEWS = ("sideview", "look_away")
 
 
-def camera_of(config: Path | None) -> dict:
-    """The sim_bridge's camera_* and render_* parameters in a launch config ({} without one), so the
-    evaluation's camera moves within the limits it was trained with (a pan-tilt camera stays put, a
-    narrowed pitch range stays narrow). ValueError names the config and the bad parameter."""
+def camera_of(config: Path | None, overrides: list[str] = ()) -> dict:
+    """The sim_bridge's camera_* and render_* parameters in a launch config after its `--set` overrides
+    (`launch.load`; {} without a config), so the evaluation's camera moves within the limits it was
+    trained with (a pan-tilt camera stays put, a narrowed pitch range stays narrow). ValueError names
+    the config and the bad parameter."""
     if config is None:
         return {}
-    import yaml
-
     from sugarl_ros.core import params
+    from sugarl_ros.tools.launch import load
 
     try:
-        nodes = yaml.safe_load(Path(config).read_text()).get("nodes", [])
-        bridge = next((n.get("parameters") or {} for n in nodes if n.get("name") == "sim_bridge"), {})
-        values = {k: v for k, v in bridge.items() if k.startswith(("camera_", "render_"))}
-        built = params.from_parameters(EnvConfig, values)
-    except (OSError, yaml.YAMLError, AttributeError, ValueError, TypeError) as exc:
+        nodes = load(str(config), list(overrides))[1].nodes
+        bridge = next((n.parameters for n in nodes if n.name == "sim_bridge"), {})
+        built = params.from_parameters(EnvConfig, {k: v for k, v in bridge.items() if k.startswith(("camera_", "render_"))})
+    except (ValueError, TypeError) as exc:
         raise ValueError(f"{config}: cannot read the sim_bridge camera parameters: {exc}") from exc
     return {"camera": built.camera, "render": built.render}
 
@@ -183,10 +182,12 @@ def pooled(per_seed: list[dict]) -> dict:
 
 
 def evaluate(checkpoints: str | list[str], out: Path, episodes: int, horizon: int, seed: int, look_away_deg: float,
-             min_fraction: float, cameras=CAMERA_POLICIES, views=START_VIEWS, config: Path | None = None) -> dict:
+             min_fraction: float, cameras=CAMERA_POLICIES, views=START_VIEWS, config: Path | None = None,
+             overrides: list[str] = ()) -> dict:
     """Every checkpoint x camera policy x start view for `episodes` episodes; writes metrics.json and gaze.png.
-    `config`: the launch config the checkpoints were trained with (its bridge's camera limits, `camera_of`)."""
-    env_params = camera_of(config)
+    `config`, `overrides`: the launch config the checkpoints were trained with and its `--set` assignments
+    (its bridge's camera limits, `camera_of`)."""
+    env_params = camera_of(config, overrides)
     checkpoints = [checkpoints] if isinstance(checkpoints, (str, Path)) else list(checkpoints)
     agents = [load_agent(c, "cpu") for c in checkpoints]
     out.mkdir(parents=True, exist_ok=True)

@@ -94,7 +94,7 @@ def run(config: Path, seeds: list[int], out: Path, overrides: dict, episodes: in
     start = time.monotonic()
     checkpoints = [str(out / f"seed_{seed}" / "checkpoints" / "agent.pt") for seed in seeds]
     evaluate(checkpoints, out / "eval", episodes, horizon, seed=1000, look_away_deg=look_away_deg, min_fraction=min_fraction,
-             config=config)
+             config=config, overrides=[f"{k}={v}" for k, v in overrides.items()])
     summary = {"config": str(config), "overrides": overrides, "seeds": seeds,
                "train_s": {str(k): round(v, 1) for k, v in train_s.items()}, "eval_s": round(time.monotonic() - start, 1),
                "eval_episodes": episodes, "eval_horizon": horizon, "cpu_count": os.cpu_count()}
