@@ -106,8 +106,9 @@ def test_sigkill_of_the_policy_is_waited_out_respawned_mid_episode_and_sigint_st
     episode0 = [s for e, s in steps_of(bag) if e == 0]
     assert episode0 == list(range(31)), f"episode 0 has a gap or a repeat around step {killed_at}: {episode0}"
     assert len(stamps(bag["motor/command"])) == len(set(stamps(bag["motor/command"])))
-    # the count goes on across the respawn (a fresh count would be about half); at Ctrl-C the policy may
-    # answer one last observation after the recorder has closed its bag
+    # the count goes on across the respawn (a fresh count would be about half); the recorder stops last, so
+    # every command made is in the bag, and the one step more is the killed policy's: counted (and saved)
+    # before its command went out, then answered again by the respawned policy
     state = json.loads((run.run_dir / "actor_0" / "policy_state.json").read_text())
     commands = len(stamps(bag["motor/command"]))
     assert commands <= state["agent_step"] <= commands + 1, f"the respawned policy counted {state['agent_step']} of {commands}"

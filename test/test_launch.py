@@ -172,6 +172,21 @@ def test_ctrl_c_escalates_to_sigterm_and_sigkill_and_leaves_no_process_behind(tm
     assert not [p for p in pids.values() if p and alive(p)]
 
 
+def test_ctrl_c_stops_the_recorders_only_after_the_nodes_whose_steps_they_record(tmp_path):
+    """A step made while the bag was closing would be lost: the recorder gets its SIGINT once the others
+    (here one that takes 1 s to stop) have ended."""
+    proc = launch(tmp_path, {"name": "order", "nodes": [stub("recorder"), stub("slow")]})
+    out, end = "", time.monotonic() + 30
+    while not ("recorder up" in out and "slow up" in out) and time.monotonic() < end:
+        out += proc.stdout.readline()
+    proc.send_signal(signal.SIGINT)
+    rest, _ = proc.communicate(timeout=30)
+    stopped = {line.split()[1]: float(line.split()[-1]) for line in rest.splitlines() if " stopped at " in line}
+    assert set(stopped) == {"recorder", "slow"}, out + rest
+    assert stopped["recorder"] >= stopped["slow"], f"the recorder stopped first: {stopped}"
+    assert proc.returncode == 0, rest
+
+
 def test_sigterm_stops_the_launch_and_whatever_a_node_left_in_its_process_group(tmp_path):
     proc = launch(tmp_path, {"name": "parent", "nodes": [stub("parent")]})
     child, out = None, ""

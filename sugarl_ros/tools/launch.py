@@ -5,8 +5,9 @@
   `runs/<name>/logs/<group>.<node>.log`.
 - `respawn`, `respawn_delay`, `respawn_max_retries` restart a node that exits; a `required` node's
   exit ends the launch.
-- Ctrl-C or SIGTERM: SIGINT to every node, SIGTERM 5 s later to those still running, SIGKILL 5 s
-  after that; the launcher returns only once every process is gone.
+- Ctrl-C or SIGTERM: SIGINT to every node but the recorders, then to the recorders once the others
+  have ended (at most 5 s later), so that a bag holds every step the others made; SIGTERM 5 s later
+  to those still running, SIGKILL 5 s after that; the launcher returns only once every process is gone.
 - Nodes that name the same `container` run in one process per group (ROS 2 composition,
   `sugarl_ros.ros.container`): the messages between them are handed over inside the process, without
   waking another. That process is required if one of them is, respawns only if all of them do (after
@@ -218,6 +219,7 @@ class Process:
     restart_at: float | None = None
     finished: bool = False             # ended and will not be restarted
     returncode: int | None = None
+    records: bool = False              # runs a recorder (stopped after the others)
 
     @property
     def label(self) -> str:
@@ -262,7 +264,8 @@ class Launcher:
                 command += self._group_args(group) + ["--params-file", str(params_file)]
                 if self._uses_sim_time(spec, group):
                     command += ["-p", "use_sim_time:=true"]
-                self.processes.append(Process(spec, group, command, self._log_path(spec.name, group)))
+                self.processes.append(Process(spec, group, command, self._log_path(spec.name, group),
+                                              records=spec.executable == "recorder"))
         for i, proc in enumerate(self.processes):
             if proc.spec.container:
                 members = containers[proc.spec.container, proc.group]
@@ -272,7 +275,8 @@ class Launcher:
                     command += ["--sim-time", spec.name] if self._uses_sim_time(spec, proc.group) else []
                 command += ["--ros-args", *self._group_args(proc.group)]
                 name, nodes = proc.spec.container, [m for m, _ in members]
-                self.processes[i] = Process(container_spec(name, nodes), proc.group, command, self._log_path(name, proc.group))
+                self.processes[i] = Process(container_spec(name, nodes), proc.group, command, self._log_path(name, proc.group),
+                                            records=any(m.executable == "recorder" for m in nodes))
                 self._warn_if_settings_differ(self.processes[i].spec, nodes)
         return self.processes
 
@@ -392,21 +396,26 @@ class Launcher:
         self.stop_requested = True
 
     def shutdown(self) -> None:
-        """SIGINT, then SIGTERM after SIGINT_GRACE, then SIGKILL after SIGTERM_GRACE; waits for all."""
-        for sig, grace in ((signal.SIGINT, SIGINT_GRACE), (signal.SIGTERM, SIGTERM_GRACE), (signal.SIGKILL, 5.0)):
+        """SIGINT to every process but the recorders' and, once those have ended (or after SIGINT_GRACE), to
+        the recorders: a step made while a bag was closing would be lost from it. Then SIGTERM after
+        SIGINT_GRACE, SIGKILL after SIGTERM_GRACE to whatever still runs; waits for all."""
+        waves = ((signal.SIGINT, SIGINT_GRACE, lambda p: not p.records), (signal.SIGINT, SIGINT_GRACE, lambda p: p.records),
+                 (signal.SIGTERM, SIGTERM_GRACE, None), (signal.SIGKILL, 5.0, None))
+        for sig, grace, which in waves:
             running = self._running()
             if not running:
                 break
             if sig != signal.SIGINT:
                 self.say(f"{', '.join(p.label for p in running)} still running: {sig.name}")
                 self.exit_code = self.exit_code or 1
-            for proc in running:
+            targets = [p for p in running if which is None or which(p)]
+            for proc in targets:
                 try:
                     os.killpg(proc.popen.pid, sig)
                 except ProcessLookupError:
                     pass
             end = time.monotonic() + grace
-            while time.monotonic() < end and self._running():
+            while time.monotonic() < end and any(p.popen.poll() is None for p in targets):
                 time.sleep(0.05)
         for proc in self.processes:
             if proc.popen is not None:
