@@ -155,6 +155,18 @@ def test_a_sigkilled_trainer_resumes_from_its_last_checkpoint_with_its_counters(
     assert (tmp_path / "ckpt" / "metrics" / "learning_curves.png").stat().st_size > 1000
 
 
+def test_the_published_due_keeps_the_policies_paced_through_the_last_updates(recorded, tmp_path):
+    """/trainer/due is what the schedule owes, not what is left of max_updates: capped, it fell to
+    max_due_updates near the end, and the actors ran free and took the trainer's cores."""
+    core = TrainerCore(TrainerConfig(agent=AgentConfig(**SMALL), bag_dirs=(str(recorded.parent),), watch=True,
+                                     checkpoint_dir=str(tmp_path / "ckpt"), max_updates=5, retain_memory=False))
+    core.scan()
+    owed = core.behind()
+    assert core.due() == 5 and owed == 45 // 2 + 1, "45 transitions from learning_starts 0: 23 updates owed"
+    core.train(budget_s=600)
+    assert core.finished and core.due() == 0 and core.behind() == owed - 5
+
+
 def test_a_short_run_from_recorded_lift_bags_learns_the_inverse_model(recorded, tmp_path):
     core = TrainerCore(TrainerConfig(agent=AgentConfig(**SMALL), bag_dirs=(str(recorded.parent),),
                                      checkpoint_dir=str(tmp_path / "ckpt"), max_updates=150, retain_memory=False))

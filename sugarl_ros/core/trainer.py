@@ -248,6 +248,15 @@ class TrainerCore:
         n = self.agent.updates_due()
         return min(n, limit - self.agent.updates) if limit else n
 
+    def behind(self) -> int:
+        """Updates the schedule owes at the transitions ingested, what /trainer/due publishes for the
+        policies' pacing (`max_due_updates`): watching, not capped by `max_updates`, so that collection
+        does not run free (and take the trainer's cores) while the last updates train."""
+        if not self.cfg.watch or self.agent is None or not self._sampleable():
+            return self.due()
+        self.agent.step = self.transitions
+        return self.agent.updates_due()
+
     def _sampleable(self) -> bool:
         """The replay holds a transition to sample. Scanned once per new data, not per update: once true it
         stays true (a ring keeps valid transitions)."""

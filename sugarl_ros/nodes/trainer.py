@@ -74,7 +74,7 @@ class TrainerNode(Node):
         for path in self.core.train(budget_s=1.0):
             self._announce(path)
         done = (self.core.agent.updates if self.core.agent else 0) - before
-        self.pub_due.publish(UInt32(data=min(self.core.due(), 2**32 - 1)))
+        self.pub_due.publish(UInt32(data=min(self.core.behind(), 2**32 - 1)))
         self.progress.update(done)
         if self.core.agent and self.core.agent.updates - self._logged_updates >= self.config.checkpoint_every:
             self._logged_updates = self.core.agent.updates
