@@ -62,6 +62,14 @@ def test_metrics_json_compares_the_checkpoints_with_random_fixed_and_raster_view
     assert results["fixed"]["look_away"]["arm_visible_fraction"] == 0.0
     assert results["fixed"]["look_away"]["ci95"]["arm_visible_fraction"] == [0.0, 0.0]
     assert (tmp_path / "eval" / "gaze.png").stat().st_size > 5000
+    # the (checkpoint, start view) pairs ran in worker processes above (one per core); in this process alone
+    # every number comes out the same, in the same order
+    assert main([*checkpoints, "--out", str(tmp_path / "eval1"), "--episodes", "2", "--horizon", "16", "--workers", "1"]) == 0
+    alone = json.loads((tmp_path / "eval1" / "metrics.json").read_text())["results"]
+    for camera, views in results.items():
+        for view, m in views.items():
+            assert m["per_episode"] == alone[camera][view]["per_episode"], (camera, view)
+            assert np.allclose(m["returns"], alone[camera][view]["returns"]), (camera, view)
     assert main([str(tmp_path / "missing.pt"), "--out", str(tmp_path / "x")]) == 2
 
 

@@ -28,7 +28,10 @@ import argparse
 import dataclasses
 import json
 import math
+import multiprocessing
+import os
 import sys
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
 import numpy as np
@@ -181,44 +184,91 @@ def pooled(per_seed: list[dict]) -> dict:
     return row
 
 
+class _QueueProgress:
+    """A progress bar's `update(n)` for a worker process: the counts go to the parent's bar via a queue."""
+
+    def __init__(self, queue) -> None:
+        self.queue = queue
+
+    def update(self, n: int) -> None:
+        self.queue.put(n)
+
+
+def evaluate_view(checkpoint: str, view: str, cameras, episodes: int, horizon: int, seed: int, look_away_deg: float,
+                  min_fraction: float, env_params: dict, progress=None, agent=None) -> tuple[dict, dict]:
+    """One checkpoint from one start view, every camera policy: ({camera: metrics}, {camera: gaze points})."""
+    agent = agent or load_agent(checkpoint, "cpu")
+    if isinstance(progress, _QueueProgress):   # a worker process: batch-1 acting, one core each
+        import torch
+
+        torch.set_num_threads(1)
+    env = ActiveCameraEnv(EnvConfig(task=agent.task, image_width=agent.image_size, image_height=agent.image_size,
+                                    action_repeat=agent.action_repeat, horizon=horizon,
+                                    start_yaw_deg=look_away_deg if view == "look_away" else 0.0, **env_params))
+    metrics, gaze = {}, {}
+    try:
+        for camera in cameras:
+            metrics[camera], gaze[camera] = run_episodes(agent, env, camera, episodes, seed, min_fraction, progress)
+    finally:
+        env.close()
+    return metrics, gaze
+
+
 def evaluate(checkpoints: str | list[str], out: Path, episodes: int, horizon: int, seed: int, look_away_deg: float,
              min_fraction: float, cameras=CAMERA_POLICIES, views=START_VIEWS, config: Path | None = None,
-             overrides: list[str] = ()) -> dict:
+             overrides: list[str] = (), workers: int = 0) -> dict:
     """Every checkpoint x camera policy x start view for `episodes` episodes; writes metrics.json and gaze.png.
     `config`, `overrides`: the launch config the checkpoints were trained with and its `--set` assignments
-    (its bridge's camera limits, `camera_of`)."""
+    (its bridge's camera limits, `camera_of`). `workers`: processes running (checkpoint, start view) pairs
+    side by side (0: one per CPU core, at most one per pair; 1: all in this process). Every pair has its
+    own env and episode seeds, so the metrics do not depend on the number of workers."""
     env_params = camera_of(config, overrides)
-    checkpoints = [checkpoints] if isinstance(checkpoints, (str, Path)) else list(checkpoints)
+    checkpoints = [str(c) for c in ([checkpoints] if isinstance(checkpoints, (str, Path)) else checkpoints)]
     agents = [load_agent(c, "cpu") for c in checkpoints]
     out.mkdir(parents=True, exist_ok=True)
-    rows, gaze = {}, {}
+    jobs = [(view, i) for view in views for i in range(len(checkpoints))]
+    workers = min(workers or os.cpu_count() or 1, len(jobs))
     total = len(agents) * len(cameras) * len(views) * episodes * math.ceil(horizon / agents[0].action_repeat)
+    args = lambda view, i: (checkpoints[i], view, cameras, episodes, horizon, seed, look_away_deg, min_fraction, env_params)  # noqa: E731
     with tqdm(total=total, desc="evaluating", unit="step", disable=None) as progress:
-        for view in views:
-            for agent in agents:
-                env_config = EnvConfig(task=agent.task, image_width=agent.image_size, image_height=agent.image_size,
-                                       action_repeat=agent.action_repeat, horizon=horizon,
-                                       start_yaw_deg=look_away_deg if view == "look_away" else 0.0, **env_params)
-                env = ActiveCameraEnv(env_config)
-                try:
-                    for camera in cameras:
-                        metrics, points = run_episodes(agent, env, camera, episodes, seed, min_fraction, progress)
-                        rows.setdefault(camera, {}).setdefault(view, []).append(metrics)
-                        gaze.setdefault((camera, view), []).extend(points)
-                finally:
-                    env.close()
+        if workers == 1:
+            done = {job: evaluate_view(*args(*job), progress=progress, agent=agents[job[1]]) for job in jobs}
+        else:
+            done = _in_workers(jobs, args, workers, progress)
+    rows, gaze = {}, {}
+    for view, i in jobs:   # the order of a sequential run, whoever finished first
+        metrics, points = done[(view, i)]
+        for camera in cameras:
+            rows.setdefault(camera, {}).setdefault(view, []).append(metrics[camera])
+            gaze.setdefault((camera, view), []).extend(points[camera])
     results = {camera: {view: pooled(per_seed) for view, per_seed in by_view.items()} for camera, by_view in rows.items()}
     first = agents[0]
     report = {"checkpoint": str(Path(checkpoints[0]).resolve()), "checkpoints": [str(Path(c).resolve()) for c in checkpoints],
               "updates": first.updates, "agent_step": first.step, "task": first.task, "episodes": episodes,
               "horizon": horizon, "seed": seed, "config": None if config is None else str(config),
-              "camera": dataclasses.asdict(env_config.camera), "look_away_deg": look_away_deg, "min_fraction": min_fraction,
-              "results": results, "definitions": DEFINITIONS,
+              "camera": dataclasses.asdict(EnvConfig(**env_params).camera), "look_away_deg": look_away_deg,
+              "min_fraction": min_fraction, "results": results, "definitions": DEFINITIONS,
               "statistics": "iqm / ci95: interquartile mean of the per-episode values over every checkpoint's episodes, "
                             "stratified-bootstrap 95% CI (rliable, 2000 resamples)"}
     (out / "metrics.json").write_text(json.dumps(report, indent=1))
     gaze_map(gaze, out / "gaze.png")
     return report
+
+
+def _in_workers(jobs: list, args, workers: int, progress) -> dict:
+    """evaluate_view of every job in `workers` spawned processes, their step counts on `progress`."""
+    context = multiprocessing.get_context("spawn")    # no forked copy of the parent's torch and GL state
+    with context.Manager() as manager, ProcessPoolExecutor(workers, mp_context=context) as pool:
+        queue = manager.Queue()
+        futures = {pool.submit(evaluate_view, *args(*job), progress=_QueueProgress(queue)): job for job in jobs}
+        pending = set(futures)
+        while pending:
+            finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+            while not queue.empty():
+                progress.update(queue.get())
+            for future in finished:
+                future.result()     # a worker's error surfaces here, naming its cause
+        return {job: future.result() for future, job in futures.items()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -233,12 +283,14 @@ def main(argv: list[str] | None = None) -> int:
                         "camera gets its sim_bridge's camera_* and render_* parameters (default: the bridge's defaults)")
     parser.add_argument("--min-fraction", type=float, default=0.0015,
                         help="fraction of the image a part must cover to count as in view (0.0015: ~11 px at 84x84)")
+    parser.add_argument("--workers", type=int, default=0, help="processes evaluating (checkpoint, start view) pairs side "
+                        "by side (0: one per CPU core; 1: none); the metrics do not depend on it")
     args = parser.parse_args(argv)
-    if args.episodes < 1 or args.horizon < 1 or not 0 < args.min_fraction < 1:
-        parser.error("--episodes and --horizon must be >= 1 and --min-fraction in (0, 1)")
+    if args.episodes < 1 or args.horizon < 1 or not 0 < args.min_fraction < 1 or args.workers < 0:
+        parser.error("--episodes and --horizon must be >= 1, --min-fraction in (0, 1) and --workers >= 0")
     try:
         report = evaluate(args.checkpoint, Path(args.out), args.episodes, args.horizon, args.seed, args.look_away_deg,
-                          args.min_fraction, config=args.config)
+                          args.min_fraction, config=args.config, workers=args.workers)
     except (CheckpointError, ValueError) as exc:
         print(f"sugarl-eval: {exc}", file=sys.stderr)
         return 2
