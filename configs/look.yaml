@@ -41,6 +41,9 @@
 #     only rescales Q^s), and the update is ~25% cheaper (1.0 s against 1.33 s, bench/update.py sizes).
 #   actors 2: two actor groups collect the 3,000 warm-up steps in half the time (the trainer's core is
 #     idle until learning starts); afterwards the trainer's schedule (max_due_updates) paces both.
+#   torch_threads 2 (trainer): once learning starts the actors wait for the trainer and need ~10% of a
+#     core, so the trainer takes both: ~0.75 s wall per update against ~1.55 s with one thread, and
+#     12.6 min of collect + train for seed 0 against 25.0 (the same seed and code otherwise).
 #   gamma 0.95: turning 60 deg takes 12 steps; a horizon of ~20 steps lets the value of a view spread
 #     within the ~1,000 updates a 2-core run affords (the paper's 0.99 is sized for 100k steps).
 name: look
@@ -131,6 +134,6 @@ nodes:
       checkpoint_every: 100
       acting_every: 20
       max_updates: 800
-      torch_threads: 1        # the other core runs the simulation
+      torch_threads: 2        # both cores: the actors wait for the trainer after the warm-up
       task: Lift
       action_repeat: 2

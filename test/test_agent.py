@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from sugarl_ros.core.agent import (CheckpointError, LSTMEncoder, SugarlAgent, load_agent, noisy_action, random_shift,
+from sugarl_ros.core.agent import (GATE_AFTER, CheckpointError, LSTMEncoder, SugarlAgent, load_agent, noisy_action, random_shift,
                               raster_action, std_schedule, sugarl_reward, sugarl_reward_discrete)
 from sugarl_ros.core.config import AgentConfig, load_config
 from sugarl_ros.core.pvm import PVMBuffer
@@ -378,6 +378,18 @@ def test_the_blind_guess_and_the_gate_follow_the_held_out_errors():
     for update in range(500, 800):
         agent.inverse.track(torch.full((64,), 0.1), actions, update)
     assert agent.inverse.informative and 500 < int(agent.inverse.informative_since) < 800
+
+
+def test_the_gate_waits_until_the_running_errors_average_many_batches():
+    """A look.yaml seed opened the gate at update 1, on two one-batch estimates 5% apart by chance: even a
+    far better held-out error opens it only at GATE_AFTER."""
+    agent = SugarlAgent(7, SIZE, AgentConfig(**SMALL))
+    actions = torch.rand(64, 7) * 2 - 1
+    for update in range(GATE_AFTER):
+        agent.inverse.track(torch.full((64,), 0.01), actions, update)
+    assert not agent.inverse.informative
+    agent.inverse.track(torch.full((64,), 0.01), actions, GATE_AFTER)
+    assert int(agent.inverse.informative_since) == GATE_AFTER
 
 
 def recorded_actions(module: torch.nn.Module, run, width: int) -> torch.Tensor:

@@ -374,6 +374,7 @@ class InverseModel(nn.Module):
 
 
 HELDOUT_EMA = 0.02   # update rate of the running held-out and blind errors (about the last 50 updates)
+GATE_AFTER = round(2 / HELDOUT_EMA)   # updates before the gate may open: the running errors average ~50 batches by then
 
 
 class InverseModels(nn.Module):
@@ -389,8 +390,10 @@ class InverseModels(nn.Module):
     Running measures (buffers, so checkpoints keep them), all on transitions the scoring model did
     not train on: `heldout_error` of the inverse models, `blind_error` of the blind guess (the running
     mean action, which sees no image), and `informative_since`, the update at which the held-out error
-    first fell below (1 - `informative_margin`) x the blind guess (-1: not yet; the margin keeps an
-    early noisy crossing from opening the gate). The `information` reward is 0 until then.
+    first fell below (1 - `informative_margin`) x the blind guess (-1: not yet). Not before update
+    GATE_AFTER: until then the running errors hold a few batches' noise (a seed opened the gate at
+    update 1, 5% margin or not); the margin keeps a later noisy crossing out. The `information`
+    reward is 0 until then.
     """
 
     def __init__(self, motor_dim: int, image_size: int, repr_dim: int, cfg: AgentConfig, bf16: bool = False) -> None:
@@ -425,7 +428,7 @@ class InverseModels(nn.Module):
         self.heldout_error.lerp_(heldout.mean(), HELDOUT_EMA)
         self.blind_error.copy_(blind if not bool(torch.isfinite(self.blind_error)) else self.blind_error.lerp(blind, HELDOUT_EMA))
         self.action_mean.lerp_(motor.float().mean(0), HELDOUT_EMA)
-        if not self.informative and bool(self.heldout_error < (1.0 - self.margin) * self.blind_error):
+        if not self.informative and update >= GATE_AFTER and bool(self.heldout_error < (1.0 - self.margin) * self.blind_error):
             self.informative_since.fill_(update)
         return {"inverse_heldout_error": float(heldout.mean()), "inverse_blind_error": float(blind)}
 

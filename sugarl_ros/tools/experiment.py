@@ -67,14 +67,13 @@ def collect_and_train(config: Path, out: Path, overrides: dict, timeout: float, 
 
 
 def max_updates_of(config: Path, overrides: dict) -> int | None:
-    """The trainer's max_updates in a config (after --set overrides), for the progress bar."""
-    import yaml
+    """The trainer's max_updates in a config after its --set overrides (`launch.load`, as sugarl-launch
+    reads it), for the progress bar; None without a trainer or a limit."""
+    from sugarl_ros.tools.launch import load
 
-    key = "nodes.trainer.parameters.max_updates"
-    if key in overrides:
-        return int(overrides[key])
-    nodes = yaml.safe_load(config.read_text()).get("nodes", [])
-    return next((n.get("parameters", {}).get("max_updates") for n in nodes if n.get("name") == "trainer"), None)
+    nodes = load(str(config), [f"{k}={v}" for k, v in overrides.items()])[1].nodes
+    limit = next((n.parameters.get("max_updates") for n in nodes if n.name == "trainer"), None)
+    return None if limit is None else int(limit)
 
 
 def run(config: Path, seeds: list[int], out: Path, overrides: dict, episodes: int, horizon: int, look_away_deg: float,
@@ -86,7 +85,8 @@ def run(config: Path, seeds: list[int], out: Path, overrides: dict, episodes: in
     for seed in seeds:
         run_dir = out / f"seed_{seed}"
         if (run_dir / "checkpoints" / "agent.pt").exists() and (run_dir / "DONE").exists():
-            print(f"{run_dir}: trained already (delete its DONE file to train again)")
+            train_s[seed] = float((run_dir / "DONE").read_text().split()[0])   # the time it took then
+            print(f"{run_dir}: trained already in {train_s[seed]:.0f} s (delete its DONE file to train again)")
             continue
         with ros_domain():   # the caller's ROS_DOMAIN_ID, else one no other process on this machine uses
             train_s[seed] = collect_and_train(config, run_dir, {**overrides, "seed": seed}, timeout, total)

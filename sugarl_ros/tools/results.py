@@ -110,6 +110,10 @@ def look_section(lines: list[str], runs: Path) -> None:
             if baseline in metrics["results"] and metrics["results"][baseline][view]["iqm"][VIS[0]] >= \
                     metrics["results"]["learned"][view]["iqm"][VIS[0]]:
                 lines.append(f"- From {view} the {baseline} camera keeps the arm in view at least as often as the learned one.")
+        for seed, mine, theirs in zip(seeds, metrics["results"]["learned"][view]["seeds"], metrics["results"]["random"][view]["seeds"]):
+            if mine[VIS[0]] <= theirs[VIS[0]]:
+                lines.append(f"- Seed {seed} from {view}: the learned camera kept the arm in view on {mine[VIS[0]]:.2f} of the "
+                             f"steps, no more than the random view ({theirs[VIS[0]]:.2f}).")
     curves = _curves(runs, "look", seeds)
     if curves:
         lines += ["", "Training, per seed (last tenth of the updates): held-out inverse error / blind guess, the update at "
