@@ -42,8 +42,9 @@
 #   actors 2: two actor groups collect the 3,000 warm-up steps in half the time (the trainer's core is
 #     idle until learning starts); afterwards the trainer's schedule (max_due_updates) paces both.
 #   torch_threads 2 (trainer): once learning starts the actors wait for the trainer and need ~10% of a
-#     core, so the trainer takes both: ~0.75 s wall per update against ~1.55 s with one thread, and
-#     12.6 min of collect + train for seed 0 against 25.0 (the same seed and code otherwise).
+#     core, so the trainer takes both: an update at these sizes 0.76 s against 1.05-1.26 s with one
+#     thread (measured side by side, a 2-core AMD EPYC without AVX-512); collect + train 10-13 min per
+#     seed there (the 23-25 min of the one-thread runs before were on a 2.0 GHz Xeon, not comparable).
 #   gamma 0.95: turning 60 deg takes 12 steps; a horizon of ~20 steps lets the value of a view spread
 #     within the ~1,000 updates a 2-core run affords (the paper's 0.99 is sized for 100k steps).
 name: look
@@ -112,7 +113,7 @@ nodes:
       checkpoint: "{run_dir}/checkpoints/acting.pt"
       state_file: "{run_dir}/{group}/policy_state.json"
       min_command_subscribers: 2
-      max_due_updates: 20     # collect while the trainer trains (one core each), waiting when it is 20 updates behind
+      max_due_updates: 20     # collect while the trainer trains, waiting when it is 20 updates behind
   - name: recorder
     required: true
     respawn: true

@@ -69,7 +69,7 @@ nodes:
     parameters:
       bag_dir: "{run_dir}/bags/{group}"
       episodes_per_bag: 1       # the trainer sees each episode as soon as it ends
-  - name: paper_lifter
+  - name: trainer
     role: learner
     required: true              # it ends the launch once max_updates are done
     respawn: true               # a crash resumes from its last checkpoint

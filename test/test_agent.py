@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from hardware import needs_bf16
 from sugarl_ros.core.agent import (GATE_AFTER, CheckpointError, LSTMEncoder, SugarlAgent, load_agent, noisy_action, random_shift,
                               raster_action, std_schedule, sugarl_reward, sugarl_reward_discrete)
 from sugarl_ros.core.config import AgentConfig, load_config
@@ -98,6 +99,7 @@ def test_bf16_runs_only_where_the_device_computes_it_natively(monkeypatch):
     assert not SugarlAgent(7, SIZE, AgentConfig(**SMALL, bf16=False)).bf16
 
 
+@needs_bf16
 def test_bf16_runs_the_convolutions_only_heads_and_q_values_stay_fp32(monkeypatch):
     """At |Q| ~ 60 bf16 steps by 0.25, coarser than beta * r_sugarl: the heads must compute in fp32."""
     import copy

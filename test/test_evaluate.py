@@ -41,8 +41,9 @@ def test_the_gaze_point_is_where_the_optical_axis_meets_the_table():
 
 
 def test_metrics_json_compares_the_checkpoints_with_random_fixed_and_raster_views_from_both_start_views(tmp_path):
-    for seed in (0, 1):
-        SugarlAgent(7, 48, AgentConfig(hidden_dim=32, feature_dim=16, bf16=False), seed=seed).save(tmp_path / f"agent{seed}.pt")
+    for seed, motor in ((0, "learned"), (1, "random")):   # the diagnostic random arm moves alike in every row
+        SugarlAgent(7, 48, AgentConfig(hidden_dim=32, feature_dim=16, bf16=False, motor_policy=motor),
+                    seed=seed).save(tmp_path / f"agent{seed}.pt")
     checkpoints = [str(tmp_path / "agent0.pt"), str(tmp_path / "agent1.pt")]
     assert main([*checkpoints, "--out", str(tmp_path / "eval"), "--episodes", "2", "--horizon", "16"]) == 0
     report = json.loads((tmp_path / "eval" / "metrics.json").read_text())
@@ -70,6 +71,8 @@ def test_metrics_json_compares_the_checkpoints_with_random_fixed_and_raster_view
         for view, m in views.items():
             assert m["per_episode"] == alone[camera][view]["per_episode"], (camera, view)
             assert np.allclose(m["returns"], alone[camera][view]["returns"]), (camera, view)
+    random_arm = {camera: results[camera]["sideview"]["seeds"][1]["motor_abs_mean"] for camera in results}
+    assert len(set(random_arm.values())) == 1, f"the random arm moved differently under each camera: {random_arm}"
     assert main([str(tmp_path / "missing.pt"), "--out", str(tmp_path / "x")]) == 2
 
 

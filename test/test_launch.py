@@ -53,6 +53,14 @@ def test_a_bad_config_names_the_key(config, words):
         assert word in str(err.value)
 
 
+@pytest.mark.parametrize("config", sorted((REPO / "configs").glob("*.yaml")), ids=lambda p: p.name)
+def test_every_shipped_config_is_one_the_launcher_accepts(config):
+    """paper_lift.yaml named its trainer `paper_lifter` (no such executable) and nothing noticed."""
+    _, cfg = load(str(config), [])
+    assert "sim_bridge" in {n.executable for n in cfg.nodes}
+    assert all(n.executable == "trainer" for n in cfg.nodes if n.role == "learner")
+
+
 def test_overrides_reach_top_level_values_and_node_parameters_by_node_name():
     raw = {"actors": 1, "nodes": [{"name": "recorder", "parameters": {"max_episodes": 0}}]}
     apply_override(raw, "actors=2")

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 
+from hardware import needs_bf16
 from sugarl_ros.core.agent import InverseModel, SugarlAgent, sugarl_reward
 from sugarl_ros.core.config import AgentConfig
 from sugarl_ros.core.replay import ReplayBuffer, fold_of
@@ -34,7 +35,7 @@ def pairs(n, rng, visible=True):
     return torch.from_numpy(before).float(), torch.from_numpy(after).float(), torch.from_numpy(actions)
 
 
-@pytest.mark.parametrize("bf16", [False, True], ids=["fp32", "bf16"])
+@pytest.mark.parametrize("bf16", [False, pytest.param(True, marks=needs_bf16)], ids=["fp32", "bf16"])
 def test_inverse_model_learns_the_action_and_prefers_views_of_the_moving_object(bf16):
     """Also checks that learning under bfloat16 autocast (the fast CPU path) is unchanged."""
     torch.manual_seed(0)

@@ -74,7 +74,8 @@ class TrainerNode(Node):
         for path in self.core.train(budget_s=1.0):
             self._announce(path)
         done = (self.core.agent.updates if self.core.agent else 0) - before
-        self.pub_due.publish(UInt32(data=min(self.core.behind(), 2**32 - 1)))
+        # done: owes nothing (a respawned finished trainer must not hold the policies back)
+        self.pub_due.publish(UInt32(data=0 if self.core.finished else min(self.core.behind(), 2**32 - 1)))
         self.progress.update(done)
         if self.core.agent and self.core.agent.updates - self._logged_updates >= self.config.checkpoint_every:
             self._logged_updates = self.core.agent.updates
@@ -111,7 +112,7 @@ class TrainerNode(Node):
         values = {"updates": agent.updates if agent else 0, "agent_step": self.core.transitions,
                   "replay": len(self.core.replay) if self.core.replay else 0,
                   "bags": sum(1 for r in self.core.seen.values() if not r),
-                  "bags_skipped": sum(1 for r in self.core.seen.values() if r), "due": self.core.due()}
+                  "bags_skipped": sum(1 for r in self.core.seen.values() if r), "due": self.core.behind()}
         ros_io.publish_diagnostics(self, self.pub_diag, "training", values)
 
     def destroy_node(self) -> None:

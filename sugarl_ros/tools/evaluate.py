@@ -32,6 +32,7 @@ import multiprocessing
 import os
 import sys
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 import numpy as np
@@ -93,6 +94,7 @@ def run_episodes(agent, env: ActiveCameraEnv, camera: str, episodes: int, seed: 
     for episode in range(episodes):
         first = len(arm)
         obs, info = env.reset(seed=seed + episode)
+        agent.rng = np.random.default_rng(seed + episode)   # the diagnostic random arm: the same motion for every camera
         pvm = PVMBuffer(agent.cfg.frame_stack, agent.cfg.pvm_mode)
         total, success, step, done = 0.0, False, 0, False
         while not done:
@@ -227,7 +229,7 @@ def evaluate(checkpoints: str | list[str], out: Path, episodes: int, horizon: in
     agents = [load_agent(c, "cpu") for c in checkpoints]
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(view, i) for view in views for i in range(len(checkpoints))]
-    workers = min(workers or os.cpu_count() or 1, len(jobs))
+    workers = min(workers or len(os.sched_getaffinity(0)), len(jobs))
     total = len(agents) * len(cameras) * len(views) * episodes * math.ceil(horizon / agents[0].action_repeat)
     args = lambda view, i: (checkpoints[i], view, cameras, episodes, horizon, seed, look_away_deg, min_fraction, env_params)  # noqa: E731
     with tqdm(total=total, desc="evaluating", unit="step", disable=None) as progress:
@@ -262,12 +264,16 @@ def _in_workers(jobs: list, args, workers: int, progress) -> dict:
         queue = manager.Queue()
         futures = {pool.submit(evaluate_view, *args(*job), progress=_QueueProgress(queue)): job for job in jobs}
         pending = set(futures)
-        while pending:
-            finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-            while not queue.empty():
-                progress.update(queue.get())
-            for future in finished:
-                future.result()     # a worker's error surfaces here, naming its cause
+        try:
+            while pending:
+                finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                while not queue.empty():
+                    progress.update(queue.get())
+                for future in finished:
+                    future.result()     # a worker's error surfaces here, naming its cause
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)   # not the queued pairs' minutes before the error
+            raise
         return {job: future.result() for future, job in futures.items()}
 
 
@@ -291,7 +297,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         report = evaluate(args.checkpoint, Path(args.out), args.episodes, args.horizon, args.seed, args.look_away_deg,
                           args.min_fraction, config=args.config, workers=args.workers)
-    except (CheckpointError, ValueError) as exc:
+    except (CheckpointError, ValueError, BrokenProcessPool) as exc:
         print(f"sugarl-eval: {exc}", file=sys.stderr)
         return 2
     for camera, views in report["results"].items():

@@ -73,7 +73,16 @@ def max_updates_of(config: Path, overrides: dict) -> int | None:
 
     nodes = load(str(config), [f"{k}={v}" for k, v in overrides.items()])[1].nodes
     limit = next((n.parameters.get("max_updates") for n in nodes if n.name == "trainer"), None)
-    return None if limit is None else int(limit)
+    return int(limit) or None if limit is not None else None
+
+
+def trained_in(run_dir: Path) -> float | None:
+    """The collect + train seconds a finished seed's DONE file recorded; None if the seed is not done (no
+    checkpoint, no DONE file, or one that does not start with the seconds: then it trains again)."""
+    try:
+        return float((run_dir / "DONE").read_text().split()[0]) if (run_dir / "checkpoints" / "agent.pt").exists() else None
+    except (OSError, IndexError, ValueError):
+        return None
 
 
 def run(config: Path, seeds: list[int], out: Path, overrides: dict, episodes: int, horizon: int, look_away_deg: float,
@@ -84,9 +93,10 @@ def run(config: Path, seeds: list[int], out: Path, overrides: dict, episodes: in
     train_s = {}
     for seed in seeds:
         run_dir = out / f"seed_{seed}"
-        if (run_dir / "checkpoints" / "agent.pt").exists() and (run_dir / "DONE").exists():
-            train_s[seed] = float((run_dir / "DONE").read_text().split()[0])   # the time it took then
-            print(f"{run_dir}: trained already in {train_s[seed]:.0f} s (delete its DONE file to train again)")
+        recorded = trained_in(run_dir)
+        if recorded is not None:
+            train_s[seed] = recorded
+            print(f"{run_dir}: trained already in {recorded:.0f} s (delete its DONE file to train again)")
             continue
         with ros_domain():   # the caller's ROS_DOMAIN_ID, else one no other process on this machine uses
             train_s[seed] = collect_and_train(config, run_dir, {**overrides, "seed": seed}, timeout, total)

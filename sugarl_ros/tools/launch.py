@@ -6,8 +6,9 @@
 - `respawn`, `respawn_delay`, `respawn_max_retries` restart a node that exits; a `required` node's
   exit ends the launch.
 - Ctrl-C or SIGTERM: SIGINT to every node but the recorders, then to the recorders once the others
-  have ended (at most 5 s later), so that a bag holds every step the others made; SIGTERM 5 s later
-  to those still running, SIGKILL 5 s after that; the launcher returns only once every process is gone.
+  have ended (at most 5 s later), so that a bag holds every step the others made; SIGTERM to those
+  still running 5 s after the recorders' SIGINT (so at most 10 s after the first), SIGKILL 5 s after
+  that; the launcher returns only once every process is gone.
 - Nodes that name the same `container` run in one process per group (ROS 2 composition,
   `sugarl_ros.ros.container`): the messages between them are handed over inside the process, without
   waking another. That process is required if one of them is, respawns only if all of them do (after
@@ -397,8 +398,9 @@ class Launcher:
 
     def shutdown(self) -> None:
         """SIGINT to every process but the recorders' and, once those have ended (or after SIGINT_GRACE), to
-        the recorders: a step made while a bag was closing would be lost from it. Then SIGTERM after
-        SIGINT_GRACE, SIGKILL after SIGTERM_GRACE to whatever still runs; waits for all."""
+        the recorders: a step made while a bag was closing would be lost from it. Then SIGTERM
+        SIGINT_GRACE after the recorders' SIGINT, SIGKILL after SIGTERM_GRACE to whatever still runs;
+        waits for all."""
         waves = ((signal.SIGINT, SIGINT_GRACE, lambda p: not p.records), (signal.SIGINT, SIGINT_GRACE, lambda p: p.records),
                  (signal.SIGTERM, SIGTERM_GRACE, None), (signal.SIGKILL, 5.0, None))
         for sig, grace, which in waves:
