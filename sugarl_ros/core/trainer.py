@@ -238,23 +238,20 @@ class TrainerCore:
 
     # --- updates -------------------------------------------------------------------------------------
     def due(self) -> int:
-        """Updates owed now (see the module docstring)."""
+        """Updates owed now (see the module docstring): what the schedule owes, within max_updates."""
+        owed, limit = self.behind(), self.cfg.max_updates
+        return min(owed, limit - self.agent.updates) if owed and limit else owed
+
+    def behind(self) -> int:
+        """Updates the schedule owes at the transitions ingested (offline with max_updates: what is left of
+        them), what /trainer/due publishes for the policies' pacing (`max_due_updates`): watching, not
+        capped by `max_updates`, so that collection does not run free (and take the trainer's cores)
+        while the last updates train."""
         if self.agent is None or not self._sampleable():
             return 0
         self.agent.step = self.transitions
-        limit = self.cfg.max_updates
-        if not self.cfg.watch and limit:
-            return max(0, limit - self.agent.updates)
-        n = self.agent.updates_due()
-        return min(n, limit - self.agent.updates) if limit else n
-
-    def behind(self) -> int:
-        """Updates the schedule owes at the transitions ingested, what /trainer/due publishes for the
-        policies' pacing (`max_due_updates`): watching, not capped by `max_updates`, so that collection
-        does not run free (and take the trainer's cores) while the last updates train."""
-        if not self.cfg.watch or self.agent is None or not self._sampleable():
-            return self.due()
-        self.agent.step = self.transitions
+        if not self.cfg.watch and self.cfg.max_updates:
+            return max(0, self.cfg.max_updates - self.agent.updates)
         return self.agent.updates_due()
 
     def _sampleable(self) -> bool:

@@ -36,6 +36,7 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 import numpy as np
+import torch
 from tqdm import tqdm
 
 from sim_bridge.env import ActiveCameraEnv, EnvConfig
@@ -200,10 +201,6 @@ def evaluate_view(checkpoint: str, view: str, cameras, episodes: int, horizon: i
                   min_fraction: float, env_params: dict, progress=None, agent=None) -> tuple[dict, dict]:
     """One checkpoint from one start view, every camera policy: ({camera: metrics}, {camera: gaze points})."""
     agent = agent or load_agent(checkpoint, "cpu")
-    if isinstance(progress, _QueueProgress):   # a worker process: batch-1 acting, one core each
-        import torch
-
-        torch.set_num_threads(1)
     env = ActiveCameraEnv(EnvConfig(task=agent.task, image_width=agent.image_size, image_height=agent.image_size,
                                     action_repeat=agent.action_repeat, horizon=horizon,
                                     start_yaw_deg=look_away_deg if view == "look_away" else 0.0, **env_params))
@@ -260,7 +257,9 @@ def evaluate(checkpoints: str | list[str], out: Path, episodes: int, horizon: in
 def _in_workers(jobs: list, args, workers: int, progress) -> dict:
     """evaluate_view of every job in `workers` spawned processes, their step counts on `progress`."""
     context = multiprocessing.get_context("spawn")    # no forked copy of the parent's torch and GL state
-    with context.Manager() as manager, ProcessPoolExecutor(workers, mp_context=context) as pool:
+    # batch-1 acting gains nothing from threads: one core per worker
+    with context.Manager() as manager, ProcessPoolExecutor(workers, mp_context=context, initializer=torch.set_num_threads,
+                                                           initargs=(1,)) as pool:
         queue = manager.Queue()
         futures = {pool.submit(evaluate_view, *args(*job), progress=_QueueProgress(queue)): job for job in jobs}
         pending = set(futures)

@@ -73,7 +73,7 @@ def max_updates_of(config: Path, overrides: dict) -> int | None:
 
     nodes = load(str(config), [f"{k}={v}" for k, v in overrides.items()])[1].nodes
     limit = next((n.parameters.get("max_updates") for n in nodes if n.name == "trainer"), None)
-    return int(limit) or None if limit is not None else None
+    return int(limit or 0) or None
 
 
 def trained_in(run_dir: Path) -> float | None:
