@@ -1,10 +1,12 @@
-# sugarl-launch configs/demo.yaml: `make demo`'s collect -> train loop, sized for 2 CPU cores (~11 min).
+# sugarl-launch configs/demo.yaml: `make demo`'s collect -> train loop, sized for 2 CPU cores (~6 min).
 # configs/train.yaml with smaller sizes; what changed and why:
 #   64x64 images (84x84 in the paper): the convolutions cost ~1.7x less; the camera limits are the paper's.
 #   100 agent steps per episode (horizon 200 control steps; 250 in the paper): more episodes, more resets seen.
 #   batch 64, MLP width 256 (256 and 1024): ~3 updates/s on 2 cores instead of ~0.5.
-#   warm-up 600 agent steps, then 1,200 updates at the paper's one update per 2 agent steps (3,000 steps).
-#   the std schedule 1.0 -> 0.1 reaches its floor half way (1,500 steps), as the paper's 50k of 100k does.
+#   warm-up 600 agent steps, then 800 updates at the paper's one update per 2 agent steps (2,200 steps):
+#     `make demo` (this and configs/look.yaml) must fit 20 min with setup; 1,200 updates took 8.7 min here
+#     and learned nothing of Lift either (evaluation return 0.03, as for the random and fixed views).
+#   the std schedule 1.0 -> 0.1 reaches its floor half way (1,100 steps), as the paper's 50k of 100k does.
 #   alternating collect and train (max_due_updates 0): on 2 cores overlapping starves the trainer
 #   (bench/train.py: 0.02 updates per agent step instead of 0.5).
 name: demo
@@ -25,7 +27,7 @@ x-agent: &agent
   batch_size: 64
   hidden_dim: 256
   replay_size: 20000
-  std_steps: 1500
+  std_steps: 1100
   inverse_readout: pool      # the inverse model generalises sooner on little data (bench/inverse_learnability.py)
   inverse_lr: 0.001
 
@@ -76,6 +78,6 @@ nodes:
       watch: true
       watch_period: 0.5
       checkpoint_every: 100
-      max_updates: 1200
+      max_updates: 800
       task: Lift
       action_repeat: 2

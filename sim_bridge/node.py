@@ -50,12 +50,12 @@ class SimBridgeNode(Node):
         self._stepping = threading.Lock()   # held while the env steps; destroy_node closes it in between
         self._closed = False
 
-        qos = ros_io.RELIABLE
-        self.pub_image = self.create_publisher(Image, "camera/image_raw", qos)
-        self.pub_depth = self.create_publisher(Image, "camera/depth", qos)
-        self.pub_info = self.create_publisher(CameraInfo, "camera/camera_info", qos)
-        self.pub_pose = self.create_publisher(PoseStamped, "camera/pose", qos)
-        self.pub_step = self.create_publisher(StepInfo, "sim/step_info", qos)
+        qos, recorded = ros_io.RELIABLE, ros_io.RECORDED
+        self.pub_image = self.create_publisher(Image, "camera/image_raw", recorded)
+        self.pub_depth = self.create_publisher(Image, "camera/depth", recorded)
+        self.pub_info = self.create_publisher(CameraInfo, "camera/camera_info", recorded)
+        self.pub_pose = self.create_publisher(PoseStamped, "camera/pose", recorded)
+        self.pub_step = self.create_publisher(StepInfo, "sim/step_info", recorded)
         self.pub_clock = self.create_publisher(Clock, "/clock", qos)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos)
         self.sub_motor = self.create_subscription(MotorCommand, "motor/command", self._on_motor, qos)

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from sugarl_ros.core.camera import (CameraLimits, CameraPose, apply_sensory_action, intrinsics, matrix_to_quat_wxyz,
+from sugarl_ros.core.camera import (CameraLimits, CameraPose, apply_sensory_action, in_view, intrinsics, matrix_to_quat_wxyz,
                                quat_wxyz_to_matrix, sensory_action_to_twist, twist_to_sensory_action)
 
 LIMITS = CameraLimits()
@@ -99,3 +99,14 @@ def test_intrinsics_of_a_non_square_image_use_fovy_on_the_height_and_pixel_centr
     k = intrinsics(45.0, 64, 48)
     f = 0.5 * 48 / math.tan(math.radians(45.0) / 2)
     np.testing.assert_allclose(k, [[f, 0, 31.5], [0, f, 23.5], [0, 0, 1]])
+
+
+def test_in_view_means_in_front_of_the_camera_and_inside_the_image():
+    k = intrinsics(45.0, 64, 48)
+    pose = np.eye(4)                                   # optical z forward from the origin
+    assert in_view(pose, k, 64, 48, [0.0, 0.0, 1.0])
+    assert not in_view(pose, k, 64, 48, [0.0, 0.0, -1.0]), "behind the camera"
+    half = math.tan(math.radians(22.5)) * 32 / 24      # the image's half width at 1 m (square pixels)
+    assert in_view(pose, k, 64, 48, [0.97 * half, 0.0, 1.0]) and not in_view(pose, k, 64, 48, [1.03 * half, 0.0, 1.0])
+    pose[:3, 3] = [5.0, 0.0, 0.0]
+    assert not in_view(pose, k, 64, 48, [0.0, 0.0, 1.0]), "the camera's position counts"

@@ -144,6 +144,31 @@ def test_sigkill_of_the_recorder_loses_at_most_about_a_second_and_the_restart_sa
     assert len(bags) >= 2, "the restarted recorder started a bag of its own"
 
 
+def test_a_recorder_stalled_for_dozens_of_steps_still_records_every_one(tmp_path, ros_context):
+    """On 2 busy cores (the trainer takes both) the recorder can fall many steps behind the lockstep
+    bridge, which waits only for the policy. Reliable delivery keeps a step only while it is within the
+    history depth, so the recorded streams' depth must cover such a stall: here the recorder is stopped
+    (SIGSTOP) for 3x the depth the stack's other topics use, and no step of the episode may be missing."""
+    listener = ros_context.add(Listener(ros_context.context))
+    small = ("nodes.sim_bridge.parameters.image_width=32", "nodes.sim_bridge.parameters.image_height=32")
+    with Launch(tmp_path, "nodes.sim_bridge.parameters.horizon=240", *small, "nodes.recorder.parameters.max_episodes=1",
+                "nodes.recorder.parameters.episodes_per_bag=1") as run:
+        recorder = run.wait_pid("actor_0/recorder")
+        newest = lambda s: max((step for _, episode, step in s.arrivals if episode == 0), default=0)  # noqa: E731
+        listener.wait_for(lambda s: newest(s) >= 10, 120, "10 steps")
+        os.kill(recorder, signal.SIGSTOP)
+        try:
+            with listener.lock:
+                stopped_at = newest(listener)
+            stall = 3 * ros_io.RELIABLE.depth
+            listener.wait_for(lambda s: newest(s) >= stopped_at + stall, 60, f"{stall} steps with the recorder stopped")
+        finally:
+            os.kill(recorder, signal.SIGCONT)
+        assert run.wait(120) == 0, run.output()[-3000:]    # the recorder ends the launch after its episode
+    (bag,) = group_bags(run.run_dir)
+    assert steps_of(read_bag(bag)) == [(0, k) for k in range(121)], "a step recorded during the stall is missing"
+
+
 def test_two_actor_groups_record_their_own_streams_and_group_k_equals_a_single_group_with_its_seed(tmp_path, ros_domain):
     with Launch(tmp_path, *SHORT, "actors=2", "nodes.recorder.parameters.max_episodes=1", name="two") as two:
         assert two.wait(240) == 0, two.output()[-3000:]

@@ -28,7 +28,7 @@ def test_the_quick_demo_collects_trains_evaluates_and_reports_both_parts_from_th
         cell = f"| fixed | sideview | {fixed['iqm']['arm_visible_fraction']:.2f} [{ci[0]:.2f}, {ci[1]:.2f}] |"
         assert cell in report, cell
         for image in ("checkpoints/metrics/learning_curves.png", "eval/eval.png", "eval/gaze.png",
-                      "observations_first.png", "observations_last.png"):
+                      "observations_first.png", "observations_last.png", "gaze_training.png"):
             assert f"]({part}/{image})" in report and (run / image).stat().st_size > 1000, (part, image)
     import yaml
 

@@ -9,15 +9,20 @@ import pytest
 
 from sim_bridge.env import make_env
 from sugarl_ros.core.agent import SugarlAgent
+from sugarl_ros.core.camera import in_view
 from sugarl_ros.core.config import AgentConfig
 from sugarl_ros.tools.evaluate import camera_of, gaze_point, main
+from sugarl_ros.tools.results import CUBE_START
 
 
 def test_the_segmentation_sees_arm_gripper_and_cube_from_sideview_and_none_of_them_looking_away():
     for yaw, visible in ((0.0, True), (60.0, False)):
         env = make_env(start_yaw_deg=yaw)
         try:
-            env.reset(seed=0)
+            obs, _ = env.reset(seed=0)
+            # the training curves' geometric test (docs/results.md) agrees: the cube's start in view or not
+            assert np.abs(env.body_position(env.robosuite_env.cube.root_body) - CUBE_START).max() < 0.035
+            assert in_view(obs["pose"], env.intrinsics, obs["rgb"].shape[1], obs["rgb"].shape[0], CUBE_START) == visible
             seg, parts = env.segmentation(), env.part_geoms()
             counts = {name: int(np.isin(seg, ids).sum()) for name, ids in parts.items()}
             assert all(len(ids) for ids in parts.values()), parts

@@ -46,3 +46,26 @@ def test_a_goal_missed_or_a_baseline_that_wins_is_said_plainly(tmp_path):
     text = write(tmp_path / "runs", tmp_path / "docs" / "results.md").read_text()
     assert "Measured: 1.50x, CIs overlapping: **not met**" in text
     assert "From sideview the random camera keeps the arm in view at least as often as the learned one." in text
+
+
+def _lift(tmp_path, name: str, returns: list[float]) -> None:
+    folder = tmp_path / "runs" / name
+    (folder / "eval").mkdir(parents=True)
+    row = lambda: dict(_row(0.5, 0.4, 0.6, [0.5, 0.5]), returns=returns, success_rate=0.0,  # noqa: E731
+                       mean_return=sum(returns) / len(returns))
+    results = {camera: {view: row() for view in ("sideview", "look_away")} for camera in ("learned", "random", "fixed", "raster")}
+    results["fixed"]["sideview"]["iqm"]["gripper_in_view_rate"] = 0.9
+    (folder / "eval" / "metrics.json").write_text(json.dumps({"results": results, "agent_step": 2200, "updates": 800}))
+    (folder / "summary.json").write_text(json.dumps({"seeds": [0, 1], "train_s": {"0": 360.0, "1": 372.0}}))
+
+
+def test_the_lift_section_compares_sugarl_with_each_baseline_and_says_where_one_wins(tmp_path):
+    _lift(tmp_path, "lift_sugarl", [5.0, 5.2, 5.1, 4.9, 5.0, 5.3])
+    _lift(tmp_path, "lift_random_view", [1.0, 1.2, 0.9, 1.1, 1.0, 0.8])     # clearly beaten
+    _lift(tmp_path, "lift_no_sugarl", [6.0, 6.1, 5.9, 6.2, 6.0, 6.1])       # wins (IQM: the mean of the middle half)
+    text = write(tmp_path / "runs", tmp_path / "docs" / "results.md").read_text()
+    assert "| lift_sugarl | 2 | 2200 (800) | 5.08 [4.95, 5.23] / " in text and "| 6.1 min |" in text
+    assert "lift_single_policy | not run yet" in text
+    assert "From sideview, lift_sugarl does not beat lift_no_sugarl on return: 5.08 [4.95, 5.23] against 6.05 [" in text
+    assert "does not beat lift_random_view" not in text
+    assert "From sideview the fixed camera keeps the gripper in view at least as often as the learned one." in text

@@ -23,6 +23,7 @@ from sugarl_ros.core.config import AgentConfig
 from sugarl_ros.core.ingest import fill_replay, read_episodes
 from sugarl_ros.core.replay import ReplayBuffer
 from sugarl_ros.core.trainer import TrainerConfig, TrainerCore
+from sugarl_ros.tools.results import training_episodes
 
 SMALL = dict(hidden_dim=64, feature_dim=32, batch_size=32, learning_starts=0, bf16=False)
 
@@ -217,3 +218,13 @@ def test_train_yaml_alternates_collecting_and_training_on_the_papers_schedule_wi
     # only: a few 20-step episodes). 80 updates leave room for several alternations (hot reloads) after the
     # catch-up that this lag causes at the start.
     assert 40 + 2 * 79 <= state["transitions"] <= 40 + 2 * 80 + 3 * 20, state["transitions"]
+
+
+def test_the_results_curves_take_each_recorded_episode_its_return_and_whether_the_cube_was_in_view(recorded, tmp_path):
+    shutil.copytree(recorded, tmp_path / "seed_0" / "bags" / "actor_0" / recorded.name)
+    rows = training_episodes(tmp_path / "seed_0")
+    episodes = read_episodes(recorded).episodes
+    assert [r["agent_step"] for r in rows] == list(np.cumsum([len(e) - 1 for e in episodes])) == [15, 30, 45]
+    np.testing.assert_allclose([r["return"] for r in rows], [sum(o.reward for o in e[1:]) for e in episodes])
+    # each episode starts at sideview, which sees the cube; the warm-up's random camera then wanders
+    assert all(1 / 16 <= r["cube_in_view"] <= 1 for r in rows), rows

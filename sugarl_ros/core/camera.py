@@ -178,3 +178,13 @@ def intrinsics(fovy_deg: float, width: int, height: int) -> np.ndarray:
     """3x3 pinhole K of a MuJoCo camera (square pixels, OpenCV pixel-centre convention)."""
     f = 0.5 * height / math.tan(math.radians(fovy_deg) / 2)
     return np.array([[f, 0.0, (width - 1) / 2], [0.0, f, (height - 1) / 2], [0.0, 0.0, 1.0]])
+
+
+def in_view(world_from_optical: np.ndarray, k: np.ndarray, width: int, height: int, point: np.ndarray) -> bool:
+    """Whether a world point lies in front of the camera and projects inside its image (pinhole K,
+    OpenCV pixel centres; occlusion not considered)."""
+    c = world_from_optical[:3, :3].T @ (np.asarray(point, float) - world_from_optical[:3, 3])
+    if c[2] <= 0:
+        return False
+    u, v = k[0, 0] * c[0] / c[2] + k[0, 2], k[1, 1] * c[1] / c[2] + k[1, 2]
+    return bool(-0.5 <= u < width - 0.5 and -0.5 <= v < height - 0.5)

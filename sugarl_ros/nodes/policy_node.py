@@ -51,8 +51,8 @@ class PolicyNode(Node):
         self._wait_logged = 0.0
 
         qos = ros_io.RELIABLE
-        self.pub_twist = self.create_publisher(Twist, "camera/cmd_vel", qos)
-        self.pub_motor = self.create_publisher(MotorCommand, "motor/command", qos)
+        self.pub_twist = self.create_publisher(Twist, "camera/cmd_vel", ros_io.RECORDED)
+        self.pub_motor = self.create_publisher(MotorCommand, "motor/command", ros_io.RECORDED)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos)
         self.inputs = {topic: self.create_subscription(kind, topic, lambda m, t=topic: self._on_piece(t, m), qos)
                        for topic, kind in (("pvm/observation", PvmObservation), ("sim/step_info", StepInfo))}

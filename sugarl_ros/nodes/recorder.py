@@ -54,8 +54,7 @@ class RecorderNode(Node):
         names = {t: self.resolve_topic_name(t) for t in topics}
         self.recorder = EpisodeRecorder(self.config.bag_dir, names, self.config.episodes_per_bag, self.config.max_episodes,
                                         self.config.storage, self.config.compression, topics=topics)
-        self.qos = ros_io.RELIABLE
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", self.qos)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", ros_io.RELIABLE)
         self.subscriptions_by_topic = {}
         for topic in topics:   # in this order: an executor takes ready ones in creation order
             if topic != "motor/command":
@@ -66,7 +65,7 @@ class RecorderNode(Node):
 
     def _subscribe(self, topic: str) -> None:
         self.subscriptions_by_topic[topic] = self.create_subscription(
-            TYPES[topic], topic, lambda raw, t=topic: self._on_raw(t, raw), self.qos, raw=True)
+            TYPES[topic], topic, lambda raw, t=topic: self._on_raw(t, raw), ros_io.RECORDED, raw=True)
 
     def _on_raw(self, topic: str, raw: bytes) -> None:
         info = None

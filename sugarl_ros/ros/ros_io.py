@@ -22,6 +22,13 @@ NS_PER_S = 1_000_000_000
 
 # REP 2003: drivers publish reliable; lockstep loses no step, so the stack's subscribers are reliable too.
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+# The recorded streams (the bridge's observation topics, the policy's commands; the recorder's
+# subscriptions): the lockstep bridge waits for the policy, not for the recorder, and a reliable writer
+# keeps a step only while it is within the depth. On 2 busy cores a recorder stalled for 11 steps lost
+# one (test_closed_loop: stopped for 30 steps at depth 10 it lost 20). 500 steps is 10 s at the
+# fastest lockstep rate measured (~50 steps/s at 32x32); the histories fill only while a reader lags
+# (at 84x84 ~50 kB a step, ~25 MB at the depth).
+RECORDED = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 
 
 def wall_timer(node, period: float, callback):

@@ -33,9 +33,9 @@ from PIL import Image as PILImage
 from sugarl_ros.core.bags import finished_bags
 from sugarl_ros.core.ingest import read_episodes
 from sugarl_ros.ros.graph import ros_domain
-from sugarl_ros.tools.evaluate import CAMERA_POLICIES, evaluate
+from sugarl_ros.tools.evaluate import CAMERA_POLICIES, evaluate, gaze_panels, gaze_point
 from sugarl_ros.tools.experiment import collect_and_train, max_updates_of
-from sugarl_ros.tools.results import iqm_cell
+from sugarl_ros.tools.results import TABLE_TOP_Z, iqm_cell, recorded_episodes
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = {"look": ROOT / "configs" / "look.yaml", "lift": ROOT / "configs" / "demo.yaml"}
@@ -78,6 +78,26 @@ def observation_strips(out: Path) -> list[tuple[Path, str]]:
         strips.append((path, f"the {label} episode ({bag.name}, episode {episode[0].episode}): every 4th of its "
                              f"{len(episode)} observations"))
     return strips
+
+
+def training_gaze(out: Path, count: int = 10) -> tuple[Path, str] | None:
+    """Where the camera looked while it trained: the gaze points (optical axis on the table plane) of
+    the first `count` episodes that began once learning had started (the camera acting on barely
+    trained weights) and of the last `count`, as two heat maps in `<out>/gaze_training.png`."""
+    updates = _csv(out / "checkpoints" / "metrics" / "updates.csv")
+    start = int(float(updates[0]["agent_step"])) if updates else 0
+    learned = [(n, ep) for n, ep, _ in recorded_episodes(out) if n - (len(ep) - 1) >= start]
+    if len(learned) < 2:
+        return None
+    half = min(count, len(learned) // 2)
+    panels = {}
+    for label, chosen in (("first", learned[:half]), ("last", learned[-half:])):
+        points = [g[:2] for _, ep in chosen for g in (gaze_point(o.pose, TABLE_TOP_Z) for o in ep) if g is not None]
+        panels[f"{label} {half} episodes (agent steps {chosen[0][0] - len(chosen[0][1]) + 1}-{chosen[-1][0]})"] = points
+    path = out / "gaze_training.png"
+    gaze_panels(panels, path, "while training: where the optical axis met the table plane (log counts)")
+    return path, (f"the first {half} episodes after learning started (agent step {start}) and the last {half} of "
+                  f"the {len(learned)} recorded since")
 
 
 def eval_chart(report: dict, path: Path) -> None:
@@ -193,6 +213,9 @@ def part_report(part: str, out: Path, overrides: dict, train_s: float, eval_s: f
     lines += ["Visibility is judged from a segmentation render of the camera (a part counts as in view when it covers "
               f"at least {metrics['min_fraction'] * 100:.2f}% of the image).", "",
               f"![evaluation]({rel}/eval/eval.png)", "", f"![gaze]({rel}/eval/gaze.png)", "", "### What the camera saw", ""]
+    before_after = training_gaze(out)
+    if before_after is not None:
+        lines += [f"Where it looked, before and after: {before_after[1]}.", "", f"![gaze while training]({rel}/{before_after[0].name})", ""]
     for path, caption in observation_strips(out):
         lines += [f"{caption[0].upper()}{caption[1:]}:", "", f"![observations]({rel}/{path.name})", ""]
     return lines

@@ -135,29 +135,40 @@ def run_episodes(agent, env: ActiveCameraEnv, camera: str, episodes: int, seed: 
     return metrics, gaze
 
 
-def gaze_map(gaze: dict[tuple[str, str], list[np.ndarray]], path: Path, table_xy=(0.0, 0.0)) -> None:
+def gaze_panels(panels: dict[str, list[np.ndarray]], path: Path, title: str, columns: int | None = None,
+                table_xy=(0.0, 0.0)) -> None:
+    """Heat maps (log counts) of gaze points on the table plane (x, y), one titled panel each, `columns`
+    to a row (all in one row by default), the table top outlined."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    views = sorted({v for _, v in gaze}, key=START_VIEWS.index)
-    cameras = [c for c in CAMERA_POLICIES if any(k[0] == c for k in gaze)]
-    fig, axes = plt.subplots(len(views), len(cameras), figsize=(3.2 * len(cameras), 3.0 * len(views)), squeeze=False)
+    columns = columns or len(panels)
+    rows = -(-len(panels) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(3.2 * columns, 3.0 * rows), squeeze=False)
     extent = (table_xy[0] - 1.5, table_xy[0] + 1.5, table_xy[1] - 1.5, table_xy[1] + 1.5)
-    for i, view in enumerate(views):
-        for j, camera in enumerate(cameras):
-            ax = axes[i][j]
-            points = np.array(gaze.get((camera, view), [])).reshape(-1, 2)
-            hist, _, _ = np.histogram2d(points[:, 0], points[:, 1], bins=40, range=[extent[:2], extent[2:]])
-            ax.imshow(np.log1p(hist.T), origin="lower", extent=extent, cmap="magma")
-            ax.plot([-0.4, 0.4, 0.4, -0.4, -0.4], [-0.4, -0.4, 0.4, 0.4, -0.4], "c-", lw=0.8)   # the table top
-            ax.set_title(f"{camera} camera, {view}", fontsize=9)
-            ax.set_xlabel("x (m)", fontsize=8)
-            ax.set_ylabel("y (m)", fontsize=8)
-    fig.suptitle("where the optical axis met the table plane (log counts)", fontsize=10)
+    for ax in axes.flat[len(panels):]:
+        ax.set_axis_off()
+    for ax, (name, points) in zip(axes.flat, panels.items()):
+        points = np.array(points).reshape(-1, 2)
+        hist, _, _ = np.histogram2d(points[:, 0], points[:, 1], bins=40, range=[extent[:2], extent[2:]])
+        ax.imshow(np.log1p(hist.T), origin="lower", extent=extent, cmap="magma")
+        ax.plot([-0.4, 0.4, 0.4, -0.4, -0.4], [-0.4, -0.4, 0.4, 0.4, -0.4], "c-", lw=0.8)   # the table top
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("x (m)", fontsize=8)
+        ax.set_ylabel("y (m)", fontsize=8)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def gaze_map(gaze: dict[tuple[str, str], list[np.ndarray]], path: Path, table_xy=(0.0, 0.0)) -> None:
+    """One panel per (camera policy, start view): a row per start view, a column per camera."""
+    views = sorted({v for _, v in gaze}, key=START_VIEWS.index)
+    cameras = [c for c in CAMERA_POLICIES if any(k[0] == c for k in gaze)]
+    gaze_panels({f"{camera} camera, {view}": gaze.get((camera, view), []) for view in views for camera in cameras}, path,
+                "where the optical axis met the table plane (log counts)", columns=len(cameras), table_xy=table_xy)
 
 
 def interval_estimates(scores: list[float], reps: int = 2000, seed: int = 0) -> tuple[float, list[float]]:

@@ -6,13 +6,16 @@ trains and evaluates it, `--write` (the default) regenerates the document from w
 - `look`: configs/look.yaml, 3 seeds: the camera learns to look from r_sugarl alone (random arm,
   env reward off), against a random view, the fixed view and a raster sweep.
 - `lift_sugarl`, `lift_random_view`, `lift_single_policy`, `lift_no_sugarl`: joint SUGARL on Lift at a
-  CPU size (configs/demo.yaml) and its baselines, run the same way.
+  CPU size (configs/demo.yaml) and its baselines, run the same way; `lift_information`: the same with
+  the look experiment's reward (`sugarl_reward: information`) in place of the paper's -error.
 - `paper_lift`: configs/paper_lift.yaml, the paper's settings; only on a CUDA machine.
 
-Every number in results.md is read from `runs/results/<name>/eval/metrics.json`, `summary.json` and
-each seed's `checkpoints/metrics/updates.csv`; an experiment not run yet is said to be not run. Those
-files (and the plots) are copied beside the document, into `docs/results/<name>/`, so the numbers'
-sources are in the repository (runs/ is not).
+Every number in results.md is read from `runs/results/<name>/eval/metrics.json`, `summary.json`,
+each seed's `checkpoints/metrics/updates.csv` and, for the Lift training curves, its bags (each
+episode's return and whether the cube's start was in the camera's field of view); an experiment not
+run yet is said to be not run. Those files (and the plots, and the curves as `lift_curves.csv`) are
+copied beside the document, into `docs/results/`, so the numbers' sources are in the repository
+(runs/ is not).
 """
 from __future__ import annotations
 
@@ -38,6 +41,8 @@ EXPERIMENTS = {
     "lift_random_view": ("configs/demo.yaml", [0, 1], {f"nodes.{n}.parameters.sensory_policy": "random" for n in AGENT_NODES}),
     "lift_single_policy": ("configs/demo.yaml", [0, 1], {f"nodes.{n}.parameters.single_policy": "true" for n in AGENT_NODES}),
     "lift_no_sugarl": ("configs/demo.yaml", [0, 1], {f"nodes.{n}.parameters.sugarl_reward": "none" for n in AGENT_NODES}),
+    # not a baseline: the look experiment's reward (what seeing adds over the blind guess) instead of the paper's -error
+    "lift_information": ("configs/demo.yaml", [0, 1], {f"nodes.{n}.parameters.sugarl_reward": "information" for n in AGENT_NODES}),
     "paper_lift": ("configs/paper_lift.yaml", [0], {}),
 }
 
@@ -129,21 +134,159 @@ def look_section(lines: list[str], runs: Path) -> None:
     lines += ["", "![where the optical axis met the table](results/look/gaze.png)", ""]
 
 
-def lift_section(lines: list[str], runs: Path) -> None:
-    lines += ["## (b) Joint SUGARL on Lift at a CPU size (`configs/demo.yaml`), against its baselines", ""]
-    rows = []
-    for name in ("lift_sugarl", "lift_random_view", "lift_single_policy", "lift_no_sugarl"):
-        loaded = _load(runs, name)
-        if loaded is None:
-            rows.append(f"| {name} | not run yet (`python -m sugarl_ros.tools.results --run {name}`) | | | |")
+LIFT_RUNS = ("lift_sugarl", "lift_random_view", "lift_single_policy", "lift_no_sugarl", "lift_information")
+TABLE_TOP_Z = 0.8   # robosuite's table_offset z for the single-arm tasks
+# Lift's cube at reset: the table top plus the cube's half height (0.02), within 3 cm of the table centre
+CUBE_START = np.array([0.0, 0.0, TABLE_TOP_Z + 0.02])
+
+
+def recorded_episodes(run_dir: Path, skipped: list[str] | None = None) -> list[tuple[int, list, np.ndarray]]:
+    """Every complete episode with camera poses that a run's actors recorded (`bags/<group>/`), in the
+    order the episodes began: (agent steps collected up to its end, its observations, the camera K).
+    A bag the trainer would skip (BagError) is skipped here too, its reason appended to `skipped`."""
+    from sugarl_ros.core.bags import BagError, finished_bags
+    from sugarl_ros.core.ingest import read_episodes
+
+    found = []
+    for bag in (b for group in sorted((run_dir / "bags").glob("*")) for b in finished_bags(group)):
+        try:
+            read = read_episodes(bag)
+        except BagError as exc:
+            if skipped is not None:
+                skipped.append(str(exc).replace(f"{ROOT}/", ""))
             continue
-        metrics, summary = loaded
+        found += [(ep, read.intrinsics) for ep in read.episodes if read.intrinsics is not None
+                  and ep[0].pose is not None and (ep[-1].terminated or ep[-1].truncated)]
+    found.sort(key=lambda e: e[0][0].stamp)
+    collected = np.cumsum([len(ep) - 1 for ep, _ in found])
+    return [(int(n), ep, k) for n, (ep, k) in zip(collected, found)]
+
+
+def training_episodes(run_dir: Path, skipped: list[str] | None = None) -> list[dict]:
+    """Per recorded episode (`recorded_episodes`): the agent steps collected up to its end, its env
+    return and the fraction of its observations whose camera had the cube's start position in its field
+    of view (`camera.in_view` on the recorded pose and intrinsics)."""
+    from sugarl_ros.core.camera import in_view
+
+    rows = []
+    for steps, ep, k in recorded_episodes(run_dir, skipped):
+        h, w = ep[0].rgb.shape[:2]
+        rows.append({"agent_step": steps, "return": float(sum(o.reward for o in ep[1:])),
+                     "cube_in_view": float(np.mean([in_view(o.pose, k, w, h, CUBE_START) for o in ep]))})
+    return rows
+
+
+def lift_curves(runs: Path, doc: Path, skipped: list[str]) -> dict[str, dict[int, list[dict]]]:
+    """Each Lift run's training episodes per seed (from its bags), also written to
+    docs/results/lift_curves.csv, and plotted (return and cube in view against agent steps) to
+    docs/results/lift_curves.png; the reasons of damaged bags left out are appended to `skipped`."""
+    curves = {name: {int(d.name.split("_")[1]): training_episodes(d, skipped) for d in sorted((runs / name).glob("seed_*"))
+                     if (d / "DONE").exists()} for name in LIFT_RUNS}
+    curves = {name: seeds for name, seeds in curves.items() if seeds}
+    if not curves:
+        return {}
+    folder = doc.parent / doc.stem
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / "lift_curves.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["run", "seed", "agent_step", "return", "cube_in_view"])
+        for name, seeds in curves.items():
+            for seed, rows in seeds.items():
+                writer.writerows([name, seed, r["agent_step"], f"{r['return']:.4f}", f"{r['cube_in_view']:.3f}"] for r in rows)
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.6))
+    for (key, label), ax in zip((("return", "episode return (env reward)"),
+                                 ("cube_in_view", "cube's start in the field of view")), axes):
+        for i, (name, seeds) in enumerate(curves.items()):
+            for j, rows in enumerate(seeds.values()):
+                ax.plot([r["agent_step"] for r in rows], [r[key] for r in rows], color=f"C{i}", alpha=0.8, lw=1,
+                        label=name if j == 0 else None)
+        ax.set_xlabel("agent steps collected")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Lift at configs/demo.yaml's size: training episodes, one line per seed")
+    fig.tight_layout()
+    fig.savefig(folder / "lift_curves.png", dpi=100)
+    plt.close(fig)
+    return curves
+
+
+def _return_cell(row: dict) -> tuple[str, float, list[float]]:
+    from sugarl_ros.tools.evaluate import interval_estimates
+
+    iqm, ci = interval_estimates(row["returns"])
+    return f"{iqm:.2f} [{ci[0]:.2f}, {ci[1]:.2f}]", iqm, ci
+
+
+def lift_section(lines: list[str], runs: Path, doc: Path = Path("docs/results.md")) -> None:
+    lines += ["## (b) Joint SUGARL on Lift at a CPU size (`configs/demo.yaml`), against its baselines", ""]
+    loaded = {name: _load(runs, name) for name in LIFT_RUNS}
+    skipped: list[str] = []
+    curves = lift_curves(runs, doc, skipped)
+    rows, returns = [], {}
+    for name, found in loaded.items():
+        if found is None:
+            rows.append(f"| {name} | not run yet (`python -m sugarl_ros.tools.results --run {name}`) | | | | | |")
+            continue
+        metrics, summary = found
         m = metrics["results"]["learned"]
-        rows.append(f"| {name} | {len(summary['seeds'])} | {m['sideview']['mean_return']:.1f} / {m['look_away']['mean_return']:.1f} "
+        cells = {view: _return_cell(m[view]) for view in ("sideview", "look_away")}
+        returns[name] = cells
+        last = [np.mean([r["cube_in_view"] for r in seed_rows[-5:]]) for seed_rows in curves.get(name, {}).values()]
+        rows.append(f"| {name} | {len(summary['seeds'])} | {metrics['agent_step']} ({metrics['updates']}) "
+                    f"| {cells['sideview'][0]} / {cells['look_away'][0]} "
+                    f"| {m['sideview']['success_rate']:.2f} / {m['look_away']['success_rate']:.2f} "
                     f"| {iqm_cell(m['sideview'], VIS[1])} / {iqm_cell(m['look_away'], VIS[1])} "
-                    f"| {np.mean([float(t) for t in summary['train_s'].values()]) / 60:.0f} min |")
-    lines += ["| run | seeds | return sideview / look-away | gripper in view (IQM [CI]) sideview / look-away | train time per seed |",
-              "|---|---|---|---|---|", *rows, ""]
+                    f"| {', '.join(f'{v:.2f}' for v in last) or 'n/a'} "
+                    f"| {np.mean([float(t) for t in summary['train_s'].values()]) / 60:.1f} min |")
+    lines += ["Each run is `sugarl-experiment configs/demo.yaml` with one switch (`--run NAME`; lift_random_view: "
+              "`sensory_policy: random`, lift_single_policy: `single_policy: true`, lift_no_sugarl: `sugarl_reward: none`; "
+              "lift_information, not a baseline: `sugarl_reward: information`, the look experiment's reward, in place of "
+              "the paper's -error), "
+              "evaluated by `sugarl-eval` with the run's own camera policy; returns and visibility: IQM over all seeds' "
+              "evaluation episodes [stratified-bootstrap 95% CI] (rliable).", "",
+              "| run | seeds | agent steps (updates) per seed | eval return sideview / look-away | success sideview / look-away "
+              "| gripper in view sideview / look-away | cube in view, last 5 training episodes, per seed | train time per seed |",
+              "|---|---|---|---|---|---|---|---|", *rows, ""]
+    if returns:
+        ranked = sorted(returns, key=lambda name: -returns[name]["sideview"][1])
+        lines += ["Ranked by evaluation return from sideview (IQM): " + " > ".join(
+            f"{name} {returns[name]['sideview'][1]:.2f}" for name in ranked) + ".", ""]
+    if "lift_sugarl" in returns:
+        mine = returns["lift_sugarl"]
+        for name, theirs in returns.items():
+            if name == "lift_sugarl":
+                continue
+            for view in ("sideview", "look_away"):
+                (_, a, ca), (_, b, cb) = mine[view], theirs[view]
+                if a <= b or ca[0] <= cb[1]:
+                    lines.append(f"- From {view}, lift_sugarl does not beat {name} on return: {a:.2f} [{ca[0]:.2f}, {ca[1]:.2f}] "
+                                 f"against {b:.2f} [{cb[0]:.2f}, {cb[1]:.2f}]" + (" (CIs overlap)" if a > b else "") + ".")
+        metrics, _ = loaded["lift_sugarl"]
+        lines += ["", f"Where the learned camera stands after {metrics['agent_step']} agent steps ({metrics['updates']} updates), "
+                  "lift_sugarl's checkpoint with each camera policy (gripper in view):", "",
+                  "| camera | sideview | look-away | return sideview / look-away |", "|---|---|---|---|"]
+        for camera, views in metrics["results"].items():
+            lines.append(f"| {camera} | {iqm_cell(views['sideview'], VIS[1])} | {iqm_cell(views['look_away'], VIS[1])} "
+                         f"| {views['sideview']['mean_return']:.2f} / {views['look_away']['mean_return']:.2f} |")
+        lines.append("")
+        for camera in ("random", "fixed", "raster"):
+            for view in ("sideview", "look_away"):
+                if camera in metrics["results"] and metrics["results"][camera][view]["iqm"][VIS[1]] >= \
+                        metrics["results"]["learned"][view]["iqm"][VIS[1]]:
+                    lines.append(f"- From {view} the {camera} camera keeps the gripper in view at least as often as the learned one.")
+    if curves:
+        lines += ["", "Training curves (from the bags: each episode's env return, and the fraction of its steps whose camera "
+                  "had the cube's start position in its field of view, occlusion not considered):", "",
+                  "![Lift training curves](results/lift_curves.png)"]
+    if skipped:
+        lines += ["", "Damaged bags, left out of the curves as the trainer left them out of training:", "",
+                  *[f"- {reason}" for reason in skipped]]
+    lines.append("")
 
 
 def paper_section(lines: list[str], runs: Path) -> None:
@@ -184,7 +327,7 @@ def write(runs: Path = RUNS, doc: Path = DOC) -> Path:
              f"{os.cpu_count()} CPU cores ({platform.processor() or platform.machine()}), "
              "no GPU, unless a section says otherwise.", ""]
     look_section(lines, runs)
-    lift_section(lines, runs)
+    lift_section(lines, runs, doc)
     paper_section(lines, runs)
     doc.parent.mkdir(parents=True, exist_ok=True)
     doc.write_text("\n".join(lines))
