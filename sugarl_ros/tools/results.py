@@ -82,6 +82,34 @@ def _curves(runs: Path, name: str, seeds: list[int]) -> dict[int, list[dict]]:
     return out
 
 
+def training_lines(runs: Path, name: str, seeds: list[int], label: str = "Training") -> list[str]:
+    """Per seed, over the last tenth of its updates (updates.csv): the held-out inverse error against the
+    blind guess, the update at which the held-out error first beat it, and the n-step r_env and
+    beta r_sugarl returns in the TD target."""
+    curves = _curves(runs, name, seeds)
+    if not curves:
+        return []
+    lines = ["", f"{label}, per seed (last tenth of the updates): held-out inverse error / blind guess, the update at "
+             "which the held-out error first beat the blind guess, the n-step r_env and beta r_sugarl returns in the "
+             "TD target:", ""]
+    for seed, rows in curves.items():
+        tail = rows[-max(1, len(rows) // 10):]
+
+        def mean(key: str) -> float:
+            values = [float(r[key]) for r in tail if r.get(key) not in ("", None)]
+            return float(np.mean(values)) if values else float("nan")
+
+        text = lambda v: f"{v:.3f}" if np.isfinite(v) else "n/a"  # noqa: E731
+        held, blind = mean("inverse_heldout_error"), mean("inverse_blind_error")
+        since = int(float(rows[-1].get("informative_since") or -1))
+        lines.append(f"- seed {seed}: {text(held)} / {text(blind)} = {text(held / blind)}; "
+                     + (f"informative from update {since}" if since >= 0 else "the held-out error never beat the blind guess"
+                        if rows[-1].get("informative_since") else "no held-out model")
+                     + f"; r_env {text(mean('nstep_r_env'))}, beta r_sugarl {text(mean('nstep_r_sugarl'))} "
+                     f"([curves](results/{name}/seed_{seed}_learning_curves.png))")
+    return lines
+
+
 def look_section(lines: list[str], runs: Path) -> None:
     lines += ["## (a) Learning to look (`configs/look.yaml`)", ""]
     loaded = _load(runs, "look")
@@ -119,18 +147,7 @@ def look_section(lines: list[str], runs: Path) -> None:
             if mine[VIS[0]] <= theirs[VIS[0]]:
                 lines.append(f"- Seed {seed} from {view}: the learned camera kept the arm in view on {mine[VIS[0]]:.2f} of the "
                              f"steps, no more than the random view ({theirs[VIS[0]]:.2f}).")
-    curves = _curves(runs, "look", seeds)
-    if curves:
-        lines += ["", "Training, per seed (last tenth of the updates): held-out inverse error / blind guess, the update at "
-                  "which the held-out error first beat the blind guess, beta r_sugarl n-step return:", ""]
-        for seed, rows in curves.items():
-            tail = rows[-max(1, len(rows) // 10):]
-            held = np.mean([float(r["inverse_heldout_error"]) for r in tail if r["inverse_heldout_error"]])
-            blind = np.mean([float(r["inverse_blind_error"]) for r in tail if r["inverse_blind_error"]])
-            lines.append(f"- seed {seed}: {held:.3f} / {blind:.3f} = {held / blind:.2f}; informative from update "
-                         f"{int(float(rows[-1]['informative_since']))}; "
-                         f"beta r_sugarl {np.mean([float(r['nstep_r_sugarl']) for r in tail]):.3f} "
-                         f"([curves](results/look/seed_{seed}_learning_curves.png))")
+    lines += training_lines(runs, "look", seeds)
     lines += ["", "![where the optical axis met the table](results/look/gaze.png)", ""]
 
 
@@ -279,6 +296,16 @@ def lift_section(lines: list[str], runs: Path, doc: Path = Path("docs/results.md
                 if camera in metrics["results"] and metrics["results"][camera][view]["iqm"][VIS[1]] >= \
                         metrics["results"]["learned"][view]["iqm"][VIS[1]]:
                     lines.append(f"- From {view} the {camera} camera keeps the gripper in view at least as often as the learned one.")
+    for name in ("lift_sugarl", "lift_information"):
+        if loaded.get(name) is not None:
+            lines += training_lines(runs, name, loaded[name][1]["seeds"], f"Training of {name}")
+    info = _curves(runs, "lift_information", loaded["lift_information"][1]["seeds"]) if loaded.get("lift_information") else {}
+    if info and "lift_no_sugarl" in returns and all(int(float(rows[-1]["informative_since"] or -1)) < 0 for rows in info.values()):
+        lines += ["", "In no seed of lift_information did the held-out error beat the blind guess, so its camera reward "
+                  "stayed 0: its TD targets held the env reward alone, as lift_no_sugarl's do. The gap between their returns "
+                  f"from sideview ({returns['lift_information']['sideview'][1]:.2f} against "
+                  f"{returns['lift_no_sugarl']['sideview'][1]:.2f}) shows how far two runs with the same targets lie apart "
+                  f"with {len(info)} seeds at this size."]
     if curves:
         lines += ["", "Training curves (from the bags: each episode's env return, and the fraction of its steps whose camera "
                   "had the cube's start position in its field of view, occlusion not considered):", "",
