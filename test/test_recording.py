@@ -113,7 +113,14 @@ def test_a_twist_taken_before_the_step_info_it_answers_is_logged_at_that_step_an
     feed(observation(s[2], 0, 2, False))
     feed(answer(s[2], 0.3)[:1])                          # a Twist and no command: someone drives the camera
     feed(observation(s[3], 0, 3, True))
+    # the next episode's first Twist before its step_info: the episode's last observation, which no policy
+    # answers, must not take it (a full-suite run logged every Twist of an episode one step early)
+    s5 = s[3] + 2 * STEP_NS
+    first = observation(s5, 1, 0, False)
+    twist5, command5 = answer(s5, 0.5)
+    feed(first[:-1] + [twist5] + first[-1:] + [command5])
+    feed(observation(s5 + STEP_NS, 1, 1, True))
     rec.close()
     bag = read_bag(finished_bags(tmp_path)[0])
     logged = [(log_time, round(float(twist.angular.z), 3)) for log_time, _, twist in bag["camera/cmd_vel"]]
-    assert logged == [(s[0], 0.1), (s[1], 0.2), (s[2], 0.3)], logged
+    assert logged == [(s[0], 0.1), (s[1], 0.2), (s[2], 0.3), (s5, 0.5)], logged

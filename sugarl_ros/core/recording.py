@@ -113,6 +113,7 @@ class EpisodeRecorder:
         self.written: dict[int, set[str]] = {}            # stamp -> topics written
         self.waiting: dict[int, list[tuple[str, bytes]]] = {}
         self.newest_stamp: int | None = None              # newest observation stamp
+        self.newest_over = False                          # it ends its episode: no policy answers it
         self.twist: bytes | None = None                   # a Twist waiting for the command it goes with
         self.done = False
         self.final_episode: int | None = None             # the last episode recorded (max_episodes reached)
@@ -134,10 +135,11 @@ class EpisodeRecorder:
         if topic == "sim/step_info":
             episode, _, over = step_info
             if stamp not in self.episode_of:
-                if not self._answered(self.newest_stamp):
+                if not self._answered(self.newest_stamp) and not self.newest_over:
                     self._flush_twist()   # no command took it: it stays where it was received
                 self.episode_of[stamp] = episode
-                self.newest_stamp = stamp if self.newest_stamp is None else max(self.newest_stamp, stamp)
+                if self.newest_stamp is None or stamp >= self.newest_stamp:
+                    self.newest_stamp, self.newest_over = stamp, over
                 self._route_episode(episode, now)
                 if over:
                     self.counters.episodes_ended += 1
@@ -148,7 +150,8 @@ class EpisodeRecorder:
 
     def _answered(self, stamp: int | None) -> bool:
         """A motor command for this observation was written: a Twist still pending then answers a later one
-        (the policy's Twist for the next step, taken before that step's step_info: two writers, no order)."""
+        (the policy's Twist for the next step, taken before that step's step_info: two writers, no order).
+        The same holds after an episode's last observation, which no policy answers."""
         return stamp is not None and "motor/command" in self.written.get(stamp, ())
 
     def _flush_twist(self) -> None:
