@@ -24,12 +24,12 @@ from sugarl_ros.core import params
 from sugarl_ros.core.agent import SugarlAgent
 from sugarl_ros.core.camera import intrinsics
 from sugarl_ros.core.config import AgentConfig
-from sugarl_ros.core.replay import ReplayBuffer
 from sugarl_ros.tools.launch import load
+from update import filled_replay   # bench/update.py: random frames in episodes
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ("configs/look.yaml", "configs/demo.yaml", "configs/train.yaml")
-MOTOR_DIM = 7   # Panda OSC_POSE: 6 + gripper
+MOTOR_DIM = 7   # Panda OSC_POSE: 6 + gripper (as filled_replay's actions)
 
 
 def sizes(config: Path) -> tuple[AgentConfig, int, int]:
@@ -41,24 +41,10 @@ def sizes(config: Path) -> tuple[AgentConfig, int, int]:
     return agent, int(bridge.get("image_width", 84)), int(bridge.get("image_height", 84))
 
 
-def replay_for(cfg: AgentConfig, width: int, height: int, steps: int = 1500, seed: int = 0) -> ReplayBuffer:
-    rng = np.random.default_rng(seed)
-    replay = ReplayBuffer(steps + 20, (height, width), MOTOR_DIM, frame_stack=cfg.frame_stack, n_step=cfg.n_step,
-                          seed=seed, store_poses=True, batch_size=cfg.batch_size)
-    frame = lambda: rng.integers(0, 256, (height, width, 3), dtype=np.uint8)  # noqa: E731
-    replay.add_first(frame(), pose=np.eye(4))
-    for t in range(steps):
-        end = (t + 1) % 100 == 0
-        replay.add_step(rng.uniform(-1, 1, MOTOR_DIM), rng.uniform(-1, 1, 5), 0.0, frame(), False, end, pose=np.eye(4))
-        if end:
-            replay.add_first(frame(), pose=np.eye(4))
-    return replay
-
-
 def compare(config: Path, updates: int) -> tuple[float, float, AgentConfig, tuple[int, int]]:
     """Median update seconds with 1 and with 2 torch threads, alternating on the same batches."""
     cfg, width, height = sizes(config)
-    replay = replay_for(cfg, width, height)
+    replay = filled_replay(cfg, 1500, size=(height, width), episode=100, poses=True)
     k = intrinsics(45.0, width, height)
     agents = {threads: SugarlAgent(MOTOR_DIM, height, cfg, intrinsics=k) for threads in (1, 2)}
     times = {1: [], 2: []}

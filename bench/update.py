@@ -33,17 +33,21 @@ CONV_OPS = ("conv",)              # mkldnn_convolution, convolution_backward, mk
 LINEAR_OPS = ("aten::addmm", "aten::mm")
 
 
-def filled_replay(cfg: AgentConfig, steps: int = 2000, seed: int = 0) -> ReplayBuffer:
-    """A replay (built from the agent config) of random 84x84 frames in episodes of 250 steps."""
+def filled_replay(cfg: AgentConfig, steps: int = 2000, seed: int = 0, size: tuple[int, int] = (84, 84),
+                  episode: int = 250, poses: bool = False) -> ReplayBuffer:
+    """A replay (built from the agent config) of random frames of `size` (height, width) in episodes of
+    `episode` steps; with `poses`, identity camera poses too (what inverse_stabilise reads)."""
     rng = np.random.default_rng(seed)
-    replay = ReplayBuffer(steps + 10, (84, 84), motor_dim=7, frame_stack=cfg.frame_stack, n_step=cfg.n_step, seed=seed)
-    frame = lambda: rng.integers(0, 256, (84, 84, 3), dtype=np.uint8)  # noqa: E731
-    replay.add_first(frame())
+    replay = ReplayBuffer(steps + 10, size, motor_dim=7, frame_stack=cfg.frame_stack, n_step=cfg.n_step, seed=seed,
+                          store_poses=poses)
+    frame = lambda: rng.integers(0, 256, (*size, 3), dtype=np.uint8)  # noqa: E731
+    pose = np.eye(4) if poses else None
+    replay.add_first(frame(), pose=pose)
     for t in range(steps):
-        end = (t + 1) % 250 == 0
-        replay.add_step(rng.uniform(-1, 1, 7), rng.uniform(-1, 1, 5), rng.normal(), frame(), False, end)
+        end = (t + 1) % episode == 0
+        replay.add_step(rng.uniform(-1, 1, 7), rng.uniform(-1, 1, 5), rng.normal(), frame(), False, end, pose=pose)
         if end:
-            replay.add_first(frame())
+            replay.add_first(frame(), pose=pose)
     return replay
 
 

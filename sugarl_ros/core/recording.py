@@ -135,8 +135,10 @@ class EpisodeRecorder:
         if topic == "sim/step_info":
             episode, _, over = step_info
             if stamp not in self.episode_of:
+                # a pending Twist answers this observation if the newest one was answered already, or ended
+                # its episode (no policy answers that); else no command took it: it stays where it came
                 if not self._answered(self.newest_stamp) and not self.newest_over:
-                    self._flush_twist()   # no command took it: it stays where it was received
+                    self._flush_twist()
                 self.episode_of[stamp] = episode
                 if self.newest_stamp is None or stamp >= self.newest_stamp:
                     self.newest_stamp, self.newest_over = stamp, over
@@ -150,8 +152,7 @@ class EpisodeRecorder:
 
     def _answered(self, stamp: int | None) -> bool:
         """A motor command for this observation was written: a Twist still pending then answers a later one
-        (the policy's Twist for the next step, taken before that step's step_info: two writers, no order).
-        The same holds after an episode's last observation, which no policy answers."""
+        (the policy's Twist for the next step, taken before that step's step_info: two writers, no order)."""
         return stamp is not None and "motor/command" in self.written.get(stamp, ())
 
     def _flush_twist(self) -> None:

@@ -82,6 +82,13 @@ def _curves(runs: Path, name: str, seeds: list[int]) -> dict[int, list[dict]]:
     return out
 
 
+def informative_since(rows: list[dict]) -> int | None:
+    """The update at which a run's held-out inverse error first beat the blind guess (updates.csv's last
+    row): -1 if it never did, None without a held-out model (no r_sugarl)."""
+    value = rows[-1].get("informative_since") if rows else None
+    return int(float(value)) if value not in ("", None) else None
+
+
 def training_lines(runs: Path, name: str, seeds: list[int], label: str = "Training") -> list[str]:
     """Per seed, over the last tenth of its updates (updates.csv): the held-out inverse error against the
     blind guess, the update at which the held-out error first beat it, and the n-step r_env and
@@ -101,11 +108,11 @@ def training_lines(runs: Path, name: str, seeds: list[int], label: str = "Traini
 
         text = lambda v: f"{v:.3f}" if np.isfinite(v) else "n/a"  # noqa: E731
         held, blind = mean("inverse_heldout_error"), mean("inverse_blind_error")
-        since = int(float(rows[-1].get("informative_since") or -1))
-        lines.append(f"- seed {seed}: {text(held)} / {text(blind)} = {text(held / blind)}; "
-                     + (f"informative from update {since}" if since >= 0 else "the held-out error never beat the blind guess"
-                        if rows[-1].get("informative_since") else "no held-out model")
-                     + f"; r_env {text(mean('nstep_r_env'))}, beta r_sugarl {text(mean('nstep_r_sugarl'))} "
+        since = informative_since(rows)
+        gate = ("no held-out model" if since is None else f"informative from update {since}" if since >= 0
+                else "the held-out error never beat the blind guess")
+        lines.append(f"- seed {seed}: {text(held)} / {text(blind)} = {text(held / blind)}; {gate}"
+                     f"; r_env {text(mean('nstep_r_env'))}, beta r_sugarl {text(mean('nstep_r_sugarl'))} "
                      f"([curves](results/{name}/seed_{seed}_learning_curves.png))")
     return lines
 
@@ -239,7 +246,7 @@ def _return_cell(row: dict) -> tuple[str, float, list[float]]:
     return f"{iqm:.2f} [{ci[0]:.2f}, {ci[1]:.2f}]", iqm, ci
 
 
-def lift_section(lines: list[str], runs: Path, doc: Path = Path("docs/results.md")) -> None:
+def lift_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
     lines += ["## (b) Joint SUGARL on Lift at a CPU size (`configs/demo.yaml`), against its baselines", ""]
     loaded = {name: _load(runs, name) for name in LIFT_RUNS}
     skipped: list[str] = []
@@ -300,7 +307,7 @@ def lift_section(lines: list[str], runs: Path, doc: Path = Path("docs/results.md
         if loaded.get(name) is not None:
             lines += training_lines(runs, name, loaded[name][1]["seeds"], f"Training of {name}")
     info = _curves(runs, "lift_information", loaded["lift_information"][1]["seeds"]) if loaded.get("lift_information") else {}
-    if info and "lift_no_sugarl" in returns and all(int(float(rows[-1]["informative_since"] or -1)) < 0 for rows in info.values()):
+    if info and "lift_no_sugarl" in returns and all(informative_since(rows) == -1 for rows in info.values()):
         lines += ["", "In no seed of lift_information did the held-out error beat the blind guess, so its camera reward "
                   "stayed 0: its TD targets held the env reward alone, as lift_no_sugarl's do. The gap between their returns "
                   f"from sideview ({returns['lift_information']['sideview'][1]:.2f} against "
