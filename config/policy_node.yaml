@@ -17,7 +17,8 @@
     std_end: 0.1                      # ... falling linearly to this ...
     std_steps: 50000                  # ... over this many agent steps
     std_clip: 0.3                     # clip of the noise in the TD target and the actor loss only
-    warmup_camera: uniform            # camera before learning_starts: uniform (DrQ-v2) | still (clean pairs for the inverse model)
+    warmup_camera: uniform            # camera before learning_starts: uniform (DrQ-v2) | still | sweep (a random turn, then still)
+    warmup_sweep_steps: 30            # sweep: a warm-up episode starts with a turn of 0..this many agent steps
     shift_pad: 4                      # random-shift augmentation: pad and crop back by up to this many pixels
     pvm_mode: stack                   # stack | max | reproject | lstm | reproject_lstm
     frame_stack: 3                    # PVM memory length B (1: the no-PVM ablation)

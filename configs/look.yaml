@@ -4,7 +4,7 @@
 # move well enough for the held-out inverse model to tell the motor action.
 #   sugarl-launch configs/look.yaml                                   # collect + train, alternating
 #   sugarl-eval runs/look/checkpoints/agent.pt --config configs/look.yaml --out runs/look/eval  # vs random, fixed, raster
-#   sugarl-experiment configs/look.yaml --seeds 0 2 4 --out runs/look # 3 seeds (group k runs seed + k), IQM + CIs
+#   sugarl-experiment configs/look.yaml --seeds 0 2 4 6 8 --out runs/look  # 5 seeds (group k runs seed + k), IQM + CIs
 # The choices, and why:
 #   motor_policy random, random_motor_values sign, random_motor_scale [1,0,1,0,0,0,0], random_motor_hold 2:
 #     the arm moves at full scale (+-1) along world x and z, the image plane of sideview, each random
@@ -28,11 +28,15 @@
 #     matters is where to pan. sugarl-eval --config gives the evaluation's camera the same limits.
 #   sugarl_reward information: what seeing adds over the blind guess (0 for a view the model cannot
 #     read, and 0 for every view until the held-out error beats the blind guess).
-#   learning_starts 3000, warmup_camera still: the warm-up's camera holds each episode's start view, so
-#     the inverse model first sees the arm from many yaws without the camera's own motion in the pair
-#     (with DrQ-v2's uniform warm-up camera the views wandered 100 deg and more, few frames showed the
-#     arm and the inverse model's held-out error rose above the blind guess while its training error
-#     fell: it memorised). std 1.0 -> 0.1 over 5,000 steps: ~0.46 when learning starts.
+#   learning_starts 3000, warmup_camera sweep (warmup_sweep_steps 30): each warm-up episode turns the
+#     camera at one uniform random velocity for 0..30 steps, then holds the view it reached, so the
+#     inverse model mostly sees the arm from many yaws without the camera's own motion in the pair (with
+#     DrQ-v2's uniform warm-up camera the views wandered 100 deg and more, few frames showed the arm and
+#     the inverse model memorised), while the critic sees turns toward and away from the arm from every
+#     start view. With a camera held still through the warm-up (`still`), the critic had never seen a
+#     sensory action when learning began, the actor drove the turn to its limit in whichever direction
+#     the untrained slope said, and the camera spun: it learned to look from the look-away view in 5 of
+#     9 runs. std 1.0 -> 0.1 over 5,000 steps: ~0.46 when learning starts.
 #   inverse_stabilise true, camera_max_translation 0.0001 (a pan-tilt camera): each pair's earlier frame
 #     is turned into the later one's orientation, so once the camera moves (5 deg a step is ~9 px at
 #     84x84, the arm's own motion 1-2 px) the pair still shows what the arm did; for a camera that only
@@ -61,7 +65,8 @@ x-agent: &agent              # shared by the policy and the trainer
   pvm_mode: stack
   frame_stack: 3
   learning_starts: 3000
-  warmup_camera: still
+  warmup_camera: sweep
+  warmup_sweep_steps: 30
   update_every: 2
   batch_size: 64
   hidden_dim: 256

@@ -174,6 +174,25 @@ def test_a_still_warmup_camera_holds_while_the_arm_explores_then_the_camera_expl
     assert after.std(0).min() > 0.3, "past the warm-up the camera explores (DrQ-v2 noise)"
 
 
+def test_a_sweep_warmup_camera_turns_at_one_velocity_for_a_random_span_then_holds_each_episode():
+    agent = SugarlAgent(7, SIZE, AgentConfig(**{**SMALL, "learning_starts": 400}, warmup_camera="sweep", warmup_sweep_steps=10))
+    o = obs(agent)
+    spans, velocities = [], []
+    for _ in range(20):                                   # 20 episodes of 20 steps
+        episode = np.array([agent.act(o, episode_step=t)[1] for t in range(20)])
+        moving = np.any(episode != 0, axis=1)
+        span = int(moving.sum())
+        assert span <= 10 and not moving[span:].any(), "the turn comes first, then the camera holds still"
+        if span:
+            assert np.all(episode[:span] == episode[0]), "one velocity for the whole turn"
+            velocities.append(episode[0])
+        spans.append(span)
+    assert len(set(spans)) > 4, f"the turn's length is drawn per episode: {spans}"
+    assert np.abs(np.array(velocities)).max() > 0.8 and np.std(velocities) > 0.3, "velocities are uniform in [-1, 1]"
+    after = np.array([agent.act(o, episode_step=t)[1] for t in range(50)])
+    assert after.std(0).min() > 0.3, "past the warm-up the camera explores (DrQ-v2 noise)"
+
+
 def test_updates_are_due_from_learning_starts_then_every_update_every_steps():
     agent = SugarlAgent(7, SIZE, AgentConfig(**{**SMALL, "learning_starts": 10, "update_every": 2}))
     due = []

@@ -13,8 +13,8 @@ def _row(iqm: float, low: float, high: float, per_seed: list[float]) -> dict:
             "seeds": [{"arm_visible_fraction": v} for v in per_seed]}
 
 
-def _look(tmp_path, learned: tuple, random: tuple) -> None:
-    folder = tmp_path / "runs" / "look"
+def _look(tmp_path, learned: tuple, random: tuple, name: str = "look", warmup_camera: str | None = None) -> None:
+    folder = tmp_path / "runs" / name
     (folder / "eval").mkdir(parents=True)
     rows = {"learned": learned, "random": random, "fixed": (0.0, 0.0, 0.0), "raster": (0.1, 0.05, 0.15)}
     results = {camera: {"sideview": _row(0.9, 0.8, 1.0, [0.9] * 3), "look_away": _row(*values, [values[0]] * 3)}
@@ -26,6 +26,10 @@ def _look(tmp_path, learned: tuple, random: tuple) -> None:
     seed.mkdir(parents=True)
     (seed / "updates.csv").write_text("update,inverse_heldout_error,inverse_blind_error,informative_since,nstep_r_sugarl\n"
                                       "1,0.30,0.286,-1,0.0\n2,0.12,0.286,2,0.25\n")
+    if warmup_camera is not None:
+        (folder / "seed_0" / "params").mkdir()
+        (folder / "seed_0" / "params" / "trainer.yaml").write_text(
+            f"/trainer:\n  ros__parameters:\n    batch_size: 64\n    warmup_camera: {warmup_camera}\n")
 
 
 def test_results_md_takes_its_numbers_and_verdicts_from_the_metrics_files(tmp_path):
@@ -46,6 +50,17 @@ def test_a_goal_missed_or_a_baseline_that_wins_is_said_plainly(tmp_path):
     text = write(tmp_path / "runs", tmp_path / "docs" / "results.md").read_text()
     assert "Measured: 1.50x, CIs overlapping: **not met**" in text
     assert "From sideview the random camera keeps the arm in view at least as often as the learned one." in text
+
+
+def test_the_warmup_camera_ablation_sets_each_run_with_its_warm_up_camera_side_by_side(tmp_path):
+    _look(tmp_path, learned=(0.62, 0.5, 0.7), random=(0.0, 0.0, 0.0), warmup_camera="sweep")
+    _look(tmp_path, learned=(0.31, 0.0, 0.9), random=(0.0, 0.0, 0.0), name="look_still", warmup_camera="still")
+    text = write(tmp_path / "runs", tmp_path / "docs" / "results.md").read_text()
+    assert "| look | sweep | 0.62 [0.50, 0.70] | 0.62, 0.62, 0.62 | n/a | n/a |" in text
+    assert "| look_still | still | 0.31 [0.00, 0.90] | 0.31, 0.31, 0.31 |" in text
+    (tmp_path / "runs" / "look_still" / "eval" / "metrics.json").unlink()
+    text = write(tmp_path / "runs", tmp_path / "docs" / "results.md").read_text()
+    assert "| look_still | | not run yet (`python -m sugarl_ros.tools.results --run look_still`) |" in text
 
 
 def _lift(tmp_path, name: str, returns: list[float]) -> None:

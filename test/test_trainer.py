@@ -228,3 +228,9 @@ def test_the_results_curves_take_each_recorded_episode_its_return_and_whether_th
     np.testing.assert_allclose([r["return"] for r in rows], [sum(o.reward for o in e[1:]) for e in episodes])
     # each episode starts at sideview, which sees the cube; the warm-up's random camera then wanders
     assert all(1 / 16 <= r["cube_in_view"] <= 1 for r in rows), rows
+    # the camera's turn per step: the angle between consecutive optical axes projected on the floor
+    for row, episode in zip(rows, episodes):
+        axes = np.array([o.pose[:2, 2] / np.linalg.norm(o.pose[:2, 2]) for o in episode])
+        turns = np.degrees(np.arccos(np.clip((axes[:-1] * axes[1:]).sum(1), -1, 1)))
+        assert row["turn_deg"] == pytest.approx(turns.mean(), abs=1e-3)
+        assert 0.5 < row["turn_deg"] <= 5.0 + 1e-3, "uniform warm-up turns of at most 5 deg a step"

@@ -459,6 +459,7 @@ class SugarlAgent:
                              "dimensions")
         self._motor_scale = np.asarray(cfg.random_motor_scale, np.float32) if cfg.motor_policy == "random" else None
         self._held_motor: np.ndarray | None = None   # the random motor policy's current action (random_motor_hold)
+        self._sweep: tuple[np.ndarray, int] | None = None   # warmup_camera sweep: this episode's action and turn length
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             self._build()
@@ -505,8 +506,8 @@ class SugarlAgent:
     def act(self, obs: np.ndarray, explore: bool = True, episode_step: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """Motor (m,) and sensory (5,) actions in [-1, 1] for one fused PVM observation.
 
-        explore=True is one agent step of training (and advances `step`): uniform random actions before
-        `learning_starts` (the camera held still there with `warmup_camera: still`), then the means plus
+        explore=True is one agent step of training (and advances `step`): uniform random motor actions before
+        `learning_starts` and the `warmup_camera`'s sensory ones (`warmup_sensory`), then the means plus
         unclipped N(0, std^2) noise, clamped to [-1, 1].
         explore=False: the means. A scripted sensory policy replaces the sensory action either way (and
         the diagnostic random motor policy the motor action);
@@ -514,9 +515,7 @@ class SugarlAgent:
         """
         if explore and self.step < self.cfg.learning_starts:
             motor = self.rng.uniform(-1, 1, self.motor_dim).astype(np.float32)
-            sensory = self.rng.uniform(-1, 1, SENSORY_DIM).astype(np.float32)
-            if self.cfg.warmup_camera == "still":
-                sensory = np.zeros(SENSORY_DIM, np.float32)
+            sensory = self.warmup_sensory(episode_step)
         else:
             x = torch.as_tensor(obs)
             x = self._prep(x.reshape(1, -1, *x.shape[-2:]))   # LSTM sequences (B,3,H,W) flattened too
@@ -533,6 +532,26 @@ class SugarlAgent:
                 self._held_motor = self.scripted_motor(1)[0]
             motor = self._held_motor
         return motor, sensory if scripted is None else scripted[0]
+
+    def warmup_sensory(self, episode_step: int) -> np.ndarray:
+        """The camera's action before learning_starts (`warmup_camera`): uniform (DrQ-v2) every step; still
+        (zeros); sweep: at each episode's first step one uniform action and a turn length uniform in
+        0..warmup_sweep_steps are drawn, and the camera turns at that velocity for that many steps, then
+        holds still. A sweep's views stay near the start view (most frames keep whatever they showed), yet
+        the critic sees the camera turn toward and away from what it can see, from every start view, so its
+        sensory actions are not an extrapolation once learning starts (with a still warm-up camera the
+        actor's first steps drove the turn to its limit, in whichever direction the untrained slope said)."""
+        kind = self.cfg.warmup_camera
+        if kind == "uniform":
+            return self.rng.uniform(-1, 1, SENSORY_DIM).astype(np.float32)
+        if kind == "sweep":
+            if episode_step == 0 or self._sweep is None:
+                self._sweep = (self.rng.uniform(-1, 1, SENSORY_DIM).astype(np.float32),
+                               int(self.rng.integers(0, self.cfg.warmup_sweep_steps + 1)))
+            action, steps = self._sweep
+            if episode_step < steps:
+                return action.copy()
+        return np.zeros(SENSORY_DIM, np.float32)
 
     def scripted_motor(self, n: int) -> np.ndarray | None:
         """The diagnostic random motor policy's fresh actions (n, m) of amplitude random_motor_scale per

@@ -14,7 +14,7 @@ PVM_MODES = ("stack", "max", "reproject", "lstm", "reproject_lstm")
 SENSORY_POLICIES = ("learned", "fixed", "random", "raster")
 MOTOR_POLICIES = ("learned", "random")
 RANDOM_MOTOR_VALUES = ("uniform", "sign")
-WARMUP_CAMERAS = ("uniform", "still")
+WARMUP_CAMERAS = ("uniform", "still", "sweep")
 SUGARL_REWARDS = ("negative", "information", "positive", "none")
 SUGARL_NSTEPS = ("sum", "once")
 INVERSE_INPUTS = ("shared_features", "own_encoder")
@@ -46,7 +46,8 @@ class AgentConfig:
     std_end: float = 0.1               # ... falling linearly to this ...
     std_steps: int = 50_000            # ... over this many agent steps
     std_clip: float = 0.3              # clip of the noise in the TD target and the actor loss only
-    warmup_camera: str = "uniform"     # camera before learning_starts: uniform (DrQ-v2) | still (clean pairs for the inverse model)
+    warmup_camera: str = "uniform"     # camera before learning_starts: uniform (DrQ-v2) | still | sweep (a random turn, then still)
+    warmup_sweep_steps: int = 30       # sweep: a warm-up episode starts with a turn of 0..this many agent steps
     # augmentation
     shift_pad: int = 4                 # random-shift augmentation: pad and crop back by up to this many pixels
     # PVM (reproject_lstm: reprojected frames fed to the LSTM)
@@ -90,7 +91,7 @@ class AgentConfig:
                 raise ValueError(f"{name} must be in ({low}, {high}], got {getattr(self, name)!r}")
         if not 0 < self.std_end <= self.std_start:
             raise ValueError(f"std schedule needs 0 < std_end <= std_start, got {self.std_start} -> {self.std_end}")
-        for name in ("shift_pad", "learning_starts"):
+        for name in ("shift_pad", "learning_starts", "warmup_sweep_steps"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.replay_size <= self.frame_stack + self.n_step:

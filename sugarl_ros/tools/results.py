@@ -3,8 +3,9 @@
 Experiments (each `sugarl-experiment CONFIG` with its seeds into `runs/results/<name>/`; `--run NAME`
 trains and evaluates it, `--write` (the default) regenerates the document from whatever has been run):
 
-- `look`: configs/look.yaml, 3 seeds: the camera learns to look from r_sugarl alone (random arm,
-  env reward off), against a random view, the fixed view and a raster sweep.
+- `look`: configs/look.yaml, 5 seeds: the camera learns to look from r_sugarl alone (random arm,
+  env reward off), against a random view, the fixed view and a raster sweep; `look_still`: the same
+  with the camera held still through the warm-up (`warmup_camera: still`, 3 seeds).
 - `lift_sugarl`, `lift_random_view`, `lift_single_policy`, `lift_no_sugarl`: joint SUGARL on Lift at a
   CPU size (configs/demo.yaml) and its baselines, run the same way; `lift_information`: the same with
   the look experiment's reward (`sugarl_reward: information`) in place of the paper's -error.
@@ -36,7 +37,9 @@ DOC = ROOT / "docs" / "results.md"
 VIS = ("arm_visible_fraction", "gripper_in_view_rate", "object_in_view_rate")
 AGENT_NODES = ("policy_node", "trainer")   # the nodes that hold an AgentConfig
 EXPERIMENTS = {
-    "look": ("configs/look.yaml", [0, 2, 4], {}),      # actors: 2 (group k runs seed + k): no seed shared
+    "look": ("configs/look.yaml", [0, 2, 4, 6, 8], {}),   # actors: 2 (group k runs seed + k): no seed shared
+    # the warm-up camera's ablation: held still through the warm-up (look.yaml's choice before `sweep`)
+    "look_still": ("configs/look.yaml", [0, 2, 4], {f"nodes.{n}.parameters.warmup_camera": "still" for n in AGENT_NODES}),
     "lift_sugarl": ("configs/demo.yaml", [0, 1], {}),
     "lift_random_view": ("configs/demo.yaml", [0, 1], {f"nodes.{n}.parameters.sensory_policy": "random" for n in AGENT_NODES}),
     "lift_single_policy": ("configs/demo.yaml", [0, 1], {f"nodes.{n}.parameters.single_policy": "true" for n in AGENT_NODES}),
@@ -117,7 +120,7 @@ def training_lines(runs: Path, name: str, seeds: list[int], label: str = "Traini
     return lines
 
 
-def look_section(lines: list[str], runs: Path) -> None:
+def look_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
     lines += ["## (a) Learning to look (`configs/look.yaml`)", ""]
     loaded = _load(runs, "look")
     if loaded is None:
@@ -156,8 +159,55 @@ def look_section(lines: list[str], runs: Path) -> None:
                              f"steps, no more than the random view ({theirs[VIS[0]]:.2f}).")
     lines += training_lines(runs, "look", seeds)
     lines += ["", "![where the optical axis met the table](results/look/gaze.png)", ""]
+    warmup_section(lines, runs, doc)
 
 
+def warmup_section(lines: list[str], runs: Path, doc: Path) -> None:
+    """The warm-up camera's ablation: look (sweep) against look_still, the same config with the camera
+    held still through the warm-up; the evaluation from look-away and the training episodes' camera."""
+    skipped: list[str] = []
+    curves = episode_curves(runs, doc, LOOK_RUNS, "look_curves", ("cube_in_view", "turn_deg"),
+                            "configs/look.yaml, training episodes, one line per seed", skipped)
+    loaded = {name: _load(runs, name) for name in LOOK_RUNS}
+    lines += ["### The warm-up camera", "",
+              "look_still is `configs/look.yaml` with `warmup_camera: still` (`--run look_still`): the camera holds each "
+              "warm-up episode's start view, so the critic has seen no sensory action when learning starts. Learned camera "
+              "from look_away, arm visible: IQM [95% CI] and per seed; the last 5 training episodes per seed, from the bags: "
+              "the cube's start in view and the camera's turn per agent step (5 deg is the limit: a camera spinning).", "",
+              "| run | warm-up camera | arm visible, look_away | per seed | cube in view, last 5 training episodes | "
+              "turn per step (deg), last 5 training episodes |", "|---|---|---|---|---|---|"]
+    for name, found in loaded.items():
+        if found is None:
+            lines.append(f"| {name} | | not run yet (`python -m sugarl_ros.tools.results --run {name}`) | | | |")
+            continue
+        metrics, _ = found
+        m = metrics["results"]["learned"]["look_away"]
+        warmup = trainer_parameter(runs, name, "warmup_camera")
+        last = {key: ", ".join(f"{np.mean([r[key] for r in rows[-5:]]):.2f}" for rows in curves.get(name, {}).values()) or "n/a"
+                for key in ("cube_in_view", "turn_deg")}
+        lines.append(f"| {name} | {warmup} | {iqm_cell(m, VIS[0])} | {', '.join(f'{x[VIS[0]]:.2f}' for x in m['seeds'])} "
+                     f"| {last['cube_in_view']} | {last['turn_deg']} |")
+    lines += [""]
+    if skipped:
+        lines += ["Bags left out of the curves (the trainer skips them too): " + "; ".join(skipped), ""]
+    if curves:
+        lines += ["![look training curves](results/look_curves.png)", ""]
+
+
+def trainer_parameter(runs: Path, name: str, key: str) -> str:
+    """A trainer parameter as the experiment's launches gave it (seed_*/params/trainer.yaml; the
+    AgentConfig default when it was not set), '?' when no seed of it has run."""
+    import yaml
+
+    from sugarl_ros.core.config import AgentConfig
+
+    for path in sorted((runs / name).glob("seed_*/params/trainer.yaml")):
+        given = next(iter(yaml.safe_load(path.read_text()).values()))["ros__parameters"]
+        return str(given.get(key, getattr(AgentConfig(), key)))
+    return "?"
+
+
+LOOK_RUNS = ("look", "look_still")
 LIFT_RUNS = ("lift_sugarl", "lift_random_view", "lift_single_policy", "lift_no_sugarl", "lift_information")
 TABLE_TOP_Z = 0.8   # robosuite's table_offset z for the single-arm tasks
 # Lift's cube at reset: the table top plus the cube's half height (0.02), within 3 cm of the table centre
@@ -186,44 +236,60 @@ def recorded_episodes(run_dir: Path, skipped: list[str] | None = None) -> list[t
     return [(int(n), ep, k) for n, (ep, k) in zip(collected, found)]
 
 
+def optical_yaw_deg(world_from_optical: np.ndarray) -> float:
+    """The heading of a camera's optical axis (+z of the optical frame) about the world z axis, degrees."""
+    axis = world_from_optical[:3, 2]
+    return float(np.degrees(np.arctan2(axis[1], axis[0])))
+
+
 def training_episodes(run_dir: Path, skipped: list[str] | None = None) -> list[dict]:
     """Per recorded episode (`recorded_episodes`): the agent steps collected up to its end, its env
-    return and the fraction of its observations whose camera had the cube's start position in its field
-    of view (`camera.in_view` on the recorded pose and intrinsics)."""
-    from sugarl_ros.core.camera import in_view
+    return, the fraction of its observations whose camera had the cube's start position in its field
+    of view (`camera.in_view` on the recorded pose and intrinsics) and how far the camera turned per
+    agent step (the mean of |the change of the optical axis's heading|, degrees; ~5 when it spins at
+    the paper's 5 degree limit)."""
+    from sugarl_ros.core.camera import in_view, wrap_angle
 
     rows = []
     for steps, ep, k in recorded_episodes(run_dir, skipped):
         h, w = ep[0].rgb.shape[:2]
+        yaw = np.radians([optical_yaw_deg(o.pose) for o in ep])
+        turns = [abs(wrap_angle(b - a)) for a, b in zip(yaw[:-1], yaw[1:])]
         rows.append({"agent_step": steps, "return": float(sum(o.reward for o in ep[1:])),
-                     "cube_in_view": float(np.mean([in_view(o.pose, k, w, h, CUBE_START) for o in ep]))})
+                     "cube_in_view": float(np.mean([in_view(o.pose, k, w, h, CUBE_START) for o in ep])),
+                     "turn_deg": float(np.degrees(np.mean(turns))) if turns else 0.0})
     return rows
 
 
-def lift_curves(runs: Path, doc: Path, skipped: list[str]) -> dict[str, dict[int, list[dict]]]:
-    """Each Lift run's training episodes per seed (from its bags), also written to
-    docs/results/lift_curves.csv, and plotted (return and cube in view against agent steps) to
-    docs/results/lift_curves.png; the reasons of damaged bags left out are appended to `skipped`."""
+CURVE_LABELS = {"return": "episode return (env reward)", "cube_in_view": "cube's start in the field of view",
+                "turn_deg": "camera turn per agent step (deg)"}
+
+
+def episode_curves(runs: Path, doc: Path, names, stem: str, keys: tuple[str, ...], title: str,
+                   skipped: list[str]) -> dict[str, dict[int, list[dict]]]:
+    """The training episodes (`training_episodes`, from the bags) of each finished seed of the runs
+    `names`, written to docs/results/<stem>.csv and plotted (each of `keys` against agent steps, one line
+    per seed) to docs/results/<stem>.png; the reasons of damaged bags left out are appended to `skipped`."""
     curves = {name: {int(d.name.split("_")[1]): training_episodes(d, skipped) for d in sorted((runs / name).glob("seed_*"))
-                     if (d / "DONE").exists()} for name in LIFT_RUNS}
+                     if (d / "DONE").exists()} for name in names}
     curves = {name: seeds for name, seeds in curves.items() if seeds}
     if not curves:
         return {}
     folder = doc.parent / doc.stem
     folder.mkdir(parents=True, exist_ok=True)
-    with open(folder / "lift_curves.csv", "w", newline="") as f:
+    with open(folder / f"{stem}.csv", "w", newline="") as f:
         writer = csv.writer(f)
-        writer.writerow(["run", "seed", "agent_step", "return", "cube_in_view"])
+        writer.writerow(["run", "seed", "agent_step", *keys])
         for name, seeds in curves.items():
             for seed, rows in seeds.items():
-                writer.writerows([name, seed, r["agent_step"], f"{r['return']:.4f}", f"{r['cube_in_view']:.3f}"] for r in rows)
+                writer.writerows([name, seed, r["agent_step"], *(f"{r[key]:.4f}" for key in keys)] for r in rows)
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.6))
-    for (key, label), ax in zip((("return", "episode return (env reward)"),
-                                 ("cube_in_view", "cube's start in the field of view")), axes):
+    fig, axes = plt.subplots(1, len(keys), figsize=(5.5 * len(keys), 3.6))
+    for key, ax in zip(keys, np.atleast_1d(axes)):
+        label = CURVE_LABELS[key]
         for i, (name, seeds) in enumerate(curves.items()):
             for j, rows in enumerate(seeds.values()):
                 ax.plot([r["agent_step"] for r in rows], [r[key] for r in rows], color=f"C{i}", alpha=0.8, lw=1,
@@ -231,10 +297,10 @@ def lift_curves(runs: Path, doc: Path, skipped: list[str]) -> dict[str, dict[int
         ax.set_xlabel("agent steps collected")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.suptitle("Lift at configs/demo.yaml's size: training episodes, one line per seed")
+    np.atleast_1d(axes)[0].legend(fontsize=8)
+    fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(folder / "lift_curves.png", dpi=100)
+    fig.savefig(folder / f"{stem}.png", dpi=100)
     plt.close(fig)
     return curves
 
@@ -250,7 +316,8 @@ def lift_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
     lines += ["## (b) Joint SUGARL on Lift at a CPU size (`configs/demo.yaml`), against its baselines", ""]
     loaded = {name: _load(runs, name) for name in LIFT_RUNS}
     skipped: list[str] = []
-    curves = lift_curves(runs, doc, skipped)
+    curves = episode_curves(runs, doc, LIFT_RUNS, "lift_curves", ("return", "cube_in_view"),
+                            "Lift at configs/demo.yaml's size: training episodes, one line per seed", skipped)
     rows, returns = [], {}
     for name, found in loaded.items():
         if found is None:
@@ -360,7 +427,7 @@ def write(runs: Path = RUNS, doc: Path = DOC) -> Path:
              "copied into `docs/results/` (do not edit by hand). Hardware of the runs: "
              f"{os.cpu_count()} CPU cores ({platform.processor() or platform.machine()}), "
              "no GPU, unless a section says otherwise.", ""]
-    look_section(lines, runs)
+    look_section(lines, runs, doc)
     lift_section(lines, runs, doc)
     paper_section(lines, runs)
     doc.parent.mkdir(parents=True, exist_ok=True)
