@@ -35,8 +35,9 @@
 #     the inverse model memorised), while the critic sees turns toward and away from the arm from every
 #     start view. With a camera held still through the warm-up (`still`), the critic had never seen a
 #     sensory action when learning began, the actor drove the turn to its limit in whichever direction
-#     the untrained slope said, and the camera spun: it learned to look from the look-away view in 5 of
-#     9 runs. std 1.0 -> 0.1 over 5,000 steps: ~0.46 when learning starts.
+#     the untrained slope said, and the camera spun (docs/results.md, look_still: 0.14 of the steps with
+#     the arm in view from look-away, seeds 0 2 4, against 0.92 0.92 0.67 with the sweep).
+#     std 1.0 -> 0.1 over 5,000 steps: ~0.46 when learning starts.
 #   inverse_stabilise true, camera_max_translation 0.0001 (a pan-tilt camera): each pair's earlier frame
 #     is turned into the later one's orientation, so once the camera moves (5 deg a step is ~9 px at
 #     84x84, the arm's own motion 1-2 px) the pair still shows what the arm did; for a camera that only

@@ -29,7 +29,7 @@ def _look(tmp_path, learned: tuple, random: tuple, name: str = "look", warmup_ca
     if warmup_camera is not None:
         (folder / "seed_0" / "params").mkdir()
         (folder / "seed_0" / "params" / "trainer.yaml").write_text(
-            f"/trainer:\n  ros__parameters:\n    batch_size: 64\n    warmup_camera: {warmup_camera}\n")
+            f"/trainer:\n  ros__parameters:\n    learning_starts: 3000\n    warmup_camera: {warmup_camera}\n")
 
 
 def test_results_md_takes_its_numbers_and_verdicts_from_the_metrics_files(tmp_path):
@@ -56,11 +56,11 @@ def test_the_warmup_camera_ablation_sets_each_run_with_its_warm_up_camera_side_b
     _look(tmp_path, learned=(0.62, 0.5, 0.7), random=(0.0, 0.0, 0.0), warmup_camera="sweep")
     _look(tmp_path, learned=(0.31, 0.0, 0.9), random=(0.0, 0.0, 0.0), name="look_still", warmup_camera="still")
     text = write(tmp_path / "runs", tmp_path / "docs" / "results.md").read_text()
-    assert "| look | sweep | 0.62 [0.50, 0.70] | 0.62, 0.62, 0.62 | n/a | n/a |" in text
+    assert "| look | sweep | 0.62 [0.50, 0.70] | 0.62, 0.62, 0.62 | n/a | n/a | n/a |" in text
     assert "| look_still | still | 0.31 [0.00, 0.90] | 0.31, 0.31, 0.31 |" in text
     (tmp_path / "runs" / "look_still" / "eval" / "metrics.json").unlink()
     text = write(tmp_path / "runs", tmp_path / "docs" / "results.md").read_text()
-    assert "| look_still | | not run yet (`python -m sugarl_ros.tools.results --run look_still`) |" in text
+    assert "| look_still | | not run yet (`python -m sugarl_ros.tools.results --run look_still`) | | | | |" in text
 
 
 def _lift(tmp_path, name: str, returns: list[float]) -> None:

@@ -167,26 +167,33 @@ def warmup_section(lines: list[str], runs: Path, doc: Path) -> None:
     held still through the warm-up; the evaluation from look-away and the training episodes' camera."""
     skipped: list[str] = []
     curves = episode_curves(runs, doc, LOOK_RUNS, "look_curves", ("cube_in_view", "turn_deg"),
-                            "configs/look.yaml, training episodes, one line per seed", skipped)
+                            "configs/look.yaml, training episodes (mean of the last 5), one line per seed", skipped, smooth=5)
     loaded = {name: _load(runs, name) for name in LOOK_RUNS}
     lines += ["### The warm-up camera", "",
               "look_still is `configs/look.yaml` with `warmup_camera: still` (`--run look_still`): the camera holds each "
               "warm-up episode's start view, so the critic has seen no sensory action when learning starts. Learned camera "
               "from look_away, arm visible: IQM [95% CI] and per seed; the last 5 training episodes per seed, from the bags: "
-              "the cube's start in view and the camera's turn per agent step (5 deg is the limit: a camera spinning).", "",
+              "the cube's start in view and the camera's turn per agent step (5 deg is the limit: a camera spinning); "
+              "and the cube's start in view over the warm-up's episodes (what the inverse model first learns from).", "",
               "| run | warm-up camera | arm visible, look_away | per seed | cube in view, last 5 training episodes | "
-              "turn per step (deg), last 5 training episodes |", "|---|---|---|---|---|---|"]
+              "turn per step (deg), last 5 training episodes | cube in view, warm-up |", "|---|---|---|---|---|---|---|"]
     for name, found in loaded.items():
         if found is None:
-            lines.append(f"| {name} | | not run yet (`python -m sugarl_ros.tools.results --run {name}`) | | | |")
+            lines.append(f"| {name} | | not run yet (`python -m sugarl_ros.tools.results --run {name}`) | | | | |")
             continue
         metrics, _ = found
         m = metrics["results"]["learned"]["look_away"]
         warmup = trainer_parameter(runs, name, "warmup_camera")
         last = {key: ", ".join(f"{np.mean([r[key] for r in rows[-5:]]):.2f}" for rows in curves.get(name, {}).values()) or "n/a"
                 for key in ("cube_in_view", "turn_deg")}
+        given = trainer_parameter(runs, name, "learning_starts")
+        starts = int(given) if given.isdigit() else -1
+        warm = ", ".join(f"{np.mean([r['cube_in_view'] for r in rows if r['agent_step'] <= starts]):.2f}"
+                         for rows in curves.get(name, {}).values() if any(r["agent_step"] <= starts for r in rows)) or "n/a"
         lines.append(f"| {name} | {warmup} | {iqm_cell(m, VIS[0])} | {', '.join(f'{x[VIS[0]]:.2f}' for x in m['seeds'])} "
-                     f"| {last['cube_in_view']} | {last['turn_deg']} |")
+                     f"| {last['cube_in_view']} | {last['turn_deg']} | {warm} |")
+    if loaded["look_still"] is not None:
+        lines += training_lines(runs, "look_still", loaded["look_still"][1]["seeds"], label="Training of look_still")
     lines += [""]
     if skipped:
         lines += ["Bags left out of the curves (the trainer skips them too): " + "; ".join(skipped), ""]
@@ -266,10 +273,11 @@ CURVE_LABELS = {"return": "episode return (env reward)", "cube_in_view": "cube's
 
 
 def episode_curves(runs: Path, doc: Path, names, stem: str, keys: tuple[str, ...], title: str,
-                   skipped: list[str]) -> dict[str, dict[int, list[dict]]]:
+                   skipped: list[str], smooth: int = 1) -> dict[str, dict[int, list[dict]]]:
     """The training episodes (`training_episodes`, from the bags) of each finished seed of the runs
     `names`, written to docs/results/<stem>.csv and plotted (each of `keys` against agent steps, one line
-    per seed) to docs/results/<stem>.png; the reasons of damaged bags left out are appended to `skipped`."""
+    per seed, a running mean over `smooth` episodes) to docs/results/<stem>.png; the reasons of damaged
+    bags left out are appended to `skipped`."""
     curves = {name: {int(d.name.split("_")[1]): training_episodes(d, skipped) for d in sorted((runs / name).glob("seed_*"))
                      if (d / "DONE").exists()} for name in names}
     curves = {name: seeds for name, seeds in curves.items() if seeds}
@@ -292,7 +300,10 @@ def episode_curves(runs: Path, doc: Path, names, stem: str, keys: tuple[str, ...
         label = CURVE_LABELS[key]
         for i, (name, seeds) in enumerate(curves.items()):
             for j, rows in enumerate(seeds.values()):
-                ax.plot([r["agent_step"] for r in rows], [r[key] for r in rows], color=f"C{i}", alpha=0.8, lw=1,
+                values = np.array([r[key] for r in rows])
+                if smooth > 1:   # the mean of the last `smooth` episodes (fewer at the start)
+                    values = np.array([values[max(0, t - smooth + 1): t + 1].mean() for t in range(len(values))])
+                ax.plot([r["agent_step"] for r in rows], values, color=f"C{i}", alpha=0.8, lw=1,
                         label=name if j == 0 else None)
         ax.set_xlabel("agent steps collected")
         ax.set_ylabel(label)
