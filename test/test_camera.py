@@ -61,6 +61,10 @@ def test_pose_conversions_round_trip_without_roll():
     r = START.world_from_optical[:3, :3]
     np.testing.assert_allclose(quat_wxyz_to_matrix(matrix_to_quat_wxyz(r)), r, atol=1e-12)
     assert abs(r[2, 0]) < 1e-12  # optical x (right) stays horizontal: no roll
+    pose = CameraPose(np.array([0.3, -1.2, 1.4]), yaw=2.9, pitch=-0.4)
+    back = CameraPose.from_optical(pose.world_from_optical)
+    assert (back.yaw, back.pitch) == (pytest.approx(2.9), pytest.approx(-0.4))
+    np.testing.assert_allclose(back.position, pose.position)
 
 
 @pytest.mark.parametrize("kwargs", [dict(max_translation=0), dict(max_rotation_deg=float("nan")),

@@ -132,12 +132,21 @@ class CameraPose:
         return matrix_to_quat_wxyz(self.world_from_body @ BODY_FROM_OPTICAL @ OPTICAL_FROM_MUJOCO)
 
     @classmethod
-    def from_mujoco(cls, position: np.ndarray, quat_wxyz: np.ndarray) -> "CameraPose":
-        """Roll-free pose looking where a MuJoCo camera looks (its roll is dropped)."""
-        forward = -quat_wxyz_to_matrix(quat_wxyz)[:, 2]
+    def looking_along(cls, position: np.ndarray, forward: np.ndarray) -> "CameraPose":
+        """Roll-free pose at `position` whose optical axis points along the unit vector `forward`."""
         yaw = math.atan2(forward[1], forward[0])
         pitch = -math.asin(float(np.clip(forward[2], -1.0, 1.0)))
         return cls(np.asarray(position, float).copy(), yaw, pitch)
+
+    @classmethod
+    def from_mujoco(cls, position: np.ndarray, quat_wxyz: np.ndarray) -> "CameraPose":
+        """Roll-free pose looking where a MuJoCo camera looks (its roll is dropped)."""
+        return cls.looking_along(position, -quat_wxyz_to_matrix(quat_wxyz)[:, 2])
+
+    @classmethod
+    def from_optical(cls, world_from_optical: np.ndarray) -> "CameraPose":
+        """Roll-free pose of a 4x4 optical-frame pose (`world_from_optical`'s inverse; a roll is dropped)."""
+        return cls.looking_along(world_from_optical[:3, 3], world_from_optical[:3, 2])
 
 
 def wrap_angle(angle: float) -> float:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import os
 import platform
@@ -183,11 +184,11 @@ def warmup_section(lines: list[str], runs: Path, doc: Path) -> None:
             continue
         metrics, _ = found
         m = metrics["results"]["learned"]["look_away"]
-        warmup = trainer_parameter(runs, name, "warmup_camera")
+        given = trainer_parameters(runs, name)
+        warmup = given.warmup_camera if given else "?"
         last = {key: ", ".join(f"{np.mean([r[key] for r in rows[-5:]]):.2f}" for rows in curves.get(name, {}).values()) or "n/a"
                 for key in ("cube_in_view", "turn_deg")}
-        given = trainer_parameter(runs, name, "learning_starts")
-        starts = int(given) if given.isdigit() else -1
+        starts = given.learning_starts if given else -1
         warm = ", ".join(f"{np.mean([r['cube_in_view'] for r in rows if r['agent_step'] <= starts]):.2f}"
                          for rows in curves.get(name, {}).values() if any(r["agent_step"] <= starts for r in rows)) or "n/a"
         lines.append(f"| {name} | {warmup} | {iqm_cell(m, VIS[0])} | {', '.join(f'{x[VIS[0]]:.2f}' for x in m['seeds'])} "
@@ -201,17 +202,18 @@ def warmup_section(lines: list[str], runs: Path, doc: Path) -> None:
         lines += ["![look training curves](results/look_curves.png)", ""]
 
 
-def trainer_parameter(runs: Path, name: str, key: str) -> str:
-    """A trainer parameter as the experiment's launches gave it (seed_*/params/trainer.yaml; the
-    AgentConfig default when it was not set), '?' when no seed of it has run."""
+def trainer_parameters(runs: Path, name: str):
+    """The AgentConfig an experiment's trainer was launched with (its first seed's params/trainer.yaml
+    over the defaults); None when no seed of it has run."""
     import yaml
 
     from sugarl_ros.core.config import AgentConfig
 
     for path in sorted((runs / name).glob("seed_*/params/trainer.yaml")):
         given = next(iter(yaml.safe_load(path.read_text()).values()))["ros__parameters"]
-        return str(given.get(key, getattr(AgentConfig(), key)))
-    return "?"
+        fields = {f.name for f in dataclasses.fields(AgentConfig)}
+        return AgentConfig(**{k: v for k, v in given.items() if k in fields})
+    return None
 
 
 LOOK_RUNS = ("look", "look_still")
@@ -243,24 +245,18 @@ def recorded_episodes(run_dir: Path, skipped: list[str] | None = None) -> list[t
     return [(int(n), ep, k) for n, (ep, k) in zip(collected, found)]
 
 
-def optical_yaw_deg(world_from_optical: np.ndarray) -> float:
-    """The heading of a camera's optical axis (+z of the optical frame) about the world z axis, degrees."""
-    axis = world_from_optical[:3, 2]
-    return float(np.degrees(np.arctan2(axis[1], axis[0])))
-
-
 def training_episodes(run_dir: Path, skipped: list[str] | None = None) -> list[dict]:
     """Per recorded episode (`recorded_episodes`): the agent steps collected up to its end, its env
     return, the fraction of its observations whose camera had the cube's start position in its field
     of view (`camera.in_view` on the recorded pose and intrinsics) and how far the camera turned per
     agent step (the mean of |the change of the optical axis's heading|, degrees; ~5 when it spins at
     the paper's 5 degree limit)."""
-    from sugarl_ros.core.camera import in_view, wrap_angle
+    from sugarl_ros.core.camera import CameraPose, in_view, wrap_angle
 
     rows = []
     for steps, ep, k in recorded_episodes(run_dir, skipped):
         h, w = ep[0].rgb.shape[:2]
-        yaw = np.radians([optical_yaw_deg(o.pose) for o in ep])
+        yaw = [CameraPose.from_optical(o.pose).yaw for o in ep]
         turns = [abs(wrap_angle(b - a)) for a, b in zip(yaw[:-1], yaw[1:])]
         rows.append({"agent_step": steps, "return": float(sum(o.reward for o in ep[1:])),
                      "cube_in_view": float(np.mean([in_view(o.pose, k, w, h, CUBE_START) for o in ep])),
