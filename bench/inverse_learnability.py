@@ -2,8 +2,9 @@
 never trained on, against the blind guess, over updates and data size, side by side in one run.
 
 1. Record (through the graph): `sugarl-launch configs/look.yaml --only actors` with the camera held at
-   sideview (sensory_policy fixed, start yaw 0): the diagnostic random motor actions, in
-   lockstep, into bags. `--bags DIR` reuses a recording.
+   sideview (sensory_policy fixed, start yaw 0), or with `--warmup` as look.yaml's warm-up collects
+   (its start views and sweeping camera): the diagnostic random motor actions, in lockstep, into
+   bags. `--bags DIR` reuses a recording.
 2. Split by episode: the last `--heldout` episodes are never trained on.
 3. Train the project's inverse models alone, through `SugarlAgent.update_inverse` (the trainer's code
    path: the same pairs, shared random shift, loss and optimiser), for each variant and data size.
@@ -13,6 +14,8 @@ never trained on, against the blind guess, over updates and data size, side by s
    `curves.png` and `results.json` under `--out`.
 
     .venv/bin/python bench/inverse_learnability.py [--episodes 40] [--heldout 8] [--updates 1200]
+    .venv/bin/python bench/inverse_learnability.py --warmup --episodes 35 --heldout 10 --updates 800 \
+        --variants default pair      # look.yaml's warm-up data: the difference against the frame pair
 """
 from __future__ import annotations
 
@@ -42,8 +45,9 @@ VARIANTS = {
     "default": {},
     "paper_lr": {"inverse_lr": 1e-4},
     "flatten_readout": {"inverse_readout": "flatten"},
+    "pair": {"inverse_frames": "pair"},   # the frame pair itself (the paper's; look.yaml reads the difference)
 }
-SIZES = (0.5,)               # fractions of the training episodes, for the default variant (1.0 is its main run)
+SIZES = (0.5,)               # fractions of the training episodes, for the first variant run (1.0 is its main run)
 
 
 def look_agent_config() -> AgentConfig:
@@ -57,12 +61,16 @@ def look_agent_config() -> AgentConfig:
     return AgentConfig(**{**{k: v for k, v in trainer.items() if k in fields}, "sugarl_nstep": "once"})
 
 
-def record(out: Path, episodes: int, seed: int) -> Path:
-    """Random-motor episodes from a camera held at sideview, through sugarl-launch, into bags."""
+def record(out: Path, episodes: int, seed: int, warmup: bool = False) -> Path:
+    """Random-motor episodes, through sugarl-launch, into bags: from a camera held at sideview, or with
+    `warmup` as look.yaml's warm-up collects them (its start views and warm-up camera, never learning)."""
     sets = {"runs_dir": out, "name": "recording", "seed": seed, "nodes.recorder.parameters.max_episodes": episodes,
-            "nodes.sim_bridge.parameters.start_yaw_deg": 0.0, "nodes.sim_bridge.parameters.start_yaw_range_deg": 0.0,
-            "nodes.policy_node.parameters.sensory_policy": "fixed",
             "nodes.policy_node.parameters.max_due_updates": -1}
+    if warmup:
+        sets["nodes.policy_node.parameters.learning_starts"] = 10 ** 9
+    else:
+        sets.update({"nodes.sim_bridge.parameters.start_yaw_deg": 0.0, "nodes.sim_bridge.parameters.start_yaw_range_deg": 0.0,
+                     "nodes.policy_node.parameters.sensory_policy": "fixed"})
     log = out / "recording.log"
     with ros_domain():
         took = launch_until_done(LOOK, sets, log, timeout=3600, only="actors")
@@ -145,7 +153,9 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "inverse_learnability")
     p.add_argument("--bags", type=Path, help="reuse this recording (bags/<group>/...) instead of recording")
-    p.add_argument("--episodes", type=int, default=40, help="episodes to record (100 agent steps each)")
+    p.add_argument("--episodes", type=int, default=40, help="episodes to record per actor group (100 agent steps each)")
+    p.add_argument("--warmup", action="store_true", help="record as look.yaml's warm-up does (start views, sweeping "
+                   "camera) instead of from a camera held at sideview")
     p.add_argument("--heldout", type=int, default=8, help="episodes never trained on")
     p.add_argument("--updates", type=int, default=1200)
     p.add_argument("--eval-every", type=int, default=100)
@@ -156,13 +166,14 @@ def main() -> None:
     torch.set_num_threads(os.cpu_count() or 1)
     retain_freed_memory()   # as the trainer does
     base = look_agent_config()
-    bags = args.bags or record(args.out, args.episodes, args.seed)
+    bags = args.bags or record(args.out, args.episodes, args.seed, args.warmup)
     train_eps, test_eps, size, k = load(bags, base, args.heldout)
     test = replay_of(test_eps, base, size)
     print(f"{len(train_eps)} training episodes, {len(test_eps)} held out ({len(test.valid_indices())} transitions), "
           f"{size}x{size}")
     runs = [(name, VARIANTS[name], 1.0) for name in args.variants]
-    runs += [(f"default, {int(100 * f)}% of the data", {}, f) for f in SIZES]
+    first = args.variants[0]
+    runs += [(f"{first}, {int(100 * f)}% of the data", VARIANTS[first], f) for f in SIZES]
     results = {}
     for name, overrides, fraction in runs:
         print(f"  {name}:")

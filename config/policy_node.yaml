@@ -31,6 +31,7 @@
     beta: -1.0                        # per agent step; negative: the task's per-control-step value x action_repeat
     inverse_input: own_encoder        # own_encoder: its own conv on frame pairs | shared_features: MLP on detached shared features
     inverse_readout: flatten          # own_encoder: flatten (DrQ-v2's trunk on every conv feature) | pool (channel mean and max)
+    inverse_frames: pair              # own_encoder reads (o_t, o_t+1) | difference: (o_t+1, o_t+1 - o_t), the motion as its own channels
     inverse_lr: 0.0001                # Adam learning rate of the inverse models
     inverse_stabilise: false          # own_encoder: turn o_t into o_t+1's camera orientation (poses, K): the scene's motion, not the turn
     joint_learning: true              # Q^o + Q^s on one target; False: each head its own target

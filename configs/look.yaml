@@ -15,6 +15,12 @@
 #     guess); rotation and gripper move the image by less than a pixel.
 #   inverse_readout pool, inverse_lr 0.001: the inverse model reads each conv channel's mean and max
 #     and learns at 10x the paper's rate: it generalises sooner on this little data (the bench).
+#   inverse_frames difference: it reads o_t+1 and o_t+1 - o_t rather than the pair (the same
+#     information; the motion is its own channels from the first convolution). On 69 recorded sweep
+#     warm-up episodes (bench/inverse_learnability.py --warmup, 10 held out) its held-out error left the
+#     blind guess by update 200 (0.89x) with 3,000 or 5,900 training transitions; the pair's stayed at
+#     1.00x until update 500-600 with 3,000 and all 800 updates with 5,900: the gate that starts r_sugarl
+#     opened late or never in the runs with the pair.
 #   env_reward_weight 0: the camera is trained by beta * r_sugarl alone (beta 1).
 #   start_yaw_deg 15, start_yaw_range_deg 45: each episode starts at a yaw drawn in [-30, 60] deg: from
 #     right of sideview to the look-away view (60 deg, sugarl-eval's). The camera pans in place, and from
@@ -79,6 +85,7 @@ x-agent: &agent              # shared by the policy and the trainer
   random_motor_scale: [1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0]
   random_motor_hold: 2
   inverse_readout: pool
+  inverse_frames: difference
   inverse_lr: 0.001
   inverse_stabilise: true
   env_reward_weight: 0.0

@@ -8,6 +8,8 @@
 
 Measured values (2-core dev machine, these seeds) are written beside each threshold.
 """
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -35,12 +37,15 @@ def pairs(n, rng, visible=True):
     return torch.from_numpy(before).float(), torch.from_numpy(after).float(), torch.from_numpy(actions)
 
 
+@pytest.mark.parametrize("frames", ["pair", "difference"])
 @pytest.mark.parametrize("bf16", [False, pytest.param(True, marks=needs_bf16)], ids=["fp32", "bf16"])
-def test_inverse_model_learns_the_action_and_prefers_views_of_the_moving_object(bf16):
-    """Also checks that learning under bfloat16 autocast (the fast CPU path) is unchanged."""
+def test_inverse_model_learns_the_action_and_prefers_views_of_the_moving_object(bf16, frames):
+    """Also checks that learning under bfloat16 autocast (the fast CPU path) is unchanged, and that the
+    model learns from the frame difference (`inverse_frames: difference`) as from the pair."""
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
-    model = InverseModel(2, SIZE, 0, AgentConfig(hidden_dim=128, feature_dim=32, inverse_input="own_encoder"), bf16=bf16)
+    model = InverseModel(2, SIZE, 0, AgentConfig(hidden_dim=128, feature_dim=32, inverse_input="own_encoder",
+                                                 inverse_frames=frames), bf16=bf16)
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
     for _ in range(400):
         f, g, a = pairs(64, rng)
@@ -59,6 +64,25 @@ def test_inverse_model_learns_the_action_and_prefers_views_of_the_moving_object(
     print(f"inverse-model error {error:.4f} vs mean-action {mean_error:.4f}; r_sugarl seen {seen:.4f} unseen {unseen:.4f}")
     assert error < 0.25 * mean_error, (error, mean_error)
     assert seen > unseen + 0.1, (seen, unseen)
+
+
+def test_the_difference_input_reads_the_next_frame_and_the_motion():
+    """inverse_frames difference reads (o_t+1, o_t+1 - o_t): the same model on the pair (o_t, o_t+1) gives
+    what a pair model with its weights gives on the frames o_t+1 and o_t+1 - o_t (offset by 127.5, which
+    its pixel scaling x / 255 - 0.5 turns into (o_t+1 - o_t) / 255); a pair without motion gives the
+    difference channels nothing to read."""
+    torch.manual_seed(0)
+    cfg = AgentConfig(hidden_dim=32, feature_dim=16, inverse_input="own_encoder", inverse_readout="pool", bf16=False)
+    diff = InverseModel(2, SIZE, 0, dataclasses.replace(cfg, inverse_frames="difference"))
+    pair = InverseModel(2, SIZE, 0, cfg)
+    pair.load_state_dict(diff.state_dict())
+    f, g, _ = pairs(8, np.random.default_rng(1))
+    with torch.no_grad():
+        torch.testing.assert_close(diff(f, g), pair(g, g - f + 127.5), atol=1e-5, rtol=1e-4)
+        assert not torch.allclose(diff(f, g), diff(g, g), atol=1e-3)        # the motion changes the prediction
+        moving = diff(g, g)
+        diff.encoder.first.weight[:, 3:] = 0.0
+        torch.testing.assert_close(diff(g, g), moving)                     # no motion: the difference reads 0
 
 
 def test_motor_policy_learns_to_reach_a_visible_target():

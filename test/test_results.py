@@ -13,7 +13,8 @@ def _row(iqm: float, low: float, high: float, per_seed: list[float]) -> dict:
             "seeds": [{"arm_visible_fraction": v} for v in per_seed]}
 
 
-def _look(tmp_path, learned: tuple, random: tuple, name: str = "look", warmup_camera: str | None = None) -> None:
+def _look(tmp_path, learned: tuple, random: tuple, name: str = "look", warmup_camera: str | None = None,
+          inverse_frames: str = "difference") -> None:
     folder = tmp_path / "runs" / name
     (folder / "eval").mkdir(parents=True)
     rows = {"learned": learned, "random": random, "fixed": (0.0, 0.0, 0.0), "raster": (0.1, 0.05, 0.15)}
@@ -29,7 +30,8 @@ def _look(tmp_path, learned: tuple, random: tuple, name: str = "look", warmup_ca
     if warmup_camera is not None:
         (folder / "seed_0" / "params").mkdir()
         (folder / "seed_0" / "params" / "trainer.yaml").write_text(
-            f"/trainer:\n  ros__parameters:\n    learning_starts: 3000\n    warmup_camera: {warmup_camera}\n")
+            f"/trainer:\n  ros__parameters:\n    learning_starts: 3000\n    warmup_camera: {warmup_camera}\n"
+            f"    inverse_frames: {inverse_frames}\n")
 
 
 def test_results_md_takes_its_numbers_and_verdicts_from_the_metrics_files(tmp_path):
@@ -52,15 +54,19 @@ def test_a_goal_missed_or_a_baseline_that_wins_is_said_plainly(tmp_path):
     assert "From sideview the random camera keeps the arm in view at least as often as the learned one." in text
 
 
-def test_the_warmup_camera_ablation_sets_each_run_with_its_warm_up_camera_side_by_side(tmp_path):
+def test_the_ablations_set_each_run_with_its_choices_side_by_side(tmp_path):
     _look(tmp_path, learned=(0.62, 0.5, 0.7), random=(0.0, 0.0, 0.0), warmup_camera="sweep")
     _look(tmp_path, learned=(0.31, 0.0, 0.9), random=(0.0, 0.0, 0.0), name="look_still", warmup_camera="still")
+    _look(tmp_path, learned=(0.12, 0.0, 0.3), random=(0.0, 0.0, 0.0), name="look_pair", warmup_camera="sweep",
+          inverse_frames="pair")
     text = write(tmp_path / "runs", tmp_path / "docs" / "results.md").read_text()
-    assert "| look | sweep | 0.62 [0.50, 0.70] | 0.62, 0.62, 0.62 | n/a | n/a | n/a |" in text
-    assert "| look_still | still | 0.31 [0.00, 0.90] | 0.31, 0.31, 0.31 |" in text
+    assert "| look | difference | sweep | 0.62 [0.50, 0.70] | 0.62, 0.62, 0.62 | 2 | n/a | n/a | n/a |" in text
+    assert "| look_still | difference | still | 0.31 [0.00, 0.90] | 0.31, 0.31, 0.31 | 2 |" in text
+    assert "| look_pair | pair | sweep | 0.12 [0.00, 0.30] | 0.12, 0.12, 0.12 | 2 |" in text
+    assert "Training of look_pair" in text and "Training of look_still" in text
     (tmp_path / "runs" / "look_still" / "eval" / "metrics.json").unlink()
     text = write(tmp_path / "runs", tmp_path / "docs" / "results.md").read_text()
-    assert "| look_still | | not run yet (`python -m sugarl_ros.tools.results --run look_still`) | | | | |" in text
+    assert "| look_still | | | not run yet (`python -m sugarl_ros.tools.results --run look_still`) | | | | | |" in text
 
 
 def _lift(tmp_path, name: str, returns: list[float]) -> None:
@@ -84,3 +90,21 @@ def test_the_lift_section_compares_sugarl_with_each_baseline_and_says_where_one_
     assert "From sideview, lift_sugarl does not beat lift_no_sugarl on return: 5.08 [4.95, 5.23] against 6.05 [" in text
     assert "does not beat lift_random_view" not in text
     assert "From sideview the fixed camera keeps the gripper in view at least as often as the learned one." in text
+
+
+def test_a_section_whose_runs_are_absent_keeps_its_text_and_the_others_regenerate(tmp_path):
+    """A fresh clone has no runs/: `--run look` there regenerates section (a) and keeps (b) as it was."""
+    _look(tmp_path, learned=(0.62, 0.5, 0.7), random=(0.2, 0.1, 0.3))
+    _lift(tmp_path, "lift_sugarl", [5.0, 5.2, 5.1, 4.9, 5.0, 5.3])
+    doc = tmp_path / "docs" / "results.md"
+    first = write(tmp_path / "runs", doc).read_text()
+    lift = first[first.index("## (b)"):first.index("## (c)")]
+    assert "| lift_sugarl | 2 | 2200 (800) | 5.08 [4.95, 5.23] / " in lift
+    import shutil
+    shutil.rmtree(tmp_path / "runs")
+    _look(tmp_path, learned=(0.8, 0.7, 0.9), random=(0.2, 0.1, 0.3))      # section (a) rerun, (b) not here
+    second = write(tmp_path / "runs", doc).read_text()
+    assert "| learned | look_away | 0.80 [0.70, 0.90] |" in second and "0.62 [0.50, 0.70]" not in second
+    assert second[second.index("## (b)"):second.index("## (c)")] == lift
+    shutil.rmtree(tmp_path / "runs" / "look")                               # nothing here: the document stays
+    assert write(tmp_path / "runs", doc).read_text() == second

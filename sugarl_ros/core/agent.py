@@ -200,12 +200,14 @@ class Encoder(nn.Module):
     """DrQ-v2 conv encoder: 4 conv layers of 32 filters (first stride 2) on pixels scaled to [-0.5, 0.5].
 
     uint8 (or float 0..255) pixels (N,C,H,W) -> float32 features (N, repr_dim). With `bf16` the
-    convolutions run in bfloat16 (autocast); the features come out float32.
+    convolutions run in bfloat16 (autocast); the features come out float32. With `difference` the input
+    is a frame pair (o, o'), channels C/2 each, and the first convolution's weights read o' and o' - o.
     """
 
-    def __init__(self, channels: int, image_size: int, bf16: bool = False) -> None:
+    def __init__(self, channels: int, image_size: int, bf16: bool = False, difference: bool = False) -> None:
         super().__init__()
         self.bf16 = bf16
+        self.difference = difference
         self.first = nn.Conv2d(channels, 32, 3, stride=2)
         self.rest = nn.Sequential(nn.ReLU(), nn.Conv2d(32, 32, 3, stride=1), nn.ReLU(),
                                   nn.Conv2d(32, 32, 3, stride=1), nn.ReLU(),
@@ -220,7 +222,11 @@ class Encoder(nn.Module):
         the same function, without two full-size elementwise passes over the input. Without autograd
         on the CPU, oneDNN's fused conv+ReLU runs each layer in one pass (same result)."""
         dtype = torch.bfloat16 if self.bf16 else torch.float32
-        w, b = self.first.weight * (1.0 / 255.0), self.first.bias - 0.5 * self.first.weight.sum(dim=(1, 2, 3))
+        weight = self.first.weight
+        if self.difference:   # weights (W_frame, W_diff) on (o', o' - o) are (-W_diff, W_frame + W_diff) on (o, o')
+            half = weight.shape[1] // 2
+            weight = torch.cat([-weight[:, half:], weight[:, :half] + weight[:, half:]], dim=1)
+        w, b = weight * (1.0 / 255.0), self.first.bias - 0.5 * weight.sum(dim=(1, 2, 3))
         x = obs.to(dtype, memory_format=torch.channels_last)
         if not torch.is_grad_enabled() and x.device.type == "cpu" and _FUSED_CONV_RELU is not None:
             convs = [(w, b, 2)] + [(m.weight, m.bias, 1) for m in self.rest if isinstance(m, nn.Conv2d)]
@@ -347,7 +353,7 @@ class InverseModel(nn.Module):
         self.own_encoder = cfg.inverse_input == "own_encoder"
         self.pool = self.own_encoder and cfg.inverse_readout == "pool"
         if self.own_encoder:
-            self.encoder = Encoder(6, image_size, bf16)
+            self.encoder = Encoder(6, image_size, bf16, difference=cfg.inverse_frames == "difference")
             self.trunk = trunk(2 * 32 if self.pool else self.encoder.repr_dim, cfg.feature_dim)
             self.head = mlp(cfg.feature_dim, cfg.hidden_dim, motor_dim)
         else:
@@ -365,7 +371,10 @@ class InverseModel(nn.Module):
         return torch.tanh(self.head(self.trunk[1:](joined)))
 
     def pairs(self, frames: torch.Tensor) -> torch.Tensor:
-        """own_encoder on frame pairs already joined: (N,6,H,W) uint8, o_t's channels then o_{t+1}'s."""
+        """own_encoder on frame pairs already joined: (N,6,H,W) uint8, o_t's channels then o_{t+1}'s.
+        With `inverse_frames: difference` the encoder reads o_{t+1} / 255 - 0.5 and (o_{t+1} - o_t) / 255
+        instead: the same information, but the motion is there from the first convolution rather than
+        something to discover (done on the first convolution's weights: no copy of the frames)."""
         features = self.encoder(frames)
         if self.pool:   # (N, H'W'32) in (H, W, C) order -> each channel's mean and max over the image
             maps = features.unflatten(1, (-1, 32))

@@ -19,6 +19,7 @@ SUGARL_REWARDS = ("negative", "information", "positive", "none")
 SUGARL_NSTEPS = ("sum", "once")
 INVERSE_INPUTS = ("shared_features", "own_encoder")
 INVERSE_READOUTS = ("flatten", "pool")
+INVERSE_FRAMES = ("pair", "difference")
 # beta: the average env return per *simulator control step* of a reference agent (the paper's tables,
 # action repeat 1): Lift 0.3, the other robosuite tasks 0.2. Scaled by action_repeat per agent step.
 TASK_BETA = {"Lift": 0.3}
@@ -63,6 +64,7 @@ class AgentConfig:
     beta: float = -1.0                 # per agent step; negative: the task's per-control-step value x action_repeat
     inverse_input: str = "own_encoder" # own_encoder: its own conv on frame pairs | shared_features: MLP on detached shared features
     inverse_readout: str = "flatten"   # own_encoder: flatten (DrQ-v2's trunk on every conv feature) | pool (channel mean and max)
+    inverse_frames: str = "pair"       # own_encoder reads (o_t, o_t+1) | difference: (o_t+1, o_t+1 - o_t), the motion as its own channels
     inverse_lr: float = 1e-4           # Adam learning rate of the inverse models
     inverse_stabilise: bool = False    # own_encoder: turn o_t into o_t+1's camera orientation (poses, K): the scene's motion, not the turn
     joint_learning: bool = True        # Q^o + Q^s on one target; False: each head its own target
@@ -99,7 +101,8 @@ class AgentConfig:
         for name, allowed in (("pvm_mode", PVM_MODES), ("sugarl_reward", SUGARL_REWARDS), ("sugarl_nstep", SUGARL_NSTEPS),
                               ("sensory_policy", SENSORY_POLICIES), ("inverse_input", INVERSE_INPUTS),
                               ("motor_policy", MOTOR_POLICIES), ("random_motor_values", RANDOM_MOTOR_VALUES),
-                              ("inverse_readout", INVERSE_READOUTS), ("warmup_camera", WARMUP_CAMERAS)):
+                              ("inverse_readout", INVERSE_READOUTS), ("warmup_camera", WARMUP_CAMERAS),
+                              ("inverse_frames", INVERSE_FRAMES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.inverse_stabilise and self.inverse_input != "own_encoder":

@@ -4,8 +4,9 @@ Experiments (each `sugarl-experiment CONFIG` with its seeds into `runs/results/<
 trains and evaluates it, `--write` (the default) regenerates the document from whatever has been run):
 
 - `look`: configs/look.yaml, 5 seeds: the camera learns to look from r_sugarl alone (random arm,
-  env reward off), against a random view, the fixed view and a raster sweep; `look_still`: the same
-  with the camera held still through the warm-up (`warmup_camera: still`, 3 seeds).
+  env reward off), against a random view, the fixed view and a raster sweep; its ablations (3 seeds
+  each): `look_pair`, the inverse model on the frame pair (`inverse_frames: pair`), and `look_still`,
+  the camera held still through the warm-up (`warmup_camera: still`).
 - `lift_sugarl`, `lift_random_view`, `lift_single_policy`, `lift_no_sugarl`: joint SUGARL on Lift at a
   CPU size (configs/demo.yaml) and its baselines, run the same way; `lift_information`: the same with
   the look experiment's reward (`sugarl_reward: information`) in place of the paper's -error.
@@ -16,7 +17,8 @@ each seed's `checkpoints/metrics/updates.csv` and, for the Lift training curves,
 episode's return and whether the cube's start was in the camera's field of view); an experiment not
 run yet is said to be not run. Those files (and the plots, and the curves as `lift_curves.csv`) are
 copied beside the document, into `docs/results/`, so the numbers' sources are in the repository
-(runs/ is not).
+(runs/ is not). A section none of whose experiments is in runs/results/ (a fresh clone) is kept as it
+was last generated, so `--run look` on a fresh clone regenerates section (a) and keeps (b) and (c).
 """
 from __future__ import annotations
 
@@ -39,7 +41,9 @@ VIS = ("arm_visible_fraction", "gripper_in_view_rate", "object_in_view_rate")
 AGENT_NODES = ("policy_node", "trainer")   # the nodes that hold an AgentConfig
 EXPERIMENTS = {
     "look": ("configs/look.yaml", [0, 2, 4, 6, 8], {}),   # actors: 2 (group k runs seed + k): no seed shared
-    # the warm-up camera's ablation: held still through the warm-up (look.yaml's choice before `sweep`)
+    # ablations, each one choice of look.yaml set back: the inverse model reads the frame pair (its choice
+    # before `difference`); the camera is held still through the warm-up (its choice before `sweep`)
+    "look_pair": ("configs/look.yaml", [0, 2, 4], {f"nodes.{n}.parameters.inverse_frames": "pair" for n in AGENT_NODES}),
     "look_still": ("configs/look.yaml", [0, 2, 4], {f"nodes.{n}.parameters.warmup_camera": "still" for n in AGENT_NODES}),
     "lift_sugarl": ("configs/demo.yaml", [0, 1], {}),
     "lift_random_view": ("configs/demo.yaml", [0, 1], {f"nodes.{n}.parameters.sensory_policy": "random" for n in AGENT_NODES}),
@@ -160,41 +164,47 @@ def look_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
                              f"steps, no more than the random view ({theirs[VIS[0]]:.2f}).")
     lines += training_lines(runs, "look", seeds)
     lines += ["", "![where the optical axis met the table](results/look/gaze.png)", ""]
-    warmup_section(lines, runs, doc)
+    ablation_section(lines, runs, doc)
 
 
-def warmup_section(lines: list[str], runs: Path, doc: Path) -> None:
-    """The warm-up camera's ablation: look (sweep) against look_still, the same config with the camera
-    held still through the warm-up; the evaluation from look-away and the training episodes' camera."""
+def ablation_section(lines: list[str], runs: Path, doc: Path) -> None:
+    """The look experiment's ablations (LOOK_RUNS), each configs/look.yaml with one choice set back: the
+    learned camera from look_away and, from the bags, where the camera looked while it trained."""
     skipped: list[str] = []
     curves = episode_curves(runs, doc, LOOK_RUNS, "look_curves", ("cube_in_view", "turn_deg"),
                             "configs/look.yaml, training episodes (mean of the last 5), one line per seed", skipped, smooth=5)
     loaded = {name: _load(runs, name) for name in LOOK_RUNS}
-    lines += ["### The warm-up camera", "",
-              "look_still is `configs/look.yaml` with `warmup_camera: still` (`--run look_still`): the camera holds each "
-              "warm-up episode's start view, so the critic has seen no sensory action when learning starts. Learned camera "
-              "from look_away, arm visible: IQM [95% CI] and per seed; the last 5 training episodes per seed, from the bags: "
-              "the cube's start in view and the camera's turn per agent step (5 deg is the limit: a camera spinning); "
-              "and the cube's start in view over the warm-up's episodes (what the inverse model first learns from).", "",
-              "| run | warm-up camera | arm visible, look_away | per seed | cube in view, last 5 training episodes | "
-              "turn per step (deg), last 5 training episodes | cube in view, warm-up |", "|---|---|---|---|---|---|---|"]
+    lines += ["### Ablations", "",
+              "Each is `configs/look.yaml` with one choice set back (`python -m sugarl_ros.tools.results --run NAME`): "
+              "look_pair reads the frame pair (o_t, o_t+1) instead of o_t+1 and the difference (`inverse_frames: pair`); "
+              "look_still holds the camera still through the warm-up (`warmup_camera: still`), so the critic has seen "
+              "no sensory action when learning starts. Learned camera from look_away, arm visible: IQM [95% CI] and per "
+              "seed; the update at which the held-out inverse model first beat the blind guess, per seed (-1: never); "
+              "the last 5 training episodes per seed, from the bags: the cube's start in view and the camera's turn per "
+              "agent step (5 deg is the limit: a camera spinning); and the cube's start in view over the warm-up's "
+              "episodes (what the inverse model first learns from).", "",
+              "| run | inverse frames | warm-up camera | arm visible, look_away | per seed | r_sugarl from update | "
+              "cube in view, last 5 training episodes | turn per step (deg), last 5 training episodes | cube in view, "
+              "warm-up |", "|---|---|---|---|---|---|---|---|---|"]
     for name, found in loaded.items():
         if found is None:
-            lines.append(f"| {name} | | not run yet (`python -m sugarl_ros.tools.results --run {name}`) | | | | |")
+            lines.append(f"| {name} | | | not run yet (`python -m sugarl_ros.tools.results --run {name}`) | | | | | |")
             continue
-        metrics, _ = found
+        metrics, summary = found
         m = metrics["results"]["learned"]["look_away"]
         given = trainer_parameters(runs, name)
-        warmup = given.warmup_camera if given else "?"
         last = {key: ", ".join(f"{np.mean([r[key] for r in rows[-5:]]):.2f}" for rows in curves.get(name, {}).values()) or "n/a"
                 for key in ("cube_in_view", "turn_deg")}
         starts = given.learning_starts if given else -1
         warm = ", ".join(f"{np.mean([r['cube_in_view'] for r in rows if r['agent_step'] <= starts]):.2f}"
                          for rows in curves.get(name, {}).values() if any(r["agent_step"] <= starts for r in rows)) or "n/a"
-        lines.append(f"| {name} | {warmup} | {iqm_cell(m, VIS[0])} | {', '.join(f'{x[VIS[0]]:.2f}' for x in m['seeds'])} "
+        gates = ", ".join(str(informative_since(rows)) for rows in _curves(runs, name, summary["seeds"]).values()) or "n/a"
+        lines.append(f"| {name} | {given.inverse_frames if given else '?'} | {given.warmup_camera if given else '?'} "
+                     f"| {iqm_cell(m, VIS[0])} | {', '.join(f'{x[VIS[0]]:.2f}' for x in m['seeds'])} | {gates} "
                      f"| {last['cube_in_view']} | {last['turn_deg']} | {warm} |")
-    if loaded["look_still"] is not None:
-        lines += training_lines(runs, "look_still", loaded["look_still"][1]["seeds"], label="Training of look_still")
+    for name in LOOK_RUNS[1:]:
+        if loaded[name] is not None:
+            lines += training_lines(runs, name, loaded[name][1]["seeds"], label=f"Training of {name}")
     lines += [""]
     if skipped:
         lines += ["Bags left out of the curves (the trainer skips them too): " + "; ".join(skipped), ""]
@@ -216,7 +226,7 @@ def trainer_parameters(runs: Path, name: str):
     return None
 
 
-LOOK_RUNS = ("look", "look_still")
+LOOK_RUNS = ("look", "look_pair", "look_still")   # the experiment, then its ablations
 LIFT_RUNS = ("lift_sugarl", "lift_random_view", "lift_single_policy", "lift_no_sugarl", "lift_information")
 TABLE_TOP_Z = 0.8   # robosuite's table_offset z for the single-arm tasks
 # Lift's cube at reset: the table top plus the cube's half height (0.02), within 3 cm of the table centre
@@ -397,7 +407,7 @@ def lift_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
     lines.append("")
 
 
-def paper_section(lines: list[str], runs: Path) -> None:
+def paper_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
     lines += ["## (c) The paper's Lift run (`configs/paper_lift.yaml`)", ""]
     loaded = _load(runs, "paper_lift")
     if loaded is None:
@@ -429,14 +439,34 @@ def keep_sources(runs: Path, doc: Path) -> None:
                     shutil.copyfile(path, target / f"{seed_dir.name}_{src}")
 
 
+def sections_of(text: str) -> dict[str, list[str]]:
+    """A generated document's sections by their `## ` heading line, each as its lines (heading first)."""
+    found: dict[str, list[str]] = {}
+    current: list[str] | None = None
+    for line in text.split("\n"):
+        if line.startswith("## "):
+            current = found.setdefault(line, [])
+        if current is not None:
+            current.append(line)
+    return found
+
+
 def write(runs: Path = RUNS, doc: Path = DOC) -> Path:
+    """Generate `doc` from the runs in `runs`. A section none of whose experiments is in `runs` (a fresh
+    clone has no runs/) keeps its text from the existing `doc`, as generated from those runs' files (kept
+    in docs/results/): regenerating one section does not need every experiment rerun."""
     lines = ["# Results", "", "Generated by `python -m sugarl_ros.tools.results` from the metrics files of `runs/results/`, "
-             "copied into `docs/results/` (do not edit by hand). Hardware of the runs: "
+             "copied into `docs/results/` (do not edit by hand; a section whose runs are not in `runs/results/` is kept "
+             "as it was generated from them). Hardware of the runs: "
              f"{os.cpu_count()} CPU cores ({platform.processor() or platform.machine()}), "
              "no GPU, unless a section says otherwise.", ""]
-    look_section(lines, runs, doc)
-    lift_section(lines, runs, doc)
-    paper_section(lines, runs)
+    previous = sections_of(doc.read_text()) if doc.exists() else {}
+    for section, names in ((look_section, LOOK_RUNS), (lift_section, LIFT_RUNS), (paper_section, ("paper_lift",))):
+        part: list[str] = []
+        section(part, runs, doc)
+        if part[0] in previous and all(_load(runs, name) is None for name in names):
+            part = previous[part[0]]
+        lines += part
     doc.parent.mkdir(parents=True, exist_ok=True)
     doc.write_text("\n".join(lines))
     keep_sources(runs, doc)
