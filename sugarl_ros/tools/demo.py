@@ -221,8 +221,15 @@ def part_report(part: str, out: Path, overrides: dict, train_s: float, eval_s: f
     return lines
 
 
+# make demo's own sizes (the report's config lines name them): the Lift part stops at half of
+# configs/demo.yaml's 800 updates, which learn nothing of Lift either (docs/results.md (b) has the full runs
+# against their baselines), so that both parts, setup included, fit 20 minutes on a 2-core machine
+# without AVX-512 (22.7 min with 800: setup 3.0, look 10.4 + 1.4, Lift 6.5 + 1.1)
+DEMO = {"lift": {"nodes.trainer.parameters.max_updates": 400}}
+
+
 def run_part(part: str, out: Path, quick: bool, episodes: int, timeout: float) -> list[str]:
-    overrides = dict(QUICK) if quick else {}
+    overrides = dict(QUICK) if quick else dict(DEMO.get(part, {}))
     if quick and part == "look":
         overrides["nodes.trainer.parameters.max_updates"] = 20
     with ros_domain():   # the caller's ROS_DOMAIN_ID, else one no other process on this machine uses
