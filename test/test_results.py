@@ -3,6 +3,7 @@ verdict computed from them, experiments not run said to be not run, and the sour
 from __future__ import annotations
 
 import json
+import shutil
 
 from sugarl_ros.tools.results import write
 
@@ -100,7 +101,6 @@ def test_a_section_whose_runs_are_absent_keeps_its_text_and_the_others_regenerat
     first = write(tmp_path / "runs", doc).read_text()
     lift = first[first.index("## (b)"):first.index("## (c)")]
     assert "| lift_sugarl | 2 | 2200 (800) | 5.08 [4.95, 5.23] / " in lift
-    import shutil
     shutil.rmtree(tmp_path / "runs")
     _look(tmp_path, learned=(0.8, 0.7, 0.9), random=(0.2, 0.1, 0.3))      # section (a) rerun, (b) not here
     second = write(tmp_path / "runs", doc).read_text()

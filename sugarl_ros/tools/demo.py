@@ -230,8 +230,6 @@ DEMO = {"lift": {"nodes.trainer.parameters.max_updates": 400}}
 
 def run_part(part: str, out: Path, quick: bool, episodes: int, timeout: float) -> list[str]:
     overrides = dict(QUICK) if quick else dict(DEMO.get(part, {}))
-    if quick and part == "look":
-        overrides["nodes.trainer.parameters.max_updates"] = 20
     with ros_domain():   # the caller's ROS_DOMAIN_ID, else one no other process on this machine uses
         train_s = collect_and_train(CONFIGS[part], out, overrides, timeout, max_updates_of(CONFIGS[part], overrides))
     start = time.monotonic()
