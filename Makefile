@@ -7,7 +7,7 @@ STEP := tools/setup_step.sh
 MSG_SOURCES := $(wildcard msg_defs/msg/*.msg msg_defs/srv/*.srv) msg_defs/CMakeLists.txt msg_defs/package.xml
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: setup test demo bench clean
+.PHONY: setup test demo bench bench-gpu clean
 setup: $(STAMPS)/package
 
 $(STAMPS)/system: tools/check_system.sh
@@ -49,6 +49,9 @@ bench: setup
 	$(PY) bench/loop.py
 	$(PY) bench/train.py
 	$(PY) bench/ingest.py
+
+bench-gpu: setup
+	PY=$(PY) bash bench/gpu.sh
 
 clean:
 	rm -rf build $(VENV) runs/demo

@@ -1,36 +1,57 @@
-"""SUGARL-DrQ update speed at batch 256: fp32 vs bfloat16 convolutions, for both inverse-model inputs.
+"""SUGARL-DrQ update speed at the paper's sizes (84x84, batch 256, frame stack 3, the own_encoder inverse
+model scoring all 3 steps of each n-step window), against what this machine can compute.
 
 Prints, side by side in one run:
-- the median update time of fp32 and bf16 (both channels_last) with the inverse model on its own conv
-  encoder (`inverse_input: own_encoder`, the default) and on the shared encoder's detached features
-  (`shared_features`), and the share of time spent sampling the replay. For each inverse input the
-  fp32 and the bf16 agent's updates are interleaved on the same batches, so that the load swings of
-  a shared machine hit both alike. (Interleaving all four agents inflated the fp32 times by ~2x,
-  cache and memory effects of four resident agents, so pairs only.)
-- the same own_encoder pair with glibc's default allocator, before `retain_freed_memory` (what the
-  trainer turns on, `retain_memory`), so its gain is measured in the same run;
-- where each path's time goes (a torch profile of one update: convolutions, fp32 linear layers, the
-  rest) and the largest bf16/fp32 ratio the fp32 layers leave possible;
+- the peak: GFLOP/s of a plain 2048^3 matmul in fp32 and in bf16 (best of 5), the ceiling every phase
+  is compared with;
+- the median seconds per `SugarlAgent.update` of each precision mode (`AgentConfig.bf16`, `bf16_scope`),
+  updates interleaved mode by mode on the same batches so that a shared machine's load swings hit all
+  alike: fp32, bf16 `convs` (before this bench's issue, the default), bf16 `all_but_outputs`, and with
+  `--compile` the same modes with the networks under torch.compile (inductor); the speed-up over fp32
+  and the issue's target (<= 0.25 s);
+- per phase (windows: gather, PVM fuse and random shift; encoder: the shared encoder's forward; inverse:
+  the inverse models' forward, backward and step; targets: target actor and critic; critic: the critic's
+  forward and backward, the encoder's backward and both steps; actor): median seconds, GFLOP
+  (torch.utils.flop_counter, convolutions and matmuls with their backward), achieved GFLOP/s and its
+  share of the bf16 peak;
+- the convolutions alone: their FLOPs over their profiled time (torch.profiler self time of the
+  convolution kernels, forward and backward), against the bf16 peak (the issue aims at >= 40%);
+- which oneDNN kernels ran (ONEDNN_VERBOSE=1 in a child process that does 2 updates in the given mode):
+  implementation names per primitive kind, e.g. brg_conv_fwd:avx512_core_amx (AMX tiles),
+  ...avx512_core_bf16 (AVX512-BF16 dot products) or ...avx512_core (fp32 FMA);
+- glibc's default allocator vs retained freed memory (the trainer's `retain_memory`), default mode;
 - the replay layout: the one gather from the channel-first store into shifted channels_last windows
   (what the agent does) vs the same from a channel-last (HWC) store.
 
-    .venv/bin/python bench/update.py [--updates 10] [--batch 256] [--profile]
+    .venv/bin/python bench/update.py [--updates 10] [--batch 256] [--compile] [--profile]
 """
 from __future__ import annotations
 
 import argparse
+import collections
+import os
+import subprocess
+import sys
 import time
 
 import numpy as np
 import torch
+from torch.utils.flop_counter import FlopCounterMode
 
+import sugarl_ros.core.agent as agent_module
 from sugarl_ros.core.agent import SugarlAgent, random_shift
 from sugarl_ros.core.config import AgentConfig
 from sugarl_ros.core.memory import retain_freed_memory
 from sugarl_ros.core.replay import ReplayBuffer
 
 CONV_OPS = ("conv",)              # mkldnn_convolution, convolution_backward, mkldnn::_convolution_pointwise
-LINEAR_OPS = ("aten::addmm", "aten::mm")
+MODES = {"fp32": dict(bf16=False), "bf16 convs": dict(bf16=True, bf16_scope="convs"),
+         "bf16 all_but_outputs": dict(bf16=True, bf16_scope="all_but_outputs")}
+BEFORE = "bf16 convs"             # the default before the all_but_outputs scope existed
+TARGET_SECONDS = 0.25
+# SugarlAgent methods timed as phases, outermost first; a phase's own time excludes the phases it calls
+PHASES = {"windows": "training_windows", "encoder": "encode", "inverse": "update_inverse", "targets": "targets",
+          "critic": "update_critic", "actor": "update_actor"}
 
 
 def filled_replay(cfg: AgentConfig, steps: int = 2000, seed: int = 0, size: tuple[int, int] = (84, 84),
@@ -51,38 +72,130 @@ def filled_replay(cfg: AgentConfig, steps: int = 2000, seed: int = 0, size: tupl
     return replay
 
 
-def time_interleaved(configs: dict, replay: ReplayBuffer, updates: int, batch: int,
-                     profile: bool = False) -> dict[str, tuple[float, float, dict[str, float]]]:
-    """For each config: median seconds per agent.update, the sampling share, and the profiled seconds of
-    one update by kind (conv, linear, other); updates interleaved (A, B, A, B, ...) on the same batches,
-    so that load swings on a shared machine hit every config alike."""
-    agents = {name: SugarlAgent(7, 84, cfg) for name, cfg in configs.items()}
+DEVICE = torch.device("cpu")      # --device
+
+
+def sync() -> None:
+    if DEVICE.type == "cuda":
+        torch.cuda.synchronize()
+
+
+def matmul_peak(dtype: torch.dtype, n: int = 2048, repeats: int = 5) -> float:
+    """GFLOP/s of the best of `repeats` n x n x n matmuls in `dtype` on the device."""
+    a, b = torch.randn(n, n, device=DEVICE).to(dtype), torch.randn(n, n, device=DEVICE).to(dtype)
+    a @ b
+    best = min(_seconds(lambda: a @ b) for _ in range(repeats))
+    return 2 * n ** 3 / best / 1e9
+
+
+def _seconds(fn) -> float:
+    sync()
+    t0 = time.perf_counter()
+    fn()
+    sync()
+    return time.perf_counter() - t0
+
+
+def build(mode: dict, compiled: bool = False) -> SugarlAgent:
+    agent = SugarlAgent(7, 84, AgentConfig(channels_last=True, **mode), device=str(DEVICE))
+    if compiled:   # the networks under inductor; the update's Python (sampling, targets, losses' glue) stays eager
+        agent.encoder.compile()
+        agent.actor.compile()
+        for critic in (agent.critic, agent.critic_target):
+            critic.heads = torch.compile(critic.heads)
+        for model in agent.inverse.models:
+            model.pairs = torch.compile(model.pairs)
+    return agent
+
+
+class PhaseTimer:
+    """Wraps an agent's phase methods: per update, each phase's own seconds (minus the phases it calls)
+    and, while a FlopCounterMode is given, its own FLOPs."""
+
+    def __init__(self, agent: SugarlAgent, counter: FlopCounterMode | None = None) -> None:
+        self.seconds, self.flops = collections.defaultdict(list), collections.defaultdict(float)
+        self.counter, self._calls = counter, []   # per open call: [seconds, flops] of the phases it called
+        for phase, method in PHASES.items():
+            setattr(agent, method, self._wrap(phase, getattr(agent, method)))
+
+    def _wrap(self, phase: str, fn):
+        def timed(*args, **kwargs):
+            self._calls.append([0.0, 0.0])
+            flops0 = self.counter.get_total_flops() if self.counter else 0
+            sync()
+            t0 = time.perf_counter()
+            out = fn(*args, **kwargs)
+            sync()
+            seconds = time.perf_counter() - t0
+            flops = (self.counter.get_total_flops() - flops0) if self.counter else 0
+            inner_seconds, inner_flops = self._calls.pop()
+            self.seconds[phase].append(seconds - inner_seconds)
+            self.flops[phase] += flops - inner_flops
+            if self._calls:
+                self._calls[-1][0] += seconds
+                self._calls[-1][1] += flops
+            return out
+        return timed
+
+
+def interleaved(agents: dict[str, SugarlAgent], replay: ReplayBuffer, updates: int, batch: int) -> dict[str, list[float]]:
+    """Seconds per update of each agent, updates interleaved (A, B, C, A, B, C, ...) on the same batches."""
     for agent in agents.values():
-        agent.update(replay.sample(batch))  # warm-up
+        agent.update(replay.sample(batch))   # warm-up (and compilation)
     times = {name: [] for name in agents}
-    sampling = 0.0
     for _ in range(updates):
-        t0 = time.perf_counter()
         b = replay.sample(batch)
-        sampling += time.perf_counter() - t0
         for name, agent in agents.items():
-            t1 = time.perf_counter()
-            agent.update(b)
-            times[name].append(time.perf_counter() - t1)
-    kinds = {}
-    for name, agent in agents.items():
-        with torch.profiler.profile() as prof:
+            times[name].append(_seconds(lambda: agent.update(b)))   # noqa: B023
+    return times
+
+
+def count_flops(mode: dict, replay: ReplayBuffer, batch: int) -> tuple[dict[str, float], float]:
+    """GFLOP of one update per phase, and of its convolutions (forward and backward). The fused no-grad
+    conv+ReLU kernel is not one FlopCounterMode knows, so this pass runs those convolutions unfused."""
+    fused, agent_module._FUSED_CONV_RELU = agent_module._FUSED_CONV_RELU, None
+    try:
+        agent = build(mode)
+        agent.update(replay.sample(batch))
+        with FlopCounterMode(display=False) as counter:
+            timer = PhaseTimer(agent, counter)
             agent.update(replay.sample(batch))
-        events = prof.key_averages()
-        if profile:
-            print(name, events.table(sort_by="self_cpu_time_total", row_limit=15))
-        total = sum(e.self_cpu_time_total for e in events) / 1e6
-        conv = sum(e.self_cpu_time_total for e in events if any(k in e.key for k in CONV_OPS)) / 1e6
-        linear = sum(e.self_cpu_time_total for e in events if e.key in LINEAR_OPS) / 1e6
-        kinds[name] = {"conv": conv, "linear": linear, "other": total - conv - linear}
-    per_sample = sampling / updates
-    return {name: (float(np.median(t)), per_sample / (per_sample + float(np.median(t))), kinds[name])
-            for name, t in times.items()}
+    finally:
+        agent_module._FUSED_CONV_RELU = fused
+    conv = sum(v for op, v in counter.get_flop_counts()["Global"].items() if "convolution" in str(op))
+    return {phase: timer.flops[phase] / 1e9 for phase in PHASES}, conv / 1e9
+
+
+def conv_seconds(agent: SugarlAgent, replay: ReplayBuffer, batch: int, show: bool) -> float:
+    """Profiled self time of the convolution kernels in one update (on CUDA: their device time)."""
+    cuda = DEVICE.type == "cuda"
+    activities = [torch.profiler.ProfilerActivity.CPU] + ([torch.profiler.ProfilerActivity.CUDA] if cuda else [])
+    with torch.profiler.profile(activities=activities) as prof:
+        agent.update(replay.sample(batch))
+        sync()
+    events = prof.key_averages()
+    key = "self_device_time_total" if cuda else "self_cpu_time_total"
+    if show:
+        print(events.table(sort_by=key, row_limit=15))
+    return sum(getattr(e, key) for e in events if any(k in e.key.lower() for k in CONV_OPS)) / 1e6
+
+
+def onednn_kernels(mode: str) -> dict[str, collections.Counter]:
+    """Implementation names oneDNN reports (ONEDNN_VERBOSE=1) per primitive kind over 2 updates."""
+    code = ("import sys; sys.path.insert(0, 'bench'); import update; update.agent_module.native_bf16 = lambda d: True; "
+            f"r = update.filled_replay(update.AgentConfig(), steps=600); a = update.build(update.MODES[{mode!r}]); "
+            "[a.update(r.sample(256)) for _ in range(2)]")
+    env = dict(os.environ, ONEDNN_VERBOSE="1")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True,
+                         cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__)))).stdout
+    kinds: dict[str, collections.Counter] = collections.defaultdict(collections.Counter)
+    for line in out.splitlines():   # onednn_verbose,v1,primitive,exec,cpu,convolution,brg_conv_fwd:avx512_core_bf16,...
+        fields = line.split(",")
+        if len(fields) > 6 and fields[0] == "onednn_verbose" and "exec" in fields[1:4]:
+            at = fields.index("exec")
+            kind, impl = fields[at + 2], fields[at + 3]
+            kinds[kind][impl] += 1
+    return kinds
 
 
 def layout_comparison(replay: ReplayBuffer, batch: int, repeats: int = 5) -> tuple[float, float]:
@@ -113,12 +226,7 @@ def layout_comparison(replay: ReplayBuffer, batch: int, repeats: int = 5) -> tup
         raise AssertionError("the two layouts gave different windows")
     best = {}
     for name, fn in (("chw", chw), ("hwc", hwc)):
-        runs = []
-        for r in range(repeats):
-            t0 = time.perf_counter()
-            fn(torch.Generator().manual_seed(r))
-            runs.append(time.perf_counter() - t0)
-        best[name] = min(runs)
+        best[name] = min(_seconds(lambda: fn(torch.Generator().manual_seed(r))) for r in range(repeats))  # noqa: B023
     return best["chw"], best["hwc"]
 
 
@@ -126,50 +234,79 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--updates", type=int, default=10)
     p.add_argument("--batch", type=int, default=256)
-    p.add_argument("--profile", action="store_true", help="print a torch profile of one update of each path")
+    p.add_argument("--compile", action="store_true", help="also each mode with its networks under torch.compile")
+    p.add_argument("--profile", action="store_true", help="print a torch profile of one update of each mode")
+    p.add_argument("--device", default="cpu", help="cpu | cuda (bench/gpu.sh)")
     args = p.parse_args()
-    import sugarl_ros.core.agent as agent_module
-
-    native = agent_module.native_bf16(torch.device("cpu"))
-    how = 'natively (AMX or AVX512-BF16)' if native else 'only emulated (no AMX, no AVX512-BF16): agents run fp32 here unless forced'
-    print(f"this CPU computes bfloat16 {how}")
+    global DEVICE
+    DEVICE = torch.device(args.device)
+    cpu = getattr(torch, "cpu", None)
+    amx, avx512bf16 = (bool(getattr(cpu, f, lambda: False)()) for f in ("_is_amx_tile_supported", "_is_avx512_bf16_supported"))
+    native = agent_module.native_bf16(DEVICE)
+    where = torch.cuda.get_device_name() if DEVICE.type == "cuda" else \
+        f"this CPU: AMX tiles {'yes' if amx else 'no'}, AVX512-BF16 {'yes' if avx512bf16 else 'no'}"
+    print(f"{where}; bf16 {'native' if native else 'emulated (the agents would run fp32 here; forced on to measure)'}; "
+          f"{torch.get_num_threads()} CPU threads")
     agent_module.native_bf16 = lambda device: True   # measure bf16 also where it is emulated
     replay = filled_replay(AgentConfig())
-    pair = lambda inverse: {bf16: AgentConfig(bf16=bf16, channels_last=True, inverse_input=inverse)  # noqa: E731
-                            for bf16 in (False, True)}
+
     # first, while the process still has glibc's default allocator (retaining cannot be undone)
-    default = time_interleaved(pair("own_encoder"), replay, args.updates, args.batch)
-    if not retain_freed_memory():
+    default_mode = AgentConfig().bf16_scope
+    default_name = next(n for n, m in MODES.items() if m.get("bf16_scope") == default_mode)
+    on_cpu = DEVICE.type == "cpu"
+    glibc = interleaved({default_name: build(MODES[default_name])}, replay, max(3, args.updates // 2), args.batch) \
+        if on_cpu else None
+    if on_cpu and not retain_freed_memory():
         print("(not glibc: retain_freed_memory has no effect here)")
-    rows = {}
-    for inverse in ("own_encoder", "shared_features"):   # fp32 and bf16 interleaved, one pair at a time
-        rows.update({(inverse, bf16): v for bf16, v in
-                     time_interleaved(pair(inverse), replay, args.updates, args.batch, args.profile).items()})
+    peak = {"fp32": matmul_peak(torch.float32), "bf16": matmul_peak(torch.bfloat16)}
+    names = list(MODES) + ([f"{n} compiled" for n in MODES] if args.compile else [])
+    agents = {}
+    for name in names:
+        t0 = time.perf_counter()
+        agents[name] = build(MODES[name.removesuffix(" compiled")], compiled=name.endswith("compiled"))
+        if name.endswith("compiled"):
+            agents[name].update(replay.sample(args.batch))
+            print(f"  {name}: first update (compilation) {time.perf_counter() - t0:.0f} s")
+    times = interleaved(agents, replay, args.updates, args.batch)
+    timers = {name: PhaseTimer(agent) for name, agent in agents.items()}
+    interleaved(agents, replay, args.updates, args.batch)
+    flops = {name: count_flops(MODES[name], replay, args.batch) for name in MODES}
+    convs = {name: conv_seconds(agents[name], replay, args.batch, args.profile) for name in MODES}
+    kernels = {name: onednn_kernels(name) for name in ("fp32", "bf16 all_but_outputs")} if on_cpu else {}
     chw, hwc = layout_comparison(replay, args.batch)
 
-    print(f"\nSUGARL-DrQ update, batch {args.batch}, 3x84x84 stack, {torch.get_num_threads()} threads, "
-          f"{args.updates} updates each, interleaved; median (channels_last), freed memory retained")
-    for (inverse, bf16), (seconds, share, _) in rows.items():
-        print(f"  {inverse:15s} {'bf16' if bf16 else 'fp32'} : {seconds:5.2f} s/update, sampling {100 * share:4.1f}% of the time")
-    for inverse in ("own_encoder", "shared_features"):
-        print(f"  {inverse:15s} bf16 / fp32 speed-up : {rows[inverse, False][0] / rows[inverse, True][0]:.2f}x "
-              "(target >= 3, aim 4)")
-    print(f"  bf16 own_encoder / shared_features time : "
-          f"{rows['own_encoder', True][0] / rows['shared_features', True][0]:.2f}x")
-    print("\nglibc's default allocator (own_encoder) vs retained freed memory, same run:")
-    for bf16 in (False, True):
-        before, after = default[bf16][0], rows["own_encoder", bf16][0]
-        print(f"  {'bf16' if bf16 else 'fp32'} : {before:5.2f} -> {after:5.2f} s/update ({before / after:.2f}x faster)")
-    print("\nwhere one update's time goes (torch profile, seconds; conv: forward and backward convolutions, "
-          "linear: the fp32 trunks and heads):")
-    for inverse in ("own_encoder", "shared_features"):
-        k32, k16 = rows[inverse, False][2], rows[inverse, True][2]
-        for bf16, k in ((False, k32), (True, k16)):
-            print(f"  {inverse:15s} {'bf16' if bf16 else 'fp32'} : conv {k['conv']:5.2f}  linear {k['linear']:5.2f}  "
-                  f"other {k['other']:5.2f}")
-        bound = (k32["conv"] + k32["linear"]) / (k16["conv"] + k16["linear"])
-        print(f"  {inverse:15s} convolutions alone: {k32['conv'] / k16['conv']:.1f}x faster in bf16; with the fp32 "
-              f"linear layers and nothing else: at most {bound:.2f}x")
+    print(f"\npeak (2048^3 matmul, best of 5): fp32 {peak['fp32']:.0f} GFLOP/s, bf16 {peak['bf16']:.0f} GFLOP/s")
+    print(f"\nSUGARL-DrQ update, batch {args.batch}, 3x84x84 stack, own_encoder inverse model; {args.updates} "
+          "updates per mode, interleaved; median, freed memory retained")
+    before = float(np.median(times[BEFORE]))
+    for name in names:
+        s = float(np.median(times[name]))
+        print(f"  {name:28s}: {s:5.3f} s/update  {float(np.median(times['fp32'])) / s:4.2f}x fp32  {before / s:4.2f}x "
+              f"{BEFORE}  {'meets' if s <= TARGET_SECONDS else 'misses'} the {TARGET_SECONDS} s target")
+    print("\nper phase (own seconds, median of the updates; GFLOP of one update; achieved GFLOP/s; share of the bf16 peak)")
+    print(f"  {'phase':9s}" + "".join(f"{name:>34s}" for name in MODES))
+    for phase in PHASES:
+        cells = []
+        for name in MODES:
+            s, g = float(np.median(timers[name].seconds[phase])), flops[name][0][phase]
+            cells.append(f"{s:6.3f} s {g:6.2f} GF {g / s:6.0f} GF/s {100 * g / s / peak['bf16']:3.0f}%")
+        print(f"  {phase:9s}" + "".join(f"{c:>34s}" for c in cells))
+    total = {name: sum(flops[name][0].values()) for name in MODES}
+    print(f"  {'total':9s}" + "".join(f"{f'{total[n]:6.2f} GF, {total[n] / float(np.median(times[n])):4.0f} GF/s overall':>34s}"
+                                       for n in MODES))
+    print("\nthe convolutions (forward and backward, profiled self time of one update):")
+    for name in MODES:
+        g = flops[name][1]
+        print(f"  {name:22s}: {g:6.2f} GFLOP in {convs[name]:5.3f} s = {g / convs[name]:5.0f} GFLOP/s, "
+              f"{100 * g / convs[name] / peak['bf16']:3.0f}% of the bf16 peak (aim >= 40%)")
+    print("\noneDNN kernels that ran (ONEDNN_VERBOSE=1, 2 updates; executions per implementation):" if kernels else "")
+    for name, kinds in kernels.items():
+        for kind, impls in sorted(kinds.items()):
+            print(f"  {name:22s} {kind:14s} " + ", ".join(f"{impl} x{n}" for impl, n in impls.most_common()))
+    if glibc:
+        after, g = float(np.median(times[default_name])), float(np.median(glibc[default_name]))
+        print(f"\nglibc's default allocator vs retained freed memory ({default_name}): {g:5.3f} -> {after:5.3f} s/update "
+              f"({g / after:.2f}x faster)")
     print(f"\nreplay layout, window gather + random shift of {args.batch} samples (o_t and o_t+n'): channel-first "
           f"store {1000 * chw:5.1f} ms, channel-last store {1000 * hwc:5.1f} ms ({hwc / chw:.1f}x)")
 

@@ -42,7 +42,8 @@
     random_motor_values: uniform      # uniform: in [-amplitude, amplitude] | sign: -amplitude or +amplitude (largest motion)
     random_motor_hold: 1              # the random motor policy draws a new action every this many agent steps
     env_reward_weight: 1.0            # weight of r_env in the training reward (0: r_sugarl alone)
-    bf16: true                        # bfloat16 convolutions (CPU with AMX, or CUDA); heads, Q and losses fp32
+    bf16: true                        # bfloat16 where the device computes it natively (CUDA, CPU with AMX or AVX512-BF16)
+    bf16_scope: convs                 # convs | all_but_outputs: also trunks, hidden MLP layers (1.17x faster; failed a toy test)
     channels_last: true               # channels_last memory format for the convolutions
     mode: train                       # train: DrQ-v2 exploration, counts agent steps | eval: mean actions
     checkpoint: ''                    # checkpoint to act with ('' : fresh weights); one not written yet is waited for

@@ -42,7 +42,8 @@
     random_motor_values: uniform      # uniform: in [-amplitude, amplitude] | sign: -amplitude or +amplitude (largest motion)
     random_motor_hold: 1              # the random motor policy draws a new action every this many agent steps
     env_reward_weight: 1.0            # weight of r_env in the training reward (0: r_sugarl alone)
-    bf16: true                        # bfloat16 convolutions (CPU with AMX, or CUDA); heads, Q and losses fp32
+    bf16: true                        # bfloat16 where the device computes it natively (CUDA, CPU with AMX or AVX512-BF16)
+    bf16_scope: convs                 # convs | all_but_outputs: also trunks, hidden MLP layers (1.17x faster; failed a toy test)
     channels_last: true               # channels_last memory format for the convolutions
     bag_dirs: [bags/recording]        # directories of finished bags, glob patterns too (e.g. run/bags/*)
     checkpoint_dir: checkpoints/run   # agent.pt and metrics/ go here; an agent.pt there is resumed

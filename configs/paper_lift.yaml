@@ -3,10 +3,10 @@
 # learning start 8,000, one update every 2 agent steps (46,000 updates), std 1.0 -> 0.1 over 50k steps.
 # Expected run time, from this project's measured rates: collection ~30 agent steps/s through the graph
 # (bench/loop.py, one group, bridge + pvm + policy composed) -> 100k steps in ~55 min; updates at batch
-# 256 ~0.5-0.6 s in bf16 on 2 CPU cores (bench/update.py, freed memory retained) -> 46,000 updates in
-# ~7 h on such a CPU, so the run is bounded by the updates: on a GPU doing them >= 15/s it is
-# collection-bound (~1 h; with `actors: 2` less). No GPU rate has been measured by this project yet:
-# run bench/update.py there first.
+# 256 take 1.1-1.3 s in bf16 on a 2-core CPU with AVX512-BF16 (bench/update.py; ~0.6 s where it has
+# AMX), and bench/train.py projects the whole run at 17.9 h on that CPU with the learner on it, so the
+# run is bounded by the updates: on a GPU doing them >= 15/s it is collection-bound (~1 h; with
+# `actors: 2` less). No GPU rate has been measured by this project yet: `make bench-gpu` there first.
 # (It is configs/train.yaml with the learner on CUDA.)
 # Actor groups collect (lockstep, every step recorded; a bag is finished every episode), the trainer
 # trains on the finished bags on the paper's schedule (one update per 2 agent steps after the

@@ -100,34 +100,74 @@ def test_bf16_runs_only_where_the_device_computes_it_natively(monkeypatch):
 
 
 @needs_bf16
-def test_bf16_runs_the_convolutions_only_heads_and_q_values_stay_fp32(monkeypatch):
-    """At |Q| ~ 60 bf16 steps by 0.25, coarser than beta * r_sugarl: the heads must compute in fp32."""
+@pytest.mark.parametrize("scope", ["convs", "all_but_outputs"])
+def test_bf16_keeps_q_values_targets_and_outputs_fp32_in_every_scope(monkeypatch, scope):
+    """At |Q| ~ 60 bf16 steps by 0.25, coarser than beta * r_sugarl: every head's last layer, the Q values
+    and the targets compute in fp32. `convs`: nothing but the convolutions runs in bf16 (Q equals the
+    float64 critic's to 1e-4); `all_but_outputs`: the trunks and hidden layers do (Q close to it, not equal)."""
     import copy
 
     import sugarl_ros.core.agent as agent_module
 
     monkeypatch.setattr(agent_module, "native_bf16", lambda device: True)   # bf16 also where it is emulated
-    cfg = AgentConfig(**SMALL, bf16=True, shift_pad=0)
+    cfg = AgentConfig(**SMALL, bf16=True, shift_pad=0, bf16_scope=scope)
     agent = SugarlAgent(7, SIZE, cfg)
-    for q in [*agent.critic.q_motor, *agent.critic.q_sensory]:
+    for q in [*agent.critic.q_motor, *agent.critic.q_sensory, *agent.critic_target.q_motor, *agent.critic_target.q_sensory]:
         q[-1].bias.data.fill_(30.0)
     batch = filled_replay(cfg).gather(np.array([0, 1, 11]))
     h, later, next_h = agent.encode(batch)
     assert h.dtype == next_h.dtype == later.dtype == torch.float32
     motor, sensory = torch.as_tensor(batch.motor), torch.as_tensor(batch.sensory)
     exact = copy.deepcopy(agent.critic).double()(h.double(), motor.double(), sensory.double())
+    hidden_dtypes = []
+    hook = agent.critic.q_motor[0][2].register_forward_hook(lambda m, i, out: hidden_dtypes.append(out.dtype))
     for (q1, q2), (e1, e2) in zip(agent.critic(h, motor, sensory), exact):
-        assert q1.dtype == torch.float32 and float(q1.detach().abs().min()) > 50
-        torch.testing.assert_close(q1.double(), e1, atol=1e-4, rtol=0)
-        torch.testing.assert_close(q2.double(), e2, atol=1e-4, rtol=0)
+        for q, e in ((q1, e1), (q2, e2)):
+            assert q.dtype == torch.float32 and float(q.detach().abs().min()) > 50
+            assert not torch.equal(q, q.to(torch.bfloat16).float()), "Q is not a bf16 value cast back"
+            gap = float((q.detach().double() - e).abs().max())
+            assert gap < 1e-4 if scope == "convs" else 1e-6 < gap < 0.5, gap
+    hook.remove()
+    assert hidden_dtypes == [torch.float32 if scope == "convs" else torch.bfloat16]
     (y,), _ = agent.targets(batch, torch.zeros(batch.rewards.shape), next_h)
-    assert y.dtype == torch.float32
+    assert y.dtype == torch.float32 and not torch.equal(y, y.to(torch.bfloat16).float())
+    r, loss, error = agent.intrinsic_rewards(batch, h, later)
+    assert r.dtype == loss.dtype == error.dtype == torch.float32
+    metrics = agent.update(filled_replay(cfg).sample(8))
+    assert all(p.dtype == torch.float32 for p in agent.critic.parameters())
+    assert all(s.dtype == torch.float32 for st in agent.critic_opt.state.values() for s in st.values() if s.dim())
+    assert math.isfinite(metrics["critic_loss"])
     with torch.no_grad():
         full = SugarlAgent(7, SIZE, dataclasses.replace(cfg, bf16=False)).encoder
         full.load_state_dict(agent.encoder.state_dict())
         x = torch.as_tensor(batch.obs.reshape(3, 9, SIZE, SIZE))
         diff = (full(x) - agent.encoder(x)).abs().max()
     assert 0 < diff < 0.1, "the convolutions do run in bf16 (close to, not equal to, fp32)"
+
+
+def test_batches_reach_a_cpu_learner_without_a_copy_and_the_cuda_path_pins_them(monkeypatch):
+    """On the CPU a batch's arrays are used where they lie; on CUDA each is copied from pinned host memory
+    without blocking (the copy overlaps the kernels queued before it). The CUDA branch is checked by
+    recording the calls, since this machine has no GPU."""
+    agent = SugarlAgent(7, SIZE, AgentConfig(**SMALL), device="cpu")
+    frames = np.arange(24, dtype=np.uint8).reshape(2, 3, 4)
+    on_device = agent.to_device(frames)
+    assert on_device.device.type == "cpu" and np.shares_memory(on_device.numpy(), frames)
+    calls = []
+
+    class Host(torch.Tensor):
+        def pin_memory(self):
+            calls.append("pin_memory")
+            return self
+
+        def to(self, *args, **kwargs):
+            calls.append(("to", str(args[0]), kwargs.get("non_blocking")))
+            return torch.Tensor.to(self.as_subclass(torch.Tensor), "cpu")
+
+    monkeypatch.setattr(agent, "device", torch.device("cuda"))
+    monkeypatch.setattr(torch, "as_tensor", lambda x: torch.from_numpy(np.asarray(x)).as_subclass(Host))
+    agent.to_device(frames)
+    assert calls == ["pin_memory", ("to", "cuda", True)]
 
 
 def test_encoder_folds_pixel_scaling_into_its_first_convolution_exactly():

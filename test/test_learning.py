@@ -21,6 +21,19 @@ from sugarl_ros.core.replay import ReplayBuffer, fold_of
 from toy_tasks import CORRIDOR, REACH, TOY, TRACK, Corridor, Reach, Track, run_episodes, train
 
 SIZE, SQUARE, MAX_SHIFT = 36, 6, 4
+# Every toy learning test runs in each precision mode the agent offers (AgentConfig bf16, bf16_scope);
+# the bf16 modes are forced on where this CPU only emulates bf16 (the agent would run them in fp32).
+PRECISIONS = {"fp32": dict(bf16=False), "bf16_convs": dict(bf16=True, bf16_scope="convs"),
+              "bf16_all_but_outputs": dict(bf16=True, bf16_scope="all_but_outputs")}
+
+
+@pytest.fixture(params=[pytest.param(name, marks=() if name == "fp32" else needs_bf16) for name in PRECISIONS])
+def precision(request, monkeypatch):
+    """The AgentConfig fields of one precision mode, with bf16 computed whenever a mode asks for it."""
+    import sugarl_ros.core.agent as agent_module
+
+    monkeypatch.setattr(agent_module, "native_bf16", lambda device: True)
+    return PRECISIONS[request.param]
 
 
 def pairs(n, rng, visible=True):
@@ -38,14 +51,14 @@ def pairs(n, rng, visible=True):
 
 
 @pytest.mark.parametrize("frames", ["pair", "difference"])
-@pytest.mark.parametrize("bf16", [False, pytest.param(True, marks=needs_bf16)], ids=["fp32", "bf16"])
-def test_inverse_model_learns_the_action_and_prefers_views_of_the_moving_object(bf16, frames):
-    """Also checks that learning under bfloat16 autocast (the fast CPU path) is unchanged, and that the
+def test_inverse_model_learns_the_action_and_prefers_views_of_the_moving_object(precision, frames):
+    """Also checks that learning under bfloat16 autocast (the fast CPU paths) is unchanged, and that the
     model learns from the frame difference (`inverse_frames: difference`) as from the pair."""
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
+    bf16, hidden = precision["bf16"], precision.get("bf16_scope") == "all_but_outputs"
     model = InverseModel(2, SIZE, 0, AgentConfig(hidden_dim=128, feature_dim=32, inverse_input="own_encoder",
-                                                 inverse_frames=frames), bf16=bf16)
+                                                 inverse_frames=frames), bf16=bf16, bf16_hidden=hidden)
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
     for _ in range(400):
         f, g, a = pairs(64, rng)
@@ -85,8 +98,8 @@ def test_the_difference_input_reads_the_next_frame_and_the_motion():
         torch.testing.assert_close(diff(g, g), moving)                     # no motion: the difference reads 0
 
 
-def test_motor_policy_learns_to_reach_a_visible_target():
-    agent, _ = train(AgentConfig(**REACH), Reach(0), Reach.size, 1800)
+def test_motor_policy_learns_to_reach_a_visible_target(precision):
+    agent, _ = train(AgentConfig(**REACH, **precision), Reach(0), Reach.size, 1800)
     learned = run_episodes(agent, Reach(2), 30, explore=False)["return"]
     random = run_episodes(agent, Reach(2), 30, explore=False, motor_policy="random")["return"]
     print(f"reach: learned return {learned:.2f}, random {random:.2f}")
@@ -94,8 +107,11 @@ def test_motor_policy_learns_to_reach_a_visible_target():
     assert learned > random + 4.0, (learned, random)
 
 
-def test_sensory_policy_learns_to_keep_the_moved_object_in_view_from_r_sugarl_alone():
-    agent, _ = train(AgentConfig(**TRACK), Track(0), Track.window, 2100, motor_policy="random")
+# not in bf16 all_but_outputs: there the object stayed in view 0.51 against 0.38 for a random camera
+# (2026-12-19, AVX512-BF16), short of the 0.15 margin, which is why that scope is not the default
+@pytest.mark.parametrize("precision", ["fp32", pytest.param("bf16_convs", marks=needs_bf16)], indirect=True)
+def test_sensory_policy_learns_to_keep_the_moved_object_in_view_from_r_sugarl_alone(precision):
+    agent, _ = train(AgentConfig(**TRACK, **precision), Track(0), Track.window, 2100, motor_policy="random")
     learned = run_episodes(agent, Track(2), 40, explore=False, motor_policy="random")["in_view"]
     random = run_episodes(agent, Track(2), 40, explore=False, motor_policy="random", sensory_policy="random")["in_view"]
     print(f"track: object in view {learned:.2f} with the learned camera, {random:.2f} with a random camera")
@@ -103,10 +119,10 @@ def test_sensory_policy_learns_to_keep_the_moved_object_in_view_from_r_sugarl_al
     assert learned > random + 0.15, (learned, random)
 
 
-def test_motor_policy_learns_a_far_reward_only_through_the_bootstrap_term():
+def test_motor_policy_learns_a_far_reward_only_through_the_bootstrap_term(precision):
     """Corridor: the right end (1.0) lies 5 steps from the start, beyond the 3-step return; the left end
     (0.1) one step away. Both are true terminals."""
-    agent, _ = train(AgentConfig(**CORRIDOR), Corridor(0), Corridor.size, 1500)
+    agent, _ = train(AgentConfig(**CORRIDOR, **precision), Corridor(0), Corridor.size, 1500)
     learned = run_episodes(agent, Corridor(2), 30, explore=False)
     random = run_episodes(agent, Corridor(2), 30, explore=False, motor_policy="random")
     print(f"corridor: far end reached {learned['success']:.2f} (learned) vs {random['success']:.2f} (random)")
@@ -114,7 +130,7 @@ def test_motor_policy_learns_a_far_reward_only_through_the_bootstrap_term():
     assert learned["success"] > 0.8 and random["success"] < 0.3, (learned, random)
 
 
-def test_held_out_r_sugarl_gives_a_memorisable_view_no_advantage_unlike_a_models_own_training_reward():
+def test_held_out_r_sugarl_gives_a_memorisable_view_no_advantage_unlike_a_models_own_training_reward(precision):
     """The motor action is invisible: `textured` episodes show fresh noise unrelated to it (every pair is
     unique, easy to memorise), `blank` ones show nothing. Scored on its own training samples, a model
     memorises the textured pairs and pays that view; held out (cross-fitted), neither view tells the
@@ -125,7 +141,7 @@ def test_held_out_r_sugarl_gives_a_memorisable_view_no_advantage_unlike_a_models
     assert {fold_of(k) for k in keys[:8]} == {fold_of(k) for k in keys[8:]} == {0, 1}, "both folds hold both views"
     rewards = {}
     for heldout in (True, False):
-        cfg = AgentConfig(**{**TOY, "batch_size": 64}, sugarl_heldout=heldout, frame_stack=1)
+        cfg = AgentConfig(**{**TOY, "batch_size": 64}, sugarl_heldout=heldout, frame_stack=1, **precision)
         agent = SugarlAgent(2, size, cfg, seed=0)
         replay = ReplayBuffer.for_agent(cfg, (size, size), 2, seed=0)
         frame = lambda key: rng.integers(0, 256, (size, size, 3), np.uint8) if key.startswith("textured") \

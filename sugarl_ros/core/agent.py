@@ -13,8 +13,10 @@
 
 Numerics: the convolutions run in bfloat16 when `bf16` is on and the device computes bfloat16
 natively (`native_bf16`: CUDA, or a CPU with AMX or AVX512-BF16; elsewhere oneDNN emulates it at ~1/4
-of fp32's speed, so fp32 runs instead); trunks, heads, Q values and losses are float32 (bf16 cannot
-resolve a 0.01 reward difference at |Q| ~ 60).
+of fp32's speed, so fp32 runs instead). `bf16_scope: all_but_outputs` extends it to the trunks' Linear
+and the hidden layers of every MLP, as mixed precision does on a GPU. Always float32: the last Linear of
+every head (OutputLinear: Q values, action means, inverse predictions), LayerNorm statistics, targets,
+r_sugarl, losses and the optimisers' state (bf16 cannot resolve a 0.01 reward difference at |Q| ~ 60).
 """
 from __future__ import annotations
 
@@ -188,12 +190,35 @@ def frozen(module: nn.Module):
             p.requires_grad_(flag)
 
 
+def hidden_precision(x: torch.Tensor, bf16: bool):
+    """The region of a module's trunk and hidden MLP layers: bfloat16 autocast with `bf16`
+    (`bf16_scope: all_but_outputs`); their output layers and LayerNorms compute in float32 whatever it says."""
+    return torch.autocast(x.device.type, dtype=torch.bfloat16, enabled=bf16)
+
+
+class OutputLinear(nn.Linear):
+    """A head's last Linear (a Q value, an action mean, an inverse-model prediction): input, weights and
+    result in the weights' dtype (float32) inside a bfloat16 region too (bf16 resolves 0.25 at |Q| ~ 60, coarser than beta * r_sugarl)."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        with torch.autocast(x.device.type, enabled=False):
+            return F.linear(x.to(self.weight.dtype), self.weight, self.bias)
+
+
+class FloatLayerNorm(nn.LayerNorm):
+    """LayerNorm whose statistics and result are in its weights' dtype (float32) inside a bfloat16 region too."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        with torch.autocast(x.device.type, enabled=False):
+            return F.layer_norm(x.to(self.weight.dtype), self.normalized_shape, self.weight, self.bias, self.eps)
+
+
 def mlp(inp: int, hidden: int, out: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(inp, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, out))
+    return nn.Sequential(nn.Linear(inp, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), OutputLinear(hidden, out))
 
 
 def trunk(repr_dim: int, feature_dim: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(repr_dim, feature_dim), nn.LayerNorm(feature_dim), nn.Tanh())
+    return nn.Sequential(nn.Linear(repr_dim, feature_dim), FloatLayerNorm(feature_dim), nn.Tanh())
 
 
 class Encoder(nn.Module):
@@ -263,9 +288,9 @@ class Actor(nn.Module):
     """One trunk; a motor head and a sensory head, each its own MLP (or one MLP over both actions for
     the single-policy ablation). Returns the tanh means (motor (N,m), sensory (N,5))."""
 
-    def __init__(self, repr_dim: int, motor_dim: int, cfg: AgentConfig) -> None:
+    def __init__(self, repr_dim: int, motor_dim: int, cfg: AgentConfig, bf16_hidden: bool = False) -> None:
         super().__init__()
-        self.motor_dim = motor_dim
+        self.motor_dim, self.bf16_hidden = motor_dim, bf16_hidden
         self.trunk = trunk(repr_dim, cfg.feature_dim)
         if cfg.single_policy:
             self.heads = nn.ModuleList([mlp(cfg.feature_dim, cfg.hidden_dim, motor_dim + SENSORY_DIM)])
@@ -274,8 +299,9 @@ class Actor(nn.Module):
                                         mlp(cfg.feature_dim, cfg.hidden_dim, SENSORY_DIM)])
 
     def forward(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        z = self.trunk(h)
-        mean = torch.tanh(torch.cat([head(z) for head in self.heads], dim=-1))
+        with hidden_precision(h, self.bf16_hidden):
+            z = self.trunk(h)
+            mean = torch.tanh(torch.cat([head(z) for head in self.heads], dim=-1))
         return mean[:, : self.motor_dim], mean[:, self.motor_dim:]
 
 
@@ -292,10 +318,10 @@ class Critic(nn.Module):
     |f_1 - f_2| from every target, compounding over ~1/(1-gamma) steps (`split_gap` measures it).
     """
 
-    def __init__(self, repr_dim: int, motor_dim: int, cfg: AgentConfig) -> None:
+    def __init__(self, repr_dim: int, motor_dim: int, cfg: AgentConfig, bf16_hidden: bool = False) -> None:
         super().__init__()
         self.trunk = trunk(repr_dim, cfg.feature_dim)
-        self.single, self.joint = cfg.single_policy, cfg.joint_learning
+        self.single, self.joint, self.bf16_hidden = cfg.single_policy, cfg.joint_learning, bf16_hidden
         f, hid = cfg.feature_dim, cfg.hidden_dim
         if self.single:
             self.q_joint = nn.ModuleList([mlp(f + motor_dim + SENSORY_DIM, hid, 1) for _ in range(2)])
@@ -305,11 +331,12 @@ class Critic(nn.Module):
 
     def heads(self, h: torch.Tensor, motor: torch.Tensor, sensory: torch.Tensor) -> dict[str, tuple[torch.Tensor, ...]]:
         """The raw twin heads: {"motor": (Q^o_1, Q^o_2), "sensory": (Q^s_1, Q^s_2)} or {"joint": (Q_1, Q_2)}."""
-        z = self.trunk(h)
-        run = lambda qs, *a: tuple(q(torch.cat([z, *a], dim=-1)).squeeze(-1) for q in qs)  # noqa: E731
-        if self.single:
-            return {"joint": run(self.q_joint, motor, sensory)}
-        return {"motor": run(self.q_motor, motor), "sensory": run(self.q_sensory, sensory)}
+        with hidden_precision(h, self.bf16_hidden):
+            z = self.trunk(h)
+            run = lambda qs, *a: tuple(q(torch.cat([z, *a], dim=-1)).squeeze(-1) for q in qs)  # noqa: E731
+            if self.single:
+                return {"joint": run(self.q_joint, motor, sensory)}
+            return {"motor": run(self.q_motor, motor), "sensory": run(self.q_sensory, sensory)}
 
     def groups(self) -> list[tuple[str, ...]]:
         if self.single:
@@ -348,9 +375,10 @@ class InverseModel(nn.Module):
     features of the PVM observations o_t and o_{t+1} (2 repr_dim -> 2 feature_dim), then an MLP.
     """
 
-    def __init__(self, motor_dim: int, image_size: int, repr_dim: int, cfg: AgentConfig, bf16: bool = False) -> None:
+    def __init__(self, motor_dim: int, image_size: int, repr_dim: int, cfg: AgentConfig, bf16: bool = False,
+                 bf16_hidden: bool = False) -> None:
         super().__init__()
-        self.own_encoder = cfg.inverse_input == "own_encoder"
+        self.own_encoder, self.bf16_hidden = cfg.inverse_input == "own_encoder", bf16_hidden
         self.pool = self.own_encoder and cfg.inverse_readout == "pool"
         if self.own_encoder:
             self.encoder = Encoder(6, image_size, bf16, difference=cfg.inverse_frames == "difference")
@@ -367,8 +395,9 @@ class InverseModel(nn.Module):
         # the trunk's Linear on [first, second] as two matmuls on its weight's halves: the same sum,
         # without writing a (N, 2 repr_dim) concatenation of the features first
         linear, half = self.trunk[0], first.shape[-1]
-        joined = F.linear(first, linear.weight[:, :half]) + F.linear(second, linear.weight[:, half:], linear.bias)
-        return torch.tanh(self.head(self.trunk[1:](joined)))
+        with hidden_precision(first, self.bf16_hidden):
+            joined = F.linear(first, linear.weight[:, :half]) + F.linear(second, linear.weight[:, half:], linear.bias)
+            return torch.tanh(self.head(self.trunk[1:](joined)))
 
     def pairs(self, frames: torch.Tensor) -> torch.Tensor:
         """own_encoder on frame pairs already joined: (N,6,H,W) uint8, o_t's channels then o_{t+1}'s.
@@ -379,7 +408,8 @@ class InverseModel(nn.Module):
         if self.pool:   # (N, H'W'32) in (H, W, C) order -> each channel's mean and max over the image
             maps = features.unflatten(1, (-1, 32))
             features = torch.cat([maps.mean(1), maps.amax(1)], dim=1)
-        return torch.tanh(self.head(self.trunk(features)))
+        with hidden_precision(features, self.bf16_hidden):
+            return torch.tanh(self.head(self.trunk(features)))
 
 
 HELDOUT_EMA = 0.02   # update rate of the running held-out and blind errors (about the last 50 updates)
@@ -405,9 +435,10 @@ class InverseModels(nn.Module):
     reward is 0 until then.
     """
 
-    def __init__(self, motor_dim: int, image_size: int, repr_dim: int, cfg: AgentConfig, bf16: bool = False) -> None:
+    def __init__(self, motor_dim: int, image_size: int, repr_dim: int, cfg: AgentConfig, bf16: bool = False,
+                 bf16_hidden: bool = False) -> None:
         super().__init__()
-        self.models = nn.ModuleList([InverseModel(motor_dim, image_size, repr_dim, cfg, bf16)
+        self.models = nn.ModuleList([InverseModel(motor_dim, image_size, repr_dim, cfg, bf16, bf16_hidden)
                                      for _ in range(2 if cfg.sugarl_heldout else 1)])
         self.own_encoder = self.models[0].own_encoder
         self.margin = cfg.informative_margin
@@ -462,6 +493,7 @@ class SugarlAgent:
         self.intrinsics = None if intrinsics is None else np.asarray(intrinsics, np.float64)
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
         self.bf16 = cfg.bf16 and native_bf16(self.device)   # bf16 convolutions where they are fast
+        self.bf16_hidden = self.bf16 and cfg.bf16_scope == "all_but_outputs"   # and the trunks and hidden MLP layers
         self.beta = cfg.beta_for(task, action_repeat)
         if cfg.motor_policy == "random" and len(cfg.random_motor_scale) != motor_dim:
             raise ValueError(f"random_motor_scale has {len(cfg.random_motor_scale)} amplitudes, the motor action {motor_dim} "
@@ -484,10 +516,11 @@ class SugarlAgent:
         else:
             encoder = Encoder(3 if cfg.pvm_mode == "max" else 3 * cfg.frame_stack, self.image_size, self.bf16)
         self.encoder = encoder
-        self.actor = Actor(encoder.repr_dim, self.motor_dim, cfg)
-        self.critic = Critic(encoder.repr_dim, self.motor_dim, cfg)
-        self.critic_target = Critic(encoder.repr_dim, self.motor_dim, cfg)
-        self.inverse = InverseModels(self.motor_dim, self.image_size, encoder.repr_dim, cfg, self.bf16)
+        hidden = self.bf16_hidden
+        self.actor = Actor(encoder.repr_dim, self.motor_dim, cfg, hidden)
+        self.critic = Critic(encoder.repr_dim, self.motor_dim, cfg, hidden)
+        self.critic_target = Critic(encoder.repr_dim, self.motor_dim, cfg, hidden)
+        self.inverse = InverseModels(self.motor_dim, self.image_size, encoder.repr_dim, cfg, self.bf16, hidden)
         for name in ("encoder", "actor", "critic", "inverse"):
             getattr(self, name).apply(weight_init)
         self.critic_target.load_state_dict(self.critic.state_dict())
@@ -503,6 +536,15 @@ class SugarlAgent:
     @property
     def std(self) -> float:
         return std_schedule(self.step, self.cfg)
+
+    def to_device(self, x) -> torch.Tensor:
+        """A host array or tensor on the agent's device. On CUDA it is copied from pinned (page-locked)
+        host memory without blocking the host, so the copy overlaps the kernels queued before it; on
+        the CPU it is the same memory, not a copy."""
+        t = torch.as_tensor(x)
+        if self.device.type != "cuda" or t.device.type == "cuda":
+            return t.to(self.device)
+        return t.pin_memory().to(self.device, non_blocking=True)
 
     def _prep(self, obs: torch.Tensor) -> torch.Tensor:
         """Pixels on the device in the configured memory format (dtype kept: the encoder scales them)."""
@@ -622,7 +664,7 @@ class SugarlAgent:
             depths, poses = (torch.as_tensor(a).flatten(0, 1) for a in batch.gather_geometry(slots))
             k = torch.as_tensor(self.intrinsics)
         fused = fuse(frames, self.cfg.pvm_mode, depths, poses, k)
-        fused = fused.reshape(len(slots), size, -1, *fused.shape[-2:]).to(self.device)
+        fused = self.to_device(fused.reshape(len(slots), size, -1, *fused.shape[-2:]))
         index = steps if len(slots) == n + 1 else np.ones(size, np.int64)
         shifted = random_shift(fused, self.cfg.shift_pad, self.generator, shared=self.cfg.inverse_input == "shared_features")
         return shifted, torch.as_tensor(index, device=self.device)
@@ -638,12 +680,12 @@ class SugarlAgent:
         features of consecutive training windows (already shifted, aligned per sample)."""
         if self.inverse.own_encoder:
             pair_slots = np.stack([batch.seq_slots[:, :steps], batch.seq_slots[:, 1:steps + 1]], axis=-1).transpose(1, 0, 2)
-            pairs = torch.as_tensor(batch.gather_frames(pair_slots)).to(self.device)   # (steps, N, 2, 3, H, W)
+            pairs = self.to_device(batch.gather_frames(pair_slots))   # (steps, N, 2, 3, H, W)
             if self.cfg.inverse_stabilise:   # o_t turned into o_t+1's orientation: the pair shows what the scene did
                 if self.intrinsics is None:
                     raise ValueError("inverse_stabilise needs the camera intrinsics: SugarlAgent(..., intrinsics=K)")
-                poses = torch.as_tensor(batch.gather_poses(pair_slots)).to(self.device).flatten(0, 1)
-                turned = rotate_into(pairs[:, :, 0].flatten(0, 1), poses[:, 0], poses[:, 1], torch.as_tensor(self.intrinsics))
+                poses = self.to_device(batch.gather_poses(pair_slots)).flatten(0, 1)
+                turned = rotate_into(pairs[:, :, 0].flatten(0, 1), poses[:, 0], poses[:, 1], self.to_device(self.intrinsics))
                 pairs = torch.stack([turned.reshape(pairs[:, :, 0].shape), pairs[:, :, 1].float()], dim=2)
             pairs = pairs.flatten(2, 3)
             train = random_shift(pairs[0], self.cfg.shift_pad, self.generator)
@@ -661,7 +703,7 @@ class SugarlAgent:
         without a gradient by the model of the other fold: one that never trained on this transition.
         With `sugarl_nstep: once` only step t is scored (the rest of the window is not used).
         """
-        motor = torch.as_tensor(batch.seq_motor).to(self.device).float()
+        motor = self.to_device(batch.seq_motor).float()
         n, window = motor.shape[:2]
         steps = window if self.cfg.sugarl_nstep == "sum" else 1
         score, train = self._inverse_inputs(batch, h, later, steps)
@@ -730,10 +772,10 @@ class SugarlAgent:
         joint target (or as Q^s's own target without joint learning); and metrics: the n-step env and
         beta r_sugarl returns side by side, and the twins' head-split gap."""
         cfg = self.cfg
-        mask = torch.as_tensor(batch.step_mask).to(self.device)
-        steps = torch.as_tensor(batch.steps).to(self.device)
-        discount = torch.where(torch.as_tensor(batch.bootstrap).to(self.device), cfg.gamma ** steps.double(), 0.0).float()
-        r_env = cfg.env_reward_weight * nstep_return(torch.as_tensor(batch.rewards).to(self.device), mask, cfg.gamma)
+        mask = self.to_device(batch.step_mask)
+        steps = self.to_device(batch.steps)
+        discount = torch.where(self.to_device(batch.bootstrap), cfg.gamma ** steps.double(), 0.0).float()
+        r_env = cfg.env_reward_weight * nstep_return(self.to_device(batch.rewards), mask, cfg.gamma)
         r_int = nstep_return(self.beta * r_sugarl, mask, cfg.gamma) if cfg.uses_sugarl else torch.zeros_like(r_env)
         with torch.no_grad():
             motor, sensory = self._policy_actions(next_h, batch.next_step_index)
@@ -746,8 +788,8 @@ class SugarlAgent:
 
     def update_critic(self, h: torch.Tensor, batch: Batch, targets: list[torch.Tensor]) -> dict[str, float]:
         """Fit every critic group's twins to its target; the encoder learns from this loss only."""
-        motor = torch.as_tensor(batch.motor).to(self.device).float()
-        sensory = torch.as_tensor(batch.sensory).to(self.device).float()
+        motor = self.to_device(batch.motor).float()
+        sensory = self.to_device(batch.sensory).float()
         groups = self.critic(h, motor, sensory)
         loss = sum(F.mse_loss(q1, y) + F.mse_loss(q2, y) for (q1, q2), y in zip(groups, targets))
         self.encoder_opt.zero_grad(set_to_none=True)

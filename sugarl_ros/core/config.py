@@ -20,6 +20,7 @@ SUGARL_NSTEPS = ("sum", "once")
 INVERSE_INPUTS = ("shared_features", "own_encoder")
 INVERSE_READOUTS = ("flatten", "pool")
 INVERSE_FRAMES = ("pair", "difference")
+BF16_SCOPES = ("convs", "all_but_outputs")
 # beta: the average env return per *simulator control step* of a reference agent (the paper's tables,
 # action repeat 1): Lift 0.3, the other robosuite tasks 0.2. Scaled by action_repeat per agent step.
 TASK_BETA = {"Lift": 0.3}
@@ -77,7 +78,8 @@ class AgentConfig:
     random_motor_hold: int = 1         # the random motor policy draws a new action every this many agent steps
     env_reward_weight: float = 1.0     # weight of r_env in the training reward (0: r_sugarl alone)
     # speed
-    bf16: bool = True                  # bfloat16 convolutions (CPU with AMX, or CUDA); heads, Q and losses fp32
+    bf16: bool = True                  # bfloat16 where the device computes it natively (CUDA, CPU with AMX or AVX512-BF16)
+    bf16_scope: str = "convs"          # convs | all_but_outputs: also trunks, hidden MLP layers (1.17x faster; failed a toy test)
     channels_last: bool = True         # channels_last memory format for the convolutions
 
     def __post_init__(self) -> None:
@@ -102,7 +104,7 @@ class AgentConfig:
                               ("sensory_policy", SENSORY_POLICIES), ("inverse_input", INVERSE_INPUTS),
                               ("motor_policy", MOTOR_POLICIES), ("random_motor_values", RANDOM_MOTOR_VALUES),
                               ("inverse_readout", INVERSE_READOUTS), ("warmup_camera", WARMUP_CAMERAS),
-                              ("inverse_frames", INVERSE_FRAMES)):
+                              ("inverse_frames", INVERSE_FRAMES), ("bf16_scope", BF16_SCOPES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.inverse_stabilise and self.inverse_input != "own_encoder":
