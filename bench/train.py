@@ -9,9 +9,10 @@ before: bf16 convs, the default until the all_but_outputs scope existed) it meas
 - the warm-up rate: agent steps/s before `learning_starts` (random actions, no updates);
 - then for `--seconds`: agent steps/s and updates/s with learning on;
 and projects paper_lift's wall time: its 8,000 warm-up steps at the warm-up rate plus the other
-92,000 steps at the learning rate, and from the update rate (`projected_hours`). `--modes overlapping` adds the other schedule (the actors collect
-while the trainer trains; on 2 cores they starve it), `shipped` paper_lift.yaml's own (max_due_updates
-100: overlapping while the trainer keeps up); `--device cuda` puts the learner on a GPU (bench/gpu.sh).
+92,000 steps at the learning rate, and from the update rate (`projected_hours`). `--modes
+overlapping` adds the other schedule (the actors collect while the trainer trains; on 2 cores they
+starve it), `shipped` paper_lift.yaml's own (max_due_updates 100: overlapping while the trainer keeps
+up); `--device cuda` puts the learner on a GPU (bench/gpu.sh).
 
     .venv/bin/python bench/train.py [--seconds 300] [--learning-starts 300] [--precisions "bf16 convs" ...]
 """
