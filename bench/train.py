@@ -31,12 +31,11 @@ from pathlib import Path
 
 import yaml
 
+from sugarl_ros.core.config import PRECISIONS
 from sugarl_ros.ros.graph import ros_domain
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "paper_lift.yaml"
-PRECISIONS = {"fp32": dict(bf16=False), "bf16 convs": dict(bf16=True, bf16_scope="convs"),
-              "bf16 all_but_outputs": dict(bf16=True, bf16_scope="all_but_outputs")}
 
 
 def agent_overrides(nodes: tuple[str, ...], **values) -> list[str]:
@@ -99,6 +98,18 @@ def run(name: str, mode: str, precision: dict, seconds: float, learning_starts: 
             "updates_per_step": updates / max(steps, 1e-9)}
 
 
+def projected_hours(r: dict[str, float], warmup: int, total: int, update_every: int) -> tuple[float, float]:
+    """paper_lift's wall time: the warm-up at its rate, then the rest (a) at the measured agent steps/s,
+    (b) as the paper's ratio makes it once the backlog of due updates at the end of the warm-up is paid
+    (the window's updates per agent step show how much of it the window caught): each agent step
+    collected at the warm-up rate plus 1/update_every of an update at the measured update rate, as when
+    collection and training alternate."""
+    rest = total - warmup
+    measured = warmup / r["warmup_steps_per_s"] + rest / r["steps_per_s"]
+    steady = warmup / r["warmup_steps_per_s"] + rest * (1 / r["warmup_steps_per_s"] + 1 / (update_every * r["updates_per_s"]))
+    return measured / 3600, steady / 3600
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=300.0,
@@ -131,17 +142,6 @@ def main() -> None:
               f"({r['updates_per_step']:4.2f} per agent step); paper_lift ({total:,} steps) projected {measured:4.1f} h "
               f"from the agent steps/s, {steady:4.1f} h from the update rate")
 
-
-def projected_hours(r: dict[str, float], warmup: int, total: int, update_every: int) -> tuple[float, float]:
-    """paper_lift's wall time: the warm-up at its rate, then the rest (a) at the measured agent steps/s,
-    (b) as the paper's ratio makes it once the backlog of due updates at the end of the warm-up is paid
-    (the window's updates per agent step show how much of it the window caught): each agent step
-    collected at the warm-up rate plus 1/update_every of an update at the measured update rate, as when
-    collection and training alternate."""
-    rest = total - warmup
-    measured = warmup / r["warmup_steps_per_s"] + rest / r["steps_per_s"]
-    steady = warmup / r["warmup_steps_per_s"] + rest * (1 / r["warmup_steps_per_s"] + 1 / (update_every * r["updates_per_s"]))
-    return measured / 3600, steady / 3600
 
 if __name__ == "__main__":
     main()

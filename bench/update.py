@@ -40,13 +40,12 @@ from torch.utils.flop_counter import FlopCounterMode
 
 import sugarl_ros.core.agent as agent_module
 from sugarl_ros.core.agent import SugarlAgent, random_shift
-from sugarl_ros.core.config import AgentConfig
+from sugarl_ros.core.config import PRECISIONS, AgentConfig
 from sugarl_ros.core.memory import retain_freed_memory
 from sugarl_ros.core.replay import ReplayBuffer
 
 CONV_OPS = ("conv",)              # mkldnn_convolution, convolution_backward, mkldnn::_convolution_pointwise
-MODES = {"fp32": dict(bf16=False), "bf16 convs": dict(bf16=True, bf16_scope="convs"),
-         "bf16 all_but_outputs": dict(bf16=True, bf16_scope="all_but_outputs")}
+MODES = PRECISIONS
 BEFORE = "bf16 convs"             # the default before the all_but_outputs scope existed
 TARGET_SECONDS = 0.25
 # SugarlAgent methods timed as phases, outermost first; a phase's own time excludes the phases it calls

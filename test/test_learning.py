@@ -16,15 +16,14 @@ import torch
 
 from hardware import needs_bf16
 from sugarl_ros.core.agent import InverseModel, SugarlAgent, sugarl_reward
-from sugarl_ros.core.config import AgentConfig
+from sugarl_ros.core.config import PRECISIONS, AgentConfig
 from sugarl_ros.core.replay import ReplayBuffer, fold_of
 from toy_tasks import CORRIDOR, REACH, TOY, TRACK, Corridor, Reach, Track, run_episodes, train
 
 SIZE, SQUARE, MAX_SHIFT = 36, 6, 4
-# Every toy learning test runs in each precision mode the agent offers (AgentConfig bf16, bf16_scope);
-# the bf16 modes are forced on where this CPU only emulates bf16 (the agent would run them in fp32).
-PRECISIONS = {"fp32": dict(bf16=False), "bf16_convs": dict(bf16=True, bf16_scope="convs"),
-              "bf16_all_but_outputs": dict(bf16=True, bf16_scope="all_but_outputs")}
+# Every toy learning test runs in each precision mode the agent offers (config.PRECISIONS: AgentConfig
+# bf16, bf16_scope); the bf16 modes are forced on where this CPU only emulates bf16 (the agent would run
+# them in fp32).
 
 
 @pytest.fixture(params=[pytest.param(name, marks=() if name == "fp32" else needs_bf16) for name in PRECISIONS])
@@ -109,7 +108,7 @@ def test_motor_policy_learns_to_reach_a_visible_target(precision):
 
 # not in bf16 all_but_outputs: there the object stayed in view 0.51 against 0.38 for a random camera
 # (2026-12-19, AVX512-BF16), short of the 0.15 margin, which is why that scope is not the default
-@pytest.mark.parametrize("precision", ["fp32", pytest.param("bf16_convs", marks=needs_bf16)], indirect=True)
+@pytest.mark.parametrize("precision", ["fp32", pytest.param("bf16 convs", marks=needs_bf16)], indirect=True)
 def test_sensory_policy_learns_to_keep_the_moved_object_in_view_from_r_sugarl_alone(precision):
     agent, _ = train(AgentConfig(**TRACK, **precision), Track(0), Track.window, 2100, motor_policy="random")
     learned = run_episodes(agent, Track(2), 40, explore=False, motor_policy="random")["in_view"]

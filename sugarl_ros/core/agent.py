@@ -198,7 +198,8 @@ def hidden_precision(x: torch.Tensor, bf16: bool):
 
 class OutputLinear(nn.Linear):
     """A head's last Linear (a Q value, an action mean, an inverse-model prediction): input, weights and
-    result in the weights' dtype (float32) inside a bfloat16 region too (bf16 resolves 0.25 at |Q| ~ 60, coarser than beta * r_sugarl)."""
+    result in the weights' dtype (float32) inside a bfloat16 region too (bf16 resolves 0.25 at |Q| ~ 60,
+    coarser than beta * r_sugarl)."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         with torch.autocast(x.device.type, enabled=False):

@@ -21,6 +21,8 @@ INVERSE_INPUTS = ("shared_features", "own_encoder")
 INVERSE_READOUTS = ("flatten", "pool")
 INVERSE_FRAMES = ("pair", "difference")
 BF16_SCOPES = ("convs", "all_but_outputs")
+# the precision modes AgentConfig offers, by name: its fields for each (benches and tests run them side by side)
+PRECISIONS = {"fp32": {"bf16": False}, **{f"bf16 {scope}": {"bf16": True, "bf16_scope": scope} for scope in BF16_SCOPES}}
 # beta: the average env return per *simulator control step* of a reference agent (the paper's tables,
 # action repeat 1): Lift 0.3, the other robosuite tasks 0.2. Scaled by action_repeat per agent step.
 TASK_BETA = {"Lift": 0.3}
