@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import subprocess
 
 import pytest
 
@@ -35,3 +36,35 @@ def lift_env():
     env = make_env()
     yield env
     env.close()
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """small_disk(size) -> the folder of a file system of that size (a tmpfs: needs root, else skipped),
+    unmounted after the test; what a full disk does to a node is tested on it."""
+    mounts = []
+
+    def mount(size: str):
+        folder = tmp_path / f"disk{len(mounts)}"
+        folder.mkdir()
+        done = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(folder)],
+                              capture_output=True, text=True)
+        if done.returncode:
+            pytest.skip(f"cannot mount a small tmpfs here (root needed): {done.stderr.strip()}")
+        mounts.append(folder)
+        return folder
+
+    yield mount
+    for folder in mounts:
+        subprocess.run(["umount", "-l", str(folder)], check=True)
+
+
+def fill(folder) -> int:
+    """Write into `folder` until its file system is full; returns the bytes written."""
+    written = 0
+    with open(os.path.join(folder, "filler"), "wb", buffering=0) as f:
+        try:
+            while True:
+                written += f.write(b"\0" * 4096)
+        except OSError:
+            return written

@@ -137,5 +137,16 @@ def read_bag(path: Path) -> dict[str, list]:
     return dict(out)
 
 
+def decoded_messages(path: Path):
+    """(topic, decoded message) of an MCAP bag in log-time order, read by an independent reader (mcap +
+    mcap-ros2-support: neither rosbags nor this stack's code)."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with open(next(Path(path).glob("*.mcap")), "rb") as f:
+        for _, channel, _, decoded in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            yield channel.topic, decoded
+
+
 def group_bags(run_dir: Path, group: str = "actor_0") -> list[Path]:
     return finished_bags(run_dir / "bags" / group)

@@ -88,3 +88,49 @@ def test_an_unreadable_unfinished_bag_is_reported_and_kept(tmp_path):
     report = salvage(partial)
     assert report.bag is None and "nothing readable" in report.describe() and str(partial) in report.describe()
     assert partial.exists() and finished_bags(tmp_path / "bags") == []
+
+
+def test_an_exception_inside_the_with_block_leaves_the_bag_unfinished_and_salvageable(tmp_path):
+    bag_dir = tmp_path / "bags"
+    with pytest.raises(RuntimeError, match="the recorder's own failure"):
+        with BagWriter(bag_dir / "bag_0000", {IMAGE: "sensor_msgs/msg/Image"}) as bag:
+            for i in range(5):
+                bag.write(IMAGE, (i + 1) * 100_000_000, image(i))
+            raise RuntimeError("the recorder's own failure")
+    assert finished_bags(bag_dir) == [], "a bag left by an exception was published as finished"
+    assert unfinished_bags(bag_dir) == [bag_dir / "in_progress" / "bag_0000"]
+    report = salvage(unfinished_bags(bag_dir)[0])   # what was written before the exception is kept
+    assert [raw for _, _, raw in read(report.bag)] == [image(i) for i in range(5)]
+
+
+def test_a_salvage_that_fails_midway_publishes_nothing_keeps_the_source_and_a_retry_recovers_it(tmp_path, monkeypatch):
+    bag_dir = tmp_path / "bags"
+    pid = os.fork()
+    if pid == 0:   # a recorder killed mid-bag after flushing 20 messages
+        try:
+            writer = BagWriter(bag_dir / "bag_0002", {IMAGE: "sensor_msgs/msg/Image"}).open()
+            for i in range(20):
+                writer.write(IMAGE, (i + 1) * 100_000_000, image(i))
+            writer.flush()
+        finally:
+            os.kill(os.getpid(), signal.SIGKILL)
+    os.waitpid(pid, 0)
+    (partial,) = unfinished_bags(bag_dir)
+    write, written = BagWriter.write, []
+
+    def disk_full_after_8(self, topic, stamp, raw):
+        if len(written) == 8:
+            raise BagError(f"bag {self.partial}: cannot write {topic}: [Errno 28] No space left on device")
+        written.append(stamp)
+        write(self, topic, stamp, raw)
+
+    monkeypatch.setattr(BagWriter, "write", disk_full_after_8)
+    with pytest.raises(BagError, match="No space left"):
+        salvage(partial)
+    assert finished_bags(bag_dir) == [], "a salvage that failed midway published a half-written bag"
+    assert unfinished_bags(bag_dir) == [partial], "the salvage's own staging copy is not a bag to salvage"
+    monkeypatch.setattr(BagWriter, "write", write)
+    report = salvage(partial)
+    assert report.bag == bag_dir / "bag_0002" and [raw for _, _, raw in read(report.bag)] == [image(i) for i in range(20)]
+    assert finished_bags(bag_dir) == [report.bag] and unfinished_bags(bag_dir) == []
+    assert not (bag_dir / "in_progress").exists() or not any((bag_dir / "in_progress").iterdir())

@@ -10,7 +10,7 @@ import time
 import numpy as np
 from rosbags.highlevel import AnyReader
 
-from launch_run import Launch, Listener, alive, group_bags, read_bag
+from launch_run import Launch, Listener, alive, decoded_messages, group_bags, read_bag
 from sugarl_ros.core.pvm import PVMBuffer
 from sugarl_ros.ros import ros_io
 
@@ -46,15 +46,11 @@ def test_two_lockstep_episodes_are_recorded_once_per_step_and_the_pvm_node_equal
         np.testing.assert_allclose(info.motor_action, np.clip(command.action, -1, 1), atol=1e-6)
 
     # an independent reader (mcap + mcap-ros2-support) reads the same counts and decodes the same images
-    from mcap.reader import make_reader
-    from mcap_ros2.decoder import DecoderFactory
-
     counts, images = {}, []
-    with open(next(bags[0].glob("*.mcap")), "rb") as f:
-        for _, channel, _, decoded in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
-            counts[channel.topic] = counts.get(channel.topic, 0) + 1
-            if channel.topic.endswith("camera/image_raw"):
-                images.append(bytes(decoded.data))
+    for topic, decoded in decoded_messages(bags[0]):
+        counts[topic] = counts.get(topic, 0) + 1
+        if topic.endswith("camera/image_raw"):
+            images.append(bytes(decoded.data))
     assert counts == {f"/actor_0/{t}": len(v) for t, v in bag.items()}
     assert images == [bytes(m.data) for _, _, m in bag["camera/image_raw"]]
 

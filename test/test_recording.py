@@ -2,6 +2,8 @@
 bags rotating every N episodes and finished only when complete, max_episodes."""
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.serialization import serialize_message
@@ -9,6 +11,7 @@ from sensor_msgs.msg import CameraInfo
 from sugarl_msgs.msg import MotorCommand, StepInfo
 
 from launch_run import read_bag
+from sugarl_ros.core.ingest import read_episodes
 from sugarl_ros.core.bags import TOPICS, finished_bags, unfinished_bags
 from sugarl_ros.core.recording import EpisodeRecorder
 from sugarl_ros.ros import ros_io
@@ -17,16 +20,16 @@ NAMES = {t: f"/actor_0/{t}" for t in TOPICS}
 STEP_NS = 100_000_000
 
 
-def observation(stamp: int, episode: int, step: int, over: bool) -> list[tuple[str, bytes, tuple | None]]:
+def observation(stamp: int, episode: int, step: int, over: bool, size: int = 4) -> list[tuple[str, bytes, tuple | None]]:
     info = StepInfo(episode_id=episode, step=step, truncated=over)
     info.header.stamp = ros_io.to_time(stamp)
     pose = PoseStamped()
     pose.header.stamp = ros_io.to_time(stamp)
     caminfo = CameraInfo()
     caminfo.header.stamp = ros_io.to_time(stamp)
-    rgb = np.full((4, 4, 3), (stamp // STEP_NS) % 256, np.uint8)
+    rgb = np.full((size, size, 3), (stamp // STEP_NS) % 256, np.uint8)
     return [("camera/image_raw", serialize_message(ros_io.rgb_to_image(rgb, stamp)), None),
-            ("camera/depth", serialize_message(ros_io.depth_to_image(np.ones((4, 4)), stamp)), None),
+            ("camera/depth", serialize_message(ros_io.depth_to_image(np.ones((size, size)), stamp)), None),
             ("camera/camera_info", serialize_message(caminfo), None), ("camera/pose", serialize_message(pose), None),
             ("sim/step_info", serialize_message(info), (episode, step, over))]
 
@@ -37,13 +40,13 @@ def answer(stamp: int, value: float) -> list[tuple[str, bytes, None]]:
     return [("camera/cmd_vel", serialize_message(ros_io.twist(yaw_rate=value)), None), ("motor/command", serialize_message(command), None)]
 
 
-def episodes(count: int, steps: int, start_stamp: int = STEP_NS):
+def episodes(count: int, steps: int, start_stamp: int = STEP_NS, first_episode: int = 0, size: int = 4):
     """The bridge's stream: each observation set (republished once), then the policy's answer."""
     stamp = start_stamp
-    for episode in range(count):
+    for episode in range(first_episode, first_episode + count):
         for step in range(steps + 1):
             over = step == steps
-            obs = observation(stamp, episode, step, over)
+            obs = observation(stamp, episode, step, over, size)
             yield obs
             yield obs                       # the bridge repeats a pending set for late joiners
             if not over:
@@ -124,3 +127,35 @@ def test_a_twist_taken_before_the_step_info_it_answers_is_logged_at_that_step_an
     bag = read_bag(finished_bags(tmp_path)[0])
     logged = [(log_time, round(float(twist.angular.z), 3)) for log_time, _, twist in bag["camera/cmd_vel"]]
     assert logged == [(s[0], 0.1), (s[1], 0.2), (s[2], 0.3), (s5, 0.5)], logged
+
+
+def feed_all(rec: EpisodeRecorder, stream, now: float) -> float:
+    for batch in stream:
+        for topic, raw, info in batch:
+            rec.on_message(topic, raw, now, info)
+        now += 0.1
+        rec.tick(now)
+    return now
+
+
+def test_a_full_disk_stops_recording_with_a_clear_error_no_finished_bag_is_unreadable_and_room_again_resumes(small_disk):
+    """64x64 images: about 28 KiB a step, so 512 KiB are full in the third or fourth 6-step episode."""
+    bag_dir = small_disk("512k") / "bags"
+    rec = EpisodeRecorder(bag_dir, NAMES, episodes_per_bag=1)
+    now = feed_all(rec, episodes(8, 5, size=64), 0.0)   # nothing raises
+    assert "No space left on device" in rec.error and str(bag_dir) in rec.error, rec.error
+    assert rec.counters.write_errors >= 1 and rec.counters.not_recorded > 0
+    full = finished_bags(bag_dir)
+    # the bag the disk filled up in stays unfinished for salvage; those of the episodes after it had nothing
+    assert 1 <= len(full) < 8 and len(unfinished_bags(bag_dir)) == 1, (full, unfinished_bags(bag_dir))
+    for bag in full:   # every finished bag is whole: one complete episode of 6 observations
+        (episode,) = read_episodes(bag).episodes
+        assert len(episode) == 6 and episode[-1].truncated
+    for bag in full:   # room again: the next episode is recorded whole into a new bag
+        shutil.rmtree(bag)
+    feed_all(rec, episodes(1, 5, start_stamp=100 * STEP_NS, first_episode=8, size=64), now)
+    assert rec.error == "" and "recording again from episode 8" in rec.resumed
+    (bag,) = rec.close()[len(full):]
+    assert finished_bags(bag_dir) == [bag]
+    (episode,) = read_episodes(bag).episodes
+    assert [o.episode for o in episode] == [8] * 6 and [o.step for o in episode] == list(range(6))

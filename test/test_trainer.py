@@ -3,7 +3,9 @@ a killed trainer resumes from its last checkpoint, and a short run from recorded
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -16,7 +18,8 @@ import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from launch_run import Launch, group_bags
+from conftest import fill
+from launch_run import Launch, decoded_messages, group_bags
 from sugarl_ros.core.agent import CheckpointError, SugarlAgent, load_agent, load_policy_weights
 from sugarl_ros.core.bags import RELIABLE_QOS, TOPICS, BagError, typestore
 from sugarl_ros.core.config import AgentConfig
@@ -39,9 +42,10 @@ def recorded(tmp_path_factory, ros_domain) -> Path:
 
 
 def rewrite(src: Path, dst: Path, drop=lambda topic, stamp, i: False, retype: str | None = None,
-            storage=StoragePlugin.SQLITE3) -> None:
+            storage=StoragePlugin.SQLITE3, edit=lambda topic, msg: None) -> None:
     """The messages of `src`, re-serialised by rosbags into a bag of another layout: no namespace,
-    sqlite3, log times of a receiving clock (not the stamps), and no command streams."""
+    sqlite3, log times of a receiving clock (not the stamps), and no command streams; `edit` may
+    change a message in place before it is written."""
     store = typestore()
     with AnyReader([src], default_typestore=store) as reader, Writer(dst, version=8, storage_plugin=storage) as writer:
         connections = {}
@@ -60,6 +64,7 @@ def rewrite(src: Path, dst: Path, drop=lambda topic, stamp, i: False, retype: st
             stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             if drop(name, stamp, i):
                 continue
+            edit(name, msg)
             data = raw if kind != c.msgtype else store.serialize_cdr(msg, kind)   # a wrong type keeps the bytes
             writer.write(conn, 1_700_000_000_000_000_000 + timestamp + 1234, data)
 
@@ -85,6 +90,45 @@ def test_a_bag_written_by_another_tool_fills_the_replay_exactly_as_the_recorders
         commands = [reader.deserialize(raw, c.msgtype).action for c, _, raw in reader.messages()
                     if c.topic.endswith("motor/command")]
     np.testing.assert_allclose(ours.motor[ours.has_action], np.clip(commands, -1, 1), atol=1e-6)
+
+
+def test_each_transition_carries_the_reward_end_flags_and_actions_of_the_next_step_info_in_the_bag(recorded, tmp_path):
+    """Replay transition t -> t+1 holds step_info t+1's reward, terminated, truncated and applied actions,
+    read from the bag by an independent decoder; an episode's last observation holds no action. The bag
+    is the recorded one with its second episode ending in a true terminal (Lift never terminates)."""
+    bag = tmp_path / "terminal"
+    ends = {}
+    with AnyReader([recorded], default_typestore=typestore()) as reader:
+        for c, _, raw in reader.messages():
+            if c.topic.endswith("sim/step_info"):
+                info = reader.deserialize(raw, c.msgtype)
+                ends[info.episode_id] = max(ends.get(info.episode_id, 0), info.step)
+    second, last = sorted(ends)[1], ends[sorted(ends)[1]]
+
+    def terminal(name, msg):
+        if name == "sim/step_info" and msg.episode_id == second and msg.step == last:
+            msg.terminated, msg.truncated = True, False
+
+    rewrite(recorded, bag, edit=terminal, storage=StoragePlugin.MCAP)
+    infos = [m for topic, m in decoded_messages(bag) if topic.endswith("sim/step_info")]
+    infos.sort(key=lambda m: (m.header.stamp.sec, m.header.stamp.nanosec))
+    replay = replay_of(bag)
+    assert replay.total == len(infos) == 48
+    expected = {"has_action": [], "reward": [], "terminated": [], "truncated": [], "motor": [], "sensory": []}
+    for info, following in zip(infos, infos[1:] + [None]):
+        moves = following is not None and following.episode_id == info.episode_id
+        expected["has_action"].append(moves)
+        expected["reward"].append(following.reward if moves else 0.0)
+        expected["terminated"].append(moves and following.terminated)
+        expected["truncated"].append(moves and following.truncated)
+        expected["motor"].append(following.motor_action if moves else np.zeros(7))
+        expected["sensory"].append(following.sensory_action if moves else np.zeros(5))
+    for name, values in expected.items():
+        np.testing.assert_allclose(getattr(replay, name)[:replay.total], np.array(values, np.float32), atol=1e-6,
+                                   err_msg=name)
+    assert sum(expected["terminated"]) == 1 and sum(expected["truncated"]) == 2
+    assert len(set(expected["reward"])) > 10, "rewards that hardly change would hide a shift by one step"
+    assert np.ptp(np.array(expected["motor"]), axis=0).min() > 0.1
 
 
 @pytest.mark.parametrize("damage, reason", [
@@ -234,3 +278,60 @@ def test_the_results_curves_take_each_recorded_episode_its_return_and_whether_th
         turns = np.degrees(np.arccos(np.clip((axes[:-1] * axes[1:]).sum(1), -1, 1)))
         assert row["turn_deg"] == pytest.approx(turns.mean(), abs=1e-3)
         assert 0.5 < row["turn_deg"] <= 5.0 + 1e-3, "uniform warm-up turns of at most 5 deg a step"
+
+
+def core_for(bags: Path, ckpt: Path, logged: list, **changes) -> TrainerCore:
+    cfg = TrainerConfig(agent=AgentConfig(**SMALL), bag_dirs=(str(bags),), checkpoint_dir=str(ckpt), retain_memory=False,
+                        **changes)
+    return TrainerCore(cfg, log=logged.append)   # in-process: the test process keeps its own allocator settings
+
+
+def test_a_full_checkpoint_disk_keeps_the_last_good_checkpoint_and_a_dir_that_cannot_be_written_is_refused(
+        recorded, tmp_path, small_disk):
+    bags, disk = tmp_path / "bags", small_disk("160m")
+    shutil.copytree(recorded, bags / "bag_0000")
+    logged = []
+    core = core_for(bags, disk / "ckpt", logged, max_updates=2, checkpoint_every=2)
+    core.scan()
+    assert [p.name for p in core.train(budget_s=60)] == ["agent.pt"] and core.saved_updates == 2
+    fill(disk)
+    core.cfg = dataclasses.replace(core.cfg, max_updates=4)
+    assert core.train(budget_s=60) == [] and core.agent.updates == 4, logged   # training went on
+    failed = [line for line in logged if f"cannot write {core.checkpoint}" in line]
+    assert failed and str(core.checkpoint) in failed[0] and "No space left on device" in failed[0], logged
+    assert "the last good checkpoint (update 2) stays" in failed[0]
+    assert load_agent(core.checkpoint, "cpu").updates == 2
+    assert json.loads(core.state_file.read_text())["updates"] == 2
+    assert not [p.name for p in core.folder.iterdir() if ".tmp-" in p.name], "a failed write left its temporary file"
+    core.close()
+    with pytest.raises(ValueError, match=rf"checkpoint_dir {disk / 'ckpt'} cannot be written: .*No space left"):
+        core_for(bags, disk / "ckpt", [], max_updates=4)
+
+
+def test_trainer_state_is_synced_before_it_replaces_the_old_and_a_damaged_one_is_named_while_the_resume_goes_on(
+        recorded, tmp_path, monkeypatch):
+    bags, ckpt, logged = tmp_path / "bags", tmp_path / "ckpt", []
+    shutil.copytree(recorded, bags / "bag_0000")
+    core = core_for(bags, ckpt, logged, max_updates=2, checkpoint_every=2)
+    core.scan()
+    calls, fsync, replace = [], os.fsync, os.replace
+    monkeypatch.setattr(os, "fsync", lambda fd: (calls.append(("fsync", os.readlink(f"/proc/self/fd/{fd}"))), fsync(fd)))
+    monkeypatch.setattr(os, "replace", lambda a, b: (calls.append(("replace", str(a), str(b))), replace(a, b)))
+    core.train(budget_s=60)
+    monkeypatch.undo()
+    state = str(core.state_file)
+    (moved,) = [c for c in calls if c[0] == "replace" and c[2] == state]
+    assert ("fsync", moved[1]) in calls[:calls.index(moved)], "trainer_state.json replaced before its data was synced"
+    episodes_csv = ckpt / "metrics" / "episodes.csv"
+    rows = episodes_csv.read_text()
+    core.close()
+    for damage in (b'{"updates": 2, "bags": {"', b"\xff\xfe", b"[]"):   # cut mid-write, not UTF-8, not a table
+        core.state_file.write_bytes(damage)
+        logged.clear()
+        resumed = core_for(bags, ckpt, logged)
+        assert resumed.agent.updates == 2, logged
+        said = [line for line in logged if state in line]
+        assert said and "damaged" in said[0], logged
+        resumed.scan()
+        resumed.close()
+        assert episodes_csv.read_text() == rows, "the resume wrote the episodes of the bags again"

@@ -32,7 +32,7 @@ import torch.nn.functional as F
 
 from sugarl_ros.core.camera import SENSORY_DIM
 from sugarl_ros.core.config import AgentConfig
-from sugarl_ros.core.durable import fsync_dir
+from sugarl_ros.core.durable import write_atomically
 from sugarl_ros.core.pvm import fuse, rotate_into
 from sugarl_ros.core.replay import Batch
 
@@ -876,14 +876,15 @@ class SugarlAgent:
 
 
 def _write_atomically(state: dict, path: str) -> None:
-    tmp = f"{path}.tmp-{os.getpid()}"
-    with open(tmp, "wb") as f:
-        torch.save(state, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    with contextlib.suppress(OSError):   # the checkpoint itself is synced and in place
-        fsync_dir(os.path.dirname(os.path.abspath(path)))
+    def write(f) -> None:
+        try:
+            torch.save(state, f)
+        except RuntimeError as exc:   # torch's zip writer turns a failed write (a full disk) into a RuntimeError
+            if isinstance(exc.__context__, OSError):
+                raise OSError(exc.__context__.errno, exc.__context__.strerror) from exc
+            raise
+
+    write_atomically(path, write)
 
 
 class CheckpointError(ValueError):

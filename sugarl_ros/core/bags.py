@@ -44,6 +44,7 @@ UNSTAMPED = ("camera/cmd_vel",)          # Twist has no header: it is logged at 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 COMPRESSIONS = ("none", "zstd")
 IN_PROGRESS = "in_progress"
+STAGING = ".salvage"                     # suffix of salvage's copy being written, beside its source
 SALVAGED_KEY = "sugarl_ros.salvaged_from"
 # rosbag2's conventions for the offered QoS of a recorded topic: reliable, keep_last, zero durations
 ZERO = QosTime(0, 0)
@@ -107,6 +108,7 @@ class BagWriter:
         self.partial = Path(staging) if staging else self.path.parent / IN_PROGRESS / self.path.name
         self.custom_data = dict(custom_data or {})
         self.counts = {topic: 0 for topic in self.topics}
+        self.flushed = 0                   # messages on disk as of the last flush that succeeded
         self._writer: Writer | None = None
         self._connections = {}
 
@@ -154,6 +156,7 @@ class BagWriter:
                 storage.conn.commit()
         except (AttributeError, OSError, sqlite3.Error) as exc:
             raise BagError(f"bag {self.partial}: cannot flush: {exc}") from exc
+        self.flushed = self.message_count
 
     def close(self) -> Path:
         """Close (metadata written), then rename the finished bag to its path."""
@@ -165,9 +168,15 @@ class BagWriter:
             raise BagError(f"bag {self.partial}: cannot close: {exc}") from exc
         finally:
             self._writer = None
-        _fsync_tree(self.partial)
-        os.replace(self.partial, self.path)
-        fsync_dir(self.path.parent)
+        try:
+            _fsync_tree(self.partial)
+            os.replace(self.partial, self.path)
+        except OSError as exc:
+            raise BagError(f"bag {self.partial}: closed but cannot be moved to {self.path}: {exc}") from exc
+        try:
+            fsync_dir(self.path.parent)
+        except OSError:   # in place; only the directory entry's durability is unknown
+            pass
         return self.path
 
     @property
@@ -181,13 +190,27 @@ class BagWriter:
         if exc_type is None:
             self.close()
         else:   # leave what was written in in_progress/ for salvage: recorded data is never deleted
-            self.flush_quietly()
+            self.abandon()
 
-    def flush_quietly(self) -> None:
+    def abandon(self) -> None:
+        """Stop writing without finishing: what can still be flushed is, the files are closed, and the bag
+        stays unfinished in in_progress/ for `salvage` (after an error, e.g. a full or read-only disk); a
+        bag of which no message reached the disk is removed (there is nothing in it to salvage)."""
+        if self._writer is None:
+            return
         try:
             self.flush()
         except BagError:
             pass
+        storage, self._writer = getattr(self._writer, "storage", None), None
+        handle = getattr(storage, "bio", None) or getattr(storage, "conn", None)
+        try:
+            if handle is not None:
+                handle.close()
+        except (OSError, sqlite3.Error):
+            pass
+        if self.flushed == 0:
+            shutil.rmtree(self.partial, ignore_errors=True)
 
 
 def _fsync_tree(path: Path) -> None:
@@ -206,8 +229,10 @@ def finished_bags(bag_dir: str | os.PathLike) -> list[Path]:
 
 
 def unfinished_bags(bag_dir: str | os.PathLike) -> list[Path]:
+    """The bags in `bag_dir/in_progress/`: being written, or left by a killed recorder (a salvage's own
+    staging copy, `<name>.salvage`, is not one: `salvage` of its source starts it again)."""
     root = Path(bag_dir) / IN_PROGRESS
-    return sorted(p for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
+    return sorted(p for p in root.iterdir() if p.is_dir() and p.suffix != STAGING) if root.is_dir() else []
 
 
 def next_bag_index(bag_dir: str | os.PathLike, prefix: str = "bag_") -> int:
@@ -289,7 +314,7 @@ def salvage(partial: str | os.PathLike) -> SalvageReport:
     if unknown:
         return SalvageReport(partial, None, error=f"unknown message types {unknown}")
     report = SalvageReport(partial, target, error=error)
-    staging = partial.parent / f"{partial.name}.salvage"
+    staging = partial.parent / f"{partial.name}{STAGING}"
     if staging.exists():
         shutil.rmtree(staging)
     kind = "mcap" if files[0].suffix == ".mcap" else "sqlite3"

@@ -14,6 +14,12 @@
   the next episode has begun and its last observation set is complete (or `close_grace` seconds
   later), so finished bags can be consumed while recording goes on.
 - After `max_episodes` episodes have ended (0: never) everything is finished and `done` is set.
+- A bag that cannot be written (a full or read-only disk: any `BagError` of opening, writing, flushing
+  or finishing it) is abandoned unfinished in `in_progress/`, where the part flushed before the error
+  stays readable for `salvage`; no finished bag is ever left half-written. Recording stops with the
+  reason in `error`, and the messages that follow are counted in `not_recorded`, until an episode
+  that begins later gets a bag that can be written (so a disk that has room again is used again, from
+  a whole episode on). The rest of the graph keeps stepping: the recorder is not in the lockstep.
 """
 from __future__ import annotations
 
@@ -22,7 +28,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from sugarl_ros.core import params
-from sugarl_ros.core.bags import COMPRESSIONS, OBSERVATION_TOPICS, STORAGES, TOPICS, UNSTAMPED, BagWriter, header_stamp, next_bag_index
+from sugarl_ros.core.bags import (COMPRESSIONS, IN_PROGRESS, OBSERVATION_TOPICS, STORAGES, TOPICS, UNSTAMPED, BagError, BagWriter,
+                                  header_stamp, next_bag_index)
 
 
 @dataclass(frozen=True)
@@ -71,7 +78,8 @@ class RecorderCounters:
     bags_finished: int = 0
     episodes_ended: int = 0
     waiting: int = 0                # messages waiting for their stamp's step_info
-    not_recorded: int = 0           # pieces of an episode past max_episodes or of a bag already finished
+    not_recorded: int = 0           # pieces of an episode past max_episodes, of a bag already finished or abandoned
+    write_errors: int = 0           # bags abandoned because they could not be written
     by_topic: dict[str, int] = field(default_factory=dict)
 
 
@@ -118,6 +126,9 @@ class EpisodeRecorder:
         self.done = False
         self.final_episode: int | None = None             # the last episode recorded (max_episodes reached)
         self.finished: list[Path] = []
+        self.error = ""                                   # why recording stopped ('' while recording)
+        self.resumed = ""                                 # where it resumed after an error
+        self.abandoned_through: int | None = None         # episodes up to this one get no new bag
 
     # --- input ---------------------------------------------------------------------------------
     def on_message(self, topic: str, raw: bytes, now: float, step_info: tuple[int, int, bool] | None = None) -> None:
@@ -171,8 +182,8 @@ class EpisodeRecorder:
 
     def tick(self, now: float) -> None:
         """Flush the open bags and finish those that are due."""
-        for bag in self.bags:
-            bag.writer.flush()
+        for bag in list(self.bags):
+            self._guarded(bag.writer.flush)
         self._finish_due(now)
 
     # --- bags ----------------------------------------------------------------------------------
@@ -184,8 +195,17 @@ class EpisodeRecorder:
             current.due_since = now
         if self.max_episodes and self.counters.episodes_ended >= self.max_episodes:
             return                            # no new bag after the last episode
-        path = self.bag_dir / f"bag_{next_bag_index(self.bag_dir):04d}"
-        writer = BagWriter(path, {self.names[t]: TOPICS[t] for t in self.topics}, self.storage, self.compression).open()
+        if self.abandoned_through is not None and episode <= self.abandoned_through:
+            return                            # the rest of an episode whose bag was abandoned: not recorded
+        try:
+            path = self.bag_dir / f"bag_{next_bag_index(self.bag_dir):04d}"
+            writer = BagWriter(path, {self.names[t]: TOPICS[t] for t in self.topics}, self.storage, self.compression).open()
+        except (BagError, OSError) as exc:
+            self._abandon(exc if isinstance(exc, BagError) else BagError(f"bag dir {self.bag_dir}: {exc}"), episode)
+            return
+        if self.error:
+            self.resumed = f"recording again from episode {episode} into {path} (it had stopped: {self.error})"
+            self.error = ""
         self.bags.append(_OpenBag(writer, episode))
 
     def _bag_for(self, episode: int) -> _OpenBag | None:
@@ -208,7 +228,9 @@ class EpisodeRecorder:
             self.counters.not_recorded += 1
             return
         seen.add(topic)
-        bag.writer.write(self.names[topic], stamp, raw)
+        if not self._guarded(bag.writer.write, self.names[topic], stamp, raw):
+            self.counters.not_recorded += 1
+            return
         self.counters.written += 1
         self.counters.by_topic[topic] = self.counters.by_topic.get(topic, 0) + 1
         if bag.last_stamp is None or stamp >= bag.last_stamp:
@@ -238,9 +260,28 @@ class EpisodeRecorder:
                 self.close(keep_waiting=False)   # what waits belongs to the next episode: not recorded
 
     def _finish(self, bag: _OpenBag) -> None:
-        self.bags.remove(bag)
-        self.finished.append(bag.writer.close())
-        self.counters.bags_finished += 1
+        if self._guarded(bag.writer.close):
+            self.bags.remove(bag)
+            self.finished.append(bag.writer.path)
+            self.counters.bags_finished += 1
+
+    def _guarded(self, call, *args) -> bool:
+        """Run a bag operation; False (everything open abandoned, see the module docstring) on a BagError."""
+        try:
+            call(*args)
+            return True
+        except BagError as exc:
+            self._abandon(exc, max(self.episode_of.values(), default=-1))
+            return False
+
+    def _abandon(self, exc: BagError, episode: int) -> None:
+        for bag in self.bags:
+            bag.writer.abandon()
+        self.bags.clear()
+        self.counters.write_errors += 1
+        self.abandoned_through = episode if self.abandoned_through is None else max(self.abandoned_through, episode)
+        self.error = f"{exc}; what was flushed before stays unfinished in {self.bag_dir / IN_PROGRESS}, salvaged " \
+                     "by the recorder's next start"
 
     def close(self, keep_waiting: bool = True) -> list[Path]:
         """Finish every open bag (messages still waiting for a step_info go to the newest bag)."""
@@ -249,7 +290,8 @@ class EpisodeRecorder:
             newest = self.bags[-1]
             for stamp, items in sorted(self.waiting.items()):
                 for topic, raw in items:
-                    newest.writer.write(self.names[topic], stamp, raw)
+                    if newest in self.bags:   # not abandoned on an error meanwhile
+                        self._guarded(newest.writer.write, self.names[topic], stamp, raw)
             self.waiting.clear()
         for bag in list(self.bags):
             self._finish(bag)

@@ -32,6 +32,7 @@ from sugarl_ros.core import params
 from sugarl_ros.core.agent import CheckpointError, SugarlAgent, load_agent
 from sugarl_ros.core.bags import BagError, finished_bags, unfinished_bags
 from sugarl_ros.core.config import AgentConfig
+from sugarl_ros.core.durable import write_atomically, write_text_atomically
 from sugarl_ros.core.ingest import Episodes, fill_replay, read_episodes
 from sugarl_ros.core.memory import retain_freed_memory
 from sugarl_ros.core.replay import ReplayBuffer
@@ -41,6 +42,7 @@ UPDATE_FIELDS = ("update", "agent_step", "wall_s", "critic_loss", "actor_loss", 
                  "inverse_blind_error", "informative_since", "r_sugarl", "nstep_r_sugarl", "nstep_r_env", "q", "q_split_gap",
                  "reward_env", "std", "updates_per_s")
 EPISODE_FIELDS = ("bag", "episode", "first_step", "steps", "return", "success", "agent_step", "wall_s", "steps_per_s")
+EPISODE_KEY = ("bag", "episode", "first_step", "steps", "return")   # what tells two episodes.csv rows apart
 
 
 @dataclass(frozen=True)
@@ -82,12 +84,14 @@ def params_yaml() -> str:
 
 class MetricsLog:
     """CSV files (and TensorBoard events when available) under `folder`; rows are appended, so a resumed
-    run continues the same files."""
+    run continues the same files. A row that cannot be written (a full disk) is counted in `lost` and
+    said once: the metrics must not stop the training."""
 
-    def __init__(self, folder: Path) -> None:
-        self.folder = folder
+    def __init__(self, folder: Path, log=print) -> None:
+        self.folder, self.log = folder, log
         folder.mkdir(parents=True, exist_ok=True)
         self._files = {}
+        self.lost = 0
         try:
             from torch.utils.tensorboard import SummaryWriter
             self.tb = SummaryWriter(str(folder / "tensorboard"))
@@ -96,17 +100,33 @@ class MetricsLog:
 
     def row(self, table: str, fields: tuple[str, ...], values: dict, step: int) -> None:
         path = self.folder / f"{table}.csv"
-        if table not in self._files:
-            new = not path.exists() or path.stat().st_size == 0
-            self._files[table] = open(path, "a", newline="")
-            if new:
-                csv.writer(self._files[table]).writerow(fields)
-        csv.writer(self._files[table]).writerow([values.get(f, "") for f in fields])
-        self._files[table].flush()
+        try:
+            if table not in self._files:
+                new = not path.exists() or path.stat().st_size == 0
+                self._files[table] = open(path, "a", newline="")
+                if new:
+                    csv.writer(self._files[table]).writerow(fields)
+            csv.writer(self._files[table]).writerow([values.get(f, "") for f in fields])
+            self._files[table].flush()
+        except OSError as exc:
+            self.lost += 1
+            if self.lost == 1:
+                self.log(f"cannot write {path}: {exc}; metric rows are lost (counted) until it can be written again")
         if self.tb is not None:
-            for key, value in values.items():
-                if isinstance(value, (int, float)) and key not in ("update", "agent_step", "episode"):
-                    self.tb.add_scalar(f"{table}/{key}", value, step)
+            try:
+                for key, value in values.items():
+                    if isinstance(value, (int, float)) and key not in ("update", "agent_step", "episode"):
+                        self.tb.add_scalar(f"{table}/{key}", value, step)
+            except OSError as exc:   # its writer thread failed (a full disk): the CSVs go on without it
+                self.tb = None
+                self.log(f"cannot write the TensorBoard events in {self.folder / 'tensorboard'}: {exc}; they stop here")
+
+    def keys(self, table: str, columns: tuple[str, ...]) -> set[tuple[str, ...]]:
+        """The `columns` of every row of a CSV, as written."""
+        path = self.folder / f"{table}.csv"
+        if not path.exists():
+            return set()
+        return {tuple(row.get(c, "") for c in columns) for row in csv.DictReader(open(path))}
 
     def truncate(self, table: str, key: str, last: int) -> None:
         """Drop the rows of a CSV whose `key` column exceeds `last` (work a resumed run redoes)."""
@@ -123,9 +143,15 @@ class MetricsLog:
 
     def close(self) -> None:
         for f in self._files.values():
-            f.close()
+            try:
+                f.close()
+            except OSError:   # counted and said in row()
+                pass
         if self.tb is not None:
-            self.tb.close()
+            try:
+                self.tb.close()
+            except OSError:
+                pass
 
 
 class TrainerCore:
@@ -140,9 +166,10 @@ class TrainerCore:
         if self.device == "cuda" and not torch.cuda.is_available():
             raise ValueError("parameter device is cuda, but no CUDA device is available")
         self.folder = Path(cfg.checkpoint_dir)
+        self._check_writable()
         self.checkpoint = self.folder / "agent.pt"
         self.acting = self.folder / "acting.pt"
-        self.metrics = MetricsLog(self.folder / "metrics")
+        self.metrics = MetricsLog(self.folder / "metrics", log)
         self.agent: SugarlAgent | None = None
         self.replay: ReplayBuffer | None = None
         self.seen: dict[str, str] = {}            # bag path -> "" (ingested) or why it was skipped
@@ -153,10 +180,23 @@ class TrainerCore:
         self._can_sample, self._scanned_total = False, -1
         self.resumed_updates = 0
         self.saved_updates = -1                   # updates of the newest checkpoint written
-        self.logged_bags: set[str] = set()
+        self.state_file = self.folder / "trainer_state.json"
+        self.logged_bags: set[str] | None = set()   # None: see _logged_bags
+        self._episode_rows: set[tuple[str, ...]] = set()
         self.reported_unfinished: set[str] = set()
         if self.checkpoint.exists():
             self._resume()
+
+    def _check_writable(self) -> None:
+        """Refuse a checkpoint_dir this trainer cannot write (a file of some size is written there, synced
+        and removed: a read-only or full disk shows now, not at the first checkpoint)."""
+        probe = self.folder / f".write_test-{os.getpid()}"
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            write_atomically(probe, lambda f: f.write(b"\0" * 65536))
+            probe.unlink()
+        except OSError as exc:
+            raise ValueError(f"parameter checkpoint_dir {self.folder} cannot be written: {exc}") from exc
 
     # --- agent and replay ------------------------------------------------------------------------
     def _resume(self) -> None:
@@ -167,15 +207,30 @@ class TrainerCore:
         self.replay = ReplayBuffer.for_agent(probe.cfg, (probe.image_size, probe.image_size), probe.motor_dim, seed=self.cfg.seed)
         self.agent = load_agent(self.checkpoint, self.device, replay=self.replay)
         self.resumed_updates = self.saved_updates = self.agent.updates
-        state_file = self.folder / "trainer_state.json"
-        state = json.loads(state_file.read_text()) if state_file.exists() else {}
-        self.logged_bags = set(state.get("bags", {}))            # their episodes are in episodes.csv already
+        self.logged_bags = self._logged_bags()
         self.metrics.truncate("updates", "update", self.agent.updates)   # rows after the checkpoint are redone
         if self.agent.cfg != self.cfg.agent:
             self.log(f"resuming with the checkpoint's agent config; the parameters given differ in "
                      f"{[k for k, v in vars(self.cfg.agent).items() if getattr(self.agent.cfg, k) != v]}")
         self.log(f"resuming from {self.checkpoint}: update {self.agent.updates}, agent step {self.agent.step}; "
                  "rebuilding the replay from the bags")
+
+    def _logged_bags(self) -> set[str] | None:
+        """The bags whose episodes are in episodes.csv already (trainer_state.json's list); None when the
+        state file is missing or damaged (then a row is left out only when episodes.csv has it already)."""
+        try:
+            state = json.loads(self.state_file.read_text())
+            if not isinstance(state, dict) or not isinstance(state.get("bags"), dict):
+                raise ValueError("no 'bags' table")
+            return set(state["bags"])
+        except FileNotFoundError:
+            reason = "missing"
+        except (OSError, UnicodeDecodeError, ValueError) as exc:   # JSONDecodeError is a ValueError
+            reason = f"damaged ({type(exc).__name__}: {exc})"
+        self.log(f"{self.state_file} is {reason}: resuming without it; metrics/episodes.csv gets the rows it does "
+                 "not hold yet")
+        self._episode_rows = self.metrics.keys("episodes", EPISODE_KEY)
+        return None
 
     def _build(self, episodes: Episodes) -> None:
         first = episodes.episodes[0][0]
@@ -226,12 +281,13 @@ class TrainerCore:
                 self.log(f"bag {bag}: {note}")
             for episode in episodes.episodes:
                 self.transitions += len(episode) - 1
-                if str(bag) in self.logged_bags:
+                row = {"bag": bag.name, "episode": episode[0].episode, "first_step": episode[0].step, "steps": len(episode) - 1,
+                       "return": float(sum(o.reward for o in episode[1:])), "success": int(any(o.success for o in episode)),
+                       "agent_step": self.transitions, "wall_s": round(now - self.started, 3), "steps_per_s": rate}
+                if self.logged_bags is not None and str(bag) in self.logged_bags or \
+                        tuple(str(row[k]) for k in EPISODE_KEY) in self._episode_rows:
                     continue
-                self.metrics.row("episodes", EPISODE_FIELDS, {
-                    "bag": bag.name, "episode": episode[0].episode, "first_step": episode[0].step, "steps": len(episode) - 1,
-                    "return": float(sum(o.reward for o in episode[1:])), "success": int(any(o.success for o in episode)),
-                    "agent_step": self.transitions, "wall_s": round(now - self.started, 3), "steps_per_s": rate}, self.transitions)
+                self.metrics.row("episodes", EPISODE_FIELDS, row, self.transitions)
             added += n
             self.log(f"ingested {bag}: {len(episodes.episodes)} episodes, {n} transitions (replay {len(self.replay)})")
         return added
@@ -283,26 +339,36 @@ class TrainerCore:
                 written.append(self.save())
             elif self.agent.updates % self.cfg.acting_every == 0:
                 written.append(self.save_acting())
-        return written
+        return [path for path in written if path is not None]
 
-    def save_acting(self) -> Path:
-        """Write the acting weights (atomic), what the policies reload between full checkpoints."""
-        self.folder.mkdir(parents=True, exist_ok=True)
-        self.agent.save_acting(self.acting)
-        return self.acting
+    def save_acting(self) -> Path | None:
+        """Write the acting weights (atomic), what the policies reload between full checkpoints; None
+        when they cannot be written (said, see `save`)."""
+        return self._saving(self.acting, lambda: self.agent.save_acting(self.acting))
 
-    def save(self) -> Path:
-        """Write the checkpoint (atomic), the acting weights and the trainer's state beside it."""
-        self.folder.mkdir(parents=True, exist_ok=True)
-        self.agent.save(self.checkpoint, replay=self.replay)
-        self.agent.save_acting(self.acting)
-        self.saved_updates = self.agent.updates
-        state = {"updates": self.agent.updates, "agent_step": self.agent.step, "transitions": self.transitions,
-                 "bags": {path: reason for path, reason in sorted(self.seen.items())}}
-        tmp = self.folder / "trainer_state.json.tmp"
-        tmp.write_text(json.dumps(state, indent=1))
-        os.replace(tmp, self.folder / "trainer_state.json")
-        return self.checkpoint
+    def save(self) -> Path | None:
+        """Write the checkpoint (atomic), the acting weights and the trainer's state beside it. A file that
+        cannot be written (a full or read-only disk) is logged with the reason and None returned: the last
+        good checkpoint stays in place (every file is replaced atomically) and training goes on, so the
+        next checkpoint is tried again."""
+        def write() -> None:
+            self.agent.save(self.checkpoint, replay=self.replay)
+            self.agent.save_acting(self.acting)
+            state = {"updates": self.agent.updates, "agent_step": self.agent.step, "transitions": self.transitions,
+                     "bags": {path: reason for path, reason in sorted(self.seen.items())}}
+            write_text_atomically(self.state_file, json.dumps(state, indent=1))
+            self.saved_updates = self.agent.updates
+        return self._saving(self.checkpoint, write)
+
+    def _saving(self, path: Path, write) -> Path | None:
+        try:
+            write()
+            return path
+        except OSError as exc:
+            kept = f"update {self.saved_updates}" if self.saved_updates >= 0 else "none yet"
+            self.log(f"cannot write {path} at update {self.agent.updates}: {exc}; the last good checkpoint "
+                     f"({kept}) stays as it was, and training goes on")
+            return None
 
     def plot(self) -> Path | None:
         """metrics/learning_curves.png of the update and episode CSVs (None without updates)."""

@@ -55,6 +55,7 @@ class RecorderNode(Node):
         self.recorder = EpisodeRecorder(self.config.bag_dir, names, self.config.episodes_per_bag, self.config.max_episodes,
                                         self.config.storage, self.config.compression, topics=topics)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", ros_io.RELIABLE)
+        self._said_error = False
         self.subscriptions_by_topic = {}
         for topic in topics:   # in this order: an executor takes ready ones in creation order
             if topic != "motor/command":
@@ -76,6 +77,7 @@ class RecorderNode(Node):
             self.recorder.on_message(topic, raw, time.monotonic(), info)
         except (BagError, ValueError) as exc:
             self.get_logger().error(f"{topic}: {exc}")
+        self._say_state()
         if "motor/command" not in self.subscriptions_by_topic and "motor/command" in self.recorder.topics \
                 and self.recorder.ready:
             self._subscribe("motor/command")   # ready: the first observation set is in
@@ -86,8 +88,19 @@ class RecorderNode(Node):
             self.recorder.tick(time.monotonic())
         except BagError as exc:
             self.get_logger().error(str(exc))
+        self._say_state()
         self._publish_diagnostics()
         self._finish_if_done()
+
+    def _say_state(self) -> None:
+        """Log once that recording stopped (a bag could not be written) and when it goes on again."""
+        if self.recorder.error and not self._said_error:
+            self._said_error = True
+            self.get_logger().error(f"recording stopped: {self.recorder.error}. The graph keeps stepping; what it "
+                                    "publishes is counted as not_recorded until a later episode gets a writable bag")
+        if self.recorder.resumed:
+            self.get_logger().warning(self.recorder.resumed)
+            self.recorder.resumed, self._said_error = "", False
 
     def _finish_if_done(self) -> None:
         if self.recorder.done:
@@ -99,9 +112,12 @@ class RecorderNode(Node):
     def _publish_diagnostics(self) -> None:
         c = self.recorder.counters
         values = {"written": c.written, "repeats_skipped": c.repeats, "bags_finished": c.bags_finished,
-                  "episodes_ended": c.episodes_ended, "waiting_for_step_info": c.waiting}
+                  "episodes_ended": c.episodes_ended, "waiting_for_step_info": c.waiting,
+                  "not_recorded": c.not_recorded, "write_errors": c.write_errors}
         values.update({f"written.{t}": n for t, n in c.by_topic.items()})
-        ros_io.publish_diagnostics(self, self.pub_diag, "recording", values)
+        error = self.recorder.error
+        ros_io.publish_diagnostics(self, self.pub_diag, f"stopped: {error}" if error else "recording", values,
+                                   error=bool(error))
 
     def destroy_node(self) -> None:
         try:

@@ -97,8 +97,8 @@ class TrainerNode(Node):
         self._closed = True
         self.progress.close()
         if self.core.agent is not None and self.core.agent.updates:
-            if self.core.saved_updates != self.core.agent.updates:
-                self._announce(self.core.save())
+            if self.core.saved_updates != self.core.agent.updates and (path := self.core.save()) is not None:
+                self._announce(path)
             plot = self.core.plot()
             if plot:
                 self.get_logger().info(f"learning curves: {plot}")

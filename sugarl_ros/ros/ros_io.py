@@ -38,10 +38,11 @@ def wall_timer(node, period: float, callback):
 
 
 def publish_diagnostics(node, publisher, message: str, values: dict, warn: bool = False, name: str | None = None,
-                        hardware_id: str = "") -> None:
+                        hardware_id: str = "", error: bool = False) -> None:
     """One DiagnosticArray with this node's status (named by its fully qualified name unless given),
-    its values as strings, stamped with the node's clock."""
-    status = DiagnosticStatus(level=DiagnosticStatus.WARN if warn else DiagnosticStatus.OK,
+    its values as strings, stamped with the node's clock; level ERROR, WARN or OK."""
+    level = DiagnosticStatus.ERROR if error else DiagnosticStatus.WARN if warn else DiagnosticStatus.OK
+    status = DiagnosticStatus(level=level,
                               name=name or node.get_fully_qualified_name(), hardware_id=hardware_id, message=message,
                               values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
     msg = DiagnosticArray(status=[status])

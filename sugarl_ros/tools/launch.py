@@ -45,6 +45,8 @@ from typing import Any
 
 import yaml
 
+from sugarl_ros.core.durable import write_text_atomically
+
 BAD_CONFIG = 2
 EXECUTABLES = {   # node executable -> the module its process runs
     "sim_bridge": "sim_bridge.node",
@@ -331,9 +333,7 @@ class Launcher:
 
     def _write_pids(self) -> None:
         pids = {p.label: (p.popen.pid if p.popen is not None and p.popen.poll() is None else None) for p in self.processes}
-        tmp = self.run_dir / "pids.json.tmp"
-        tmp.write_text(json.dumps(pids, indent=1))
-        os.replace(tmp, self.run_dir / "pids.json")
+        write_text_atomically(self.run_dir / "pids.json", json.dumps(pids, indent=1))
 
     def _running(self) -> list[Process]:
         return [p for p in self.processes if p.popen is not None and p.popen.poll() is None]
