@@ -49,6 +49,7 @@
     checkpoint: ''                    # checkpoint to act with ('' : fresh weights); one not written yet is waited for
     watch_checkpoint: true            # reload `checkpoint` when its file changes (besides the announcements)
     checkpoint_topic: /trainer/checkpoint  # where the trainer announces new checkpoints
+    announce_from: ''                 # announced checkpoints are loaded only from this directory ('': checkpoint's, any without one)
     device: auto                      # auto (cuda when present) | cpu | cuda
     torch_threads: 1                  # CPU threads of torch (1: the graph's other processes need the cores; 0: torch's choice)
     seed: 0                           # seed of the networks' init and the exploration noise

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from sugarl_ros.core.camera import SENSORY_DIM, twist_to_sensory_action
+from sugarl_ros.core.checks import InputRejected, Rejections
 from sim_bridge.env import ActiveCameraEnv, EnvConfig
 from sugarl_ros.core import params
 
@@ -52,28 +53,12 @@ class Observation:
 
 
 @dataclass
-class RejectionCounters:
-    """Cumulative counts of input the bridge refused or altered."""
+class RejectionCounters(Rejections):
+    """Cumulative counts of input the bridge refused or altered (by kind in `reasons`)."""
 
     rejected_motor_commands: int = 0
     clipped_motor_commands: int = 0
     rejected_cmd_vel: int = 0
-    reasons: dict[str, int] = field(default_factory=dict)
-
-    def count(self, kind: str) -> None:
-        self.reasons[kind] = self.reasons.get(kind, 0) + 1
-
-    def first(self, kind: str) -> bool:
-        """True right after the first event of a kind (the one to log)."""
-        return self.reasons.get(kind) == 1
-
-
-class InputRejected(ValueError):
-    """A command that must not be applied; `kind` names the reason for the counters and the log."""
-
-    def __init__(self, kind: str, message: str) -> None:
-        super().__init__(message)
-        self.kind = kind
 
 
 MODES = ("lockstep", "free_run")

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from sugarl_ros.core.agent import SugarlAgent
+from sugarl_ros.core.checks import InputRejected
 from sugarl_ros.core.config import AgentConfig
 from sugarl_ros.core.policy import TRAINER_QUIET, PolicyConfig, PolicyCore, trainer_hold
 
@@ -56,7 +57,10 @@ def test_checkpoints_load_before_the_next_action_and_a_bad_one_keeps_the_old_wei
         policy.announce(str(tmp_path / name))
         motor, _, log = policy.act(stamp, obs(0), 0)
         assert np.array_equal(motor, before), f"{name} changed the weights"
-        assert "kept the previous weights" in log[0] and name in log[0] and reason in log[0], log
+        if stamp == 1:   # the first of the kind is said, the next only counted
+            assert "the previous weights act on" in log[0] and name in log[0] and reason in log[0], log
+        else:
+            assert log == [] and policy.rejections.reasons == {"checkpoint_unloadable": 2}
     policy.announce(str(tmp_path / "good.pt"))
     motor, _, log = policy.act(9000, obs(0), 0)
     assert np.allclose(motor, trained.act(obs(0), explore=False)[0]) and "good.pt" in log[0]
@@ -87,3 +91,15 @@ def test_the_trainers_schedule_holds_the_policy_only_while_it_owes_updates_or_ha
     assert trainer_hold(cfg, 50, 3, 100.0 - TRAINER_QUIET - 0.1, 100.0) == "", "a quiet trainer holds nobody back"
     assert trainer_hold(replace(cfg, max_due_updates=5), 50, 5, 99.0, 100.0) == ""
     assert trainer_hold(replace(cfg, max_due_updates=-1), 500, 10**6, None, 100.0) == "", "-1: never waits"
+
+
+def test_an_announced_checkpoint_outside_the_runs_folder_is_refused(tmp_path):
+    (tmp_path / "run").mkdir()
+    policy = core(tmp_path, mode="eval", checkpoint=str(tmp_path / "run" / "acting.pt"))
+    policy.announce(str(tmp_path / "run" / "agent.pt"))
+    assert policy.pending_checkpoint == str(tmp_path / "run" / "agent.pt")
+    for elsewhere in (tmp_path / "other" / "agent.pt", tmp_path / "run" / ".." / "agent.pt", "/etc/passwd"):
+        with pytest.raises(InputRejected, match="not in .*run") as err:
+            policy.announce(str(elsewhere))
+        assert err.value.kind == "checkpoint_outside_run"
+    assert core(tmp_path / "anywhere").announce_dir == ""   # no checkpoint and no announce_from: any

@@ -12,8 +12,8 @@ from sugarl_msgs.msg import MotorCommand, StepInfo
 
 from launch_run import read_bag
 from sugarl_ros.core.ingest import read_episodes
-from sugarl_ros.core.bags import TOPICS, finished_bags, unfinished_bags
-from sugarl_ros.core.recording import EpisodeRecorder
+from sugarl_ros.core.bags import TOPICS, finished_bags, header_stamp, unfinished_bags
+from sugarl_ros.core.recording import MAX_WAITING_SETS, EpisodeRecorder
 from sugarl_ros.ros import ros_io
 
 NAMES = {t: f"/actor_0/{t}" for t in TOPICS}
@@ -159,3 +159,33 @@ def test_a_full_disk_stops_recording_with_a_clear_error_no_finished_bag_is_unrea
     assert finished_bags(bag_dir) == [bag]
     (episode,) = read_episodes(bag).episodes
     assert [o.episode for o in episode] == [8] * 6 and [o.step for o in episode] == list(range(6))
+
+
+def test_stray_pieces_never_reach_a_bag_or_open_one_and_incomplete_sets_are_dropped(tmp_path):
+    """A foreign node's lone messages between the real steps: a step info of another episode (which must
+    not open or rotate a bag), an image, a pose. The bags hold exactly the real steps, and what waits
+    stays bounded (incomplete sets are dropped after the timeout, and beyond MAX_WAITING_SETS)."""
+    rec = EpisodeRecorder(tmp_path, NAMES, episodes_per_bag=1, incomplete_timeout=1.0)
+    now = 0.0
+    for batch in episodes(3, 3):
+        for topic, raw, info in batch:
+            rec.on_message(topic, raw, now, info)
+        if batch[0][0] != "camera/image_raw":
+            continue   # the policy's answer
+        stamp = header_stamp(batch[0][1])
+        stray = dict((t, (r, i)) for t, r, i in observation(stamp + 1, 99, 5, False))
+        rec.on_message("sim/step_info", stray["sim/step_info"][0], now, stray["sim/step_info"][1])
+        rec.on_message("camera/image_raw", observation(stamp + 2, 0, 0, False)[0][1], now, None)
+        rec.on_message("camera/pose", observation(stamp + 3, 0, 0, False)[3][1], now, None)
+        now += 0.3
+        rec.tick(now)
+    for k in range(MAX_WAITING_SETS + 50):   # a flood of lone images at fresh stamps, all at once
+        rec.on_message("camera/image_raw", observation(10**12 + k, 0, 0, False)[0][1], now, None)
+    rec.tick(now)
+    assert len(rec.waiting) <= MAX_WAITING_SETS
+    bags = rec.close()
+    assert len(bags) == 3 and finished_bags(tmp_path) == bags
+    for episode, bag in enumerate(bags):
+        (steps,) = read_episodes(bag).episodes
+        assert [(o.episode, o.step) for o in steps] == [(episode, s) for s in range(4)]
+    assert rec.counters.incomplete == 3 * 4 * 3 + MAX_WAITING_SETS + 50 and rec.waiting == {}   # 3 strays a step

@@ -18,6 +18,7 @@ import torch
 
 from sugarl_ros.core import params
 from sugarl_ros.core.agent import CheckpointError, SugarlAgent, load_policy_weights
+from sugarl_ros.core.checks import InputRejected, Rejections
 from sugarl_ros.core.camera import CameraLimits
 from sugarl_ros.core.config import AgentConfig
 
@@ -35,6 +36,7 @@ class PolicyConfig:
     checkpoint: str = ""               # checkpoint to act with ('' : fresh weights); one not written yet is waited for
     watch_checkpoint: bool = True      # reload `checkpoint` when its file changes (besides the announcements)
     checkpoint_topic: str = "/trainer/checkpoint"  # where the trainer announces new checkpoints
+    announce_from: str = ""            # announced checkpoints are loaded only from this directory ('': checkpoint's, any without one)
     device: str = "auto"               # auto (cuda when present) | cpu | cuda
     torch_threads: int = 1             # CPU threads of torch (1: the graph's other processes need the cores; 0: torch's choice)
     seed: int = 0                      # seed of the networks' init and the exploration noise
@@ -116,6 +118,7 @@ class PolicyCore:
         # loaded before the next action; one that does not exist yet (a trainer will write it) is watched for
         self.pending_checkpoint: str = cfg.checkpoint if cfg.checkpoint and os.path.exists(cfg.checkpoint) else ""
         self._mtime: float | None = None
+        self.rejections = Rejections()                 # input refused (by kind), on /diagnostics
 
     # --- the step counter ------------------------------------------------------------------------
     def _load_state(self) -> int:
@@ -141,8 +144,19 @@ class PolicyCore:
         os.pwrite(self._state_fd, b'{"agent_step": %-20d}\n' % self.step, 0)
 
     # --- checkpoints ------------------------------------------------------------------------------
+    @property
+    def announce_dir(self) -> str:
+        """The directory announced checkpoints must be in ('' : any), see `announce_from`."""
+        folder = self.cfg.announce_from or (os.path.dirname(os.path.abspath(self.cfg.checkpoint)) if self.cfg.checkpoint else "")
+        return os.path.realpath(folder) if folder else ""
+
     def announce(self, path: str) -> None:
-        """A new checkpoint to use from the next action on."""
+        """A new checkpoint to use from the next action on; `InputRejected` for a path outside `announce_dir`
+        (another run's, or anything at all a foreign node names)."""
+        folder = self.announce_dir
+        if folder and os.path.dirname(os.path.realpath(path)) != folder:
+            raise InputRejected("checkpoint_outside_run", f"checkpoint announced at {path!r} is not in {folder} "
+                                                          "(announce_from): not loaded")
         self.pending_checkpoint = path
 
     def checkpoint_changed(self) -> bool:
@@ -196,7 +210,9 @@ class PolicyCore:
             if line:
                 log.append(line)
         except (CheckpointError, OSError) as exc:
-            log.append(f"kept the previous weights: {exc}")
+            line = self.rejections.said(InputRejected("checkpoint_unloadable", f"{exc}; the previous weights act on"))
+            if line:
+                log.append(line)
         train = self.cfg.mode == "train"
         # the schedule follows the further of this policy's steps and the steps the checkpoint was trained on
         self.agent.step = max(self.step, self.checkpoint_step) if train else self.step

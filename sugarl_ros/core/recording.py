@@ -9,10 +9,14 @@
   that observation's step_info.
 - A stamped message is written once per (topic, stamp): the bridge repeats a pending observation
   set for late joiners, and a repeat is not a new step.
-- Bags rotate every `episodes_per_bag` episodes: a message goes to the bag of its stamp's episode
-  (known from `sim/step_info`; pieces that arrive before it wait for it), and a bag is finished once
-  the next episode has begun and its last observation set is complete (or `close_grace` seconds
-  later), so finished bags can be consumed while recording goes on.
+- Only whole observation sets are written: the pieces of a stamp wait until every observation stream
+  recorded and its `sim/step_info` are there, and only then does the set count (its episode, the
+  bag it goes to, the Twist rule above). A set that stays incomplete for `incomplete_timeout`
+  seconds (a lost piece, or a foreign node's lone message) is dropped and counted, so a bag never
+  holds a step the trainer would refuse, and no stray step info can open or rotate a bag.
+- Bags rotate every `episodes_per_bag` episodes: a message goes to the bag of its stamp's episode,
+  and a bag is finished once the next episode has begun and its last observation set is complete (or
+  `close_grace` seconds later), so finished bags can be consumed while recording goes on.
 - After `max_episodes` episodes have ended (0: never) everything is finished and `done` is set.
 - A bag that cannot be written (a full or read-only disk: any `BagError` of opening, writing, flushing
   or finishing it) is abandoned unfinished in `in_progress/`, where the part flushed before the error
@@ -28,8 +32,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from sugarl_ros.core import params
+from sugarl_ros.core.checks import StepOrder
 from sugarl_ros.core.bags import (COMPRESSIONS, IN_PROGRESS, OBSERVATION_TOPICS, STORAGES, TOPICS, UNSTAMPED, BagError, BagWriter,
                                   header_stamp, next_bag_index)
+
+
+MAX_WAITING_SETS = 256   # incomplete sets held at most (a flood of stray pieces must not grow the memory)
 
 
 @dataclass(frozen=True)
@@ -77,7 +85,8 @@ class RecorderCounters:
     repeats: int = 0                # republished messages not written again
     bags_finished: int = 0
     episodes_ended: int = 0
-    waiting: int = 0                # messages waiting for their stamp's step_info
+    waiting: int = 0                # messages waiting for the rest of their stamp's set
+    incomplete: int = 0             # sets dropped because they stayed incomplete
     not_recorded: int = 0           # pieces of an episode past max_episodes, of a bag already finished or abandoned
     write_errors: int = 0           # bags abandoned because they could not be written
     by_topic: dict[str, int] = field(default_factory=dict)
@@ -102,7 +111,7 @@ class EpisodeRecorder:
 
     def __init__(self, bag_dir: str | os.PathLike, names: dict[str, str], episodes_per_bag: int = 10,
                  max_episodes: int = 0, storage: str = "mcap", compression: str = "none",
-                 close_grace: float = 2.0, topics: tuple[str, ...] = tuple(TOPICS)) -> None:
+                 close_grace: float = 2.0, topics: tuple[str, ...] = tuple(TOPICS), incomplete_timeout: float = 10.0) -> None:
         if episodes_per_bag < 1:
             raise ValueError(f"episodes_per_bag must be >= 1, got {episodes_per_bag}")
         if max_episodes < 0:
@@ -114,12 +123,16 @@ class EpisodeRecorder:
         self.names = {t: names[t] for t in self.topics}
         self.episodes_per_bag, self.max_episodes = episodes_per_bag, max_episodes
         self.storage, self.compression, self.close_grace = storage, compression, close_grace
+        self.incomplete_timeout = incomplete_timeout
         self.observation_topics = tuple(t for t in OBSERVATION_TOPICS if t in self.topics)
         self.counters = RecorderCounters()
         self.bags: list[_OpenBag] = []                    # open bags, oldest first
         self.episode_of: dict[int, int] = {}              # stamp -> episode, from sim/step_info
         self.written: dict[int, set[str]] = {}            # stamp -> topics written
-        self.waiting: dict[int, list[tuple[str, bytes]]] = {}
+        self.waiting: dict[int, list[tuple[str, bytes]]] = {}   # stamp -> pieces of a set not complete yet
+        self.waiting_since: dict[int, float] = {}
+        self.waiting_info: dict[int, tuple[int, int, bool]] = {}   # stamp -> its step info, until the set is complete
+        self.order = StepOrder()                          # the newest step recorded (checks.StepOrder)
         self.newest_stamp: int | None = None              # newest observation stamp
         self.newest_over = False                          # it ends its episode: no policy answers it
         self.twist: bytes | None = None                   # a Twist waiting for the command it goes with
@@ -142,24 +155,31 @@ class EpisodeRecorder:
         stamp = header_stamp(raw)
         if topic == "motor/command" and self.twist is not None:
             twist, self.twist = self.twist, None
-            self._accept("camera/cmd_vel", stamp, twist)
-        if topic == "sim/step_info":
-            episode, _, over = step_info
-            if stamp not in self.episode_of:
-                # a pending Twist answers this observation if the newest one was answered already, or ended
-                # its episode (no policy answers that); else no command took it: it stays where it came
-                if not self._answered(self.newest_stamp) and not self.newest_over:
-                    self._flush_twist()
-                self.episode_of[stamp] = episode
-                if self.newest_stamp is None or stamp >= self.newest_stamp:
-                    self.newest_stamp, self.newest_over = stamp, over
-                self._route_episode(episode, now)
-                if over:
-                    self.counters.episodes_ended += 1
-                    if self.max_episodes and self.counters.episodes_ended >= self.max_episodes and self.final_episode is None:
-                        self.final_episode = episode
-        self._accept(topic, stamp, raw)
+            self._accept("camera/cmd_vel", stamp, twist, now)
+        if topic == "sim/step_info" and stamp not in self.episode_of:
+            self.waiting_info.setdefault(stamp, step_info)
+        self._accept(topic, stamp, raw, now)
         self._finish_due(now)
+
+    def _release(self, stamp: int, now: float) -> None:
+        """A complete set: it joins its episode (and bag), then its pieces are written."""
+        episode, step, over = self.waiting_info.pop(stamp)
+        # a pending Twist answers this observation if the newest one was answered already, or ended
+        # its episode (no policy answers that); else no command took it: it stays where it came
+        if not self._answered(self.newest_stamp) and not self.newest_over:
+            self._flush_twist()
+        self.episode_of[stamp] = episode
+        self.order.taken(episode, step, stamp)
+        if self.newest_stamp is None or stamp >= self.newest_stamp:
+            self.newest_stamp, self.newest_over = stamp, over
+        self._route_episode(episode, now)
+        if over:
+            self.counters.episodes_ended += 1
+            if self.max_episodes and self.counters.episodes_ended >= self.max_episodes and self.final_episode is None:
+                self.final_episode = episode
+        self.waiting_since.pop(stamp, None)
+        for topic, raw in self.waiting.pop(stamp, []):
+            self._write(topic, stamp, raw)
 
     def _answered(self, stamp: int | None) -> bool:
         """A motor command for this observation was written: a Twist still pending then answers a later one
@@ -169,22 +189,34 @@ class EpisodeRecorder:
     def _flush_twist(self) -> None:
         if self.twist is not None and self.newest_stamp is not None:
             twist, self.twist = self.twist, None
-            self._accept("camera/cmd_vel", self.newest_stamp, twist)
+            if self.newest_stamp in self.episode_of:   # the newest set is always recorded (unless long gone)
+                self._write("camera/cmd_vel", self.newest_stamp, twist)
 
-    def _accept(self, topic: str, stamp: int, raw: bytes) -> None:
-        if stamp in self.episode_of:
+    def _accept(self, topic: str, stamp: int, raw: bytes, now: float) -> None:
+        if stamp in self.episode_of:      # its set is complete (and recorded)
             self._write(topic, stamp, raw)
-            for waiting_topic, waiting_raw in self.waiting.pop(stamp, []):
-                self._write(waiting_topic, stamp, waiting_raw)
-        else:
-            self.waiting.setdefault(stamp, []).append((topic, raw))
+            return
+        self.waiting.setdefault(stamp, []).append((topic, raw))
+        self.waiting_since.setdefault(stamp, now)
+        if stamp in self.waiting_info and set(self.observation_topics) <= {t for t, _ in self.waiting[stamp]}:
+            self._release(stamp, now)
         self.counters.waiting = sum(len(v) for v in self.waiting.values())
 
     def tick(self, now: float) -> None:
-        """Flush the open bags and finish those that are due."""
+        """Drop the sets that stayed incomplete, flush the open bags and finish those that are due."""
+        for stamp, since in list(self.waiting_since.items()):
+            if now - since > self.incomplete_timeout or len(self.waiting_since) > MAX_WAITING_SETS:
+                self._drop_waiting(stamp)
         for bag in list(self.bags):
             self._guarded(bag.writer.flush)
         self._finish_due(now)
+
+    def _drop_waiting(self, stamp: int) -> None:
+        self.waiting.pop(stamp, None)
+        self.waiting_info.pop(stamp, None)
+        self.waiting_since.pop(stamp, None)
+        self.counters.incomplete += 1
+        self.counters.waiting = sum(len(v) for v in self.waiting.values())
 
     # --- bags ----------------------------------------------------------------------------------
     def _route_episode(self, episode: int, now: float) -> None:
@@ -257,7 +289,7 @@ class EpisodeRecorder:
         if self.max_episodes and self.counters.episodes_ended >= self.max_episodes and not self.done:
             last = self.bags[-1] if self.bags else None
             if last is None or self._complete(last.last_stamp):
-                self.close(keep_waiting=False)   # what waits belongs to the next episode: not recorded
+                self.close()   # what waits belongs to the next episode: not recorded
 
     def _finish(self, bag: _OpenBag) -> None:
         if self._guarded(bag.writer.close):
@@ -283,16 +315,11 @@ class EpisodeRecorder:
         self.error = f"{exc}; what was flushed before stays unfinished in {self.bag_dir / IN_PROGRESS}, salvaged " \
                      "by the recorder's next start"
 
-    def close(self, keep_waiting: bool = True) -> list[Path]:
-        """Finish every open bag (messages still waiting for a step_info go to the newest bag)."""
+    def close(self) -> list[Path]:
+        """Finish every open bag (sets still incomplete are dropped: a bag holds whole steps only)."""
         self._flush_twist()
-        if self.bags and keep_waiting:
-            newest = self.bags[-1]
-            for stamp, items in sorted(self.waiting.items()):
-                for topic, raw in items:
-                    if newest in self.bags:   # not abandoned on an error meanwhile
-                        self._guarded(newest.writer.write, self.names[topic], stamp, raw)
-            self.waiting.clear()
+        for stamp in list(self.waiting):
+            self._drop_waiting(stamp)
         for bag in list(self.bags):
             self._finish(bag)
         self.done = True

@@ -12,7 +12,7 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any
 
-NEW, REPEAT = "new", "repeat"
+NEW, REPEAT, DROPPED = "new", "repeat", "dropped"
 
 
 @dataclass
@@ -21,7 +21,8 @@ class MatchCounters:
 
     repeats: int = 0        # pieces of a stamp that was already complete (republished sets)
     late: int = 0           # pieces older than the newest complete set (out of order), dropped
-    incomplete: int = 0     # stamps whose set stayed incomplete for `timeout` seconds, dropped
+    incomplete: int = 0     # stamps whose set stayed incomplete for `timeout` seconds, or was overtaken, dropped
+    overtaken: int = 0      # of those: sets without `last_topic` dropped when a newer set was complete
     incomplete_missing: dict[str, int] = field(default_factory=dict)   # which piece each dropped set lacked
 
 
@@ -36,6 +37,11 @@ class StampMatcher:
     released stamp that is not pending is late and dropped. `expire(now)` drops the sets that stayed
     incomplete for `timeout` seconds and releases what waited behind them, so a lost piece is reported
     (counted by the missing topic) and never blocks the next step.
+
+    An older set that still lacks `last_topic` when a newer set is complete is dropped at once, as
+    (DROPPED, stamp, missing topics): `last_topic` comes last in every set, on one topic, in order, so
+    that set's will never come (a piece lost, or a foreign node's stray message). Only a set that has
+    its `last_topic` and waits for another piece holds the newer ones back, up to `timeout`.
     """
 
     def __init__(self, topics: tuple[str, ...], timeout: float = 2.0, last_topic: str | None = None,
@@ -71,17 +77,29 @@ class StampMatcher:
             if now - first_seen > self.timeout and len(pieces) < len(self.topics):
                 del self.pending[stamp]
                 missing = [t for t in self.topics if t not in pieces]
-                self.counters.incomplete += 1
-                for t in missing:
-                    self.counters.incomplete_missing[t] = self.counters.incomplete_missing.get(t, 0) + 1
+                self._count_incomplete(missing)
                 dropped.append((stamp, missing))
         return dropped, self._release()
 
+    def _count_incomplete(self, missing: list[str]) -> None:
+        self.counters.incomplete += 1
+        for t in missing:
+            self.counters.incomplete_missing[t] = self.counters.incomplete_missing.get(t, 0) + 1
+
     def _release(self) -> list[tuple[str, int, Any]]:
         events = []
+        complete = [stamp for stamp, (_, pieces) in self.pending.items() if len(pieces) == len(self.topics)]
+        newest_complete = max(complete, default=None)
         for stamp in sorted(self.pending):
             pieces = self.pending[stamp][1]
             if len(pieces) < len(self.topics):
+                if newest_complete is not None and stamp < newest_complete and self.last_topic not in pieces:
+                    del self.pending[stamp]
+                    missing = [t for t in self.topics if t not in pieces]
+                    self._count_incomplete(missing)
+                    self.counters.overtaken += 1
+                    events.append((DROPPED, stamp, missing))
+                    continue
                 break                      # an older set is still pending: later ones wait for it
             del self.pending[stamp]
             self.newest = stamp

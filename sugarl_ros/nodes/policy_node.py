@@ -12,7 +12,13 @@ also until the trainer has been heard, `trainer_hold`).
 
 Checkpoints: `checkpoint` is loaded before the first action; a path announced on `checkpoint_topic`
 (or, with `watch_checkpoint`, a rewrite of the file in use) is loaded before the next action, so no
-step is lost; a bad checkpoint is reported and the previous weights go on acting.
+step is lost; a bad checkpoint is reported and the previous weights go on acting. Announcements of a
+path outside `announce_from` (by default the directory of `checkpoint`) are refused.
+
+Bad input (`core.checks`: stamps, a PVM observation whose arrays do not match its fields or the agent's
+mode and frame count, step infos that go back, checkpoints outside the run or that cannot be loaded)
+is rejected and counted by kind on /diagnostics, the first of each kind logged; nothing is answered
+from it.
 
 Subscribes: pvm/observation (sugarl_msgs/PvmObservation), sim/step_info, /trainer/checkpoint (std_msgs/String),
     /trainer/due (std_msgs/UInt32).
@@ -31,8 +37,10 @@ from rclpy.node import Node
 from std_msgs.msg import String, UInt32
 from sugarl_msgs.msg import MotorCommand, PvmObservation, StepInfo
 
+from sugarl_ros.core import checks
+from sugarl_ros.core.checks import InputRejected, StepOrder
 from sugarl_ros.core.policy import PolicyConfig, PolicyCore, trainer_hold
-from sugarl_ros.core.stepsync import NEW, StampMatcher
+from sugarl_ros.core.stepsync import DROPPED, NEW, StampMatcher
 from sugarl_ros.ros import ros_io
 from sugarl_ros.ros.node_main import run_node
 from sugarl_ros.ros.parameters import declare_config
@@ -48,6 +56,7 @@ class PolicyNode(Node):
         self.actions = 0
         self.skipped_last = 0
         self.errors = 0
+        self.order = StepOrder()
         self._wait_logged = 0.0
 
         qos = ros_io.RELIABLE
@@ -67,8 +76,12 @@ class PolicyNode(Node):
 
     # --- inputs -----------------------------------------------------------------------------------
     def _on_checkpoint(self, msg: String) -> None:
-        self.core.announce(msg.data)
-        self.get_logger().info(f"checkpoint announced: {msg.data}")
+        try:
+            self.core.announce(msg.data)
+        except InputRejected as exc:
+            ros_io.log_rejection(self, self.core.rejections, exc)
+            return
+        self.get_logger().debug(f"checkpoint announced: {msg.data}")
 
     def _on_due(self, msg: UInt32) -> None:
         self.trainer_due, self._due_at = int(msg.data), time.monotonic()
@@ -84,26 +97,43 @@ class PolicyNode(Node):
 
     def _on_piece(self, topic: str, msg) -> None:
         for piece_topic, piece in ros_io.with_rest_of_set(topic, msg, self.inputs):
+            try:
+                self._check(piece_topic, piece)
+            except InputRejected as exc:
+                ros_io.log_rejection(self, self.core.rejections, exc)
+                continue
             self._add(piece_topic, piece)
 
+    def _check(self, topic: str, msg) -> None:
+        stamp = ros_io.from_time(msg.header.stamp)
+        checks.check_stamp(topic, stamp, self.get_clock().now().nanoseconds)
+        if topic == "pvm/observation":
+            checks.check_pvm_observation(topic, msg, self.config.agent.pvm_mode, self.config.agent.frame_stack)
+        else:
+            self.order.check(topic, msg, stamp)
+
     def _add(self, topic: str, msg) -> None:
-        for kind, stamp, pieces in self.matcher.add(topic, ros_io.from_time(msg.header.stamp), msg, time.monotonic()):
+        self._on_events(self.matcher.add(topic, ros_io.from_time(msg.header.stamp), msg, time.monotonic()))
+
+    def _on_events(self, events) -> None:
+        for kind, stamp, pieces in events:
             if kind == NEW:   # a repeat was answered already (or skipped as an episode's last)
                 self._answer(stamp, pieces["pvm/observation"], pieces["sim/step_info"])
+            elif kind == DROPPED:
+                ros_io.log_rejection(self, self.core.rejections, InputRejected(
+                    "observation_incomplete", f"observation {stamp} ns never completed (no {pieces}): not answered"))
 
     def _on_timer(self) -> None:
         dropped, events = self.matcher.expire(time.monotonic())
-        for stamp, missing in dropped:
-            self.get_logger().warning(f"observation {stamp} ns never completed (no {missing}): not answered")
-        for kind, stamp, pieces in events:   # complete observations that waited behind the dropped one
-            if kind == NEW:
-                self._answer(stamp, pieces["pvm/observation"], pieces["sim/step_info"])
+        self._on_events([(DROPPED, stamp, missing) for stamp, missing in dropped])
+        self._on_events(events)   # complete observations that waited behind the dropped one
         self.core.checkpoint_changed()
         if self.waiting is not None:
             self._answer(*self.waiting)
 
     # --- acting -------------------------------------------------------------------------------------
     def _answer(self, stamp: int, obs_msg: PvmObservation, info: StepInfo) -> None:
+        self.order.taken(info.episode_id, info.step, stamp)
         if info.terminated or info.truncated:
             self.skipped_last += 1     # the bridge resets by itself; a command would be stale
             return
@@ -116,11 +146,6 @@ class PolicyNode(Node):
                 self.get_logger().info(f"waiting: {reason}")
             return
         self.waiting = None
-        agent = self.config.agent
-        if obs_msg.mode != agent.pvm_mode or obs_msg.num_frames != agent.frame_stack:
-            self._error(f"pvm/observation is {obs_msg.mode!r} of {obs_msg.num_frames} frames, the policy's agent takes "
-                        f"{agent.pvm_mode!r} of {agent.frame_stack} (pvm_mode, frame_stack): not answered")
-            return
         try:
             obs = ros_io.pvm_observation_to_numpy(obs_msg)
             motor, sensory, log = self.core.act(stamp, obs, int(info.step))
@@ -147,8 +172,9 @@ class PolicyNode(Node):
         values = {"mode": self.config.mode, "agent_step": self.core.step, "actions": self.actions,
                   "checkpoint": self.core.checkpoint or "(fresh weights)", "skipped_last_observations": self.skipped_last,
                   "errors": self.errors, "incomplete": self.matcher.counters.incomplete,
-                  "waiting_for_subscribers": self.waiting is not None}
-        ros_io.publish_diagnostics(self, self.pub_diag, f"{self.config.mode} policy", values, warn=bool(self.errors))
+                  "waiting_for_subscribers": self.waiting is not None, **self.core.rejections.values()}
+        ros_io.publish_diagnostics(self, self.pub_diag, f"{self.config.mode} policy", values,
+                                   warn=bool(self.errors or self.core.rejections.total))
 
 
 NODE = PolicyNode   # what `sugarl_ros.ros.container` composes

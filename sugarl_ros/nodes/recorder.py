@@ -11,6 +11,13 @@ It subscribes to motor/command last, once its first complete observation set has
 policy that waits for the recorder among motor/command's subscribers (`min_command_subscribers`)
 thus never steps before the recorder can see the step.
 
+Every message is checked before it is recorded (`core.checks`: it deserialises, its stamp, image
+fields and size, depth values, K, quaternion, step info order); a bad one is rejected and counted by
+kind on /diagnostics (the first of each kind logged) and never reaches a bag, and only whole
+observation sets are written (`EpisodeRecorder`), so a foreign node cannot spoil a bag. A bag that
+cannot be written (a full or read-only disk) stops the recording with one error; see
+`core/recording.py`.
+
 Subscribes: camera/image_raw, camera/depth, camera/camera_info, camera/pose, sim/step_info,
     camera/cmd_vel, motor/command (all raw).
 Publishes: /diagnostics.
@@ -29,7 +36,9 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, Image
 from sugarl_msgs.msg import MotorCommand, StepInfo
 
-from sugarl_ros.core.bags import BagError, salvage, unfinished_bags
+from sugarl_ros.core import checks
+from sugarl_ros.core.bags import UNSTAMPED, BagError, salvage, unfinished_bags
+from sugarl_ros.core.checks import InputRejected, Rejections
 from sugarl_ros.core.recording import EpisodeRecorder, RecorderConfig
 from sugarl_ros.ros import ros_io
 from sugarl_ros.ros.node_main import run_node
@@ -56,6 +65,8 @@ class RecorderNode(Node):
                                         self.config.storage, self.config.compression, topics=topics)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", ros_io.RELIABLE)
         self._said_error = False
+        self.rejections = Rejections()
+        self.image_size: tuple[int, int] | None = None   # (w, h) of the first image recorded
         self.subscriptions_by_topic = {}
         for topic in topics:   # in this order: an executor takes ready ones in creation order
             if topic != "motor/command":
@@ -69,10 +80,12 @@ class RecorderNode(Node):
             TYPES[topic], topic, lambda raw, t=topic: self._on_raw(t, raw), ros_io.RECORDED, raw=True)
 
     def _on_raw(self, topic: str, raw: bytes) -> None:
-        info = None
-        if topic == "sim/step_info":
-            msg = deserialize_message(raw, StepInfo)
-            info = (msg.episode_id, msg.step, msg.terminated or msg.truncated)
+        try:
+            msg = self._check(topic, raw)
+        except InputRejected as exc:
+            ros_io.log_rejection(self, self.rejections, exc)
+            return
+        info = (msg.episode_id, msg.step, msg.terminated or msg.truncated) if topic == "sim/step_info" else None
         try:
             self.recorder.on_message(topic, raw, time.monotonic(), info)
         except (BagError, ValueError) as exc:
@@ -91,6 +104,19 @@ class RecorderNode(Node):
         self._say_state()
         self._publish_diagnostics()
         self._finish_if_done()
+
+    def _check(self, topic: str, raw: bytes):
+        """The message of `raw` if it may be recorded (`core.checks`), else InputRejected."""
+        try:
+            msg = deserialize_message(raw, TYPES[topic])
+        except Exception as exc:   # rclpy raises several types for bytes that are not this message
+            raise InputRejected(f"{topic.rsplit('/', 1)[-1]}_malformed", f"{topic}: not a {TYPES[topic].__name__} "
+                                                                        f"({type(exc).__name__}: {exc})") from exc
+        if topic not in UNSTAMPED:
+            checks.check_piece(topic, msg, self.get_clock().now().nanoseconds, self.image_size, self.recorder.order)
+        if topic == "camera/image_raw" and self.image_size is None:
+            self.image_size = (msg.width, msg.height)
+        return msg
 
     def _say_state(self) -> None:
         """Log once that recording stopped (a bag could not be written) and when it goes on again."""
@@ -113,7 +139,8 @@ class RecorderNode(Node):
         c = self.recorder.counters
         values = {"written": c.written, "repeats_skipped": c.repeats, "bags_finished": c.bags_finished,
                   "episodes_ended": c.episodes_ended, "waiting_for_step_info": c.waiting,
-                  "not_recorded": c.not_recorded, "write_errors": c.write_errors}
+                  "not_recorded": c.not_recorded, "write_errors": c.write_errors, "incomplete_sets": c.incomplete,
+                  **self.rejections.values()}
         values.update({f"written.{t}": n for t, n in c.by_topic.items()})
         error = self.recorder.error
         ros_io.publish_diagnostics(self, self.pub_diag, f"stopped: {error}" if error else "recording", values,

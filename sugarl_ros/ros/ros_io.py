@@ -13,6 +13,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
 from sugarl_msgs.msg import PvmObservation
 
+from sugarl_ros.core import checks
 from sugarl_ros.core.camera import CameraLimits, matrix_to_quat_wxyz, quat_wxyz_to_matrix, sensory_action_to_twist
 from sugarl_ros.core.pvm import from_frames, to_frames
 
@@ -50,6 +51,13 @@ def publish_diagnostics(node, publisher, message: str, values: dict, warn: bool 
     publisher.publish(msg)
 
 
+def log_rejection(node, rejections: checks.Rejections, exc: checks.InputRejected) -> None:
+    """Count input a node refused; only the first of each kind is logged (the counts go to /diagnostics)."""
+    line = rejections.said(exc)
+    if line:
+        node.get_logger().warning(line)
+
+
 def to_time(stamp_ns: int) -> Time:
     return Time(sec=int(stamp_ns // NS_PER_S), nanosec=int(stamp_ns % NS_PER_S))
 
@@ -83,19 +91,15 @@ def depth_to_image(depth: np.ndarray, stamp_ns: int, frame_id: str = OPTICAL_FRA
     return _image(depth.astype("<f4", copy=False), "32FC1", stamp_ns, frame_id)
 
 
-def image_to_numpy(msg: Image) -> np.ndarray:
-    """HxWx3 uint8 for rgb8/bgr8 (as RGB) or HxW float32 for 32FC1; ValueError for anything else."""
-    if msg.encoding in ("rgb8", "bgr8"):
-        if msg.step != msg.width * 3 or len(msg.data) != msg.height * msg.step:
-            raise ValueError(f"{msg.encoding} image of {msg.width}x{msg.height} has step {msg.step} and {len(msg.data)} bytes")
+def image_to_numpy(msg: Image, topic: str = "image") -> np.ndarray:
+    """HxWx3 uint8 for rgb8/bgr8 (as RGB) or HxW float32 for 32FC1; `checks.InputRejected` (a ValueError)
+    for anything else or fields that do not match the data."""
+    checks.check_image(topic, msg, checks.COLOUR + checks.DEPTH)
+    if msg.encoding in checks.COLOUR:
         out = np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.width, 3)
         return out[..., ::-1].copy() if msg.encoding == "bgr8" else out
-    if msg.encoding == "32FC1":
-        if msg.step != msg.width * 4 or len(msg.data) != msg.height * msg.step:
-            raise ValueError(f"32FC1 image of {msg.width}x{msg.height} has step {msg.step} and {len(msg.data)} bytes")
-        dtype = ">f4" if msg.is_bigendian else "<f4"
-        return np.frombuffer(bytes(msg.data), dtype).astype(np.float32).reshape(msg.height, msg.width)
-    raise ValueError(f"unsupported image encoding {msg.encoding!r} (expected rgb8, bgr8 or 32FC1)")
+    dtype = ">f4" if msg.is_bigendian else "<f4"
+    return np.frombuffer(bytes(msg.data), dtype).astype(np.float32).reshape(msg.height, msg.width)
 
 
 def camera_info(k: np.ndarray, width: int, height: int, stamp_ns: int, frame_id: str = OPTICAL_FRAME) -> CameraInfo:
