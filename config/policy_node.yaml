@@ -61,5 +61,6 @@
     camera_max_rotation_deg: 5.0      # as the bridge: deg per agent step in yaw and in pitch
     state_file: ''                    # where the agent-step counter survives restarts ('' : not kept)
     min_command_subscribers: 1        # act only while motor/command has this many subscribers (2: bridge + recorder)
+    recorded_topic: ''                # answer a step only once the recorder has it (its stamp here; '' : do not wait)
     max_due_updates: -1               # wait while the trainer owes more updates than this or is not heard yet (-1: never; 0: alternate)
     due_topic: /trainer/due           # where the trainer publishes the updates it owes

@@ -31,3 +31,4 @@
     auto_reset: true                  # start the next episode right after a terminal or truncated observation
     cmd_timeout: 0.5                  # free_run: commands older than this many seconds count as zero (runtime)
     republish_period: 1.0             # lockstep: seconds between repeats of a pending observation set (runtime)
+    state_file: ''                    # where the sim clock and episode count survive a restart ('' : not kept)

@@ -24,11 +24,13 @@ nodes:
   - name: sim_bridge
     container: loop         # bridge, pvm and policy in one process: ~30% more steps/s (bench/loop.py)
     required: true
+    respawn: true             # a crash restarts it, its sim clock and episode count going on (state_file)
     parameters:
       <<: *timing
       task: Lift
       horizon: 500            # control steps: 250 agent steps per episode
       seed: "{seed}"
+      state_file: "{run_dir}/{group}/bridge_state.json"
   - name: pvm_node
     container: loop
     respawn: true
@@ -44,6 +46,7 @@ nodes:
       seed: "{seed}"
       state_file: "{run_dir}/{group}/policy_state.json"
       min_command_subscribers: 2    # the bridge and the recorder: no step goes unrecorded
+      recorded_topic: recorder/recorded  # and answer a step only once the recorder has it
   - name: recorder
     required: true            # it ends the launch once max_episodes are recorded (exit 0) ...
     respawn: true             # ... and is restarted when it crashes (it salvages its unfinished bag)

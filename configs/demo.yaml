@@ -59,6 +59,7 @@ nodes:
       checkpoint: "{run_dir}/checkpoints/acting.pt"
       state_file: "{run_dir}/{group}/policy_state.json"
       min_command_subscribers: 2
+      recorded_topic: recorder/recorded  # and answer a step only once the recorder has it
       max_due_updates: 0
   - name: recorder
     required: true

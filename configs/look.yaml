@@ -126,6 +126,7 @@ nodes:
       checkpoint: "{run_dir}/checkpoints/acting.pt"
       state_file: "{run_dir}/{group}/policy_state.json"
       min_command_subscribers: 2
+      recorded_topic: recorder/recorded  # and answer a step only once the recorder has it
       max_due_updates: 20     # collect while the trainer trains, waiting when it is 20 updates behind
   - name: recorder
     required: true

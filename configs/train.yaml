@@ -30,11 +30,13 @@ nodes:
   - name: sim_bridge
     container: loop         # bridge, pvm and policy in one process: ~30% more steps/s (bench/loop.py)
     required: true
+    respawn: true             # a crash restarts it, its sim clock and episode count going on (state_file)
     parameters:
       <<: *timing
       task: Lift
       horizon: 500
       seed: "{seed}"
+      state_file: "{run_dir}/{group}/bridge_state.json"
   - name: pvm_node
     container: loop
     respawn: true
@@ -52,6 +54,7 @@ nodes:
       checkpoint: "{run_dir}/checkpoints/acting.pt"  # acting weights, written and announced by the trainer every acting_every updates
       state_file: "{run_dir}/{group}/policy_state.json"
       min_command_subscribers: 2
+      recorded_topic: recorder/recorded  # and answer a step only once the recorder has it
       max_due_updates: 100      # wait while the trainer is >100 updates behind the paper's schedule: overlapping
                                 # while it keeps up (a GPU), alternating when it cannot (CPU; bench/train.py)
   - name: recorder

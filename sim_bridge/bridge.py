@@ -23,6 +23,7 @@ import numpy as np
 
 from sugarl_ros.core.camera import SENSORY_DIM, twist_to_sensory_action
 from sugarl_ros.core.checks import InputRejected, Rejections
+from sugarl_ros.core.durable import CounterFile
 from sim_bridge.env import ActiveCameraEnv, EnvConfig
 from sugarl_ros.core import params
 
@@ -83,6 +84,7 @@ class BridgeConfig:
     auto_reset: bool = True            # start the next episode right after a terminal or truncated observation
     cmd_timeout: float = 0.5           # free_run: commands older than this many seconds count as zero (runtime)
     republish_period: float = 1.0      # lockstep: seconds between repeats of a pending observation set (runtime)
+    state_file: str = ""               # where the sim clock and episode count survive a restart ('' : not kept)
 
     def __post_init__(self) -> None:
         check_mode(self.mode)
@@ -110,12 +112,19 @@ def params_yaml() -> str:
 class BridgeCore:
     """Steps an ActiveCameraEnv on validated commands and keeps a monotonic sim clock."""
 
-    def __init__(self, env: ActiveCameraEnv, mode: str = "lockstep", auto_reset: bool = True) -> None:
+    def __init__(self, env: ActiveCameraEnv, mode: str = "lockstep", auto_reset: bool = True, state_file: str = "") -> None:
         check_mode(mode)
         self.env, self.mode, self.auto_reset = env, mode, auto_reset
         self.counters = RejectionCounters()
         self.sim_time_ns = 0
         self.episode_id = -1
+        # a restarted bridge goes on from the sim time and episode count it had: stamps never repeat or go
+        # back across a respawn (saved before each observation is published, so the next one is later)
+        self._counter = CounterFile(state_file, ("sim_time_ns", "episode_id"), "delete it to start the sim clock at 0") \
+            if state_file else None
+        saved = self._counter.load() if self._counter else None
+        if saved:
+            self.sim_time_ns, self.episode_id = saved["sim_time_ns"], saved["episode_id"]
         self.step_index = 0
         self.steps_taken = 0        # agent steps since the bridge started (for rates)
         self.last: Observation | None = None
@@ -243,6 +252,8 @@ class BridgeCore:
         return InputRejected(kind, message)
 
     def _observation(self, obs: dict, reward: float, terminated: bool, truncated: bool, info: dict) -> Observation:
+        if self._counter:
+            self._counter.save(sim_time_ns=self.sim_time_ns, episode_id=max(self.episode_id, 0))
         return Observation(
             stamp_ns=self.sim_time_ns, rgb=obs["rgb"], depth=obs["depth"], world_from_optical=obs["pose"],
             episode_id=self.episode_id, step=self.step_index, reward=float(reward), terminated=terminated,

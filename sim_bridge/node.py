@@ -46,7 +46,7 @@ class SimBridgeNode(Node):
         config, self.mode = self.config.env, self.config.mode
         self.publish_depth = config.depth
         self.get_logger().info(f"building {config.task} with {config.robot} ({config.image_width}x{config.image_height}, {self.mode})")
-        self.core = BridgeCore(ActiveCameraEnv(config), self.mode, self.config.auto_reset)
+        self.core = BridgeCore(ActiveCameraEnv(config), self.mode, self.config.auto_reset, self.config.state_file)
         self._stepping = threading.Lock()   # held while the env steps; destroy_node closes it in between
         self._closed = False
 

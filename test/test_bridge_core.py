@@ -183,3 +183,21 @@ def test_parameters_yaml_and_readme_list_come_from_the_bridge_config():
                         ("camera_workspace_max", [1, "2", 3]), ("task", 3)):
         with pytest.raises(ValueError, match=f"parameter {name} must be of type"):
             from_parameters(BridgeConfig, {name: value})
+
+
+def test_a_restarted_bridge_goes_on_from_its_sim_clock_and_episode_count(env, tmp_path):
+    """With state_file a respawned bridge (e.g. after SIGKILL) never repeats a stamp or an episode id:
+    its first observation is one step after the last one published, in the next episode."""
+    state = tmp_path / "bridge_state.json"
+    first = core(env, state_file=str(state))
+    last = first.last
+    for _ in range(2):
+        (last,) = first.on_motor(ZERO, last.stamp_ns, now=0.0)
+    again = core(env, state_file=str(state))                 # nothing closed: as after a SIGKILL
+    assert again.last.stamp_ns == last.stamp_ns + 100_000_000
+    assert (again.last.episode_id, again.last.step) == (last.episode_id + 1, 0)
+    fresh = core(env)
+    assert fresh.last.stamp_ns == 100_000_000 and fresh.last.episode_id == 0
+    state.write_text("{not json")
+    with pytest.raises(ValueError, match="bridge_state.json is damaged"):
+        core(env, state_file=str(state))

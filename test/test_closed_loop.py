@@ -8,6 +8,7 @@ import signal
 import time
 
 import numpy as np
+import pytest
 from rosbags.highlevel import AnyReader
 
 from launch_run import Launch, Listener, alive, decoded_messages, group_bags, read_bag
@@ -140,15 +141,19 @@ def test_sigkill_of_the_recorder_loses_at_most_about_a_second_and_the_restart_sa
     assert len(bags) >= 2, "the restarted recorder started a bag of its own"
 
 
-def test_a_recorder_stalled_for_dozens_of_steps_still_records_every_one(tmp_path, ros_context):
-    """On 2 busy cores (the trainer takes both) the recorder can fall many steps behind the lockstep
-    bridge, which waits only for the policy. Reliable delivery keeps a step only while it is within the
-    history depth, so the recorded streams' depth must cover such a stall: here the recorder is stopped
-    (SIGSTOP) for 3x the depth the stack's other topics use, and no step of the episode may be missing."""
+@pytest.mark.parametrize("gate", [True, False], ids=["recorded_topic", "no_gate"])
+def test_a_stalled_recorder_pauses_the_graph_or_with_no_gate_still_records_every_one_of_dozens_of_steps(
+        tmp_path, ros_context, gate):
+    """On 2 busy cores (the trainer takes both) the recorder can stall. With the policy's `recorded_topic`
+    (the configs' default) the graph waits for it: at most a step passes while it is stopped (SIGSTOP),
+    and every step is recorded. Without it the lockstep bridge waits only for the policy; reliable delivery
+    keeps a step only while it is within the history depth, so the recorded streams' depth must cover the
+    stall: the recorder is stopped for 3x the depth the stack's other topics use, and no step may be missing."""
     listener = ros_context.add(Listener(ros_context.context))
     small = ("nodes.sim_bridge.parameters.image_width=32", "nodes.sim_bridge.parameters.image_height=32")
+    gating = () if gate else ("nodes.policy_node.parameters.recorded_topic=''",)
     with Launch(tmp_path, "nodes.sim_bridge.parameters.horizon=240", *small, "nodes.recorder.parameters.max_episodes=1",
-                "nodes.recorder.parameters.episodes_per_bag=1") as run:
+                "nodes.recorder.parameters.episodes_per_bag=1", *gating) as run:
         recorder = run.wait_pid("actor_0/recorder")
         newest = lambda s: max((step for _, episode, step in s.arrivals if episode == 0), default=0)  # noqa: E731
         listener.wait_for(lambda s: newest(s) >= 10, 120, "10 steps")
@@ -156,8 +161,13 @@ def test_a_recorder_stalled_for_dozens_of_steps_still_records_every_one(tmp_path
         try:
             with listener.lock:
                 stopped_at = newest(listener)
-            stall = 3 * ros_io.RELIABLE.depth
-            listener.wait_for(lambda s: newest(s) >= stopped_at + stall, 60, f"{stall} steps with the recorder stopped")
+            if gate:
+                time.sleep(4.0)
+                with listener.lock:
+                    assert newest(listener) <= stopped_at + 1, "the graph went on without the recorder"
+            else:
+                stall = 3 * ros_io.RELIABLE.depth
+                listener.wait_for(lambda s: newest(s) >= stopped_at + stall, 60, f"{stall} steps with the recorder stopped")
         finally:
             os.kill(recorder, signal.SIGCONT)
         assert run.wait(120) == 0, run.output()[-3000:]    # the recorder ends the launch after its episode

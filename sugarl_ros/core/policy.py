@@ -7,11 +7,9 @@ std schedule) and the step counter, which drives both, is kept in `state_file` s
 """
 from __future__ import annotations
 
-import json
 import os
 from collections import OrderedDict
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -20,6 +18,7 @@ from sugarl_ros.core import params
 from sugarl_ros.core.agent import CheckpointError, SugarlAgent, load_policy_weights
 from sugarl_ros.core.checks import InputRejected, Rejections
 from sugarl_ros.core.camera import CameraLimits
+from sugarl_ros.core.durable import CounterFile
 from sugarl_ros.core.config import AgentConfig
 
 MODES = ("train", "eval")
@@ -48,6 +47,7 @@ class PolicyConfig:
     camera_max_rotation_deg: float = 5.0   # as the bridge: deg per agent step in yaw and in pitch
     state_file: str = ""               # where the agent-step counter survives restarts ('' : not kept)
     min_command_subscribers: int = 1   # act only while motor/command has this many subscribers (2: bridge + recorder)
+    recorded_topic: str = ""           # answer a step only once the recorder has it (its stamp here; '' : do not wait)
     max_due_updates: int = -1          # wait while the trainer owes more updates than this or is not heard yet (-1: never; 0: alternate)
     due_topic: str = "/trainer/due"    # where the trainer publishes the updates it owes
 
@@ -110,7 +110,8 @@ class PolicyCore:
         if self.device == "cuda" and not torch.cuda.is_available():
             raise ValueError("parameter device is cuda, but no CUDA device is available")
         self.agent: SugarlAgent | None = None          # built at the first observation (its size)
-        self._state_fd: int | None = None
+        self._counter = CounterFile(cfg.state_file, ("agent_step",), "delete it to count steps from 0") \
+            if cfg.state_file else None
         self.step = self._load_state()                 # agent steps taken (train mode)
         self.answered: OrderedDict[int, tuple[np.ndarray, np.ndarray]] = OrderedDict()
         self.checkpoint: str = ""                      # the checkpoint in use ('' : fresh weights)
@@ -122,26 +123,13 @@ class PolicyCore:
 
     # --- the step counter ------------------------------------------------------------------------
     def _load_state(self) -> int:
-        path = self.cfg.state_file
-        if not path or not os.path.exists(path):
-            return 0
-        try:
-            step = json.loads(Path(path).read_text())["agent_step"]
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise ValueError(f"state_file {path} is damaged ({exc}); delete it to count steps from 0") from exc
-        if not isinstance(step, int) or step < 0:
-            raise ValueError(f"state_file {path}: agent_step must be an integer >= 0, got {step!r}")
-        return step
+        state = self._counter.load() if self._counter else None
+        return state["agent_step"] if state else 0
 
     def _save_state(self) -> None:
-        """Overwrite the counter in place: one fixed-size write of a few bytes per step (a rename per step
-        costs more than the step's own work on a busy machine), still a valid JSON file at any time."""
-        if not self.cfg.state_file:
-            return
-        if self._state_fd is None:
-            os.makedirs(os.path.dirname(os.path.abspath(self.cfg.state_file)), exist_ok=True)
-            self._state_fd = os.open(self.cfg.state_file, os.O_RDWR | os.O_CREAT, 0o644)
-        os.pwrite(self._state_fd, b'{"agent_step": %-20d}\n' % self.step, 0)
+        """The agent-step counter, overwritten in place each step (`durable.CounterFile`)."""
+        if self._counter:
+            self._counter.save(agent_step=self.step)
 
     # --- checkpoints ------------------------------------------------------------------------------
     @property

@@ -106,7 +106,8 @@ class EpisodeRecorder:
     `names` maps each DESIGN.md topic (relative, e.g. "camera/image_raw") to the name written in
     the bag (the resolved one, e.g. "/actor_0/camera/image_raw"). Call `on_message` for every
     message (with the decoded step info for sim/step_info), `tick(now)` about once a second (it also
-    flushes), and `close()` at the end.
+    flushes), and `close()` at the end. `acks` lists the stamps of the sets taken (and of sets the bridge
+    republished after they were taken), for the node to acknowledge.
     """
 
     def __init__(self, bag_dir: str | os.PathLike, names: dict[str, str], episodes_per_bag: int = 10,
@@ -133,6 +134,7 @@ class EpisodeRecorder:
         self.waiting_since: dict[int, float] = {}
         self.waiting_info: dict[int, tuple[int, int, bool]] = {}   # stamp -> its step info, until the set is complete
         self.order = StepOrder()                          # the newest step recorded (checks.StepOrder)
+        self.acks: list[int] = []                         # stamps of sets taken since the caller last looked
         self.newest_stamp: int | None = None              # newest observation stamp
         self.newest_over = False                          # it ends its episode: no policy answers it
         self.twist: bytes | None = None                   # a Twist waiting for the command it goes with
@@ -156,8 +158,11 @@ class EpisodeRecorder:
         if topic == "motor/command" and self.twist is not None:
             twist, self.twist = self.twist, None
             self._accept("camera/cmd_vel", stamp, twist, now)
-        if topic == "sim/step_info" and stamp not in self.episode_of:
-            self.waiting_info.setdefault(stamp, step_info)
+        if topic == "sim/step_info":
+            if stamp in self.episode_of:
+                self.acks.append(stamp)       # a republished set: said again (its first word may be lost)
+            else:
+                self.waiting_info.setdefault(stamp, step_info)
         self._accept(topic, stamp, raw, now)
         self._finish_due(now)
 
@@ -169,6 +174,7 @@ class EpisodeRecorder:
         if not self._answered(self.newest_stamp) and not self.newest_over:
             self._flush_twist()
         self.episode_of[stamp] = episode
+        self.acks.append(stamp)
         self.order.taken(episode, step, stamp)
         if self.newest_stamp is None or stamp >= self.newest_stamp:
             self.newest_stamp, self.newest_over = stamp, over

@@ -21,7 +21,8 @@ is rejected and counted by kind on /diagnostics, the first of each kind logged; 
 from it.
 
 Subscribes: pvm/observation (sugarl_msgs/PvmObservation), sim/step_info, /trainer/checkpoint (std_msgs/String),
-    /trainer/due (std_msgs/UInt32).
+    /trainer/due (std_msgs/UInt32), and `recorded_topic` (std_msgs/Header) when set: an observation is then
+    answered only once the recorder has taken it (a dead recorder holds the graph instead of losing steps).
 Publishes: camera/cmd_vel (geometry_msgs/Twist), motor/command (sugarl_msgs/MotorCommand), /diagnostics.
 Parameters: the fields of sugarl_ros.core.policy.PolicyConfig (config/policy_node.yaml).
 """
@@ -34,7 +35,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 from rclpy.node import Node
-from std_msgs.msg import String, UInt32
+from std_msgs.msg import Header, String, UInt32
 from sugarl_msgs.msg import MotorCommand, PvmObservation, StepInfo
 
 from sugarl_ros.core import checks
@@ -51,7 +52,9 @@ class PolicyNode(Node):
         super().__init__("policy_node", **kwargs)
         self.config: PolicyConfig = declare_config(self, PolicyConfig)
         self.core = PolicyCore(self.config)
-        self.matcher = StampMatcher(("pvm/observation", "sim/step_info"), timeout=5.0, last_topic="pvm/observation")
+        self.recorded = self.config.recorded_topic
+        topics = ("pvm/observation", "sim/step_info") + ((self.recorded,) if self.recorded else ())
+        self.matcher = StampMatcher(topics, timeout=5.0, last_topic="pvm/observation")
         self.waiting: tuple[int, PvmObservation, StepInfo] | None = None   # an observation held back (no subscribers)
         self.actions = 0
         self.skipped_last = 0
@@ -63,8 +66,10 @@ class PolicyNode(Node):
         self.pub_twist = self.create_publisher(Twist, "camera/cmd_vel", ros_io.RECORDED)
         self.pub_motor = self.create_publisher(MotorCommand, "motor/command", ros_io.RECORDED)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos)
+        inputs = (("pvm/observation", PvmObservation), ("sim/step_info", StepInfo)) + \
+            (((self.recorded, Header),) if self.recorded else ())
         self.inputs = {topic: self.create_subscription(kind, topic, lambda m, t=topic: self._on_piece(t, m), qos)
-                       for topic, kind in (("pvm/observation", PvmObservation), ("sim/step_info", StepInfo))}
+                       for topic, kind in inputs}
         self.create_subscription(String, self.config.checkpoint_topic, self._on_checkpoint, qos)
         self.create_subscription(UInt32, self.config.due_topic, self._on_due, qos)
         self.trainer_due, self._due_at = 0, None   # the trainer's last /trainer/due, and when it came
@@ -105,15 +110,20 @@ class PolicyNode(Node):
             self._add(piece_topic, piece)
 
     def _check(self, topic: str, msg) -> None:
-        stamp = ros_io.from_time(msg.header.stamp)
+        stamp = self._stamp(topic, msg)
         checks.check_stamp(topic, stamp, self.get_clock().now().nanoseconds)
+        if topic == self.recorded:
+            return
         if topic == "pvm/observation":
             checks.check_pvm_observation(topic, msg, self.config.agent.pvm_mode, self.config.agent.frame_stack)
         else:
             self.order.check(topic, msg, stamp)
 
     def _add(self, topic: str, msg) -> None:
-        self._on_events(self.matcher.add(topic, ros_io.from_time(msg.header.stamp), msg, time.monotonic()))
+        self._on_events(self.matcher.add(topic, self._stamp(topic, msg), msg, time.monotonic()))
+
+    def _stamp(self, topic: str, msg) -> int:
+        return ros_io.from_time(msg.stamp if topic == self.recorded else msg.header.stamp)   # the ack is a Header
 
     def _on_events(self, events) -> None:
         for kind, stamp, pieces in events:

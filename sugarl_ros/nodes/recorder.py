@@ -20,7 +20,10 @@ cannot be written (a full or read-only disk) stops the recording with one error;
 
 Subscribes: camera/image_raw, camera/depth, camera/camera_info, camera/pose, sim/step_info,
     camera/cmd_vel, motor/command (all raw).
-Publishes: /diagnostics.
+Publishes: recorder/recorded (std_msgs/Header: the stamp of each observation set taken, again when the
+    bridge republishes it; a policy with `recorded_topic` answers a step only once it is here, so a
+    killed recorder loses at most its last flush period, never the steps before its death is noticed),
+    /diagnostics.
 Parameters: the fields of sugarl_ros.core.recording.RecorderConfig (config/recorder.yaml).
 """
 from __future__ import annotations
@@ -34,6 +37,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import Header
 from sugarl_msgs.msg import MotorCommand, StepInfo
 
 from sugarl_ros.core import checks
@@ -64,6 +68,7 @@ class RecorderNode(Node):
         self.recorder = EpisodeRecorder(self.config.bag_dir, names, self.config.episodes_per_bag, self.config.max_episodes,
                                         self.config.storage, self.config.compression, topics=topics)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", ros_io.RELIABLE)
+        self.pub_recorded = self.create_publisher(Header, "recorder/recorded", ros_io.RELIABLE)
         self._said_error = False
         self.rejections = Rejections()
         self.image_size: tuple[int, int] | None = None   # (w, h) of the first image recorded
@@ -90,6 +95,9 @@ class RecorderNode(Node):
             self.recorder.on_message(topic, raw, time.monotonic(), info)
         except (BagError, ValueError) as exc:
             self.get_logger().error(f"{topic}: {exc}")
+        for stamp in self.recorder.acks:
+            self.pub_recorded.publish(Header(stamp=ros_io.to_time(stamp)))
+        self.recorder.acks.clear()
         self._say_state()
         if "motor/command" not in self.subscriptions_by_topic and "motor/command" in self.recorder.topics \
                 and self.recorder.ready:
