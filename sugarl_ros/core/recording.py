@@ -23,7 +23,8 @@
   stays readable for `salvage`; no finished bag is ever left half-written. Recording stops with the
   reason in `error`, and the messages that follow are counted in `not_recorded`, until an episode
   that begins later gets a bag that can be written (so a disk that has room again is used again, from
-  a whole episode on). The rest of the graph keeps stepping: the recorder is not in the lockstep.
+  a whole episode on). The rest of the graph keeps stepping: the sets go on being acknowledged (`acks`),
+  since a paused graph would never begin the episode recording resumes from.
 """
 from __future__ import annotations
 
