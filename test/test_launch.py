@@ -110,7 +110,7 @@ def test_a_container_is_one_process_per_group_with_each_nodes_own_name_parameter
     sim_time = [loop1.command[i + 1] for i, a in enumerate(loop1.command) if a == "--sim-time"]
     assert sim_time == ["pvm_node", "policy_node"], "the bridge publishes the clock; the others run on it"
     assert loop1.command[loop1.command.index("--ros-args"):] == ["--ros-args", "-r", "__ns:=/actor_1", "-r", "/clock:=/actor_1/clock"]
-    assert loop1.spec.required and not loop1.spec.respawn, "the bridge is required and does not respawn"
+    assert loop1.spec.required and loop1.spec.respawn, "the bridge is required and respawns (its state_file keeps its clock)"
 
 
 def test_a_containers_process_settings_combine_its_nodes_conservatively():
@@ -219,9 +219,12 @@ def test_bad_command_lines_exit_with_2(tmp_path, args, word):
 
 
 def test_the_launcher_says_when_a_container_overrules_its_nodes_restart_settings(tmp_path):
-    """collect.yaml's pvm and policy respawn on their own, but in the container of the required bridge
-    (which does not respawn) they cannot: the launch says so once, naming them and the way out."""
-    _, cfg = load(str(REPO / "configs" / "collect.yaml"), ["actors=2", f"runs_dir={tmp_path}"])
+    """Nodes that respawn on their own, in the container of a required node that does not respawn, cannot:
+    the launch says so once, naming them and the way out."""
+    config = {"name": "held", "actors": 2, "runs_dir": str(tmp_path),
+              "nodes": [stub("bridge", container="loop", required=True), stub("pvm_node", container="loop", respawn=True),
+                        stub("policy_node", container="loop", respawn=True)]}
+    cfg = parse_config(config, "held.yaml")
     out = []
 
     class Lines:
