@@ -7,7 +7,7 @@ STEP := tools/setup_step.sh
 MSG_SOURCES := $(wildcard msg_defs/msg/*.msg msg_defs/srv/*.srv) msg_defs/CMakeLists.txt msg_defs/package.xml
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: setup test demo bench bench-gpu clean
+.PHONY: setup test test-fast demo bench bench-gpu clean
 setup: $(STAMPS)/package
 
 $(STAMPS)/system: tools/check_system.sh
@@ -37,6 +37,9 @@ $(STAMPS)/package: $(STAMPS)/msgs setup.py package.xml
 test: setup
 	$(PY) -m pytest test --durations=15
 
+test-fast: setup   # everything but the graph and slow tiers (pytest.ini): a few minutes
+	$(PY) -m pytest test -m "not graph and not slow" --durations=10
+
 demo: setup
 	$(PY) -m sugarl_ros.tools.demo --out runs/demo $(DEMO_ARGS)
 
@@ -50,9 +53,11 @@ bench: setup
 	$(PY) bench/loop.py
 	$(PY) bench/train.py
 	$(PY) bench/ingest.py
+	$(PY) bench/learner.py
+	$(PY) bench/toys.py
 
-bench-gpu: setup
-	PY=$(PY) bash bench/gpu.sh
+bench-gpu:   # on the GPU machine as it is: its own python3 and CUDA torch, the tree on PYTHONPATH, no set-up
+	bash bench/gpu.sh
 
 clean:
 	rm -rf build $(VENV) runs/demo

@@ -1,3 +1,5 @@
+from glob import glob
+
 from setuptools import setup
 
 package_name = "sugarl_ros"
@@ -5,15 +7,13 @@ package_name = "sugarl_ros"
 setup(
     name=package_name,
     version="0.1.0",
-    packages=[package_name, f"{package_name}.core", f"{package_name}.core.agents", f"{package_name}.ros",
-              f"{package_name}.nodes", f"{package_name}.tools", "sim_bridge"],
+    packages=[package_name, f"{package_name}.core", f"{package_name}.core.agents", f"{package_name}.core.backends",
+              f"{package_name}.ros", f"{package_name}.nodes", f"{package_name}.tools", "sim_bridge", "sim_bridge.backends"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
         (f"share/{package_name}", ["package.xml"]),
-        (f"share/{package_name}/config", ["config/sim_bridge.yaml", "config/pvm_node.yaml", "config/policy_node.yaml",
-                                           "config/recorder.yaml", "config/trainer.yaml", "config/agent.yaml"]),
-        (f"share/{package_name}/configs", ["configs/collect.yaml", "configs/train.yaml", "configs/demo.yaml",
-                                            "configs/paper_lift.yaml"]),
+        (f"share/{package_name}/config", sorted(glob("config/*.yaml"))),     # every node's generated parameters
+        (f"share/{package_name}/configs", sorted(glob("configs/*.yaml"))),   # every launch config
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -35,7 +35,7 @@ setup(
             "sugarl-bag = sugarl_ros.tools.bag:main",
             "sugarl-topic = sugarl_ros.tools.topic:main",
             "sugarl-export = sugarl_ros.tools.export:main",
-            "sugarl-atari = sugarl_ros.tools.atari:main",
+            "sugarl-atari = sim_bridge.backends.atari_runs:main",
         ],
     },
 )

@@ -128,9 +128,9 @@ def train(cfg: AgentConfig, train_eps: list, test: ReplayBuffer, size: int, upda
 
 
 def plot(results: dict, path: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from sugarl_ros.core.plots import pyplot
+
+    plt = pyplot()
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for name, r in results.items():

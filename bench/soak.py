@@ -36,7 +36,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from sugarl_ros.core.bags import unfinished_bags  # noqa: E402
-from sugarl_ros.tools.launch import start_or_resume  # noqa: E402
+from sugarl_ros.core.runs import start_or_resume  # noqa: E402
 
 TOY = {"hidden_dim": 64, "feature_dim": 32, "batch_size": 64, "learning_starts": 500, "replay_size": 2000}
 RSS_GROWTH, RATE_DRIFT = 0.05, 0.30
@@ -81,9 +81,9 @@ def bag_bytes(run_dir: Path) -> int:
 
 
 def plot(rows: list[dict], out: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from sugarl_ros.core.plots import pyplot
+
+    plt = pyplot()
 
     fig, axes = plt.subplots(1, 4, figsize=(17, 3.4))
     for label in sorted({r["process"] for r in rows}):

@@ -24,7 +24,7 @@ from sugarl_ros.core import params
 from sugarl_ros.core.agents.drq import SugarlAgent
 from sugarl_ros.core.camera import intrinsics
 from sugarl_ros.core.config import AgentConfig
-from sugarl_ros.tools.launch import load
+from sugarl_ros.core.launch_config import load, parameters_of
 from update import filled_replay   # bench/update.py: random frames in episodes
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,7 +34,8 @@ MOTOR_DIM = 7   # Panda OSC_POSE: 6 + gripper (as filled_replay's actions)
 
 def sizes(config: Path) -> tuple[AgentConfig, int, int]:
     """The trainer's AgentConfig and the bridge's image size (width, height) of a launch config."""
-    nodes = {n.name: n.parameters for n in load(str(config), [])[1].nodes}
+    launch = load(str(config), [])[1]
+    nodes = {n.name: parameters_of(launch, n.name) for n in launch.nodes}
     fields = {p.name for p in params.parameters(AgentConfig)}
     agent = params.from_parameters(AgentConfig, {k: v for k, v in nodes["trainer"].items() if k in fields})
     bridge = nodes["sim_bridge"]

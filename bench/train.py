@@ -116,13 +116,23 @@ def main() -> None:
                         help="measured seconds with learning on, per run: alternating on a CPU needs a few cycles of an "
                              "episode's bag, then the updates it makes due (~150 s each at batch 256)")
     parser.add_argument("--learning-starts", type=int, default=300, help="warm-up steps of each run (paper: 8,000)")
-    parser.add_argument("--precisions", nargs="+", default=["bf16 convs", "bf16 all_but_outputs"], choices=list(PRECISIONS))
+    parser.add_argument("--precisions", nargs="+", default=list(PRECISIONS), choices=list(PRECISIONS),
+                        help="precision modes (those this device does not compute natively are skipped, and said)")
     parser.add_argument("--modes", nargs="+", default=["alternating"], choices=list(SCHEDULES),
                         help="alternating (max_due_updates 0), overlapping (-1), shipped (paper_lift.yaml's 100)")
     parser.add_argument("--device", default="cpu", help="the trainer's device: cpu | cuda (bench/gpu.sh)")
     args = parser.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     warmup, total, update_every = paper_schedule()
+    import torch
+
+    from sugarl_ros.core.agents.networks import native_bf16
+
+    if not native_bf16(torch.device(args.device)):   # the trainer would run these in fp32: they would time fp32 again
+        for precision in [p for p in args.precisions if PRECISIONS[p]["bf16"]]:
+            print(f"skipped {precision}: {args.device} does not compute bf16 natively (AMX, AVX512-BF16 or CUDA), so the "
+                  "trainer runs it in fp32: the fp32 row is what it would measure")
+            args.precisions.remove(precision)
     results = {}
     with ros_domain(), tempfile.TemporaryDirectory() as tmp:
         for mode in args.modes:

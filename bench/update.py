@@ -23,7 +23,10 @@ Prints, side by side in one run:
 - the replay layout: the one gather from the channel-first store into shifted channels_last windows
   (what the agent does) vs the same from a channel-last (HWC) store.
 
-    .venv/bin/python bench/update.py [--updates 10] [--batch 256] [--compile] [--profile]
+    .venv/bin/python bench/update.py [--updates 10] [--batch 256] [--compile] [--profile] [--quick]
+
+Precision modes this device cannot compute at all (bf16 on an AVX2-only CPU) are skipped, and said;
+SUGARL_NO_BF16=1 makes any machine behave so.
 """
 from __future__ import annotations
 
@@ -39,6 +42,7 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 import sugarl_ros.core.agents.drq as agent_module
+import sugarl_ros.core.agents.networks as networks
 from sugarl_ros.core.agents.drq import SugarlAgent, random_shift
 from sugarl_ros.core.config import PRECISIONS, AgentConfig
 from sugarl_ros.core.memory import retain_freed_memory
@@ -152,7 +156,7 @@ def interleaved(agents: dict[str, SugarlAgent], replay: ReplayBuffer, updates: i
 def count_flops(mode: dict, replay: ReplayBuffer, batch: int) -> tuple[dict[str, float], float]:
     """GFLOP of one update per phase, and of its convolutions (forward and backward). The fused no-grad
     conv+ReLU kernel is not one FlopCounterMode knows, so this pass runs those convolutions unfused."""
-    fused, agent_module._FUSED_CONV_RELU = agent_module._FUSED_CONV_RELU, None
+    fused, networks._FUSED_CONV_RELU = networks._FUSED_CONV_RELU, None
     try:
         agent = build(mode)
         agent.update(replay.sample(batch))
@@ -160,7 +164,7 @@ def count_flops(mode: dict, replay: ReplayBuffer, batch: int) -> tuple[dict[str,
             timer = PhaseTimer(agent, counter)
             agent.update(replay.sample(batch))
     finally:
-        agent_module._FUSED_CONV_RELU = fused
+        networks._FUSED_CONV_RELU = fused
     conv = sum(v for op, v in counter.get_flop_counts()["Global"].items() if "convolution" in str(op))
     return {phase: timer.flops[phase] / 1e9 for phase in PHASES}, conv / 1e9
 
@@ -179,11 +183,11 @@ def conv_seconds(agent: SugarlAgent, replay: ReplayBuffer, batch: int, show: boo
     return sum(getattr(e, key) for e in events if any(k in e.key.lower() for k in CONV_OPS)) / 1e6
 
 
-def onednn_kernels(mode: str) -> dict[str, collections.Counter]:
+def onednn_kernels(mode: str, batch: int = 256) -> dict[str, collections.Counter]:
     """Implementation names oneDNN reports (ONEDNN_VERBOSE=1) per primitive kind over 2 updates."""
     code = ("import sys; sys.path.insert(0, 'bench'); import update; update.agent_module.native_bf16 = lambda d: True; "
-            f"r = update.filled_replay(update.AgentConfig(), steps=600); a = update.build(update.MODES[{mode!r}]); "
-            "[a.update(r.sample(256)) for _ in range(2)]")
+            f"r = update.filled_replay(update.AgentConfig(), steps=600); a = update.build(update.PRECISIONS[{mode!r}]); "
+            f"[a.update(r.sample({batch})) for _ in range(2)]")
     env = dict(os.environ, ONEDNN_VERBOSE="1")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True,
                          cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__)))).stdout
@@ -236,7 +240,10 @@ def main() -> None:
     p.add_argument("--compile", action="store_true", help="also each mode with its networks under torch.compile")
     p.add_argument("--profile", action="store_true", help="print a torch profile of one update of each mode")
     p.add_argument("--device", default="cpu", help="cpu | cuda (bench/gpu.sh)")
+    p.add_argument("--quick", action="store_true", help="every part once, at batch 16 on a short replay (a smoke run)")
     args = p.parse_args()
+    if args.quick:
+        args.updates, args.batch = 1, 16
     global DEVICE
     DEVICE = torch.device(args.device)
     cpu = getattr(torch, "cpu", None)
@@ -244,14 +251,21 @@ def main() -> None:
     native = agent_module.native_bf16(DEVICE)
     where = torch.cuda.get_device_name() if DEVICE.type == "cuda" else \
         f"this CPU: AMX tiles {'yes' if amx else 'no'}, AVX512-BF16 {'yes' if avx512bf16 else 'no'}"
-    print(f"{where}; bf16 {'native' if native else 'emulated (the agents would run fp32 here; forced on to measure)'}; "
-          f"{torch.get_num_threads()} CPU threads")
+    unsupported = networks.bf16_unsupported(DEVICE)
+    bf16 = "native" if native else "not computable at all" if unsupported else \
+        "emulated (the agents would run fp32 here; forced on to measure)"
+    print(f"{where}; bf16 {bf16}; {torch.get_num_threads()} CPU threads")
+    global MODES
+    skipped = {name: unsupported for name, mode in PRECISIONS.items() if mode["bf16"] and unsupported}
+    MODES = {name: mode for name, mode in PRECISIONS.items() if name not in skipped}
+    for name, reason in skipped.items():
+        print(f"skipped {name}: this device cannot compute bf16 convolutions ({reason})")
     agent_module.native_bf16 = lambda device: True   # measure bf16 also where it is emulated
-    replay = filled_replay(AgentConfig())
+    replay = filled_replay(AgentConfig(), steps=300 if args.quick else 2000)
 
     # first, while the process still has glibc's default allocator (retaining cannot be undone)
     default_mode = AgentConfig().bf16_scope
-    default_name = next(n for n, m in MODES.items() if m.get("bf16_scope") == default_mode)
+    default_name = next((n for n, m in MODES.items() if m.get("bf16_scope") == default_mode), "fp32")
     on_cpu = DEVICE.type == "cpu"
     glibc = interleaved({default_name: build(MODES[default_name])}, replay, max(3, args.updates // 2), args.batch) \
         if on_cpu else None
@@ -271,17 +285,19 @@ def main() -> None:
     interleaved(agents, replay, args.updates, args.batch)
     flops = {name: count_flops(MODES[name], replay, args.batch) for name in MODES}
     convs = {name: conv_seconds(agents[name], replay, args.batch, args.profile) for name in MODES}
-    kernels = {name: onednn_kernels(name) for name in ("fp32", "bf16 all_but_outputs")} if on_cpu else {}
+    kernels = {name: onednn_kernels(name, args.batch) for name in ("fp32", "bf16 all_but_outputs") if name in MODES} \
+        if on_cpu else {}
     chw, hwc = layout_comparison(replay, args.batch)
 
     print(f"\npeak (2048^3 matmul, best of 5): fp32 {peak['fp32']:.0f} GFLOP/s, bf16 {peak['bf16']:.0f} GFLOP/s")
     print(f"\nSUGARL-DrQ update, batch {args.batch}, 3x84x84 stack, own_encoder inverse model; {args.updates} "
           "updates per mode, interleaved; median, freed memory retained")
-    before = float(np.median(times[BEFORE]))
+    before = float(np.median(times[BEFORE])) if BEFORE in times else None
     for name in names:
         s = float(np.median(times[name]))
-        print(f"  {name:28s}: {s:5.3f} s/update  {float(np.median(times['fp32'])) / s:4.2f}x fp32  {before / s:4.2f}x "
-              f"{BEFORE}  {'meets' if s <= TARGET_SECONDS else 'misses'} the {TARGET_SECONDS} s target")
+        versus = f"  {before / s:4.2f}x {BEFORE}" if before else ""
+        print(f"  {name:28s}: {s:5.3f} s/update  {float(np.median(times['fp32'])) / s:4.2f}x fp32{versus}  "
+              f"{'meets' if s <= TARGET_SECONDS else 'misses'} the {TARGET_SECONDS} s target")
     print("\nper phase (own seconds, median of the updates; GFLOP of one update; achieved GFLOP/s; share of the bf16 peak)")
     print(f"  {'phase':9s}" + "".join(f"{name:>34s}" for name in MODES))
     for phase in PHASES:

@@ -5,23 +5,22 @@
 # from the finished bags on the paper's schedule (one update per 4 agent steps, target copy every
 # 1,000) and announces the acting weights, which every policy hot-reloads before its next step.
 #   sugarl-launch configs/atari_boxing.yaml                   # one machine, until Ctrl-C or max_updates
-#   sugarl-launch configs/atari_boxing.yaml --set nodes.sim_bridge.parameters.atari_game=breakout \
-#       --set nodes.policy_node.parameters.atari_game=breakout --set nodes.trainer.parameters.atari_game=breakout
+#   sugarl-launch configs/atari_boxing.yaml --set shared.atari_game=breakout   # another game, for every node
 # Values are the paper's appendix table (1M agent steps: ~8.5 h of updates a run on one CPU core; see
-# `sugarl-atari` for the same agent without ROS). Keys starting with x- are YAML anchors only.
+# `sugarl-atari` for the same agent without ROS).
 name: atari_boxing
 runs_dir: runs
 actors: 1
 seed: 0
 
-x-atari: &atari               # the game and the view: the bridge, the policy and the trainer read the same
-  atari_game: boxing
+shared:                       # given to every node that declares them: the bridge, the policy and the trainer agree
+  backend: atari
+  atari_game: boxing          # the game and the view
   atari_fovea: 50             # the paper: 20, 30, 50
   atari_periphery: 0          # the paper's periphery: 20
   atari_sensory_mode: absolute
   atari_cells: 4
-x-dqn: &dqn                   # SUGARL-DQN for the policies and the trainer (one source for the schedule)
-  agent_family: dqn
+  agent_family: dqn           # SUGARL-DQN for the policies and the trainer (one source for the schedule)
   dqn_pvm_mode: stack
   dqn_frame_stack: 4
   dqn_learning_starts: 80000
@@ -37,8 +36,6 @@ nodes:
     required: true
     respawn: true             # a crash restarts it, its clock and episode count going on (state_file)
     parameters:
-      <<: *atari
-      backend: atari
       seed: "{seed}"
       state_file: "{run_dir}/{group}/bridge_state.json"
   - name: pvm_node
@@ -52,7 +49,6 @@ nodes:
     respawn: true
     respawn_delay: 0.5
     parameters:
-      <<: [*atari, *dqn]
       mode: train
       seed: "{seed}"
       checkpoint: "{run_dir}/checkpoints/acting.pt"  # the Q network, written and announced by the trainer every acting_every updates
@@ -73,7 +69,6 @@ nodes:
     respawn: true             # a crash resumes from its last checkpoint
     sim_time: false
     parameters:
-      <<: [*atari, *dqn]
       bag_dirs: ["{run_dir}/bags/*"]
       checkpoint_dir: "{run_dir}/checkpoints"
       watch: true

@@ -16,8 +16,8 @@ import cv2
 import gymnasium as gym
 import numpy as np
 
-from sugarl_ros.core.atari import AtariConfig, check_game, games   # noqa: F401 (imported from here by users)
-from sugarl_ros.core.fovea import STAY, downsample
+from sugarl_ros.core.backends.atari import AtariConfig, check_game, games   # noqa: F401 (imported from here by users)
+from sugarl_ros.core.fovea import downsample
 
 SCREEN_FRAME = "atari_screen"   # frame_id of the crop's pose: pixels of the preprocessed frame
 
@@ -157,49 +157,3 @@ class ActiveAtariEnv(gym.Env):
         out = np.zeros(self._screens.shape[1:], np.uint8)
         self.ale.getScreenRGB(out)
         return out
-
-
-
-class AtariCameraEnv:
-    """ActiveAtariEnv in the shape BridgeCore steps (the robosuite env's): one flat action, an image and a
-    pose per observation, the applied actions in the info.
-
-    Action: [game action index, sensory option] (STAY: no sensory command, the crop stays).
-    Reward: the game's score change (unclipped). Observation: {"rgb": the canvas (H, W, C) uint8 (C = 1
-    grey), "depth": None, "pose": 4x4 identity rotation with translation (column, row, 0) of the crop's
-    top-left pixel, "periphery": the low-resolution frame (p, p, C) or None}. Info: "motor_action"
-    [index], "sensory_action" [option taken (`FoveaGrid.taken`), row, column, 0, 0], "camera_delta" zeros,
-    "success" False, "raw_reward" the game's score change.
-    """
-
-    def __init__(self, config: AtariConfig = AtariConfig(), seed: int = 0) -> None:
-        self.config = config
-        self.env = ActiveAtariEnv(config, seed)
-        self.grid = self.env.grid
-        self.motor_dim = 1
-        self.motor_actions = len(self.env.actions)
-        self.intrinsics = None   # a screen, not a pinhole camera: no camera_info
-
-    def _observation(self, obs: dict) -> dict:
-        pose = np.eye(4)
-        pose[0, 3], pose[1, 3] = float(obs["position"][1]), float(obs["position"][0])
-        return {"rgb": self.env.canvas(obs), "depth": None, "pose": pose, "periphery": obs.get("periphery")}
-
-    def _info(self, motor: list[float], option: int, info: dict) -> dict:
-        row, col = (float(v) for v in info["position"])
-        taken = self.grid.taken(option, info["position"])
-        return {"motor_action": np.asarray(motor, np.float32), "sensory_action": np.array([taken, row, col, 0, 0], np.float32),
-                "camera_delta": np.zeros(5), "success": False, "raw_reward": float(info["raw_reward"])}
-
-    def reset(self, seed: int | None = None):
-        obs, info = self.env.reset(seed=seed)
-        return self._observation(obs), self._info([], STAY, info)
-
-    def step(self, action: np.ndarray):
-        motor, option = int(action[0]), int(action[1])
-        obs, _, terminated, truncated, info = self.env.step({"motor": motor, "sensory": option})
-        # the game's score change, unclipped: bags keep the score, a learner clips it (clip_reward)
-        return self._observation(obs), info["raw_reward"], terminated, truncated, self._info([motor], option, info)
-
-    def close(self) -> None:
-        self.env.ale = None

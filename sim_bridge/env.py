@@ -9,56 +9,19 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from typing import Any
 
 import gymnasium as gym
 import mujoco
 import numpy as np
 
+from sugarl_ros.core.backends.robosuite import EnvConfig, RenderSettings
 from sugarl_ros.core.camera import SENSORY_DIM, CameraLimits, CameraPose, apply_sensory_action, intrinsics
-from sim_bridge.render import CameraRenderer, RenderSettings
+from sim_bridge.render import CameraRenderer
 
 ACTIVE_CAMERA = "active_view"
 INITIAL_CAMERA = "sideview"
-
-
-@dataclass(frozen=True)
-class EnvConfig:
-    """Everything that defines an active-camera episode; defaults are the paper's Robosuite setting."""
-
-    task: str = "Lift"                  # any single-arm robosuite task
-    robot: str = "Panda"                # robosuite robot
-    controller: str = "OSC_POSE"        # robosuite part controller of the arm
-    image_width: int = 84               # camera image width, pixels
-    image_height: int = 84              # camera image height, pixels
-    action_repeat: int = 2              # simulator control steps per agent step
-    control_freq: float = 20.0          # Hz of the simulator controller
-    horizon: int = 500                  # simulator control steps per episode (robosuite's convention); 0: no time limit (free_run by hand)
-    reward_shaping: bool = True         # robosuite's dense (shaped) reward
-    camera: CameraLimits = field(default_factory=CameraLimits)        # per-step limits, workspace, pitch range
-    render: RenderSettings = field(default_factory=RenderSettings)    # visual effects of the camera
-    depth: bool = field(default=True, metadata={"param": "publish_depth"})  # render and publish camera/depth
-    model_seed: int = 0                 # seeds what robosuite randomises once at construction (e.g. Lift's cube size)
-    start_yaw_deg: float = 0.0          # the start view's yaw from sideview (deg, positive turns left): e.g. a look-away view
-    start_yaw_range_deg: float = 0.0    # each episode starts at a yaw drawn uniformly within +-this of start_yaw_deg
-
-    def __post_init__(self) -> None:
-        for name in ("image_width", "image_height", "action_repeat", "horizon"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < (0 if name == "horizon" else 1):
-                raise ValueError(f"{name} must be a {'non-negative' if name == 'horizon' else 'positive'} integer, got {value!r}")
-        if not (8 <= self.image_width <= 4096 and 8 <= self.image_height <= 4096):
-            raise ValueError(f"image size must be within 8..4096 pixels, got {self.image_width}x{self.image_height}")
-        if not (math.isfinite(self.control_freq) and self.control_freq > 0):
-            raise ValueError(f"control_freq must be a positive number of Hz, got {self.control_freq!r}")
-        if not (math.isfinite(self.start_yaw_range_deg) and 0 <= self.start_yaw_range_deg <= 180):
-            raise ValueError(f"start_yaw_range_deg must be within [0, 180], got {self.start_yaw_range_deg!r}")
-
-    @property
-    def step_duration(self) -> float:
-        """Sim seconds per agent step."""
-        return self.action_repeat / self.control_freq
 
 
 def single_arm_tasks() -> list[str]:

@@ -1,42 +1,46 @@
-"""sim_bridge ROS 2 node: the active-camera Robosuite env (or, `backend: atari`, a foveal Atari game) on
-DESIGN.md's topics.
+"""sim_bridge ROS 2 node: a backend's simulator (`backend`: the active-camera Robosuite env, a foveal Atari
+game, ...) on DESIGN.md's topics.
 
 Thin shell: its callbacks convert messages to plain values, make one call into BridgeCore (which
-holds the lockstep and free-run rules) and publish what it returns.
+holds the lockstep and free-run rules) and publish what it returns. What differs between backends
+(the sensory command topics, what is published) is declared by the backend (`sim_bridge.backends`).
 
-Subscribes: motor/command (sugarl_msgs/MotorCommand), camera/cmd_vel (geometry_msgs/Twist);
-    atari in the absolute sensory mode: camera/cell (std_msgs/UInt16, the grid cell of the crop).
-Publishes: camera/image_raw (rgb8; atari: the canvas, mono8 when grey), camera/depth (32FC1), camera/camera_info
-    (neither for atari), camera/pose (PoseStamped, optical frame in `world`; atari: the crop's top-left pixel,
-    x column, y row, in `atari_screen`), camera/periphery (atari with `atari_periphery` > 0: the whole frame at
-    low resolution, mono8/rgb8 p x p, frame `atari_screen`; the canvas carries it too, scaled up under the
-    crop, and is what the pvm node fuses and the recorder records), sim/step_info (sugarl_msgs/StepInfo), sim/events
-    (std_msgs/String: each episode's end and start, also logged; sugarl-teleop prints them), /clock,
-    /diagnostics.
+Subscribes: motor/command (sugarl_msgs/MotorCommand), policy/status (std_msgs/String: why the policy holds a step
+    back, which turns the bridge's "is the policy running?" warning into a note); the backend's sensory command topics:
+    camera/cmd_vel (geometry_msgs/Twist), or camera/cell (std_msgs/UInt16, a grid cell of a foveal crop).
+Publishes: camera/image_raw (rgb8, or mono8 for a grey canvas), camera/depth (32FC1) and camera/camera_info
+    where the backend has them, camera/pose (PoseStamped in the backend's frame: the optical frame in
+    `world`, or a crop's top-left pixel in `atari_screen`), the backend's extra images (camera/periphery:
+    the whole frame at low resolution), sim/step_info (sugarl_msgs/StepInfo), sim/events (std_msgs/String:
+    each episode's end and start, also logged; sugarl-teleop prints them), sim/description (std_msgs/String,
+    latched: JSON of the backend, the parameters of its settings and the image encoding; the recorder writes
+    it into every bag, so a bag says what made it), /clock, /diagnostics.
 Services: sim/reset (sugarl_msgs/srv/Reset).
 Parameters: the fields of sim_bridge.bridge.BridgeConfig, flattened (listed with defaults and
     descriptions in config/sim_bridge.yaml; `cmd_timeout` and `republish_period` may change at run time).
 """
 from __future__ import annotations
 
+import json
 import sys
 import threading
 import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped, Twist
+from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image
-from std_msgs.msg import String, UInt16
+from std_msgs.msg import String
 from sugarl_msgs.msg import MotorCommand, StepInfo
 from sugarl_msgs.srv import Reset
 
-from sim_bridge.atari_env import SCREEN_FRAME
+from sugarl_ros.core import backends
+from sugarl_ros.core.bags import DESCRIPTION
 from sim_bridge.bridge import (DEPRECATED_PARAMETERS, RUNTIME_PARAMETERS, BridgeConfig, BridgeCore, InputRejected, Observation,
-                               episode_events, make_bridge_env)
+                               episode_events, make_backend)
 from sugarl_ros.ros import ros_io
 from sugarl_ros.ros.node_main import run_node
 from sugarl_ros.ros.parameters import declare_config
@@ -52,15 +56,11 @@ class SimBridgeNode(Node):
         self.config: BridgeConfig = declare_config(self, BridgeConfig, RUNTIME_PARAMETERS, DEPRECATED_PARAMETERS)
         self.add_on_set_parameters_callback(self._check_runtime_parameters)   # validates, changes nothing
         self.add_post_set_parameters_callback(self._apply_runtime_parameters)  # after the set is committed
-        config, self.mode, self.backend = self.config.env, self.config.mode, self.config.backend
-        atari = self.config.atari
-        self.publish_depth = config.depth and self.backend == "robosuite"
-        self.get_logger().info(
-            f"building {atari.game} seen through a {atari.fovea}x{atari.fovea} crop ({atari.sensory_mode}, {self.mode})"
-            if self.backend == "atari" else
-            f"building {config.task} with {config.robot} ({config.image_width}x{config.image_height}, {self.mode})")
-        self.core = BridgeCore(make_bridge_env(self.config), self.mode, self.config.auto_reset, self.config.state_file)
-        self.pose_frame = SCREEN_FRAME if self.backend == "atari" else ros_io.WORLD_FRAME
+        self.mode, self.backend = self.config.mode, self.config.backend
+        env = make_backend(self.config)
+        notes = env.start_notes(self.mode)
+        self.get_logger().info(notes[0])
+        self.core = BridgeCore(env, self.mode, self.config.auto_reset, self.config.state_file)
         self._stepping = threading.Lock()   # held while the env steps; destroy_node closes it in between
         self._closed = False
 
@@ -70,15 +70,17 @@ class SimBridgeNode(Node):
         self.pub_info = self.create_publisher(CameraInfo, "camera/camera_info", recorded)
         self.pub_pose = self.create_publisher(PoseStamped, "camera/pose", recorded)
         self.pub_step = self.create_publisher(StepInfo, "sim/step_info", recorded)
-        self.pub_periphery = self.create_publisher(Image, "camera/periphery", recorded) \
-            if self.backend == "atari" and atari.periphery else None
+        self.pub_extra = {topic: self.create_publisher(Image, topic, recorded) for topic in env.extra_images}
         self.pub_clock = self.create_publisher(Clock, "/clock", qos)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos)
         self.pub_events = self.create_publisher(String, "sim/events", qos)
+        self.pub_description = self.create_publisher(String, DESCRIPTION, ros_io.LATCHED)
+        self.create_subscription(String, "policy/status", self._on_policy_status, ros_io.LATCHED)
+        self.policy_status = ""   # why the policy holds back on purpose ('' : it acts, or is not heard)
         self.sub_motor = self.create_subscription(MotorCommand, "motor/command", self._on_motor, qos)
-        self.sub_twist = self.create_subscription(Twist, "camera/cmd_vel", self._on_twist, qos)
-        self.sub_cell = self.create_subscription(UInt16, "camera/cell", self._on_cell, qos) \
-            if self.backend == "atari" and atari.sensory_mode == "absolute" else None
+        self.sub_sensory = {topic: self.create_subscription(ros_io.SENSORY_MESSAGES[kind], topic,
+                                                            lambda msg, t=topic, k=kind: self._on_sensory(t, k, msg), qos)
+                            for topic, kind in env.sensory_topics.items()}
         self.create_service(Reset, "sim/reset", self._on_reset)
 
         self._steps_at_diag = 0
@@ -89,30 +91,24 @@ class SimBridgeNode(Node):
         self._wait_warnings = 0
         self.create_timer(1.0, self._publish_diagnostics)
         self.create_timer(0.1, self._republish_if_waiting)
-        cfg = self.core.env.config
-        self._camera_info = None if self.core.env.intrinsics is None else \
-            ros_io.camera_info(self.core.env.intrinsics, cfg.image_width, cfg.image_height, 0)
+        self._camera_info = None
         if self.mode == "free_run":
             self.create_timer(self.core.step_duration, self._free_run_step)
-        if self.mode == "free_run" and self.backend == "robosuite":
-            horizon = config.horizon
-            self.get_logger().info("free_run: no time limit (horizon 0)" if horizon == 0 else
-                                   f"free_run: each episode ends after {horizon} control steps "
-                                   f"({horizon / config.control_freq:.0f} s) and the camera goes back to its start "
-                                   "view; -p horizon:=0 for no time limit")
-        self._publish(self.core.reset(seed=self.config.seed if self.config.seed >= 0 else None), "bridge start")
+        for note in notes[1:]:
+            self.get_logger().info(note)
+        first = self.core.reset(seed=self.config.seed if self.config.seed >= 0 else None)
+        description = backends.description(self.backend, self.config.backends)
+        description["image_encoding"] = ros_io.frame_to_image(first.rgb, 0).encoding
+        self.pub_description.publish(String(data=json.dumps(description)))   # latched: recorders joining later get it
+        self._publish(first, "bridge start")
 
     # --- inputs -------------------------------------------------------------------------------
-    def _on_twist(self, msg: Twist) -> None:
-        try:
-            self.core.on_twist((msg.linear.x, msg.linear.y, msg.linear.z), (msg.angular.x, msg.angular.y, msg.angular.z),
-                               time.monotonic())
-        except InputRejected as exc:
-            self._log_rejection(exc)
+    def _on_policy_status(self, msg: String) -> None:
+        self.policy_status = msg.data
 
-    def _on_cell(self, msg: UInt16) -> None:
+    def _on_sensory(self, topic: str, kind: str, msg) -> None:
         try:
-            self.core.on_cell(msg.data, time.monotonic())
+            self.core.on_sensory(topic, ros_io.sensory_payload(kind, msg), time.monotonic())
         except InputRejected as exc:
             self._log_rejection(exc)
 
@@ -180,13 +176,11 @@ class SimBridgeNode(Node):
             self._publish(obs, "auto_reset")
 
     def _drain_twists(self, discard: bool = False) -> None:
-        """Take the Twists (and cells) already delivered to the subscriptions without waiting for the executor."""
-        for twist in ros_io.take_ready(self.sub_twist):
-            if not discard:
-                self._on_twist(twist)
-        for cell in ros_io.take_ready(self.sub_cell) if self.sub_cell is not None else ():
-            if not discard:
-                self._on_cell(cell)
+        """Take the sensory commands already delivered to the subscriptions without waiting for the executor."""
+        for topic, subscription in self.sub_sensory.items():
+            for msg in ros_io.take_ready(subscription):
+                if not discard:
+                    self._on_sensory(topic, self.core.env.sensory_topics[topic], msg)
 
     # --- outputs ------------------------------------------------------------------------------
     def _republish_if_waiting(self) -> None:
@@ -198,8 +192,11 @@ class SimBridgeNode(Node):
         if waited >= WAIT_WARNING_PERIOD * (self._wait_warnings + 1) and not self.core.last.episode_over:
             self._wait_warnings += 1
             last = self.core.last
-            self.get_logger().warning(f"waiting {waited:.0f} s for the motor/command answering stamp {last.stamp_ns} ns "
-                                      f"(episode {last.episode_id}, step {last.step}): is the policy running?")
+            where = f"the motor/command answering stamp {last.stamp_ns} ns (episode {last.episode_id}, step {last.step})"
+            if self.policy_status and self.count_publishers("policy/status"):   # a live policy holds the step back
+                self.get_logger().info(f"waiting {waited:.0f} s for {where}: the policy holds it back ({self.policy_status})")
+            else:
+                self.get_logger().warning(f"waiting {waited:.0f} s for {where}: is the policy running?")
         if now - self._published_wall > self.config.republish_period:
             self._publish(self.core.last)
 
@@ -215,26 +212,20 @@ class SimBridgeNode(Node):
             self._pending_stamp, self._pending_since, self._wait_warnings = obs.stamp_ns, self._published_wall, 0
         stamp = obs.stamp_ns
         self.pub_clock.publish(Clock(clock=ros_io.to_time(stamp)))
-        if self._camera_info is not None:
-            self._camera_info.header.stamp = ros_io.to_time(stamp)  # K never changes: only the stamp does
+        env = self.core.env
+        if env.intrinsics is not None:
+            if self._camera_info is None:   # K never changes: only the stamp does
+                h, w = obs.rgb.shape[:2]
+                self._camera_info = ros_io.camera_info(env.intrinsics, w, h, 0)
+            self._camera_info.header.stamp = ros_io.to_time(stamp)
             self.pub_info.publish(self._camera_info)
-        self.pub_pose.publish(ros_io.pose_stamped(obs.world_from_optical, stamp, self.pose_frame))
-        if self.publish_depth:
+        self.pub_pose.publish(ros_io.pose_stamped(obs.world_from_optical, stamp, env.pose_frame))
+        if env.publishes_depth:
             self.pub_depth.publish(ros_io.depth_to_image(obs.depth, stamp))
         self.pub_image.publish(ros_io.frame_to_image(obs.rgb, stamp))
-        if self.pub_periphery is not None and obs.periphery is not None:
-            self.pub_periphery.publish(ros_io.frame_to_image(obs.periphery, stamp, SCREEN_FRAME))
-        counters = self.core.counters
-        info = StepInfo(episode_id=obs.episode_id, step=obs.step, reward=obs.reward, terminated=obs.terminated,
-                        truncated=obs.truncated, success=obs.success,
-                        motor_action=[float(v) for v in obs.motor_action] if obs.step > 0 else [],
-                        rejected_motor_commands=counters.rejected_motor_commands,
-                        clipped_motor_commands=counters.clipped_motor_commands,
-                        rejected_cmd_vel=counters.rejected_cmd_vel)
-        info.sensory_action = np.asarray(obs.sensory_action, np.float32)
-        info.camera_delta = np.asarray(obs.camera_delta, np.float64)
-        info.header.stamp = ros_io.to_time(stamp)
-        self.pub_step.publish(info)
+        for topic, image in obs.extras.items():
+            self.pub_extra[topic].publish(ros_io.frame_to_image(image, stamp, env.extra_images[topic]))
+        self.pub_step.publish(ros_io.step_info(obs, self.core.counters))
 
     def _publish_diagnostics(self) -> None:
         now = time.monotonic()

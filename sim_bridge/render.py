@@ -10,20 +10,11 @@ from __future__ import annotations
 import atexit
 import contextlib
 import threading
-from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
-
-@dataclass(frozen=True)
-class RenderSettings:
-    """Visual effects of the learning camera; all off is cheapest and is the default."""
-
-    shadows: bool = False       # render shadows
-    reflections: bool = False   # render reflections
-    skybox: bool = False        # render the skybox
-    msaa: bool = False          # 4x multisample anti-aliasing
+from sugarl_ros.core.backends.robosuite import RenderSettings
 
 
 class CameraRenderer:

@@ -8,6 +8,16 @@ import pytest
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"   # the test graph stays on this machine
 
+# modules whose tests start node processes without the ros_domain fixture (they pick their own domain)
+GRAPH_MODULES = {"test_launch", "test_fuzz", "test_kill_matrix", "test_memory", "test_setup_and_teleop"}
+
+
+def pytest_collection_modifyitems(items) -> None:
+    """The graph tier (pytest.ini): every test that needs a ROS domain, or lives in a module that launches nodes."""
+    for item in items:
+        if {"ros_domain", "ros_context"} & set(item.fixturenames) or item.module.__name__ in GRAPH_MODULES:
+            item.add_marker(pytest.mark.graph)
+
 
 @pytest.fixture(scope="session")
 def ros_domain():

@@ -9,21 +9,11 @@ import pytest
 @functools.cache
 def bf16_convolutions_run() -> bool:
     """The project's encoder runs in bf16 here, with and without autograd: natively (AMX, AVX512-BF16),
-    emulated by oneDNN on AVX-512, or not at all (an AVX2-only CPU: 'bf16 path needs the cpu support
-    avx_ne_convert or avx512bw, avx512vl and avx512dq'). The agent itself turns bf16 on only where it is
-    native (`native_bf16`); these tests force it on to check the mixed-precision code."""
-    import torch
+    emulated by oneDNN on AVX-512, or not at all (an AVX2-only CPU). The agent itself turns bf16 on only
+    where it is native (`native_bf16`); these tests force it on to check the mixed-precision code."""
+    from sugarl_ros.core.agents.networks import bf16_unsupported
 
-    from sugarl_ros.core.agents.drq import Encoder
-
-    encoder = Encoder(9, 32, bf16=True)
-    try:
-        encoder(torch.zeros(1, 9, 32, 32)).sum().backward()
-        with torch.no_grad():
-            encoder(torch.zeros(1, 9, 32, 32))
-    except RuntimeError:
-        return False
-    return True
+    return not bf16_unsupported()
 
 
 needs_bf16 = pytest.mark.skipif(not bf16_convolutions_run(),

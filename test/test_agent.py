@@ -8,8 +8,11 @@ import pytest
 import torch
 
 from hardware import needs_bf16
-from sugarl_ros.core.agents.drq import (GATE_AFTER, CheckpointError, LSTMEncoder, SugarlAgent, load_agent, noisy_action, random_shift,
-                              raster_action, std_schedule, sugarl_reward, sugarl_reward_discrete)
+from sugarl_ros.core.agents.drq import (CheckpointError, SugarlAgent, load_agent, load_policy_weights, noisy_action,
+                                        random_shift, std_schedule)
+from sugarl_ros.core.agents.networks import GATE_AFTER, LSTMEncoder
+from sugarl_ros.core.agents.sugarl import sugarl_reward, sugarl_reward_discrete
+from sugarl_ros.core.scripted import raster_action
 from sugarl_ros.core.config import AgentConfig, load_config
 from sugarl_ros.core.pvm import PVMBuffer
 from sugarl_ros.core.replay import ReplayBuffer
@@ -171,7 +174,7 @@ def test_batches_reach_a_cpu_learner_without_a_copy_and_the_cuda_path_pins_them(
 
 
 def test_encoder_folds_pixel_scaling_into_its_first_convolution_exactly():
-    from sugarl_ros.core.agents.drq import Encoder
+    from sugarl_ros.core.agents.networks import Encoder
 
     enc = Encoder(9, 36)
     x = torch.randint(0, 256, (3, 9, 36, 36), dtype=torch.uint8)
@@ -706,6 +709,34 @@ def test_checkpoint_errors_name_the_file(tmp_path):
     torch.save({"weights": torch.zeros(3)}, other)
     with pytest.raises(CheckpointError, match="not a sugarl_ros"):
         load_agent(other)
+
+
+def test_a_checkpoint_saved_under_the_old_format_ids_still_loads_and_its_family_is_found(tmp_path):
+    """Checkpoints written before the agent moved to core/agents/drq.py say `sugarl_ros.core.agent/3` (and
+    `.../acting-1`), and hold no sensory size or backend: they load as the 5-DoF camera's on robosuite."""
+    from sugarl_ros.core import agents
+
+    agent = SugarlAgent(7, SIZE, AgentConfig(**SMALL), seed=3)
+    agent.step, agent.updates = 12, 4
+    for kind, writer, old in (("full", agent.state_dict, "sugarl_ros.core.agent/3"), ("acting", None, "sugarl_ros.core.agent/acting-1")):
+        path = tmp_path / f"{kind}.pt"
+        if writer is None:
+            agent.save_acting(path)
+            state = torch.load(path, weights_only=True)
+        else:
+            state = writer()
+        state["format"] = old
+        for key in ("sensory_dim", "backend"):
+            state.pop(key)
+        torch.save(state, path)
+        assert agents.family_of_checkpoint(path).name == "drq"
+        fresh = SugarlAgent(7, SIZE, AgentConfig(**SMALL), seed=9)
+        assert load_policy_weights(fresh, path) == 12
+        assert torch.equal(fresh.actor.trunk[0].weight, agent.actor.trunk[0].weight)
+    loaded = load_agent(tmp_path / "full.pt")
+    assert (loaded.step, loaded.updates, loaded.sensory_dim, loaded.backend) == (12, 4, 5, "robosuite")
+    with pytest.raises(CheckpointError, match="acting weights only"):
+        load_agent(tmp_path / "acting.pt")
 
 
 # --- config --------------------------------------------------------------------------------------------

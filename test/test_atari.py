@@ -13,14 +13,17 @@ import torch.nn.functional as F
 
 from sim_bridge.atari_env import ActiveAtariEnv, AtariConfig
 from sugarl_ros.core.agents.drq import CheckpointError, SugarlAgent
-from sugarl_ros.core.agents.dqn import SugarlDqnAgent, epsilon, load_dqn, run
+from sugarl_ros.core.agents.dqn import SugarlDqnAgent, epsilon, load_dqn
 from sugarl_ros.core.bags import BagError
 from sugarl_ros.core.config import AgentConfig, DqnConfig
-from sugarl_ros.core.fovea import (MOVE_NAMES, MOVES, FoveaGrid, option_histogram, option_to_twist, scripted_options,
+from sugarl_ros.core.scripted import scripted_options
+from sugarl_ros.core.fovea import (MOVE_NAMES, MOVES, FoveaGrid, option_histogram, option_to_twist,
                                    twist_to_option)
 from sugarl_ros.core.ingest import Episodes, Fit, Observation, check_fit
 from sugarl_ros.core.pvm import fuse
 from sugarl_ros.core.replay import fold_of
+from hardware import needs_bf16
+from toy_runs import TOYS, pooled
 from toy_tasks import FovealMotion
 
 
@@ -154,7 +157,7 @@ def test_a_lost_life_ends_the_training_episode_and_the_game_goes_on_and_rewards_
 
 def test_a_bags_crops_must_follow_the_views_options_and_a_short_sensory_action_is_named_by_its_stamp(tmp_path):
     grid = FoveaGrid(84, 50, "absolute")
-    fit = Fit.of_dqn(grid, 1, 18)
+    fit = Fit((84, 84), 1, channels=1, motor_actions=18, view=grid)
 
     def episode(*sensory):   # step info's [option, row, col, 0, 0] per observation, the first an episode start
         return [Observation(stamp=1000 * (i + 1), episode=0, step=i, rgb=np.zeros((84, 84, 1), np.uint8), depth=None,
@@ -319,56 +322,40 @@ def test_epsilon_greedy_per_head_follows_the_papers_schedule_and_a_checkpoint_re
         load_dqn(tmp_path / "drq.pt")
 
 
-TOY = dict(lr=5e-4, learning_starts=300, update_every=1, target_update=100, eps_steps=666, eps_end=0.3,
-           replay_size=5000, frame_stack=1, beta=1.0, gamma=0.5)
-
-
-@pytest.mark.parametrize("bf16", [False, True], ids=["fp32", "bf16 convs"])
+@pytest.mark.slow
+@pytest.mark.parametrize("bf16", [False, pytest.param(True, marks=needs_bf16)], ids=["fp32", "bf16 convs"])
 def test_sugarl_dqn_learns_to_look_where_the_motor_action_shows_from_r_sugarl_alone(bf16):
     """FovealMotion: env reward 0, only cell 3 shows what the motor did. SUGARL-DQN's greedy sensory head
-    looks there (1.0 of the states on seeds 0 and 1 in 1,000 steps); without r_sugarl the head is arbitrary
-    (0.05), with r_sugarl's sign flipped or Q^s left out of the fitted value it never looks there (0.0).
-    Learning is the same in both precision modes."""
-    torch.set_num_threads(1)
-    env = FovealMotion(seed=0)
-    agent = SugarlDqnAgent(3, env.grid, 1, DqnConfig(**TOY, bf16=bf16), "toy", seed=0)
-    metrics = []
-    run(env, agent, 1000, agent.replay(0), on_update=metrics.append)
-    looks = np.concatenate([e["options"] for e in run(env, agent, 250, explore=False)])
-    freq, kl = option_histogram(looks, 4)
-    assert freq[FovealMotion.informative] >= 0.9, freq
-    late = metrics[-200:]
-    heldout = np.mean([m["inverse_heldout_error"] for m in late])
-    blind = np.mean([m["inverse_blind_error"] for m in late])
-    assert heldout < 0.7 * blind, (heldout, blind)   # the view it learned tells the held-out model the action
+    looks there in 1,000 steps, and the view it learned tells the held-out model the action; without
+    r_sugarl the head is arbitrary (0.05, one seed), with r_sugarl's sign flipped or Q^s left out of the
+    fitted value it never looks there (0.0). Learning is the same in both precision modes."""
+    precision = {"bf16": bf16, "bf16_scope": "convs"} if bf16 else {"bf16": False}
+    mean, runs = pooled("dqn_look", precision)
+    print(f"dqn toy per seed: {runs}")
+    # measured (fp32) per seed 0..7, share of greedy steps at cell 3: DQN_LOOK_SEEDS; held-out error / blind 0.49 0.45 0.44 0.40 0.51 ...
+    assert mean > TOYS["dqn_look"].margin, runs
+    assert np.mean([r["heldout_over_blind"] for r in runs]) < 0.7, runs
 
 
-def test_the_papers_negative_r_sugarl_pays_for_ending_an_episode_and_the_information_reward_does_not():
+@pytest.mark.slow
+def test_the_information_reward_plays_on_where_quitting_ends_the_episode_and_still_learns_to_look():
     """FovealMotion with a quit action (motor action 2 ends the episode, as a lost life ends one in Atari;
-    env reward 0). r_sugarl = -(1 - p) is never positive, so a short episode collects less of it: the
-    greedy agent learns to quit (mean 15.4 and 3.6 of 25 steps on seeds 0 and 1). The information reward
-    max(0, p - f(a)) is never negative: it plays the whole episode (25 steps on both) and still learns to
-    look at the cell that shows the motor action."""
-    torch.set_num_threads(1)
-    lengths = {}
-    for reward in ("negative", "information"):
-        for seed in (0, 1):
-            env = FovealMotion(seed=seed, quit_action=True)
-            agent = SugarlDqnAgent(3, env.grid, 1, DqnConfig(**TOY, bf16=False, sugarl_reward=reward), "toy", seed=seed)
-            run(env, agent, 1000, agent.replay(seed))
-            games = run(env, agent, 250, explore=False)
-            lengths[reward, seed] = np.mean([g["steps"] for g in games])
-            freq, _ = option_histogram(np.concatenate([g["options"] for g in games]), 4)
-            assert freq[FovealMotion.informative] >= 0.9, (reward, seed, freq)
-    mean = {reward: np.mean([lengths[reward, s] for s in (0, 1)]) for reward in ("negative", "information")}
-    assert mean["information"] >= 0.95 * FovealMotion.horizon, lengths
-    assert mean["negative"] <= 0.5 * FovealMotion.horizon, lengths
+    env reward 0). The information reward max(0, p - f(a)) is never negative: the greedy agent plays the
+    whole episode and still looks at the cell that shows the motor action. (The paper's -(1 - p) is never
+    positive, so a shorter episode collects less of it; whether the greedy agent learns to quit depends on
+    the seed: mean game lengths 15.4, 7.6, 20.7, 25.0 of 25 on seeds 0..3, so it is measured by
+    bench/toys.py, not asserted.)"""
+    _, runs = pooled("quit", {"bf16": False})
+    print(f"quit toy, information reward, per seed: {runs}")
+    # measured per seed 0..3: length 25.0 and look 1.0 on every one
+    assert np.mean([r["length"] for r in runs]) >= TOYS["quit"].margin * FovealMotion.horizon, runs
+    assert np.mean([r["look"] for r in runs]) >= 0.9, runs
 
 
 def test_sugarl_atari_trains_evaluates_and_summarises_each_method_with_its_views(tmp_path, capsys):
     """The CLI end to end on Boxing, a few hundred steps per method: the files a user reads, the baselines'
     views as evaluated (raster: every cell alike; static: one place) and the IQM as normalised by hand."""
-    from sugarl_ros.tools import atari
+    from sim_bridge.backends import atari_runs as atari
 
     out = tmp_path / "atari"
     for method in ("sugarl", "raster", "static_upper_left"):
@@ -423,7 +410,8 @@ def test_sugarl_atari_trains_evaluates_and_summarises_each_method_with_its_views
     rows = (runs["sugarl"] / "updates.csv").read_text().splitlines()
     assert rows[0] == updates[0] and [int(r.split(",")[0]) for r in rows[1:]] == [300, 400]   # logged on, once each
     assert atari.main(run + ["--steps", "100"]) == 0
-    assert (out / "boxing" / "fovea50" / "sugarl" / "previous" / "seed_0.1" / "agent.pt").exists()
+    assert (out / "boxing" / "fovea50" / "sugarl" / "seed_0.1" / "agent.pt").exists()   # the previous run, set aside
+    assert [d.name for d in atari.seed_dirs(out / "boxing" / "fovea50" / "sugarl")] == ["seed_0"], "and not a run of its own"
     assert load_dqn(runs["sugarl"] / "agent.pt").step == 100
     assert atari.main(["train", "--game", "boxen", "--steps", "10", "--out", str(out)]) == 2
     assert "unknown Atari game 'boxen'" in capsys.readouterr().err
@@ -456,7 +444,7 @@ def test_q_starts_and_the_target_is_copied_on_the_schedules_steps_also_when_a_tr
 
 def test_a_single_policy_checkpoint_is_evaluated_with_its_own_view_only(tmp_path, capsys):
     """Its one head picks the view with the action: the scripted views have no motor policy to pair with."""
-    from sugarl_ros.tools import atari
+    from sim_bridge.backends import atari_runs as atari
 
     agent = SugarlDqnAgent(18, AtariConfig().grid, 1, DqnConfig(single_policy=True, bf16=False), "boxing", seed=0)
     agent.save(tmp_path / "agent.pt")

@@ -15,12 +15,15 @@ import torch
 
 from launch_run import REPO, Launch, group_bags, read_bag
 from sugarl_ros.core.agents.dqn import CheckpointError, SugarlDqnAgent, load_acting_weights, load_dqn
-from sugarl_ros.core.atari import AtariConfig, game_actions
+from sugarl_ros.core.backends import backend
+from sugarl_ros.core.backends.atari import AtariConfig, game_actions
 from sugarl_ros.core.config import AgentConfig, DqnConfig
 from sugarl_ros.core.fovea import MOVE_NAMES, twist_to_option
 from sugarl_ros.core.ingest import read_episodes
-from sugarl_ros.core.policy import PolicyConfig, PolicyCore
-from sugarl_ros.core.trainer import TrainerConfig, TrainerCore
+from factories import copy_bag, policy_config, trainer_config
+from sugarl_ros.core.bags import DESCRIPTION
+from sugarl_ros.core.policy import PolicyCore
+from sugarl_ros.core.trainer import TrainerCore
 from sugarl_ros.ros import ros_io
 from sugarl_ros.tools import bag as bag_tool
 
@@ -36,7 +39,7 @@ def boxing_run(tmp_path_factory, ros_domain) -> Path:
     sets = ["nodes.sim_bridge.parameters.atari_max_frames=400", f"nodes.trainer.parameters.max_updates={UPDATES}",
             "nodes.trainer.parameters.acting_every=10", "nodes.trainer.parameters.checkpoint_every=20",
             "nodes.trainer.parameters.watch_period=0.5", "nodes.policy_node.parameters.max_due_updates=0"]
-    sets += [f"nodes.{n}.parameters.{k}={v}" for n in ("policy_node", "trainer") for k, v in SMALL.items()]
+    sets += [f"shared.{k}={v}" for k, v in SMALL.items()]   # the config's shared block: policy and trainer alike
     runs = tmp_path_factory.mktemp("runs")
     with Launch(runs, *sets, config=CONFIG, name="atari_boxing") as run:
         assert run.wait(400) == 0, run.output()[-3000:]
@@ -44,15 +47,15 @@ def boxing_run(tmp_path_factory, ros_domain) -> Path:
     return run.run_dir
 
 
-def trainer_config(run_dir: Path, **atari) -> TrainerConfig:
-    return TrainerConfig(agent_family="dqn", dqn=DqnConfig(learning_starts=100), atari=AtariConfig(**atari),
-                         bag_dirs=(str(run_dir / "bags" / "*"),), checkpoint_dir=str(run_dir / "checkpoints"))
+def dqn_trainer_config(run_dir: Path, **atari):
+    return trainer_config(agent_family="dqn", dqn=DqnConfig(learning_starts=100), atari=AtariConfig(**atari),
+                          bag_dirs=(str(run_dir / "bags" / "*"),), checkpoint_dir=str(run_dir / "checkpoints"))
 
 
 def test_atari_boxing_yaml_plays_through_the_crop_trains_sugarl_dqn_and_hot_reloads_its_q_network(boxing_run):
     log = (boxing_run / "launch.log").read_text()
     assert log.count("loaded checkpoint") >= 2, "the policy did not hot-reload the trainer's Q network"
-    assert "dqn agent" in log and "required: stopping the launch" in log
+    assert "SUGARL-DQN on atari" in log and "required: stopping the launch" in log
     state = json.loads((boxing_run / "checkpoints" / "trainer_state.json").read_text())
     assert state["updates"] == UPDATES and state["bags"] and all(reason == "" for reason in state["bags"].values())
     # alternating on the paper's schedule (one update per 4 steps once a batch is stored): the policy collected
@@ -88,7 +91,7 @@ def test_atari_boxing_yaml_plays_through_the_crop_trains_sugarl_dqn_and_hot_relo
     assert set(options) == set(range(grid.options)) and len(set(indices.tolist())) == actions
 
     # what the trainer learned from: every bag's option and game action in the replay, and its metrics
-    core = TrainerCore(trainer_config(boxing_run))
+    core = TrainerCore(dqn_trainer_config(boxing_run))
     assert core.agent.updates == UPDATES, "the trainer resumes from the run's checkpoint"
     core.scan()
     assert len(core.replay) == len(options) + len(bags)   # one episode a bag: its first frame, then a frame a step
@@ -106,7 +109,7 @@ def test_atari_boxing_yaml_plays_through_the_crop_trains_sugarl_dqn_and_hot_relo
 def test_the_policys_hot_reload_takes_the_trainers_q_network_and_refuses_another_games_or_views(boxing_run, tmp_path):
     acting = boxing_run / "checkpoints" / "acting.pt"
     trained = load_dqn(boxing_run / "checkpoints" / "agent.pt")
-    policy = PolicyCore(PolicyConfig(agent_family="dqn", dqn=DqnConfig(learning_starts=100), mode="eval",
+    policy = PolicyCore(policy_config(agent_family="dqn", dqn=DqnConfig(learning_starts=100), mode="eval",
                                      checkpoint=str(acting)))
     obs = np.zeros((4, 84, 84), np.uint8)
     obs[:, 10:60, 20:70] = 120
@@ -120,8 +123,8 @@ def test_the_policys_hot_reload_takes_the_trainers_q_network_and_refuses_another
         load_dqn(acting)
 
     # a Q network of another game or view announced to a policy is refused by name, and its own weights act on
-    for other, word in ((PolicyConfig(agent_family="dqn", atari=AtariConfig(game="pong")), "game 'boxing'"),
-                        (PolicyConfig(agent_family="dqn", atari=AtariConfig(fovea=30)), "view")):
+    for other, word in ((policy_config(agent_family="dqn", atari=AtariConfig(game="pong")), "game 'boxing'"),
+                        (policy_config(agent_family="dqn", atari=AtariConfig(fovea=30)), "view")):
         core = PolicyCore(other)
         core.act(1, obs, 0)
         before = [v.clone() for v in core.agent.q.state_dict().values()]
@@ -133,45 +136,53 @@ def test_the_policys_hot_reload_takes_the_trainers_q_network_and_refuses_another
     with pytest.raises(CheckpointError, match="game 'boxing'"):
         load_acting_weights(SugarlDqnAgent(6, AtariConfig().grid, 1, DqnConfig(bf16=False), "pong"), acting)
     # a PVM of other channels than the view's, and a scripted view in the wrong sensory mode, are named
-    with pytest.raises(ValueError, match="the Atari view's 4x84x84"):
-        PolicyCore(PolicyConfig(agent_family="dqn")).act(1, np.zeros((3, 84, 84), np.uint8), 0)
-    with pytest.raises(ValueError, match="dqn_sensory_policy raster needs atari_sensory_mode absolute"):
-        PolicyConfig(agent_family="dqn", dqn=DqnConfig(sensory_policy="raster"), atari=AtariConfig(sensory_mode="relative"))
+    with pytest.raises(ValueError, match="the view's 4x84x84"):
+        PolicyCore(policy_config(agent_family="dqn")).act(1, np.zeros((3, 84, 84), np.uint8), 0)
+    with pytest.raises(ValueError, match="dqn_sensory_policy raster needs the absolute sensory mode"):
+        policy_config(agent_family="dqn", dqn=DqnConfig(sensory_policy="raster"), atari=AtariConfig(sensory_mode="relative"))
     # a SUGARL-DrQ policy given SUGARL-DQN weights says so, and acts on with its own
-    drq = PolicyCore(PolicyConfig(checkpoint=str(acting), agent=AgentConfig(hidden_dim=32, feature_dim=16, bf16=False)))
+    drq = PolicyCore(policy_config(checkpoint=str(acting), agent=AgentConfig(hidden_dim=32, feature_dim=16, bf16=False)))
     _, _, log = drq.act(1, np.zeros((9, 84, 84), np.uint8), 0)
-    assert any(f"checkpoint {acting} is not a sugarl_ros.core.agent/3 checkpoint" in line for line in log), log
+    assert any(f"checkpoint {acting} is not a sugarl_ros.core.agents.drq/3 checkpoint" in line for line in log), log
 
 
 def test_a_bag_of_another_game_view_or_agent_family_is_named_and_skipped(boxing_run, tmp_path):
     episodes = read_episodes(group_bags(boxing_run)[0], geometry=False)
     assert episodes.episodes[0][1].sensory.shape == (5,), "the bag keeps the bridge's [option, row, col, 0, 0]"
-    for atari, reason in (({"game": "pong"}, "is not one of the game's 6 actions (a bag of another game?)"),
-                          ({"sensory_mode": "relative"}, "the agent's view (relative"),
-                          ({"fovea": 30}, "where the agent's view (absolute, fovea 30, 4 cells"),
-                          ({"cells": 3}, "the agent's view (absolute"),
-                          ({"grayscale": False}, "an image of 1 channels at stamp")):
-        run = tmp_path / "_".join(map(str, atari.values()))
-        shutil.copytree(boxing_run / "bags", run / "bags")
-        core = TrainerCore(trainer_config(run, **atari))
-        assert core.scan() == 0
-        # every bag with a step to check is named; one the graph stopped in right after a reset holds no
-        # action or move to tell (CI: its last bag had one step), and adds nothing
-        named = {bag: why for bag, why in core.seen.items() if why}
-        assert named and all(reason in why and "bag " in why for why in named.values()), core.seen
-        assert all(read_episodes(Path(bag), geometry=False).transitions == 0 for bag in core.seen if bag not in named)
-        core.close()
+    # a bag says what made it (sim/description): another game's or view's trainer names the difference; a bag
+    # without one (another tool's) is caught by its actions and crops, step by step
+    for atari, reason, old_reason in (
+            ({"game": "pong"}, "task boxing (given: pong)", "is not one of the game's 6 actions (a bag of another game?)"),
+            ({"sensory_mode": "relative"}, "sensory Discrete(n=16) (given: Discrete(n=9))", "the agent's view (relative"),
+            ({"fovea": 30}, "(given: FoveaGrid(frame=84, fovea=30", "where the agent's view (absolute, fovea 30, 4 cells"),
+            ({"cells": 3}, "sensory Discrete(n=16) (given: Discrete(n=9))", "the agent's view (absolute"),
+            ({"grayscale": False}, "channels 1 (given: 3)", "an image of 1 channels at stamp")):
+        for described in (True, False):
+            run = tmp_path / ("_".join(map(str, atari.values())) + ("" if described else "_undescribed"))
+            for bag in group_bags(boxing_run):
+                copy_bag(bag, run / "bags" / "actor_0" / bag.name, keep=lambda topic: described or DESCRIPTION not in topic)
+            core = TrainerCore(dqn_trainer_config(run, **atari))
+            assert core.scan() == 0
+            # every bag with a step to check is named; one the graph stopped in right after a reset holds no
+            # action or move to tell (CI: its last bag had one step), and adds nothing
+            named = {bag: why for bag, why in core.seen.items() if why}
+            expected = reason if described else old_reason
+            assert named and all(expected in why and "bag " in why for why in named.values()), core.seen
+            if not described:
+                assert all(read_episodes(Path(bag), geometry=False).transitions == 0 for bag in core.seen if bag not in named)
+            core.close()
     # a trainer resuming a checkpoint of another game or view says so before it reads a bag
     copy = tmp_path / "resume"
     shutil.copytree(boxing_run / "checkpoints", copy / "checkpoints")
     for atari in ({"game": "pong"}, {"fovea": 30}):
-        with pytest.raises(ValueError, match="cannot resume: .* was trained on boxing through the view"):
-            TrainerCore(trainer_config(copy, **atari))
-    # SUGARL-DrQ's trainer takes the sizes from the first bag, then names the grey canvas it cannot learn from
-    drq = TrainerCore(TrainerConfig(bag_dirs=(str(boxing_run / "bags" / "*"),), checkpoint_dir=str(tmp_path / "drq"),
+        with pytest.raises(ValueError, match="cannot resume: .* was trained for other spaces"):
+            TrainerCore(dqn_trainer_config(copy, **atari))
+    # SUGARL-DrQ's trainer of the robosuite backend names what made the bags
+    drq = TrainerCore(trainer_config(bag_dirs=(str(boxing_run / "bags" / "*"),), checkpoint_dir=str(tmp_path / "drq"),
                                     agent=AgentConfig(hidden_dim=32, feature_dim=16, batch_size=8, bf16=False)))
     assert drq.scan() == 0
-    assert drq.seen and all("1 channels" in why for why in drq.seen.values()), drq.seen
+    assert drq.seen and all("made by backend atari (boxing); the agent learns on robosuite" in why
+                            for why in drq.seen.values()), drq.seen
     drq.close()
 
 
@@ -181,7 +192,7 @@ def test_sugarl_bag_check_applies_the_dqn_trainers_fit_from_the_launch_config_or
                                         (REPO / "configs" / "train.yaml", None, len(bags))):
         out = io.StringIO()
         assert bag_tool.check(bags, bag_tool.agent_fit(config, checkpoint), out) == skipped, out.getvalue()
-    assert "1 channels" in out.getvalue()
+    assert "made by backend atari (boxing); the agent learns on robosuite" in out.getvalue()
 
 
 def test_sugarl_eval_plays_the_trainers_checkpoint_with_its_own_view_and_the_scripted_ones(boxing_run, tmp_path, capsys):
@@ -211,9 +222,9 @@ def test_sugarl_eval_plays_the_trainers_checkpoint_with_its_own_view_and_the_scr
 def test_in_the_relative_mode_the_policys_moves_travel_as_twists_and_move_the_crop(tmp_path, ros_domain):
     """The actors of atari_boxing.yaml in the relative sensory mode (no trainer): each step's move is the
     policy's Twist, read back by the bridge as the same option, and moves the crop by it."""
-    sets = ["nodes.recorder.parameters.max_episodes=2", "nodes.policy_node.parameters.max_due_updates=-1"]
-    sets += [f"nodes.{n}.parameters.{k}={v}" for n in ("sim_bridge", "policy_node")
-             for k, v in (("atari_sensory_mode", "relative"), ("atari_max_frames", 200))]
+    sets = ["nodes.recorder.parameters.max_episodes=2", "nodes.policy_node.parameters.max_due_updates=-1",
+            "shared.atari_sensory_mode=relative"]   # one --set for the bridge and the policy
+    sets += [f"nodes.{n}.parameters.atari_max_frames=200" for n in ("sim_bridge", "policy_node")]
     with Launch(tmp_path, *sets, config=CONFIG, name="atari_relative", only="actors") as run:
         assert run.wait(180) == 0, run.output()[-3000:]
     grid = AtariConfig(sensory_mode="relative").grid
@@ -235,17 +246,20 @@ def test_in_the_relative_mode_the_policys_moves_travel_as_twists_and_move_the_cr
             sorted(int(i.sensory_action[0]) for i in infos if i.step)
     assert set(moves) == set(range(grid.options)), "epsilon ~1: every move taken"
     # the trainer of the relative view takes these bags (each crop where its move put it), an absolute one does not
-    relative = TrainerCore(dataclasses.replace(trainer_config(run.run_dir, sensory_mode="relative"),
+    relative = TrainerCore(dataclasses.replace(dqn_trainer_config(run.run_dir, sensory_mode="relative"),
                                                checkpoint_dir=str(tmp_path / "relative")))
     assert relative.scan() == len(moves) and not any(relative.seen.values()), relative.seen
-    absolute = TrainerCore(dataclasses.replace(trainer_config(run.run_dir), checkpoint_dir=str(tmp_path / "absolute")))
-    assert absolute.scan() == 0 and all("the agent's view (absolute" in why for why in absolute.seen.values())
+    absolute = TrainerCore(dataclasses.replace(dqn_trainer_config(run.run_dir), checkpoint_dir=str(tmp_path / "absolute")))
+    assert absolute.scan() == 0 and all("sensory Discrete(n=9) (given: Discrete(n=16))" in why for why in absolute.seen.values())
     for core in (relative, absolute):
         core.close()
 
 
 def test_a_relative_move_travels_as_a_twist_and_back_to_the_same_option():
+    spec, settings = backend("atari"), AtariConfig(sensory_mode="relative")
     for option in range(len(MOVE_NAMES)):
-        msg = ros_io.sensory_option_twist(option)
+        topic, payload = spec.sensory_command(np.array([option]), settings)
+        assert topic == "camera/cmd_vel"
+        msg = ros_io.sensory_message("twist", payload)
         assert (msg.linear.x, msg.angular.y, msg.angular.z) == (0.0, 0.0, 0.0)
         assert twist_to_option(msg.linear.y, msg.linear.z) == option

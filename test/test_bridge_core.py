@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from sim_bridge.bridge import BridgeCore, InputRejected, episode_events
+from sim_bridge.backends.robosuite import RobosuiteBackend
 from sim_bridge.env import make_env
 
 ZERO = np.zeros(7)
@@ -13,7 +14,7 @@ FORWARD = ((0.1, 0.0, 0.0), (0.0, 0.0, 0.0))          # 0.1 m/s forward: 0.01 m 
 
 @pytest.fixture(scope="module")
 def env():
-    env = make_env(horizon=6)                          # 3 agent steps an episode
+    env = RobosuiteBackend(make_env(horizon=6))        # 3 agent steps an episode
     yield env
     env.close()
 
@@ -174,7 +175,7 @@ def test_an_unknown_mode_is_refused_with_its_name(env):
 
 
 def test_parameters_yaml_and_readme_list_come_from_the_bridge_config():
-    """A field added to BridgeConfig (or EnvConfig, CameraLimits, RenderSettings) becomes a node parameter,
+    """A field added to BridgeConfig (or a backend's settings, CameraLimits, RenderSettings) becomes a node parameter,
     and these checks fail until config/sim_bridge.yaml and the README list are regenerated with it."""
     import re
     from pathlib import Path
@@ -191,7 +192,8 @@ def test_parameters_yaml_and_readme_list_come_from_the_bridge_config():
     listed = re.search(r"Parameters \(the fields of `sim_bridge.bridge.BridgeConfig`.*?\): (.*?)\.\n", readme, re.S)
     assert listed and re.findall(r"`(\w+)`", listed.group(1)) == names
     config = from_parameters(BridgeConfig, {"camera_workspace_max": [1, 2, 3], "control_freq": 10, "mode": "free_run"})
-    assert config.env.camera.workspace_max == (1.0, 2.0, 3.0) and config.env.control_freq == 10.0
+    settings = config.backends.robosuite
+    assert settings.camera.workspace_max == (1.0, 2.0, 3.0) and settings.control_freq == 10.0
     with pytest.raises(ValueError, match="workspace_min"):
         from_parameters(BridgeConfig, {"workspace_min": [0, 0, 0]})      # old names are the node's job
     for name, value in (("publish_depth", "false"), ("render_shadows", 1), ("image_width", 84.0), ("control_freq", "fast"),
@@ -220,9 +222,10 @@ def test_a_restarted_bridge_goes_on_from_its_sim_clock_and_episode_count(env, tm
 
 # --- backend atari ---------------------------------------------------------------------------------------
 def atari_core(sensory_mode: str = "absolute", **kwargs):
-    from sim_bridge.atari_env import AtariCameraEnv, AtariConfig
+    from sim_bridge.atari_env import AtariConfig
+    from sim_bridge.backends.atari import AtariBackend
 
-    env = AtariCameraEnv(AtariConfig(game="boxing", fovea=30, sensory_mode=sensory_mode), seed=2)
+    env = AtariBackend.make(AtariConfig(game="boxing", fovea=30, sensory_mode=sensory_mode), seed=2)
     return core(env, **kwargs)
 
 
@@ -235,7 +238,7 @@ def test_atari_lockstep_steps_on_a_game_action_and_the_cell_or_move_sent_since_t
     assert first.rgb.shape == (84, 84, 1) and first.depth is None
     assert first.world_from_optical[:2, 3].tolist() == [27.0, 27.0]   # column, row of the centre start view
     assert first.stamp_ns == round(4 / 60 * 1e9)                       # one agent step: 4 frames at 60 Hz
-    bridge.on_cell(7, now=0.0)
+    bridge.on_sensory("camera/cell", 7, now=0.0)
     (moved,) = bridge.on_motor(np.array([3.0]), first.stamp_ns, now=0.0)
     row, col = bridge.env.grid.positions[7]
     assert moved.sensory_action.tolist() == [7, row, col, 0, 0] and moved.motor_action.tolist() == [3]
@@ -274,9 +277,9 @@ def test_atari_bad_motor_commands_are_rejected_never_clipped_into_another_action
 def test_atari_bad_sensory_commands_are_rejected_and_named():
     absolute, relative = atari_core(), atari_core("relative")
     for bridge, call, kind, message in (
-            (absolute, lambda b: b.on_cell(16, 0.0), "cell_out_of_range", "outside the grid's cells 0..15"),
+            (absolute, lambda b: b.on_sensory("camera/cell", 16, 0.0), "cell_out_of_range", "outside the grid's cells 0..15"),
             (absolute, lambda b: b.on_twist((0.0, 1.0, 0.0), (0.0, 0.0, 0.0), 0.0), "cmd_vel_absolute_mode", "camera/cell"),
-            (relative, lambda b: b.on_cell(3, 0.0), "cell_not_absolute_mode", "camera/cmd_vel"),
+            (relative, lambda b: b.on_sensory("camera/cell", 3, 0.0), "cell_not_absolute_mode", "camera/cmd_vel"),
             (relative, lambda b: b.on_twist((0.5, 1.0, 0.0), (0.0, 0.0, 0.0), 0.0), "cmd_vel_not_a_crop_move", "linear.x=0.5"),
             (relative, lambda b: b.on_twist((0.0, 1.0, 0.0), (0.0, 0.0, 0.3), 0.0), "cmd_vel_not_a_crop_move", "angular"),
             (relative, lambda b: b.on_twist((0.0, math.inf, 0.0), (0.0, 0.0, 0.0), 0.0), "cmd_vel_not_finite", "NaN or inf")):

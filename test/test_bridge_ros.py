@@ -220,8 +220,8 @@ def test_parameters_are_declared_from_the_config_old_camera_names_still_work_and
     declared = set(bridge.get_parameters_by_prefix("")) - {"use_sim_time"}
     assert {p.name for p in parameters(BridgeConfig)} <= declared
     assert bridge.describe_parameter("camera_max_translation").description == "m per agent step along each body axis"
-    assert bridge.config.env.camera.workspace_max == (0.7, 1.5, 1.8), "the deprecated name still works"
-    assert bridge.config.env.camera.pitch_max_deg == 60.0
+    assert bridge.config.backends.robosuite.camera.workspace_max == (0.7, 1.5, 1.8), "the deprecated name still works"
+    assert bridge.config.backends.robosuite.camera.pitch_max_deg == 60.0
     bad = bridge.set_parameters([Parameter("cmd_timeout", value=-1.0)])[0]
     assert not bad.successful and "cmd_timeout" in bad.reason
     assert bridge.set_parameters([Parameter("republish_period", value=0.3)])[0].successful

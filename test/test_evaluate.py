@@ -11,7 +11,9 @@ from sim_bridge.env import make_env
 from sugarl_ros.core.agents.drq import SugarlAgent
 from sugarl_ros.core.camera import in_view
 from sugarl_ros.core.config import AgentConfig
-from sugarl_ros.tools.evaluate import camera_of, gaze_point, main
+from sim_bridge.backends.robosuite_eval import camera_of
+from sugarl_ros.core.camera import gaze_point
+from sugarl_ros.tools.evaluate import main
 from sugarl_ros.tools.results import CUBE_START
 
 
@@ -114,7 +116,7 @@ def test_config_gives_the_evaluation_camera_the_limits_it_was_trained_with(tmp_p
 
 
 def test_the_iqm_and_its_ci_come_from_rliable_over_the_episodes():
-    from sugarl_ros.tools.evaluate import interval_estimates
+    from sugarl_ros.core.stats import iqm_ci as interval_estimates
 
     scores = [0.0] * 5 + [0.5] * 10 + [1.0] * 5       # the outer quarters drop out: IQM 0.5
     iqm, (low, high) = interval_estimates(scores)

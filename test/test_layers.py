@@ -88,7 +88,8 @@ def graph() -> dict[str, set[str]]:
 
 def test_pure_modules_import_without_ros():
     pure = sorted(m for m in modules() if layer(m) == "pure")
-    assert {"sugarl_ros.core.agents.drq", "sugarl_ros.core.agents.dqn", "sim_bridge.env", "sim_bridge.atari_env"} <= set(pure)
+    assert {"sugarl_ros.core.agents.drq", "sugarl_ros.core.agents.dqn", "sim_bridge.env", "sim_bridge.atari_env",
+            "sim_bridge.backends.robosuite", "sim_bridge.backends.atari", "sugarl_ros.core.backends.atari"} <= set(pure)
     assert "sim_bridge.node" not in pure
     script = f"""
 import importlib, importlib.abc, sys
@@ -172,3 +173,48 @@ def test_no_import_circle_between_packages():
     assert "sugarl_ros.core" in edges.get("sim_bridge", set()), "the package graph is read"
     cycle = find_cycle(edges)
     assert cycle is None, "import circle between packages: " + " -> ".join(cycle)
+
+
+LEARNER = ("sugarl_ros.core.trainer", "sugarl_ros.core.policy", "sugarl_ros.core.agents.drq", "sugarl_ros.core.agents.dqn",
+           "sugarl_ros.core.replay", "sugarl_ros.core.backends")
+# the learner on a GPU machine has none of the simulators or ROS; image and plotting libraries load when used
+NOT_ON_THE_LEARNER_PATH = ("rclpy", "robosuite", "mujoco", "ale_py", "cv2", "matplotlib", "tensorboard", "PIL")
+
+
+def test_the_learners_import_path_needs_no_ros_simulator_image_or_plotting_library():
+    """What `bench/gpu.sh` imports on a machine with a bare Python and torch: these packages are made
+    unimportable, and the learner, the policy core and the registries import anyway (and load none of them)."""
+    script = f"""
+import importlib, importlib.abc, sys
+class Missing(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in {NOT_ON_THE_LEARNER_PATH!r}:
+            raise ImportError(f"{{name}} is not installed here")
+sys.meta_path.insert(0, Missing())
+for name in {LEARNER!r}:
+    importlib.import_module(name)
+from sugarl_ros.core import agents, backends
+for name in backends.BACKENDS:
+    backends.backend(name)
+for name in agents.FAMILIES:
+    agents.family(name)
+loaded = sorted(m for m in sys.modules if m.split(".")[0] in {NOT_ON_THE_LEARNER_PATH!r})
+assert not loaded, loaded
+"""
+    result = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_the_readme_layout_names_every_entry_point_launch_config_and_bench():
+    import re
+
+    readme = (ROOT / "README.md").read_text()
+    block = re.search(r"## Layout\n.*?```\n(.*?)```", readme, re.S).group(1)
+    setup = (ROOT / "setup.py").read_text()
+    scripts = re.findall(r'"([\w-]+) = [\w.]+:main"', setup)
+    assert len(scripts) >= 13, scripts
+    named = set(re.findall(r"[\w.-]+", block))
+    missing = [s for s in scripts if s not in named]
+    missing += [p.name for p in sorted((ROOT / "configs").glob("*.yaml")) if p.name not in named]
+    missing += [p.name for p in sorted((ROOT / "bench").iterdir()) if p.suffix in (".py", ".sh") and p.name not in named]
+    assert not missing, f"README's layout does not name {missing}"

@@ -1,12 +1,16 @@
-"""Learning, shown on small deterministic image tasks (test/toy_tasks.py):
+"""Learning, shown on small deterministic image tasks (test/toy_tasks.py), each pooled over seeds:
 
 - the inverse model recovers the motor action from what moved, and scores views that show the moving
   object higher than views that do not;
 - through the real `SugarlAgent.act` / `update` loop: (a) the motor policy learns to reach a visible
-  target; (b) with random motor actions and env reward 0, the sensory policy trained on beta * r_sugarl
-  alone keeps the object the motor action moves in view far more often than a random camera.
+  target; (b) it learns a far reward only through the bootstrap term; (c) with random motor actions and
+  env reward 0, the sensory policy trained on beta * r_sugarl alone keeps the object the motor action
+  moves in view more often than a random camera;
+- a held-out r_sugarl gives a memorisable view no advantage, unlike a model's own training reward.
 
-Measured values (2-core dev machine, these seeds) are written beside each threshold.
+Each test runs its seeds side by side (test/toy_runs.py, one torch thread each) and holds the pooled
+value to a margin set from the spread over eight seeds that `bench/toys.py` measures; the per-seed values
+are written beside each margin (2-core AMD EPYC without AVX-512, fp32, unless said).
 """
 import dataclasses
 
@@ -15,67 +19,36 @@ import pytest
 import torch
 
 from hardware import needs_bf16
-from sugarl_ros.core.agents.drq import InverseModel, SugarlAgent, sugarl_reward
+from sugarl_ros.core.agents.networks import InverseModel
 from sugarl_ros.core.config import PRECISIONS, AgentConfig
-from sugarl_ros.core.replay import ReplayBuffer, fold_of
-from toy_tasks import CORRIDOR, REACH, TOY, TRACK, Corridor, Reach, Track, run_episodes, train
+from sugarl_ros.core.replay import fold_of
+from toy_runs import TOYS, pooled, square_pairs
 
-SIZE, SQUARE, MAX_SHIFT = 36, 6, 4
+pytestmark = pytest.mark.slow
+SIZE = 36
 # Every toy learning test runs in each precision mode the agent offers (config.PRECISIONS: AgentConfig
-# bf16, bf16_scope); the bf16 modes are forced on where this CPU only emulates bf16 (the agent would run
-# them in fp32).
+# bf16, bf16_scope); the bf16 modes run where this CPU can compute bf16 at all (forced on where it only
+# emulates it: the agent alone would run them in fp32).
 
 
 @pytest.fixture(params=[pytest.param(name, marks=() if name == "fp32" else needs_bf16) for name in PRECISIONS])
-def precision(request, monkeypatch):
-    """The AgentConfig fields of one precision mode, with bf16 computed whenever a mode asks for it."""
-    import sugarl_ros.core.agents.drq as agent_module
-
-    monkeypatch.setattr(agent_module, "native_bf16", lambda device: True)
+def precision(request):
+    """The AgentConfig fields of one precision mode (toy_runs computes bf16 whenever a mode asks for it)."""
     return PRECISIONS[request.param]
-
-
-def pairs(n, rng, visible=True):
-    """Frame pairs where a white square moves by round(4 * action) pixels; invisible: the object is out of view."""
-    actions = rng.uniform(-1, 1, (n, 2)).astype(np.float32)
-    before = np.zeros((n, 3, SIZE, SIZE), np.uint8)
-    after = np.zeros_like(before)
-    if visible:
-        for i, (ax, ay) in enumerate(actions):
-            x, y = rng.integers(MAX_SHIFT, SIZE - SQUARE - MAX_SHIFT, 2)
-            dx, dy = int(round(MAX_SHIFT * ax)), int(round(MAX_SHIFT * ay))
-            before[i, :, y:y + SQUARE, x:x + SQUARE] = 255
-            after[i, :, y + dy:y + dy + SQUARE, x + dx:x + dx + SQUARE] = 255
-    return torch.from_numpy(before).float(), torch.from_numpy(after).float(), torch.from_numpy(actions)
 
 
 @pytest.mark.parametrize("frames", ["pair", "difference"])
 def test_inverse_model_learns_the_action_and_prefers_views_of_the_moving_object(precision, frames):
     """Also checks that learning under bfloat16 autocast (the fast CPU paths) is unchanged, and that the
     model learns from the frame difference (`inverse_frames: difference`) as from the pair."""
-    torch.manual_seed(0)
-    rng = np.random.default_rng(0)
-    bf16, hidden = precision["bf16"], precision.get("bf16_scope") == "all_but_outputs"
-    model = InverseModel(2, SIZE, 0, AgentConfig(hidden_dim=128, feature_dim=32, inverse_input="own_encoder",
-                                                 inverse_frames=frames), bf16=bf16, bf16_hidden=hidden)
-    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
-    for _ in range(400):
-        f, g, a = pairs(64, rng)
-        predicted = model(f, g)
-        loss = torch.nn.functional.mse_loss(predicted, a)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    with torch.no_grad():
-        f, g, a = pairs(512, rng)
-        error = ((model(f, g) - a) ** 2).mean().item()
-        mean_error = ((a - a.mean(0)) ** 2).mean().item()   # predicting the mean action: ~1/3
-        seen = sugarl_reward(model(f, g), a).mean().item()
-        f0, g0, a0 = pairs(512, rng, visible=False)
-        unseen = sugarl_reward(model(f0, g0), a0).mean().item()
-    print(f"inverse-model error {error:.4f} vs mean-action {mean_error:.4f}; r_sugarl seen {seen:.4f} unseen {unseen:.4f}")
-    assert error < 0.25 * mean_error, (error, mean_error)
-    assert seen > unseen + 0.1, (seen, unseen)
+    from toy_runs import in_processes, inverse_run
+
+    runs = in_processes(inverse_run, [(seed, precision, frames) for seed in TOYS["inverse"].seeds])
+    print(f"inverse model ({frames}): error / mean-action error, r_sugarl seen - unseen per seed {runs}")
+    # measured per seed 0..4, pair: error ratio 0.022 0.023 0.023 0.022 0.025, seen - unseen 0.57 1.03 0.37 0.78 0.42;
+    # difference: ratio 0.027 0.021 0.021 0.023 0.026, seen - unseen 0.33 0.40 0.35 0.31 0.33
+    assert np.mean([ratio for ratio, _ in runs]) < 0.25, runs
+    assert np.mean([gap for _, gap in runs]) > TOYS["inverse"].margin, runs
 
 
 def test_the_difference_input_reads_the_next_frame_and_the_motion():
@@ -88,7 +61,7 @@ def test_the_difference_input_reads_the_next_frame_and_the_motion():
     diff = InverseModel(2, SIZE, 0, dataclasses.replace(cfg, inverse_frames="difference"))
     pair = InverseModel(2, SIZE, 0, cfg)
     pair.load_state_dict(diff.state_dict())
-    f, g, _ = pairs(8, np.random.default_rng(1))
+    f, g, _ = square_pairs(8, np.random.default_rng(1))
     with torch.no_grad():
         torch.testing.assert_close(diff(f, g), pair(g, g - f + 127.5), atol=1e-5, rtol=1e-4)
         assert not torch.allclose(diff(f, g), diff(g, g), atol=1e-3)        # the motion changes the prediction
@@ -98,35 +71,34 @@ def test_the_difference_input_reads_the_next_frame_and_the_motion():
 
 
 def test_motor_policy_learns_to_reach_a_visible_target(precision):
-    agent, _ = train(AgentConfig(**REACH, **precision), Reach(0), Reach.size, 1800)
-    learned = run_episodes(agent, Reach(2), 30, explore=False)["return"]
-    random = run_episodes(agent, Reach(2), 30, explore=False, motor_policy="random")["return"]
-    print(f"reach: learned return {learned:.2f}, random {random:.2f}")
-    # measured: learned -3.22, random -8.74; with the critic learning rate set to 0: learned -13.91
-    assert learned > random + 4.0, (learned, random)
-
-
-# not in bf16 all_but_outputs: there the object stayed in view 0.51 against 0.38 for a random camera
-# (2026-12-19, AVX512-BF16), short of the 0.15 margin, which is why that scope is not the default
-@pytest.mark.parametrize("precision", ["fp32", pytest.param("bf16 convs", marks=needs_bf16)], indirect=True)
-def test_sensory_policy_learns_to_keep_the_moved_object_in_view_from_r_sugarl_alone(precision):
-    agent, _ = train(AgentConfig(**TRACK, **precision), Track(0), Track.window, 2100, motor_policy="random")
-    learned = run_episodes(agent, Track(2), 40, explore=False, motor_policy="random")["in_view"]
-    random = run_episodes(agent, Track(2), 40, explore=False, motor_policy="random", sensory_policy="random")["in_view"]
-    print(f"track: object in view {learned:.2f} with the learned camera, {random:.2f} with a random camera")
-    # measured: learned 0.60, random 0.38; with the critic learning rate set to 0: learned 0.42
-    assert learned > random + 0.15, (learned, random)
+    mean, runs = pooled("reach", precision)
+    print(f"reach: (learned, random) return per seed {runs}; pooled learned - random {mean:.2f}")
+    # measured learned - random per seed 0..7: REACH_SEEDS; with the critic learning rate 0 (one seed): -5.2
+    assert mean > TOYS["reach"].margin, runs
 
 
 def test_motor_policy_learns_a_far_reward_only_through_the_bootstrap_term(precision):
     """Corridor: the right end (1.0) lies 5 steps from the start, beyond the 3-step return; the left end
     (0.1) one step away. Both are true terminals."""
-    agent, _ = train(AgentConfig(**CORRIDOR, **precision), Corridor(0), Corridor.size, 1500)
-    learned = run_episodes(agent, Corridor(2), 30, explore=False)
-    random = run_episodes(agent, Corridor(2), 30, explore=False, motor_policy="random")
-    print(f"corridor: far end reached {learned['success']:.2f} (learned) vs {random['success']:.2f} (random)")
-    # measured: learned 1.00, random 0.03; with the bootstrap zeroed (batch.bootstrap all False): learned 0.00
-    assert learned["success"] > 0.8 and random["success"] < 0.3, (learned, random)
+    mean, runs = pooled("corridor", precision)
+    print(f"corridor: far end reached (learned, random) per seed {runs}")
+    # measured per seed 0..7: CORRIDOR_SEEDS (random: ~0.07); with the bootstrap zeroed (batch.bootstrap all False,
+    # one seed): 0.00
+    assert mean > TOYS["corridor"].margin and np.mean([r for _, r in runs]) < 0.3, runs
+
+
+# not in bf16 all_but_outputs: there the object stayed in view 0.51 against 0.38 for a random camera
+# (2026-12-19, AVX512-BF16, one seed at 2,100 steps), which is why that scope is not the default
+@pytest.mark.parametrize("precision", ["fp32", pytest.param("bf16 convs", marks=needs_bf16)], indirect=True)
+def test_sensory_policy_learns_to_keep_the_moved_object_in_view_from_r_sugarl_alone(precision):
+    """Track (3,000 agent steps a seed): the learned camera keeps the object in view more often than a
+    random camera."""
+    mean, runs = pooled("track", precision)
+    print(f"track: object in view (learned, random) per seed {runs}; pooled learned - random {mean:.3f}")
+    # measured learned - random per seed 0..7: 0.227 0.207 0.244 0.264 0.252 0.206 0.308 0.265 (mean 0.247, sd 0.033);
+    # every learning rate 1e-9 (nothing learns; seeds 0, 1): TRACK_BROKEN. At the 2,100 steps this test took
+    # before, seeds 0..5 gave 0.134 0.133 0.299 0.175 0.279 -0.038.
+    assert mean > TOYS["track"].margin, runs
 
 
 def test_held_out_r_sugarl_gives_a_memorisable_view_no_advantage_unlike_a_models_own_training_reward(precision):
@@ -134,29 +106,11 @@ def test_held_out_r_sugarl_gives_a_memorisable_view_no_advantage_unlike_a_models
     unique, easy to memorise), `blank` ones show nothing. Scored on its own training samples, a model
     memorises the textured pairs and pays that view; held out (cross-fitted), neither view tells the
     action and the textured one earns no more than the blank one."""
-    size, steps = 20, 10
-    rng = np.random.default_rng(0)
     keys = [f"{view}/{i}" for view in ("textured", "blank") for i in range(8)]
     assert {fold_of(k) for k in keys[:8]} == {fold_of(k) for k in keys[8:]} == {0, 1}, "both folds hold both views"
-    rewards = {}
-    for heldout in (True, False):
-        cfg = AgentConfig(**{**TOY, "batch_size": 64}, sugarl_heldout=heldout, frame_stack=1, **precision)
-        agent = SugarlAgent(2, size, cfg, seed=0)
-        replay = ReplayBuffer.for_agent(cfg, (size, size), 2, seed=0)
-        frame = lambda key: rng.integers(0, 256, (size, size, 3), np.uint8) if key.startswith("textured") \
-            else np.zeros((size, size, 3), np.uint8)  # noqa: E731
-        views = {"textured": [], "blank": []}
-        for key in keys:
-            replay.add_first(frame(key), key=key)
-            for k in range(steps):
-                views[key.split("/")[0]].append(replay.total - 1)
-                replay.add_step(rng.uniform(-1, 1, 2), np.zeros(5), 0.0, frame(key), False, k == steps - 1)
-        for _ in range(300):
-            agent.update_inverse(replay.sample(), None, None)
-        with torch.no_grad():
-            rewards[heldout] = {view: float(agent.intrinsic_rewards(replay.gather(np.array(t)), None, None)[0][:, 0].mean())
-                                for view, t in views.items()}
-    print(f"r_sugarl held out {rewards[True]}, on the model's own training samples {rewards[False]}")
-    # measured: held out textured -0.47 vs blank -0.35; on its own training samples textured -0.018 vs blank -0.33
-    assert rewards[False]["textured"] > rewards[False]["blank"] + 0.1, "the memorising model pays the memorisable view"
-    assert rewards[True]["textured"] <= rewards[True]["blank"] + 0.02, "held out, the memorisable view earns nothing more"
+    _, runs = pooled("heldout", precision)
+    print(f"r_sugarl per seed (held out, own samples): {runs}")
+    # measured per seed 0..7, held out blank - textured: HELDOUT_SEEDS; own samples textured - blank: OWN_SEEDS
+    assert np.mean([r[False]["textured"] - r[False]["blank"] for r in runs]) > 0.1, "the memorising model pays the textured view"
+    assert np.mean([r[True]["blank"] - r[True]["textured"] for r in runs]) > TOYS["heldout"].margin, \
+        "held out, the memorisable view earns nothing more"

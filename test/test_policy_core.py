@@ -9,7 +9,8 @@ import pytest
 from sugarl_ros.core.agents.drq import SugarlAgent
 from sugarl_ros.core.checks import InputRejected
 from sugarl_ros.core.config import AgentConfig
-from sugarl_ros.core.policy import TRAINER_QUIET, PolicyConfig, PolicyCore, trainer_hold
+from factories import policy_config
+from sugarl_ros.core.policy import TRAINER_QUIET, PolicyCore, trainer_hold
 
 SMALL = AgentConfig(feature_dim=16, hidden_dim=32, learning_starts=3, bf16=False)
 
@@ -19,7 +20,7 @@ def obs(seed: int) -> np.ndarray:
 
 
 def core(tmp_path, **kw) -> PolicyCore:
-    return PolicyCore(PolicyConfig(agent=SMALL, state_file=str(tmp_path / "state.json"), **kw))
+    return PolicyCore(policy_config(agent=SMALL, state_file=str(tmp_path / "state.json"), **kw))
 
 
 def test_train_mode_counts_steps_across_restarts_and_warms_up_uniformly(tmp_path):
@@ -83,7 +84,7 @@ def test_a_rewritten_checkpoint_file_is_reloaded_when_watched(tmp_path):
 def test_the_trainers_schedule_holds_the_policy_only_while_it_owes_updates_or_has_not_been_heard():
     """max_due_updates 0 alternates strictly; a trainer not heard yet holds the policy from learning_starts
     on (so one that starts slowly is not outrun), a trainer gone quiet for TRAINER_QUIET s holds nobody."""
-    cfg = PolicyConfig(agent=AgentConfig(learning_starts=40), max_due_updates=0)
+    cfg = policy_config(agent=AgentConfig(learning_starts=40), max_due_updates=0)
     assert trainer_hold(cfg, 39, 0, None, 100.0) == "", "no update is due before learning_starts"
     assert "nothing heard" in trainer_hold(cfg, 40, 0, None, 100.0)
     assert "owes 3" in trainer_hold(cfg, 50, 3, 99.0, 100.0)

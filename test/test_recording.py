@@ -2,6 +2,7 @@
 bags rotating every N episodes and finished only when complete, max_episodes."""
 from __future__ import annotations
 
+import json
 import shutil
 
 import numpy as np
@@ -189,3 +190,30 @@ def test_stray_pieces_never_reach_a_bag_or_open_one_and_incomplete_sets_are_drop
         (steps,) = read_episodes(bag).episodes
         assert [(o.episode, o.step) for o in steps] == [(episode, s) for s in range(4)]
     assert rec.counters.incomplete == 3 * 4 * 3 + MAX_WAITING_SETS + 50 and rec.waiting == {}   # 3 strays a step
+
+
+def test_every_bag_says_what_made_it_and_a_salvaged_bag_keeps_it(tmp_path):
+    """The bridge's sim/description (latched, unstamped) goes into every bag at its first set, also into a
+    bag opened before it came; a recorder killed mid-bag leaves it in the part that salvage recovers."""
+    from std_msgs.msg import String
+
+    from sugarl_ros.core import backends
+    from sugarl_ros.core.bags import salvage
+
+    description = {**backends.description("atari", backends.BackendSettings()), "image_encoding": "mono8"}
+    rec = EpisodeRecorder(tmp_path / "bags", NAMES, episodes_per_bag=1)
+    stream = list(episodes(3, 3))
+    now = feed_all(rec, stream[:1], 0.0)   # the first bag opens before the description comes
+    rec.on_message("sim/description", serialize_message(String(data=json.dumps(description))), now)
+    now = feed_all(rec, stream[1:-4], now)
+    rec.tick(now + 5)                       # flushed: what a SIGKILL now leaves on disk
+    killed = tmp_path / "killed" / "in_progress"
+    shutil.copytree(unfinished_bags(tmp_path / "bags")[0], killed / "bag_0002")
+    feed_all(rec, stream[-4:], now)
+    rec.close()
+    bags = finished_bags(tmp_path / "bags")
+    assert len(bags) == 3 and all(read_episodes(b).description == description for b in bags)
+    assert [len(read_bag(b)["sim/description"]) for b in bags] == [1, 1, 1], "once a bag"
+    report = salvage(killed / "bag_0002")
+    assert report.bag is not None and read_episodes(report.bag).description == description
+    assert read_episodes(bags[0]).episodes, "the description is no observation"

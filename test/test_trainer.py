@@ -24,11 +24,12 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from conftest import fill
 from launch_run import Launch, decoded_messages, group_bags
 from sugarl_ros.core.agents.drq import CheckpointError, SugarlAgent, load_agent, load_policy_weights
-from sugarl_ros.core.bags import RELIABLE_QOS, TOPICS, BagError, typestore
+from sugarl_ros.core.bags import DESCRIPTION, RELIABLE_QOS, TOPICS, BagError, typestore
 from sugarl_ros.core.config import AgentConfig
 from sugarl_ros.core.ingest import Fit, fill_replay, read_episodes
 from sugarl_ros.core.replay import ReplayBuffer
-from sugarl_ros.core.trainer import TrainerConfig, TrainerCore
+from factories import trainer_config
+from sugarl_ros.core.trainer import TrainerCore
 from sugarl_ros.tools import bag as bag_tool
 from sugarl_ros.tools.results import training_episodes
 
@@ -56,7 +57,7 @@ def rewrite(src: Path, dst: Path, drop=lambda topic, stamp, i: False, retype: st
         connections = {}
         for c in reader.connections:
             name = next(t for t in TOPICS if c.topic.endswith(t))
-            if name in ("camera/cmd_vel", "motor/command"):
+            if name in ("camera/cmd_vel", "motor/command", DESCRIPTION):   # another tool records no description
                 continue
             kind = "sensor_msgs/msg/CameraInfo" if retype == name else c.msgtype
             connections[c.topic] = (writer.add_connection("/" + name, kind, typestore=store,
@@ -149,7 +150,7 @@ def test_sugarl_bag_check_applies_the_agents_sizes_and_streams_as_the_trainer_do
     params.write_text(yaml.safe_dump({"/trainer": {"ros__parameters": {"pvm_mode": "reproject"}}}))
     out = io.StringIO()
     assert bag_tool.check([no_depth], bag_tool.agent_fit(params, None), out) == 1
-    core = TrainerCore(TrainerConfig(agent=AgentConfig(**SMALL, pvm_mode="reproject"), bag_dirs=(str(tmp_path / "bags"),),
+    core = TrainerCore(trainer_config(agent=AgentConfig(**SMALL, pvm_mode="reproject"), bag_dirs=(str(tmp_path / "bags"),),
                                      checkpoint_dir=str(tmp_path / "ckpt"), retain_memory=False), log=lambda _: None)
     core.scan()
     core.close()
@@ -249,7 +250,7 @@ def test_a_damaged_bag_is_named_with_its_reason_and_training_goes_on_with_the_go
         read_episodes(bad)
     assert str(bad) in str(err.value) and reason in str(err.value), str(err.value)
     logged = []
-    core = TrainerCore(TrainerConfig(agent=AgentConfig(**SMALL), bag_dirs=(str(tmp_path / "bags"),),
+    core = TrainerCore(trainer_config(agent=AgentConfig(**SMALL), bag_dirs=(str(tmp_path / "bags"),),
                                      checkpoint_dir=str(tmp_path / "ckpt"), max_updates=3, retain_memory=False),
                        log=logged.append)   # in-process: the test process keeps its own allocator settings
     core.scan()
@@ -260,7 +261,7 @@ def test_a_damaged_bag_is_named_with_its_reason_and_training_goes_on_with_the_go
 
     # `sugarl-bag check` reaches the trainer's verdict on each bag, with its reason, and exits 1
     out = io.StringIO()
-    assert bag_tool.check([tmp_path / "bags"], Fit.of(AgentConfig(**SMALL)), out) == 1
+    assert bag_tool.check([tmp_path / "bags"], Fit(channels=3), out) == 1
     lines = out.getvalue().splitlines()
     assert lines[0].startswith(f"ok   {good}: 3 episodes, 45 transitions, images 84x84, motor actions of 7"), lines
     assert lines[1] == f"SKIP {bad}: {core.seen[str(bad)].removeprefix(f'bag {bad}: ')}", lines
@@ -304,7 +305,7 @@ def test_a_sigkilled_trainer_resumes_from_its_last_checkpoint_with_its_counters(
 def test_the_published_due_keeps_the_policies_paced_through_the_last_updates(recorded, tmp_path):
     """/trainer/due is what the schedule owes, not what is left of max_updates: capped, it fell to
     max_due_updates near the end, and the actors ran free and took the trainer's cores."""
-    core = TrainerCore(TrainerConfig(agent=AgentConfig(**SMALL), bag_dirs=(str(recorded.parent),), watch=True,
+    core = TrainerCore(trainer_config(agent=AgentConfig(**SMALL), bag_dirs=(str(recorded.parent),), watch=True,
                                      checkpoint_dir=str(tmp_path / "ckpt"), max_updates=5, retain_memory=False))
     core.scan()
     owed = core.behind()
@@ -314,7 +315,7 @@ def test_the_published_due_keeps_the_policies_paced_through_the_last_updates(rec
 
 
 def test_a_short_run_from_recorded_lift_bags_learns_the_inverse_model(recorded, tmp_path):
-    core = TrainerCore(TrainerConfig(agent=AgentConfig(**SMALL), bag_dirs=(str(recorded.parent),),
+    core = TrainerCore(trainer_config(agent=AgentConfig(**SMALL), bag_dirs=(str(recorded.parent),),
                                      checkpoint_dir=str(tmp_path / "ckpt"), max_updates=150, retain_memory=False))
     core.scan()
     core.train(budget_s=600)
@@ -329,7 +330,7 @@ def test_a_short_run_from_recorded_lift_bags_learns_the_inverse_model(recorded, 
 def test_the_trainer_publishes_acting_weights_every_few_updates_apart_from_the_full_checkpoint(recorded, tmp_path):
     import torch
 
-    core = TrainerCore(TrainerConfig(agent=AgentConfig(**SMALL), bag_dirs=(str(recorded.parent),), checkpoint_dir=str(tmp_path),
+    core = TrainerCore(trainer_config(agent=AgentConfig(**SMALL), bag_dirs=(str(recorded.parent),), checkpoint_dir=str(tmp_path),
                                      max_updates=12, checkpoint_every=10, acting_every=3, retain_memory=False))
     core.scan()
     written = core.train(budget_s=600)
@@ -382,7 +383,7 @@ def test_the_results_curves_take_each_recorded_episode_its_return_and_whether_th
 
 
 def core_for(bags: Path, ckpt: Path, logged: list, **changes) -> TrainerCore:
-    cfg = TrainerConfig(agent=AgentConfig(**SMALL), bag_dirs=(str(bags),), checkpoint_dir=str(ckpt), retain_memory=False,
+    cfg = trainer_config(agent=AgentConfig(**SMALL), bag_dirs=(str(bags),), checkpoint_dir=str(ckpt), retain_memory=False,
                         **changes)
     return TrainerCore(cfg, log=logged.append)   # in-process: the test process keeps its own allocator settings
 
@@ -519,3 +520,26 @@ def test_sugarl_bag_score_writes_every_steps_held_out_r_sugarl_where_the_foxglov
         expected = -float((predicted.float() - torch.as_tensor(after.motor)).pow(2).mean())
         assert scored[after.stamp] == pytest.approx(expected, abs=1e-5)
     assert len({round(v, 6) for v in scored.values()}) > 20, "a score per view, not one number"
+
+
+def test_a_resume_cuts_the_update_rows_at_the_checkpoints_update_and_redoes_the_rest_once(tmp_path):
+    """Without a graph or a kill's timing: train past a checkpoint, stop without another (as a SIGKILL
+    would), resume: updates.csv keeps the rows up to the checkpoint's update, and the redone ones once."""
+    from factories import write_bags
+
+    write_bags(tmp_path / "bags" / "actor_0", episodes=2, steps=6)
+    cfg = trainer_config(agent=AgentConfig(**{**SMALL, "batch_size": 8}), bag_dirs=(str(tmp_path / "bags" / "*"),),
+                         checkpoint_dir=str(tmp_path / "ckpt"), max_updates=7, checkpoint_every=3, acting_every=100,
+                         retain_memory=False)
+    rows = lambda: [int(r["update"]) for r in csv.DictReader(open(tmp_path / "ckpt" / "metrics" / "updates.csv"))]  # noqa: E731
+    first = TrainerCore(cfg)
+    first.scan()
+    first.train(budget_s=60)
+    assert first.agent.updates == 7 and first.saved_updates == 6 and rows() == list(range(1, 8))
+    first.close()                       # no checkpoint at the end: updates 7 are lost, as in a kill
+    again = TrainerCore(cfg)
+    assert again.agent.updates == 6 and rows() == list(range(1, 7)), "cut at the checkpoint's update"
+    again.scan()
+    again.train(budget_s=60)
+    assert again.agent.updates == 7 and rows() == list(range(1, 8)), "the lost update redone, logged once"
+    again.close()

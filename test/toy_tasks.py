@@ -31,7 +31,9 @@ from sugarl_ros.core.replay import ReplayBuffer
 TOY = dict(hidden_dim=128, feature_dim=32, batch_size=128, lr=1e-3, inverse_lr=1e-3, update_every=1, replay_size=20_000, tau=0.02,
            shift_pad=1)   # 1 px of a 20-24 px image: about what 4 px is of 84
 REACH = dict(TOY, gamma=0.9, learning_starts=400, std_steps=3000, frame_stack=1, sensory_policy="fixed")
-CORRIDOR = dict(TOY, gamma=0.9, learning_starts=400, std_steps=1500, frame_stack=1, sensory_policy="fixed")
+# Corridor: a warm-up of 1,000 uniform steps sees the far end in ~7% of its ~120 episodes; after a warm-up of 400,
+# 2 seeds in 5 had learned only the near end (0.1) and pushed left at -1 from then on (Q ~0.09)
+CORRIDOR = dict(TOY, gamma=0.9, learning_starts=1000, std_steps=1500, frame_stack=1, sensory_policy="fixed")
 # Track scores r_sugarl in-sample (the paper's code): in 2,100 steps its held-out inverse models do not beat
 # the blind guess (held-out error 0.27-0.33 against 0.316, flatten or pool readout, negative or information
 # reward; learned camera 0.24-0.31 in view against 0.38 random): the object moves 3 px a step in a 20 px
@@ -215,12 +217,12 @@ def run_episodes(agent: SugarlAgent, env, episodes: int, replay: ReplayBuffer | 
             "metrics": metrics}
 
 
-def train(cfg, env, size: int, steps: int, **loop) -> tuple[SugarlAgent, dict]:
+def train(cfg, env, size: int, steps: int, seed: int = 0, **loop) -> tuple[SugarlAgent, dict]:
     """A fresh agent (motor dim 2) trained on `env` for `steps` agent steps (whole episodes), and the
     metrics of its last update."""
-    agent = SugarlAgent(2, size, cfg, seed=0)
-    replay = ReplayBuffer.for_agent(cfg, (size, size), 2, seed=0)
-    rng, metrics = np.random.default_rng(1), {}
+    agent = SugarlAgent(2, size, cfg, seed=seed)
+    replay = ReplayBuffer.for_agent(cfg, (size, size), 2, seed=seed)
+    rng, metrics = np.random.default_rng(seed + 1), {}
     while agent.step < steps:
         metrics = run_episodes(agent, env, 1, replay, rng=rng, **loop)["metrics"] or metrics
     return agent, metrics

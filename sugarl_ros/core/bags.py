@@ -39,7 +39,9 @@ TOPICS = {
     "camera/cmd_vel": "geometry_msgs/msg/Twist",
     "motor/command": "sugarl_msgs/msg/MotorCommand",
     "sim/step_info": "sugarl_msgs/msg/StepInfo",
+    "sim/description": "std_msgs/msg/String",   # what made the bag: the backend and its settings (JSON, see DESCRIPTION)
 }
+DESCRIPTION = "sim/description"   # unstamped; a recorder writes it into every bag it opens, at the bag's first stamp
 OBSERVATION_TOPICS = ("camera/image_raw", "camera/depth", "camera/camera_info", "camera/pose", "sim/step_info")
 UNSTAMPED = ("camera/cmd_vel",)          # Twist has no header: it is logged at the stamp it answers
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
@@ -237,18 +239,22 @@ def unfinished_bags(bag_dir: str | os.PathLike) -> list[Path]:
 
 
 def bags_under(paths, named: bool = False) -> tuple[list[Path], list[Path]]:
-    """(finished, unfinished) bags under these paths, globs expanded, finished ones in the trainer's order (by
-    name, then path). A path that is itself a bag is one; `named`: so is a path that is no directory (a bag a
-    user named, to be reported), else such a path holds none yet (a bag_dir a recorder has not created)."""
+    """(finished, unfinished) bags under these paths at any depth (a run's `bags/` holds one folder per actor
+    group), globs expanded, finished ones in the trainer's order (by name, then path). A path that is itself a
+    bag is one; `named`: so is a path that is no directory (a bag a user named, to be reported), else such a
+    path holds none yet (a bag_dir a recorder has not created)."""
     dirs = [Path(p) for d in paths for p in (sorted(glob.glob(str(d))) if glob.has_magic(str(d)) else [d])]
     finished, unfinished = [], []
     for d in dirs:
         if (d / "metadata.yaml").exists() or (named and not d.is_dir()):
             finished.append(d)
-        else:
-            finished += finished_bags(d)
-            unfinished += unfinished_bags(d)
-    return sorted(finished, key=lambda b: (b.name, str(b))), unfinished
+            continue
+        for folder, subdirs, _ in os.walk(d):   # a bag (metadata.yaml) or an in_progress/ folder is not walked into
+            here = Path(folder)
+            finished += finished_bags(here)
+            unfinished += unfinished_bags(here)
+            subdirs[:] = sorted(s for s in subdirs if s != IN_PROGRESS and not (here / s / "metadata.yaml").exists())
+    return sorted(set(finished), key=lambda b: (b.name, str(b))), sorted(set(unfinished))
 
 
 def next_bag_index(bag_dir: str | os.PathLike, prefix: str = "bag_") -> int:

@@ -197,3 +197,12 @@ def in_view(world_from_optical: np.ndarray, k: np.ndarray, width: int, height: i
         return False
     u, v = k[0, 0] * c[0] / c[2] + k[0, 2], k[1, 1] * c[1] / c[2] + k[1, 2]
     return bool(-0.5 <= u < width - 0.5 and -0.5 <= v < height - 0.5)
+
+
+def gaze_point(world_from_optical: np.ndarray, table_z: float) -> np.ndarray | None:
+    """Where the optical axis (+z of the optical frame) meets the plane z = table_z; None if it points away."""
+    origin, axis = world_from_optical[:3, 3], world_from_optical[:3, 2]
+    if axis[2] >= -1e-6:
+        return None
+    t = (table_z - origin[2]) / axis[2]
+    return origin + t * axis

@@ -1,4 +1,5 @@
-"""Every hyperparameter of SUGARL-DrQ in one dataclass; YAML files override its defaults."""
+"""The agent families' configs, every hyperparameter in one dataclass each: SUGARL-DrQ's `AgentConfig`
+(YAML files override its defaults: `load_config`) and SUGARL-DQN's `DqnConfig`; defaults are the paper's."""
 from __future__ import annotations
 
 import dataclasses
@@ -218,33 +219,6 @@ class DqnConfig:
         """r_sugarl trains a learned sensory head; the baselines (scripted views, single policy) are DQN on the
         env reward, as for SUGARL-DrQ."""
         return self.sugarl and not self.single_policy and self.sensory_policy == "learned"
-
-
-AGENT_FAMILIES = ("drq", "dqn")   # SUGARL-DrQ (robosuite backend) | SUGARL-DQN (atari backend)
-
-
-class AgentFamily:
-    """What the policy's and the trainer's configs share about their agent: fields `agent_family`, `agent`
-    (AgentConfig), `dqn` (DqnConfig) and `atari` (the bridge's AtariConfig, for SUGARL-DQN's view and game)."""
-
-    @property
-    def family(self) -> AgentConfig | DqnConfig:
-        """The config of the agent family in use."""
-        return self.dqn if self.agent_family == "dqn" else self.agent
-
-    def check_family(self) -> None:
-        if self.agent_family not in AGENT_FAMILIES:
-            raise ValueError(f"parameter agent_family must be one of {AGENT_FAMILIES}, got {self.agent_family!r}")
-        if self.agent_family == "dqn":
-            from sugarl_ros.core.atari import check_game
-            try:
-                check_game(self.atari.game)
-            except ValueError as exc:
-                raise ValueError(f"parameter atari_game: {exc}") from None
-            needs = {"raster": "absolute", "static": "relative"}.get(self.dqn.sensory_policy)
-            if needs and self.atari.sensory_mode != needs:
-                raise ValueError(f"parameter dqn_sensory_policy {self.dqn.sensory_policy} needs atari_sensory_mode {needs}, "
-                                 f"got {self.atari.sensory_mode}")
 
 
 def load_config(path: str | Path | None = None, **overrides: Any) -> AgentConfig:

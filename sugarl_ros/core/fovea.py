@@ -21,7 +21,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 
-import cv2
 import numpy as np
 
 SENSORY_MODES = ("absolute", "relative")
@@ -142,36 +141,18 @@ def option_to_twist(option: int) -> tuple[float, float]:
 
 def downsample(frame: np.ndarray, size: int) -> np.ndarray:
     """The periphery: the whole frame at size x size (area averaging)."""
+    import cv2   # here, not at import: the policy and the trainer import this module and need no image library
+
     out = cv2.resize(frame, (size, size), interpolation=cv2.INTER_AREA)
     return out.reshape((size, size) + frame.shape[2:])
 
 
 def upsample(image: np.ndarray, size: int) -> np.ndarray:
     """A periphery drawn back at the frame's size (nearest: each low-resolution pixel a block)."""
+    import cv2
+
     out = cv2.resize(image, (size, size), interpolation=cv2.INTER_NEAREST)
     return out.reshape((size, size) + image.shape[2:])
-
-
-def scripted_options(kind: str, grid: FoveaGrid, episode_steps: np.ndarray | int,
-                     rng: np.random.Generator | None = None) -> np.ndarray:
-    """The baselines' sensory options at these agent steps of an episode (int array of the same shape).
-
-    random: uniform over the options (absolute: a random cell each step; relative: a random move);
-    raster: absolute mode's cells in row-major order, one per step, from cell 0 at every episode start
-    (then again); static: always the relative "stay" (0), so the crop keeps the episode's start view.
-    """
-    steps = np.asarray(episode_steps, np.int64)
-    if kind == "random":
-        return (rng or np.random.default_rng()).integers(0, grid.options, size=steps.shape)
-    if kind == "raster":
-        if grid.mode != "absolute":
-            raise ValueError("a raster scan visits the grid cells: it needs the absolute sensory mode")
-        return steps % grid.options
-    if kind == "static":
-        if grid.mode != "relative":
-            raise ValueError("a static view never moves: it needs the relative sensory mode (option 0 stays)")
-        return np.zeros_like(steps)
-    raise ValueError(f"unknown scripted view {kind!r}: random, raster or static")
 
 
 def option_histogram(options: np.ndarray, count: int) -> tuple[np.ndarray, float]:

@@ -25,10 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
-from sugarl_ros.core.bags import TOPICS, BagError, typestore
+from sugarl_ros.core.bags import DESCRIPTION, TOPICS, BagError, typestore
 from sugarl_ros.core.camera import quat_wxyz_to_matrix
 from sugarl_ros.core.checks import stamp_ns
 from sugarl_ros.core.fovea import FoveaGrid
+from sugarl_ros.core.spaces import Spaces
 
 REQUIRED = ("camera/image_raw", "sim/step_info")
 
@@ -57,6 +58,7 @@ class Episodes:
     episodes: list[list[Observation]] = field(default_factory=list)
     intrinsics: np.ndarray | None = None
     notes: list[str] = field(default_factory=list)   # what was trimmed or is worth knowing
+    description: dict | None = None                  # what made it (sim/description): {"backend", "parameters", ...}
 
     @property
     def transitions(self) -> int:
@@ -119,6 +121,9 @@ def read_episodes(path: str | os.PathLike, geometry: bool = True) -> Episodes:
             for c, timestamp, raw in reader.messages(connections=wanted):
                 name = streams[c.id]
                 msg = reader.deserialize(raw, c.msgtype)
+                if name == DESCRIPTION:   # unstamped: the backend and its settings
+                    out.description = parse_description(msg.data, path)
+                    continue
                 stamp = stamp_ns(msg.header.stamp)
                 pieces = by_stamp.setdefault(stamp, {})
                 if name in pieces:
@@ -130,6 +135,20 @@ def read_episodes(path: str | os.PathLike, geometry: bool = True) -> Episodes:
         raise BagError(f"bag {path}: unreadable ({type(exc).__name__}: {exc})") from exc
     _assemble(out, by_stamp)
     return out
+
+
+def parse_description(text: str, path: Path) -> dict:
+    """A bag's sim/description (JSON: "backend", "parameters" of its settings, "image_encoding"); BagError
+    names the bag when it is not one."""
+    import json
+
+    try:
+        found = json.loads(text)
+    except ValueError as exc:
+        raise BagError(f"bag {path}: its {DESCRIPTION} is not JSON ({exc})") from None
+    if not isinstance(found, dict) or not isinstance(found.get("backend"), str) or not isinstance(found.get("parameters"), dict):
+        raise BagError(f"bag {path}: its {DESCRIPTION} names no backend and parameters: {text[:200]!r}")
+    return found
 
 
 def _assemble(out: Episodes, by_stamp: dict[int, dict[str, object]]) -> None:
@@ -180,25 +199,16 @@ def _assemble(out: Episodes, by_stamp: dict[int, dict[str, object]]) -> None:
 @dataclass(frozen=True)
 class Fit:
     """What a bag must fit to train an agent: the sizes (set by the agent, or by the first bag of a new
-    one) and the streams its config needs."""
+    one) and the streams its config needs (`AgentFamily.fit` makes one of an agent config and its spaces)."""
 
     frame_shape: tuple[int, int] | None = None   # (height, width) of the images
     motor_dim: int | None = None
     geometry: bool = False     # the reproject PVM: depth (of the image's size), pose and camera_info
     poses: bool = False        # inverse_stabilise: a pose at every observation
     channels: int | None = None          # image channels (3 rgb8, 1 mono8); None: any
-    motor_actions: int | None = None     # a discrete motor action (SUGARL-DQN): [index] in 0..motor_actions-1
-    view: FoveaGrid | None = None        # a foveal view (SUGARL-DQN): each step's [option, row, col] is one of its moves
-
-    @classmethod
-    def of(cls, agent_cfg, frame_shape: tuple[int, int] | None = None, motor_dim: int | None = None) -> "Fit":
-        """The fit of an AgentConfig (its PVM mode and inverse_stabilise; rgb images), with sizes once they are known."""
-        return cls(frame_shape, motor_dim, agent_cfg.pvm_mode.startswith("reproject"), bool(agent_cfg.inverse_stabilise), 3)
-
-    @classmethod
-    def of_dqn(cls, view: FoveaGrid, channels: int, motor_actions: int) -> "Fit":
-        """The fit of a SUGARL-DQN agent: everything known from its config (the game and the view)."""
-        return cls((view.frame, view.frame), 1, channels=channels, motor_actions=motor_actions, view=view)
+    motor_actions: int | None = None     # a discrete motor action: [index] in 0..motor_actions-1
+    view: FoveaGrid | None = None        # a foveal view: each step's [option, row, col] is one of its moves
+    spaces: Spaces | None = None         # the agent's: a bag that says what made it (sim/description) must match
 
     @classmethod
     def of_replay(cls, replay) -> "Fit":
@@ -229,6 +239,8 @@ def trainable(path: str | os.PathLike, fit: Fit) -> tuple[Episodes, Fit]:
 
 def check_fit(episodes: Episodes, fit: Fit) -> None:
     """BagError when a bag's actions, images or streams do not fit (sizes of `fit`, streams its config needs)."""
+    if episodes.description is not None and fit.spaces is not None:
+        check_description(episodes, fit.spaces)
     motor_dim, frame_shape, geometry, poses = fit.motor_dim, tuple(fit.frame_shape), fit.geometry, fit.poses
     for episode in episodes.episodes:
         for obs in episode:
@@ -252,6 +264,32 @@ def check_fit(episodes: Episodes, fit: Fit) -> None:
         _check_view(episodes, fit.view)
     if (geometry or poses) and episodes.intrinsics is None:
         raise BagError(f"bag {episodes.bag}: the reproject PVM and inverse_stabilise need camera/camera_info")
+
+
+def description_spaces(description: dict) -> Spaces:
+    """The spaces of the backend and settings a bag's description names (ValueError: unknown ones)."""
+    from sugarl_ros.core import backends
+    from sugarl_ros.core.params import from_parameters
+
+    spec = backends.backend(description["backend"])
+    return spec.spaces(spec.settings(from_parameters(backends.BackendSettings, description["parameters"])))
+
+
+def check_description(episodes: Episodes, spaces: Spaces) -> None:
+    """BagError naming what a bag was made by, where that is not the agent's backend, task, game or view."""
+    described = episodes.description
+    try:
+        theirs = description_spaces(described)
+    except ValueError as exc:
+        raise BagError(f"bag {episodes.bag}: made by backend {described['backend']} with settings this stack cannot "
+                       f"read: {exc}") from None
+    if theirs.backend != spaces.backend:
+        raise BagError(f"bag {episodes.bag}: made by backend {theirs.backend} ({theirs.task}); the agent learns on "
+                       f"{spaces.backend}")
+    conflicts = spaces.conflicts(theirs)
+    if conflicts:
+        raise BagError(f"bag {episodes.bag}: made by backend {theirs.backend} with {'; '.join(conflicts)} "
+                       f"(a bag of another task, game or view)")
 
 
 def _check_motor_index(bag: Path, obs: Observation, fit: Fit) -> None:

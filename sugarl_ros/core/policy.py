@@ -5,6 +5,10 @@ step of the agent family's exploration (SUGARL-DrQ: uniform before `learning_sta
 N(0, std^2) noise on the std schedule; SUGARL-DQN: epsilon-greedy, a coin per head) and the step
 counter, which drives it, is kept in `state_file` so a restarted (respawned) policy goes on where it
 stopped. In `eval` mode it acts greedily (the means; the best Q values) and counts nothing.
+
+The agent is built at the first observation, by its family (`sugarl_ros.core.agents`), from the
+spaces its backend declares (`sugarl_ros.core.backends`) with the sizes they leave open taken from
+that observation and `motor_dim`; what the sensory action becomes on the wire is the backend's too.
 """
 from __future__ import annotations
 
@@ -15,28 +19,26 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from sugarl_ros.core import params
-from sugarl_ros.core.agents.dqn import SugarlDqnAgent, load_acting_weights, pvm_channels
-from sugarl_ros.core.agents.drq import CheckpointError, SugarlAgent, load_policy_weights
-from sugarl_ros.core.atari import AtariConfig, game_actions
+from sugarl_ros.core import agents, backends, params
+from sugarl_ros.core.agent_side import AgentSide
+from sugarl_ros.core.checkpoints import CheckpointError
 from sugarl_ros.core.checks import InputRejected, Rejections
-from sugarl_ros.core.camera import CameraLimits
 from sugarl_ros.core.durable import CounterFile
-from sugarl_ros.core.config import AgentConfig, AgentFamily, DqnConfig
 
 MODES = ("train", "eval")
 DEVICES = ("auto", "cpu", "cuda")
 
 
 @dataclass(frozen=True)
-class PolicyConfig(AgentFamily):
+class PolicyConfig(AgentSide):
     """Everything the policy node is configured with; its ROS parameters are these fields, flattened
-    (the AgentConfig fields keep their own names, so one YAML block can feed policy and trainer)."""
+    (the agent's and the backend's fields keep their own names, so one YAML block can feed the bridge,
+    the policy and the trainer)."""
 
-    agent_family: str = "drq"          # drq: SUGARL-DrQ (the agent fields; robosuite) | dqn: SUGARL-DQN (dqn_*, atari_*; atari)
-    agent: AgentConfig = field(default_factory=AgentConfig, metadata={"prefix": ""})  # the agent (networks, exploration, camera policy)
-    dqn: DqnConfig = field(default_factory=DqnConfig, metadata={"prefix": "dqn_"})  # agent_family dqn: the agent
-    atari: AtariConfig = field(default_factory=AtariConfig, metadata={"prefix": "atari_"})  # agent_family dqn: as the bridge
+    agent_family: str = "drq"          # the agent family (sugarl_ros.core.agents): drq (SUGARL-DrQ) | dqn (SUGARL-DQN)
+    families: agents.FamilyConfigs = field(default_factory=agents.FamilyConfigs, metadata={"prefix": ""})  # every family's config
+    backend: str = ""                  # the bridge's backend (sugarl_ros.core.backends); '': the family's own
+    backends: backends.BackendSettings = field(default_factory=backends.BackendSettings, metadata={"prefix": ""})  # as the bridge
     mode: str = "train"                # train: DrQ-v2 exploration, counts agent steps | eval: mean actions
     checkpoint: str = ""               # checkpoint to act with ('' : fresh weights); one not written yet is waited for
     watch_checkpoint: bool = True      # reload `checkpoint` when its file changes (besides the announcements)
@@ -45,12 +47,7 @@ class PolicyConfig(AgentFamily):
     device: str = "auto"               # auto (cuda when present) | cpu | cuda
     torch_threads: int = 1             # CPU threads of torch (1: the graph's other processes need the cores; 0: torch's choice)
     seed: int = 0                      # seed of the networks' init and the exploration noise
-    task: str = "Lift"                 # the env task (sets the default beta of a fresh agent)
-    motor_dim: int = 7                 # motor action size (Panda OSC_POSE: 7)
-    action_repeat: int = 2             # as the bridge: simulator steps per agent step
-    control_freq: float = 20.0         # as the bridge: Hz of the simulator controller
-    camera_max_translation: float = 0.01   # as the bridge: m per agent step along each camera axis
-    camera_max_rotation_deg: float = 5.0   # as the bridge: deg per agent step in yaw and in pitch
+    motor_dim: int = 7                 # motor action size where the backend leaves it open (robosuite: its controller's; Panda OSC_POSE: 7)
     state_file: str = ""               # where the agent-step counter survives restarts ('' : not kept)
     min_command_subscribers: int = 1   # act only while motor/command has this many subscribers (2: bridge + recorder)
     recorded_topic: str = ""           # answer a step only once the recorder has it (its stamp here; '' : do not wait)
@@ -60,30 +57,25 @@ class PolicyConfig(AgentFamily):
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"parameter mode must be one of {MODES}, got {self.mode!r}")
-        self.check_family()
+        self.check_agent_side()
         if self.device not in DEVICES:
             raise ValueError(f"parameter device must be one of {DEVICES}, got {self.device!r}")
-        if self.motor_dim < 1 or self.action_repeat < 1 or self.min_command_subscribers < 0 or self.torch_threads < 0 \
-                or self.max_due_updates < -1:
-            raise ValueError("parameters motor_dim and action_repeat must be >= 1, min_command_subscribers and torch_threads "
-                             ">= 0, max_due_updates >= -1")
-        if not self.control_freq > 0:
-            raise ValueError(f"parameter control_freq must be positive, got {self.control_freq}")
-        CameraLimits(self.camera_max_translation, self.camera_max_rotation_deg)   # validates them
-
-    @property
-    def step_duration(self) -> float:
-        return self.action_repeat / self.control_freq
+        if self.motor_dim < 1 or self.min_command_subscribers < 0 or self.torch_threads < 0 or self.max_due_updates < -1:
+            raise ValueError("parameters motor_dim must be >= 1, min_command_subscribers and torch_threads >= 0, "
+                             "max_due_updates >= -1")
 
     @property
     def first_update(self) -> int:
-        """The agent step at which the trainer's first update falls due (SUGARL-DrQ: learning_starts;
-        SUGARL-DQN: once a batch is stored, its inverse models learning before Q does)."""
-        return self.dqn.batch_size + self.dqn.update_every if self.agent_family == "dqn" else self.agent.learning_starts
+        """The agent step at which the trainer's first update falls due (the family's schedule)."""
+        return self.family.first_update(self.agent)
+
+    def sensory_command(self, sensory: np.ndarray) -> tuple[str, object]:
+        """(topic, payload) of a sensory action on the backend's wire (`BackendSpec.sensory_command`)."""
+        return backends.backend(self.backend_name).sensory_command(sensory, self.backend_settings)
 
     @property
-    def limits(self) -> CameraLimits:
-        return CameraLimits(self.camera_max_translation, self.camera_max_rotation_deg)
+    def sensory_topics(self) -> dict[str, str]:
+        return backends.backend(self.backend_name).sensory_topics(self.backend_settings)
 
 
 TRAINER_QUIET = 5.0   # s without a /trainer/due message after which a trainer holds nobody back
@@ -122,7 +114,8 @@ class PolicyCore:
             torch.set_num_threads(cfg.torch_threads)
         if self.device == "cuda" and not torch.cuda.is_available():
             raise ValueError("parameter device is cuda, but no CUDA device is available")
-        self.agent: SugarlAgent | SugarlDqnAgent | None = None   # built at the first observation (its size)
+        self.family = cfg.family
+        self.agent = None                              # built at the first observation (its size)
         self._counter = CounterFile(cfg.state_file, ("agent_step",), "delete it to count steps from 0") \
             if cfg.state_file else None
         self.step = self._load_state()                 # agent steps taken (train mode)
@@ -181,8 +174,7 @@ class PolicyCore:
         if not path:
             return None
         mtime = os.stat(path).st_mtime_ns if os.path.exists(path) else None
-        load = load_acting_weights if self.cfg.agent_family == "dqn" else load_policy_weights
-        self.checkpoint_step = load(self.agent, path)
+        self.checkpoint_step = self.family.load_acting(self.agent, path)
         self.checkpoint, self._mtime = path, mtime
         return f"loaded checkpoint {path} (trained to agent step {self.checkpoint_step}); used from agent step {self.step} on"
 
@@ -192,26 +184,15 @@ class PolicyCore:
         h, w = obs.shape[-2:]
         if h != w:
             raise ValueError(f"the agent's encoder needs square images, got {w}x{h}")
-        if cfg.agent_family == "dqn":
-            atari = cfg.atari
-            channels = pvm_channels(atari.channels, cfg.dqn)
-            if (h, obs.shape[0]) != (atari.frame_size, channels):
-                raise ValueError(f"the observation is {obs.shape[0]}x{w}x{h} (channels x width x height), the Atari view's "
-                                 f"{channels}x{atari.frame_size}x{atari.frame_size} (atari_frame_size, atari_grayscale, "
-                                 "dqn_pvm_mode, dqn_frame_stack)")
-            self.agent = SugarlDqnAgent(game_actions(atari.game), atari.grid, atari.channels, cfg.dqn, atari.game,
-                                        self.device, cfg.seed)
-        else:
-            self.agent = SugarlAgent(cfg.motor_dim, h, cfg.agent, cfg.task, self.device,
-                                     action_repeat=cfg.action_repeat, seed=cfg.seed)
+        spaces = cfg.spaces.completed(size=h, motor_size=cfg.motor_dim)
+        self.family.check_observation(cfg.agent, spaces, obs.shape)
+        self.agent = self.family.build(cfg.agent, spaces, self.device, cfg.seed)
         if self.step:   # a restarted policy must not replay the noise it already used: reseed by (seed, step)
-            if isinstance(self.agent, SugarlAgent):
-                self.agent.generator.manual_seed(hash((cfg.seed, self.step)) & 0x7FFF_FFFF_FFFF)
-            self.agent.rng = np.random.default_rng([cfg.seed, self.step])
+            self.family.reseed(self.agent, cfg.seed, self.step)
 
     def act(self, stamp: int, obs: np.ndarray, episode_step: int) -> tuple[np.ndarray, np.ndarray, list[str]]:
-        """The actions answering observation `stamp`, and lines to log: SUGARL-DrQ motor (m,) and sensory (5,)
-        in [-1, 1]; SUGARL-DQN [game action index] and [sensory option] (a grid cell or a move).
+        """The actions answering observation `stamp` as float32 arrays (`AgentFamily.act`: continuous actions
+        in [-1, 1], or a discrete action's index as the one value), and lines to log.
 
         Loads a pending checkpoint first (a bad one is reported and the old weights act). Raises
         ValueError for a stamp already answered or an observation the agent cannot take."""
@@ -231,9 +212,7 @@ class PolicyCore:
         train = self.cfg.mode == "train"
         # the schedule follows the further of this policy's steps and the steps the checkpoint was trained on
         self.agent.step = max(self.step, self.checkpoint_step) if train else self.step
-        motor, sensory = self.agent.act(obs, explore=train, episode_step=episode_step)
-        if isinstance(self.agent, SugarlDqnAgent):
-            motor, sensory = np.array([motor], np.float32), np.array([sensory], np.float32)
+        motor, sensory = self.family.act(self.agent, obs, train, episode_step)
         if train:
             self.step += 1
             self._save_state()

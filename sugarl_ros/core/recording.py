@@ -1,12 +1,14 @@
 """The recorder's rules (pure: no rclpy): which bag a message goes to, once, at which log time.
 
-- Every stream of DESIGN.md "Bags" is written as the CDR bytes received, with the message's
-  header stamp (sim time) as log time. A Twist has no header: it is logged at the stamp of the
-  motor/command that follows it (the policy sends the Twist, then the command; the bridge applies
-  that Twist in that step), or, when no command follows before the next observation (a person
-  driving the camera), at the stamp of the observation it was received under. A Twist that arrives
-  after the command of the newest observation belongs to the next one, even when it is taken before
-  that observation's step_info.
+- Every stream of DESIGN.md "Bags" is written as the CDR bytes received, with the message's header stamp
+  (sim time) as log time. The bridge's `sim/description` (the backend and its settings: what made the
+  bag) has no header: the latest one is written into every bag when it opens, at its first set's stamp
+  (or, arriving later, at the open bags' newest), so a salvaged bag keeps it too. A Twist has no header:
+  it is logged at the stamp of the motor/command that follows it (the policy sends the Twist, then the
+  command; the bridge applies that Twist in that step), or, when no command follows before the next
+  observation (a person driving the camera), at the stamp of the observation it was received under. A
+  Twist that arrives after the command of the newest observation belongs to the next one, even when it
+  is taken before that observation's step_info.
 - A stamped message is written once per (topic, stamp): the bridge repeats a pending observation
   set for late joiners, and a repeat is not a new step.
 - Only whole observation sets are written: the pieces of a stamp wait until every observation stream
@@ -34,8 +36,8 @@ from pathlib import Path
 
 from sugarl_ros.core import params
 from sugarl_ros.core.checks import StepOrder
-from sugarl_ros.core.bags import (COMPRESSIONS, IN_PROGRESS, OBSERVATION_TOPICS, STORAGES, TOPICS, UNSTAMPED, BagError, BagWriter,
-                                  header_stamp, next_bag_index)
+from sugarl_ros.core.bags import (COMPRESSIONS, DESCRIPTION, IN_PROGRESS, OBSERVATION_TOPICS, STORAGES, TOPICS, UNSTAMPED, BagError,
+                                  BagWriter, header_stamp, next_bag_index)
 
 
 MAX_WAITING_SETS = 256   # incomplete sets held at most (a flood of stray pieces must not grow the memory)
@@ -99,6 +101,7 @@ class _OpenBag:
         self.last_stamp: int | None = None
         self.last_complete = True
         self.due_since: float | None = None    # the next episode began at this wall time
+        self.described = False                 # the bridge's description is in it
 
 
 class EpisodeRecorder:
@@ -137,6 +140,7 @@ class EpisodeRecorder:
         self.order = StepOrder()                          # the newest step recorded (checks.StepOrder)
         self.acks: list[int] = []                         # stamps of sets taken since the caller last looked
         self.newest_stamp: int | None = None              # newest observation stamp
+        self.description: bytes | None = None             # the bridge's latest sim/description (what made the bags)
         self.newest_over = False                          # it ends its episode: no policy answers it
         self.twist: bytes | None = None                   # a Twist waiting for the command it goes with
         self.done = False
@@ -150,6 +154,11 @@ class EpisodeRecorder:
     def on_message(self, topic: str, raw: bytes, now: float, step_info: tuple[int, int, bool] | None = None) -> None:
         """One received message; step_info = (episode_id, step, episode over) for sim/step_info."""
         if self.done or topic not in self.names:
+            return
+        if topic == DESCRIPTION:
+            self.description = raw
+            for bag in self.bags:   # bags opened before it came
+                self._describe(bag, bag.last_stamp)
             return
         if topic in UNSTAMPED:
             self._flush_twist()               # an earlier Twist that no command followed
@@ -179,7 +188,7 @@ class EpisodeRecorder:
         self.order.taken(episode, step, stamp)
         if self.newest_stamp is None or stamp >= self.newest_stamp:
             self.newest_stamp, self.newest_over = stamp, over
-        self._route_episode(episode, now)
+        self._route_episode(episode, now, stamp)
         if over:
             self.counters.episodes_ended += 1
             if self.max_episodes and self.counters.episodes_ended >= self.max_episodes and self.final_episode is None:
@@ -226,7 +235,15 @@ class EpisodeRecorder:
         self.counters.waiting = sum(len(v) for v in self.waiting.values())
 
     # --- bags ----------------------------------------------------------------------------------
-    def _route_episode(self, episode: int, now: float) -> None:
+    def _describe(self, bag: _OpenBag, stamp: int | None) -> None:
+        """Write the bridge's description (the latest) into a bag that has none, at `stamp` (its first set's)."""
+        if self.description is None or bag.described or stamp is None:
+            return
+        if self._guarded(bag.writer.write, self.names[DESCRIPTION], stamp, self.description):
+            bag.described = True
+            self.counters.by_topic[DESCRIPTION] = self.counters.by_topic.get(DESCRIPTION, 0) + 1
+
+    def _route_episode(self, episode: int, now: float, stamp: int) -> None:
         current = self.bags[-1] if self.bags else None
         if current is not None and episode < current.first_episode + self.episodes_per_bag:
             return
@@ -246,6 +263,8 @@ class EpisodeRecorder:
             self.resumed = f"recording again from episode {episode} into {path} (it had stopped: {self.error})"
             self.error = ""
         self.bags.append(_OpenBag(writer, episode))
+        if DESCRIPTION in self.names:
+            self._describe(self.bags[-1], stamp)
 
     def _bag_for(self, episode: int) -> _OpenBag | None:
         """The open bag of an episode; None for an episode past the last one recorded (max_episodes) or

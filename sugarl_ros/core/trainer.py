@@ -1,8 +1,9 @@
 """The trainer's work (pure: no rclpy): finished bags -> replay -> agent updates -> checkpoints.
 
-The agent is SUGARL-DrQ (`agent_family: drq`, robosuite bags: its sizes from the first bag) or
-SUGARL-DQN (`dqn`, atari bags: its sizes from the game and the view, `atari_*`, every bag checked
-against them); the replay, schedule, checkpoints and metrics below are the same code for both.
+The agent is built by its family (`agent_family`, `sugarl_ros.core.agents`) from the spaces its
+backend declares (`backend`, `sugarl_ros.core.backends`), the sizes they leave open taken from the
+first bag; every bag is checked against them (`ingest.trainable`). The replay, schedule, checkpoints
+and metrics below are the same code for every family.
 
 - `scan()` reads every finished bag of `bag_dirs` not seen yet (`ingest.read_episodes`), in name
   order, and adds its episodes to the uint8 replay. A damaged bag is reported with its path and the
@@ -22,47 +23,39 @@ against them); the replay, schedule, checkpoints and metrics below are the same 
 """
 from __future__ import annotations
 
-import csv
-import dataclasses
-import io
 import json
 import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 import torch
 
-from sugarl_ros.core import params
-from sugarl_ros.core.agents.dqn import SugarlDqnAgent, load_dqn
-from sugarl_ros.core.agents.drq import CheckpointError, SugarlAgent, load_agent
-from sugarl_ros.core.atari import AtariConfig, game_actions
+from sugarl_ros.core import agents, backends, params
+from sugarl_ros.core.agent_side import AgentSide
 from sugarl_ros.core.bags import BagError, bags_under
-from sugarl_ros.core.config import AgentConfig, AgentFamily, DqnConfig
+from sugarl_ros.core.checkpoints import CheckpointError
 from sugarl_ros.core.durable import write_atomically, write_text_atomically
 from sugarl_ros.core.ingest import Episodes, Fit, fill_replay, trainable
 from sugarl_ros.core.memory import retain_freed_memory
+from sugarl_ros.core.metrics import MetricsLog
 from sugarl_ros.core.replay import ReplayBuffer
+from sugarl_ros.core.spaces import Spaces
 
 DEVICES = ("auto", "cpu", "cuda")
-UPDATE_FIELDS = ("update", "agent_step", "wall_s", "critic_loss", "actor_loss", "inverse_loss", "inverse_heldout_error",
-                 "inverse_blind_error", "informative_since", "r_sugarl", "nstep_r_sugarl", "nstep_r_env", "q", "q_split_gap",
-                 "reward_env", "std", "updates_per_s")
-DQN_UPDATE_FIELDS = ("update", "agent_step", "wall_s", "td_loss", "q", "target", "inverse_loss", "inverse_heldout_error",
-                     "inverse_own_error", "inverse_blind_error", "r_sugarl", "epsilon", "updates_per_s")
 EPISODE_FIELDS = ("bag", "episode", "first_step", "steps", "return", "success", "agent_step", "wall_s", "steps_per_s")
 EPISODE_KEY = ("bag", "episode", "first_step", "steps", "return")   # what tells two episodes.csv rows apart
 
 
 @dataclass(frozen=True)
-class TrainerConfig(AgentFamily):
-    """The trainer node's parameters (the AgentConfig fields keep their own names, as the policy's)."""
+class TrainerConfig(AgentSide):
+    """The trainer node's parameters (the agent's and the backend's fields keep their own names, as the
+    policy's and the bridge's)."""
 
-    agent_family: str = "drq"          # drq: SUGARL-DrQ (the agent fields; robosuite bags) | dqn: SUGARL-DQN (dqn_*, atari_*)
-    agent: AgentConfig = field(default_factory=AgentConfig, metadata={"prefix": ""})  # the agent it trains
-    dqn: DqnConfig = field(default_factory=DqnConfig, metadata={"prefix": "dqn_"})  # agent_family dqn: the agent it trains
-    atari: AtariConfig = field(default_factory=AtariConfig, metadata={"prefix": "atari_"})  # agent_family dqn: as the bridge
+    agent_family: str = "drq"          # the agent family (sugarl_ros.core.agents): drq (SUGARL-DrQ) | dqn (SUGARL-DQN)
+    families: agents.FamilyConfigs = field(default_factory=agents.FamilyConfigs, metadata={"prefix": ""})  # every family's config
+    backend: str = ""                  # the backend of the bags (sugarl_ros.core.backends); '': the family's own
+    backends: backends.BackendSettings = field(default_factory=backends.BackendSettings, metadata={"prefix": ""})  # as the bridge
     bag_dirs: tuple[str, ...] = ("bags/recording",)   # directories of finished bags, glob patterns too (e.g. run/bags/*)
     checkpoint_dir: str = "checkpoints/run"   # agent.pt and metrics/ go here; an agent.pt there is resumed
     max_updates: int = 0               # stop after this many updates in all (0: none; offline: the schedule's count)
@@ -74,123 +67,31 @@ class TrainerConfig(AgentFamily):
     due_topic: str = "/trainer/due"    # where the updates still owed are published (policies may wait on it)
     device: str = "auto"               # auto (cuda when present) | cpu | cuda
     seed: int = 0                      # seed of the networks, the replay's sampling and the augmentation
-    task: str = "Lift"                 # the env task of the bags (its beta)
-    action_repeat: int = 2             # simulator steps per agent step in the bags (beta scales with it)
     torch_threads: int = 0             # CPU threads of torch (0: torch's choice)
     retain_memory: bool = True         # CPU: keep freed memory for the next update (glibc): updates 1.4-2x faster, RSS stays at its peak
 
     def __post_init__(self) -> None:
         if self.device not in DEVICES:
             raise ValueError(f"parameter device must be one of {DEVICES}, got {self.device!r}")
-        self.check_family()
+        self.check_agent_side()
         if not self.bag_dirs or any(not d for d in self.bag_dirs):
             raise ValueError(f"parameter bag_dirs must name at least one directory, got {list(self.bag_dirs)!r}")
         for name in ("max_updates", "torch_threads"):
             if getattr(self, name) < 0:
                 raise ValueError(f"parameter {name} must be >= 0, got {getattr(self, name)}")
-        if self.checkpoint_every < 1 or self.acting_every < 1 or self.action_repeat < 1 or not self.watch_period > 0:
-            raise ValueError("parameters checkpoint_every, acting_every and action_repeat must be >= 1, watch_period positive")
+        if self.checkpoint_every < 1 or self.acting_every < 1 or not self.watch_period > 0:
+            raise ValueError("parameters checkpoint_every and acting_every must be >= 1, watch_period positive")
 
 
-def bag_fit(cfg: TrainerConfig, replay: ReplayBuffer | None = None) -> Fit:
-    """What the next bag must fit to train this trainer's agent: the replay's sizes, or before it the agent
-    config's needs (SUGARL-DQN: all its sizes, from the game and the view). `sugarl-bag check` uses it too."""
-    if cfg.agent_family == "dqn":
-        atari = cfg.atari
-        return Fit.of_dqn(atari.grid, atari.channels, game_actions(atari.game))
-    return Fit.of(cfg.agent) if replay is None else Fit.of_replay(replay)
+def bag_fit(cfg: TrainerConfig, spaces: Spaces | None = None) -> Fit:
+    """What the next bag must fit to train this trainer's agent: its family's needs on the spaces of the
+    agent (or, before there is one, the backend's declared spaces, their open sizes set by the first bag).
+    `sugarl-bag check` uses it too."""
+    return cfg.family.fit(cfg.agent, spaces or cfg.spaces)
 
 
 def params_yaml() -> str:
     return params.ros_params_yaml(TrainerConfig, "trainer", "python -m sugarl_ros.core.trainer > config/trainer.yaml")
-
-
-class MetricsLog:
-    """CSV files (and TensorBoard events when available) under `folder`; rows are appended, so a resumed
-    run continues the same files. A row that cannot be written (a full disk) is counted in `lost` and
-    said once: the metrics must not stop the training."""
-
-    def __init__(self, folder: Path, log=print) -> None:
-        self.folder, self.log = folder, log
-        folder.mkdir(parents=True, exist_ok=True)
-        self._files = {}
-        self.lost = 0
-        try:
-            from torch.utils.tensorboard import SummaryWriter
-            self.tb = SummaryWriter(str(folder / "tensorboard"))
-        except ImportError:
-            self.tb = None
-
-    def row(self, table: str, fields: tuple[str, ...], values: dict, step: int) -> None:
-        path = self.folder / f"{table}.csv"
-        try:
-            if table not in self._files:
-                new = not path.exists() or path.stat().st_size == 0
-                self._files[table] = open(path, "a", newline="")
-                if new:
-                    csv.writer(self._files[table]).writerow(fields)
-            csv.writer(self._files[table]).writerow([values.get(f, "") for f in fields])
-            self._files[table].flush()
-        except OSError as exc:
-            self.lost += 1
-            if self.lost == 1:
-                self.log(f"cannot write {path}: {exc}; metric rows are lost (counted) until it can be written again")
-        if self.tb is not None:
-            try:
-                for key, value in values.items():
-                    if isinstance(value, (int, float)) and key not in ("update", "agent_step", "episode"):
-                        self.tb.add_scalar(f"{table}/{key}", value, step)
-            except OSError as exc:   # its writer thread failed (a full disk): the CSVs go on without it
-                self.tb = None
-                self.log(f"cannot write the TensorBoard events in {self.folder / 'tensorboard'}: {exc}; they stop here")
-
-    def keys(self, table: str, columns: tuple[str, ...]) -> set[tuple[str, ...]]:
-        """The `columns` of every row of a CSV, as written."""
-        path = self.folder / f"{table}.csv"
-        if not path.exists():
-            return set()
-        return {tuple(row.get(c, "") for c in columns) for row in csv.DictReader(open(path))}
-
-    def truncate(self, table: str, key: str, last: int) -> None:
-        """Drop the rows of a CSV whose `key` column exceeds `last` (work a resumed run redoes)."""
-        path = self.folder / f"{table}.csv"
-        if not path.exists():
-            return
-        rows = list(csv.reader(open(path)))
-        if not rows or key not in rows[0]:
-            return
-        column = rows[0].index(key)
-
-        def redone(row: list[str]) -> bool:
-            try:
-                return int(float(row[column])) > last
-            except (IndexError, ValueError):   # a row cut by a kill mid-write: it is redone too
-                return True
-        text = io.StringIO()
-        csv.writer(text).writerows([rows[0]] + [r for r in rows[1:] if r and not redone(r)])
-        write_text_atomically(path, text.getvalue())   # a kill now leaves the old file or the new one
-
-    def drop_cut_row(self, table: str) -> None:
-        """Drop a last row without its newline (cut by a kill mid-write), so that the next row starts a line."""
-        path = self.folder / f"{table}.csv"
-        if not path.exists():
-            return
-        text = path.read_bytes()
-        if text and not text.endswith(b"\n"):
-            kept = text[:text.rfind(b"\n") + 1]
-            write_atomically(path, lambda f: f.write(kept))
-
-    def close(self) -> None:
-        for f in self._files.values():
-            try:
-                f.close()
-            except OSError:   # counted and said in row()
-                pass
-        if self.tb is not None:
-            try:
-                self.tb.close()
-            except OSError:
-                pass
 
 
 class TrainerCore:
@@ -209,8 +110,10 @@ class TrainerCore:
         self.checkpoint = self.folder / "agent.pt"
         self.acting = self.folder / "acting.pt"
         self.metrics = MetricsLog(self.folder / "metrics", log)
-        self.agent: SugarlAgent | SugarlDqnAgent | None = None
-        self.update_fields = DQN_UPDATE_FIELDS if cfg.agent_family == "dqn" else UPDATE_FIELDS
+        self.family = cfg.family
+        self.agent = None
+        self.spaces: Spaces | None = None          # the agent's (complete once it is built)
+        self.update_fields = self.family.update_fields
         self.replay: ReplayBuffer | None = None
         self.seen: dict[str, str] = {}            # bag path -> "" (ingested) or why it was skipped
         self.transitions = 0                      # agent steps in the bags ingested
@@ -240,37 +143,30 @@ class TrainerCore:
 
     # --- agent and replay ------------------------------------------------------------------------
     def _resume(self) -> None:
-        dqn = self.cfg.agent_family == "dqn"
+        family = self.family
         try:
-            probe = (load_dqn if dqn else load_agent)(self.checkpoint, "cpu")
+            probe = family.load(self.checkpoint, "cpu")
         except CheckpointError as exc:
             raise ValueError(f"cannot resume ({self.cfg.agent_family} agent): {exc} (move it away to start afresh)") from exc
-        if dqn:
-            atari = self.cfg.atari
-            ours = (probe.game, dataclasses.asdict(probe.grid), probe.channels)
-            given = (atari.game, dataclasses.asdict(atari.grid), atari.channels)
-            if ours != given:   # the bags are checked against the parameters: they must be the checkpoint's
-                raise ValueError(f"cannot resume: {self.checkpoint} was trained on {ours[0]} through the view {ours[1]} "
-                                 f"({ours[2]} channels), the atari_* parameters give {given[0]}, {given[1]} ({given[2]} "
-                                 "channels): give the checkpoint's, or move it away to start afresh")
-            self.replay = probe.replay(seed=self.cfg.seed)
-            self.agent = load_dqn(self.checkpoint, self.device, replay=self.replay)
-        else:
-            self.replay = ReplayBuffer.for_agent(probe.cfg, (probe.image_size, probe.image_size), probe.motor_dim,
-                                                 seed=self.cfg.seed)
-            self.agent = load_agent(self.checkpoint, self.device, replay=self.replay)
+        ours, given = family.spaces_of(probe), self.cfg.spaces
+        conflicts = given.conflicts(ours)
+        if conflicts:   # the bags are checked against the parameters: they must be the checkpoint's
+            raise ValueError(f"cannot resume: {self.checkpoint} was trained for other spaces than the {self.cfg.backend_name} "
+                             f"parameters give: {'; '.join(conflicts)}; give the checkpoint's, or move it away to start afresh")
+        self.spaces = ours
+        self.replay = family.replay(probe, self.cfg.seed)
+        self.agent = family.load(self.checkpoint, self.device, replay=self.replay)
         self.resumed_updates = self.saved_updates = self.agent.updates
         self.logged_bags = self._logged_bags()
-        # Episodes are not redone (they are in the bags): a row already in episodes.csv stays and is not written
-        # again, whatever was checkpointed. (Dropping the rows logged after the checkpoint, by agent step, wrote a
-        # bag twice after two kills between checkpoints when a salvaged bag had changed the order of ingestion.)
+        # Episodes are not redone (they are in the bags): a row already in episodes.csv stays and is not
+        # written again, whatever was checkpointed.
         self.metrics.drop_cut_row("episodes")
         self._episode_rows = self.metrics.keys("episodes", EPISODE_KEY)
         self.metrics.truncate("updates", "update", self.agent.updates)   # rows after the checkpoint are redone
-        given = self.cfg.family
-        if self.agent.cfg != given:
+        given_cfg = self.cfg.agent
+        if self.agent.cfg != given_cfg:
             self.log(f"resuming with the checkpoint's agent config; the parameters given differ in "
-                     f"{[k for k, v in vars(given).items() if getattr(self.agent.cfg, k) != v]}")
+                     f"{[k for k, v in vars(given_cfg).items() if getattr(self.agent.cfg, k) != v]}")
         self.log(f"resuming from {self.checkpoint}: update {self.agent.updates}, agent step {self.agent.step}; "
                  "rebuilding the replay from the bags")
 
@@ -292,16 +188,10 @@ class TrainerCore:
         return None
 
     def _build(self, episodes: Episodes, fit: Fit) -> None:
-        if self.cfg.agent_family == "dqn":
-            atari = self.cfg.atari
-            self.agent = SugarlDqnAgent(fit.motor_actions, atari.grid, atari.channels, self.cfg.dqn, atari.game,
-                                        self.device, self.cfg.seed)
-            self.replay = self.agent.replay(seed=self.cfg.seed)
-            return
-        (h, w), motor_dim = fit.frame_shape, fit.motor_dim
-        self.agent = SugarlAgent(motor_dim, h, self.cfg.agent, self.cfg.task, self.device, episodes.intrinsics,
-                                 self.cfg.action_repeat, self.cfg.seed)
-        self.replay = ReplayBuffer.for_agent(self.cfg.agent, (h, w), motor_dim, seed=self.cfg.seed)
+        (h, _), motor_dim = fit.frame_shape, fit.motor_dim
+        self.spaces = self.cfg.spaces.completed(size=h, motor_size=motor_dim)
+        self.agent = self.family.build(self.cfg.agent, self.spaces, self.device, self.cfg.seed, episodes.intrinsics)
+        self.replay = self.family.replay(self.agent, self.cfg.seed)
 
     # --- bags ----------------------------------------------------------------------------------------
     def pending_bags(self) -> list[Path]:
@@ -318,10 +208,10 @@ class TrainerCore:
         added = 0
         for bag in self.pending_bags():
             try:
-                episodes, fit = trainable(bag, bag_fit(self.cfg, self.replay))   # the checks `sugarl-bag check` runs
+                episodes, fit = trainable(bag, bag_fit(self.cfg, self.spaces))   # the checks `sugarl-bag check` runs
                 if self.agent is None:
                     self._build(episodes, fit)
-                if isinstance(self.agent, SugarlAgent) and self.agent.intrinsics is None and episodes.intrinsics is not None:
+                if self.agent.intrinsics is None and episodes.intrinsics is not None:
                     self.agent.intrinsics = episodes.intrinsics
                 n = fill_replay(self.replay, episodes)
             except BagError as exc:
@@ -429,49 +319,10 @@ class TrainerCore:
 
     def plot(self) -> Path | None:
         """metrics/learning_curves.png of the update and episode CSVs (None without updates)."""
-        path = self.folder / "metrics" / "updates.csv"
-        if not path.exists():
-            return None
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from sugarl_ros.core.plots import learning_curves
 
-        rows = list(csv.DictReader(open(path)))
-        if not rows:
-            return None
-        episodes = list(csv.DictReader(open(self.folder / "metrics" / "episodes.csv"))) if \
-            (self.folder / "metrics" / "episodes.csv").exists() else []
-        if self.cfg.agent_family == "dqn":
-            panels = [({"td_loss": "TD"}, "TD loss"), ({"q": "Q(o, a)", "target": "target"}, "Q values (batch mean)"),
-                      ({"inverse_heldout_error": "held-out", "inverse_own_error": "own samples",
-                        "inverse_blind_error": "blind guess"}, "inverse model: 1 - p(a)"),
-                      ({"r_sugarl": "r_sugarl"}, "r_sugarl (batch mean)")]
-        else:
-            panels = [({"critic_loss": "critic"}, "critic loss"), ({"actor_loss": "actor"}, "actor loss"),
-                      ({"inverse_loss": "training", "inverse_heldout_error": "held-out", "inverse_blind_error": "blind guess"},
-                       "inverse-model error"),
-                      ({"nstep_r_env": "r_env", "nstep_r_sugarl": "beta r_sugarl"}, "n-step returns (batch mean)")]
-        fig, axes = plt.subplots(1, len(panels) + 1, figsize=(4 * (len(panels) + 1), 3.2))
-        x = np.array([float(r["update"]) for r in rows])
-        for ax, (keys, title) in zip(axes, panels):
-            for key, label in keys.items():
-                y = np.array([float(r[key]) if r.get(key) not in ("", None) else np.nan for r in rows])
-                if np.isfinite(y).any():
-                    ax.plot(x, y, lw=0.8, label=label)
-            if len(keys) > 1:
-                ax.legend(fontsize=7)
-            ax.set_title(title)
-            ax.set_xlabel("update")
-        ax = axes[-1]
-        if episodes:
-            ax.plot([float(e["agent_step"]) for e in episodes], [float(e["return"]) for e in episodes], "o-", ms=3)
-        ax.set_title("episode return (collected)")
-        ax.set_xlabel("agent step")
-        fig.tight_layout()
-        out = self.folder / "metrics" / "learning_curves.png"
-        fig.savefig(out, dpi=90)
-        plt.close(fig)
-        return out
+        folder = self.folder / "metrics"
+        return learning_curves(folder, self.family.plot_panels, folder / "learning_curves.png")
 
     def close(self) -> None:
         self.metrics.close()

@@ -2,11 +2,9 @@
 
 For every PVM observation (matched by stamp with its sim/step_info) it acts once (`PolicyCore`) and
 publishes the sensory action, then motor/command stamped with the observation's stamp, which makes
-the bridge step. SUGARL-DrQ (`agent_family: drq`, the robosuite backend): a camera Twist on
-camera/cmd_vel (`ros_io.sensory_action_twist`, the one conversion) and the continuous motor action.
-SUGARL-DQN (`agent_family: dqn`, the atari backend): the crop's grid cell on camera/cell (std_msgs/UInt16,
-`atari_sensory_mode: absolute`) or a move as a Twist's linear.y/linear.z (`relative`,
-`ros_io.sensory_option_twist`), and the game action's index as motor/command's one value.
+the bridge step. The sensory action goes out as the backend's spec says (`BackendSpec.sensory_command`:
+a camera Twist on camera/cmd_vel, or a foveal crop's grid cell on camera/cell), the motor action as
+motor/command's values (a discrete action: its index as the one value).
 It does not answer an episode's last observation (the bridge starts the next episode by itself), an
 observation it already answered, or anything while motor/command has fewer than
 `min_command_subscribers` subscribers (so a recorder that is not up yet misses no step) or, with
@@ -27,8 +25,9 @@ from it.
 Subscribes: pvm/observation (sugarl_msgs/PvmObservation), sim/step_info, /trainer/checkpoint (std_msgs/String),
     /trainer/due (std_msgs/UInt32), and `recorded_topic` (std_msgs/Header) when set: an observation is then
     answered only once the recorder has taken it (a dead recorder holds the graph instead of losing steps).
-Publishes: camera/cmd_vel (geometry_msgs/Twist), camera/cell (std_msgs/UInt16; SUGARL-DQN, absolute mode),
-    motor/command (sugarl_msgs/MotorCommand), /diagnostics.
+Publishes: policy/status (std_msgs/String, latched: why it holds an observation back on purpose, '' while it
+    acts), the backend's sensory command topics (camera/cmd_vel: geometry_msgs/Twist; camera/cell:
+    std_msgs/UInt16), motor/command (sugarl_msgs/MotorCommand), /diagnostics.
 Parameters: the fields of sugarl_ros.core.policy.PolicyConfig (config/policy_node.yaml).
 """
 from __future__ import annotations
@@ -38,9 +37,8 @@ import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Twist
 from rclpy.node import Node
-from std_msgs.msg import Header, String, UInt16, UInt32
+from std_msgs.msg import Header, String, UInt32
 from sugarl_msgs.msg import MotorCommand, PvmObservation, StepInfo
 
 from sugarl_ros.core import checks
@@ -68,11 +66,13 @@ class PolicyNode(Node):
         self._wait_logged = 0.0
 
         qos = ros_io.RELIABLE
-        self.pub_twist = self.create_publisher(Twist, "camera/cmd_vel", ros_io.RECORDED)
-        self.pub_cell = self.create_publisher(UInt16, "camera/cell", ros_io.RECORDED) \
-            if self.config.agent_family == "dqn" and self.config.atari.sensory_mode == "absolute" else None
+        self.sensory_topics = self.config.sensory_topics
+        self.pub_sensory = {topic: self.create_publisher(ros_io.SENSORY_MESSAGES[kind], topic, ros_io.RECORDED)
+                            for topic, kind in self.sensory_topics.items()}
         self.pub_motor = self.create_publisher(MotorCommand, "motor/command", ros_io.RECORDED)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos)
+        self.pub_status = self.create_publisher(String, "policy/status", ros_io.LATCHED)   # why it holds back ('' : acting)
+        self._status: str | None = None
         inputs = (("pvm/observation", PvmObservation), ("sim/step_info", StepInfo)) + \
             (((self.recorded, Header),) if self.recorded else ())
         self.inputs = {topic: self.create_subscription(kind, topic, lambda m, t=topic: self._on_piece(t, m), qos)
@@ -83,9 +83,8 @@ class PolicyNode(Node):
         ros_io.wall_timer(self, 0.2, self._on_timer)
         ros_io.wall_timer(self, 1.0, self._publish_diagnostics)
         start = f", checkpoint {self.config.checkpoint}" if self.config.checkpoint else ", fresh weights"
-        self.get_logger().info(f"{self.config.mode} mode, {self.config.agent_family} agent, sensory policy "
-                               f"{self.config.family.sensory_policy}, "
-                               f"agent step {self.core.step}{start}")
+        self.get_logger().info(f"{self.config.mode} mode, {self.config.family.title} on {self.config.backend_name}, "
+                               f"sensory policy {self.config.agent.sensory_policy}, agent step {self.core.step}{start}")
 
     # --- inputs -----------------------------------------------------------------------------------
     def _on_checkpoint(self, msg: String) -> None:
@@ -123,7 +122,7 @@ class PolicyNode(Node):
         if topic == self.recorded:
             return
         if topic == "pvm/observation":
-            checks.check_pvm_observation(topic, msg, self.config.family.pvm_mode, self.config.family.frame_stack)
+            checks.check_pvm_observation(topic, msg, self.config.agent.pvm_mode, self.config.agent.frame_stack)
         else:
             self.order.check(topic, msg, stamp)
 
@@ -156,6 +155,7 @@ class PolicyNode(Node):
             self.skipped_last += 1     # the bridge resets by itself; a command would be stale
             return
         reason = self._held_back()
+        self._say_status(reason)
         if reason:
             self.waiting = (stamp, obs_msg, info)
             now = time.monotonic()
@@ -181,13 +181,16 @@ class PolicyNode(Node):
         self.pub_motor.publish(command)
         self.actions += 1
 
+    def _say_status(self, reason: str) -> None:
+        """policy/status, when it changes: why the policy holds an observation back on purpose ('' : it acts),
+        so a waiting bridge can tell a deliberate pause from a missing policy."""
+        if reason != self._status:
+            self._status = reason
+            self.pub_status.publish(String(data=reason))
+
     def _publish_sensory(self, sensory: np.ndarray) -> None:
-        if self.config.agent_family == "drq":
-            self.pub_twist.publish(ros_io.sensory_action_twist(sensory, self.config.step_duration, self.config.limits))
-        elif self.pub_cell is not None:
-            self.pub_cell.publish(UInt16(data=int(sensory[0])))
-        else:
-            self.pub_twist.publish(ros_io.sensory_option_twist(int(sensory[0])))
+        topic, payload = self.config.sensory_command(sensory)
+        self.pub_sensory[topic].publish(ros_io.sensory_message(self.sensory_topics[topic], payload))
 
     def _error(self, message: str) -> None:
         self.errors += 1

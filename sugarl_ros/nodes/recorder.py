@@ -19,7 +19,7 @@ cannot be written (a full or read-only disk) stops the recording with one error;
 `core/recording.py`.
 
 Subscribes: camera/image_raw, camera/depth, camera/camera_info, camera/pose, sim/step_info,
-    camera/cmd_vel, motor/command (all raw).
+    camera/cmd_vel, motor/command, sim/description (latched: what made the bags) (all raw).
 Publishes: recorder/recorded (std_msgs/Header: the stamp of each observation set taken, again when the
     bridge republishes it; a policy with `recorded_topic` answers a step only once it is here, so a
     killed recorder loses at most its last flush period, never the steps before its death is noticed),
@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import sys
 import time
+from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Twist
@@ -37,19 +38,21 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, Image
-from std_msgs.msg import Header
+from std_msgs.msg import Header, String
 from sugarl_msgs.msg import MotorCommand, StepInfo
 
 from sugarl_ros.core import checks
-from sugarl_ros.core.bags import UNSTAMPED, BagError, salvage, unfinished_bags
+from sugarl_ros.core.bags import DESCRIPTION, UNSTAMPED, BagError, salvage, unfinished_bags
 from sugarl_ros.core.checks import InputRejected, Rejections
+from sugarl_ros.core.ingest import parse_description
 from sugarl_ros.core.recording import EpisodeRecorder, RecorderConfig
 from sugarl_ros.ros import ros_io
 from sugarl_ros.ros.node_main import run_node
 from sugarl_ros.ros.parameters import declare_config
 
 TYPES = {"camera/image_raw": Image, "camera/depth": Image, "camera/camera_info": CameraInfo,
-         "camera/pose": PoseStamped, "sim/step_info": StepInfo, "camera/cmd_vel": Twist, "motor/command": MotorCommand}
+         "camera/pose": PoseStamped, "sim/step_info": StepInfo, "camera/cmd_vel": Twist, "motor/command": MotorCommand,
+         DESCRIPTION: String}
 
 
 class RecorderNode(Node):
@@ -81,8 +84,9 @@ class RecorderNode(Node):
                                f"({self.config.storage}, {self.config.episodes_per_bag} episodes per bag)")
 
     def _subscribe(self, topic: str) -> None:
+        qos = ros_io.LATCHED if topic == DESCRIPTION else ros_io.RECORDED   # published once, before we may have joined
         self.subscriptions_by_topic[topic] = self.create_subscription(
-            TYPES[topic], topic, lambda raw, t=topic: self._on_raw(t, raw), ros_io.RECORDED, raw=True)
+            TYPES[topic], topic, lambda raw, t=topic: self._on_raw(t, raw), qos, raw=True)
 
     def _on_raw(self, topic: str, raw: bytes) -> None:
         try:
@@ -120,6 +124,12 @@ class RecorderNode(Node):
         except Exception as exc:   # rclpy raises several types for bytes that are not this message
             raise InputRejected(f"{topic.rsplit('/', 1)[-1]}_malformed", f"{topic}: not a {TYPES[topic].__name__} "
                                                                         f"({type(exc).__name__}: {exc})") from exc
+        if topic == DESCRIPTION:
+            try:
+                parse_description(msg.data, Path(topic))
+            except BagError as exc:
+                raise InputRejected("description_malformed", str(exc).removeprefix(f"bag {topic}: ")) from None
+            return msg
         if topic not in UNSTAMPED:
             checks.check_piece(topic, msg, self.get_clock().now().nanoseconds, self.image_size, self.recorder.order)
         if topic == "camera/image_raw" and self.image_size is None:

@@ -9,13 +9,13 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Pose, PoseStamped, Twist
 from rclpy.clock import Clock, ClockType
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
-from sugarl_msgs.msg import PvmObservation
+from std_msgs.msg import UInt16
+from sugarl_msgs.msg import PvmObservation, StepInfo
 
 from sugarl_ros.core import checks
 from sugarl_ros.core.camera import CameraLimits, matrix_to_quat_wxyz, quat_wxyz_to_matrix, sensory_action_to_twist
-from sugarl_ros.core.fovea import option_to_twist
 from sugarl_ros.core.pvm import from_frames, to_frames
 
 OPTICAL_FRAME = "active_camera_optical_frame"
@@ -31,6 +31,9 @@ RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=
 # fastest lockstep rate measured (~50 steps/s at 32x32); the histories fill only while a reader lags
 # (at 84x84 ~50 kB a step, ~25 MB at the depth).
 RECORDED = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+# a value published once and kept for whoever subscribes later (sim/description: what made the bags)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def wall_timer(node, period: float, callback):
@@ -155,14 +158,45 @@ def twist(linear=(0.0, 0.0, 0.0), yaw_rate: float = 0.0, pitch_rate: float = 0.0
     return msg
 
 
+# the message types of the sensory command kinds a backend's spec names (sugarl_ros.core.backends.spec)
+SENSORY_MESSAGES = {"twist": Twist, "cell": UInt16}
+
+
+def sensory_payload(kind: str, msg):
+    """The plain payload of a sensory command message: a Twist's ((linear), (angular)), a cell's int."""
+    if kind == "twist":
+        return (msg.linear.x, msg.linear.y, msg.linear.z), (msg.angular.x, msg.angular.y, msg.angular.z)
+    return int(msg.data)
+
+
+def sensory_message(kind: str, payload):
+    """The message of a sensory command payload (`sensory_payload`'s inverse)."""
+    if kind == "twist":
+        (lx, ly, lz), (ax, ay, az) = payload
+        msg = Twist()
+        msg.linear.x, msg.linear.y, msg.linear.z = float(lx), float(ly), float(lz)
+        msg.angular.x, msg.angular.y, msg.angular.z = float(ax), float(ay), float(az)
+        return msg
+    return UInt16(data=int(payload))
+
+
 def sensory_action_twist(action: np.ndarray, dt: float, limits: CameraLimits) -> Twist:
     """The Twist that asks for a normalised sensory action over one agent step of dt seconds."""
     return twist(*sensory_action_to_twist(action, dt, limits))
 
 
-def sensory_option_twist(option: int) -> Twist:
-    """The Twist that asks for one relative move of the Atari crop (`fovea.option_to_twist`)."""
-    return twist((0.0, *option_to_twist(option)))
+def step_info(obs, counters) -> StepInfo:
+    """sim/step_info of a bridge observation (`sim_bridge.bridge.Observation`) with the bridge's rejection
+    counters: the episode and step, the reward and end flags of the step just taken, the actions as applied."""
+    info = StepInfo(episode_id=obs.episode_id, step=obs.step, reward=obs.reward, terminated=obs.terminated,
+                    truncated=obs.truncated, success=obs.success,
+                    motor_action=[float(v) for v in obs.motor_action] if obs.step > 0 else [],
+                    rejected_motor_commands=counters.rejected_motor_commands,
+                    clipped_motor_commands=counters.clipped_motor_commands, rejected_cmd_vel=counters.rejected_cmd_vel)
+    info.sensory_action = np.asarray(obs.sensory_action, np.float32)
+    info.camera_delta = np.asarray(obs.camera_delta, np.float64)
+    info.header.stamp = to_time(obs.stamp_ns)
+    return info
 
 
 def pvm_observation(fused: np.ndarray, mode: str, valid: list[bool], poses: list[np.ndarray], stamps: list[int],

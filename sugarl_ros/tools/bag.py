@@ -8,8 +8,10 @@ info` without the ros2 CLI, whether the trainer would train on a bag, and what e
   `TrainerCore.scan` calls), bag by bag in the trainer's order (a directory: its finished bags). As in
   the trainer, the first good bag sets the image size and the motor action size the others must fit,
   unless `--checkpoint agent.pt` sets them (a resumed trainer); `--config` (a trainer params file or
-  a launch config with a `trainer` node) gives the agent's PVM mode and `inverse_stabilise`, which
-  decide whether depth, pose and camera_info are needed. Prints `ok` with the episodes and
+  a launch config with a `trainer` node) gives the agent's family, backend, PVM mode and
+  `inverse_stabilise`, which decide whether depth, pose and camera_info are needed. Without either,
+  the bags' own description (the backend and the settings that made them, sim/description) says what
+  they must fit, so an Atari bag checks as such; a bag of another game or view is named by what it is. Prints `ok` with the episodes and
   transitions (and what the trainer would note, e.g. a dropped incomplete last set) or `SKIP` with the
   reason.
 - `score BAG_OR_DIR ... --checkpoint agent.pt`: r_sugarl of every step of the bags, as the
@@ -41,7 +43,7 @@ from pathlib import Path
 import yaml
 
 from sugarl_ros.core.bags import IN_PROGRESS, BagError, bags_under
-from sugarl_ros.core.ingest import Fit, trainable
+from sugarl_ros.core.ingest import Fit, read_episodes, trainable
 
 USAGE_ERROR = 2
 
@@ -100,19 +102,40 @@ def bags_of(paths: list[Path]) -> list[Path]:
     return bags_under(paths, named=True)[0]
 
 
-def agent_fit(config: Path | None, checkpoint: Path | None) -> Fit:
+def described(paths: list[Path]) -> dict | None:
+    """The description (sim/description: the backend and its settings) of the first finished bag under
+    `paths` that has one; None when none has (bags of other tools, or of a recorder before it was recorded)."""
+    for bag in bags_of(paths):
+        try:
+            found = read_episodes(bag, geometry=False).description
+        except BagError:
+            continue
+        if found is not None:
+            return found
+    return None
+
+
+def agent_fit(config: Path | None, checkpoint: Path | None, paths: list[Path] = ()) -> Fit:
     """What the bags must fit: the trainer's (`trainer.bag_fit`, from a trainer params file or a launch
-    config's trainer, SUGARL-DrQ or SUGARL-DQN), sizes from a checkpoint of either agent."""
+    config's trainer, of any agent family and backend), sizes from a checkpoint of any family; with
+    neither, the backend and settings the bags under `paths` say made them (their sim/description, with
+    the agent family of that backend), else the trainer's defaults."""
     from sugarl_ros.core.params import from_parameters, parameters
     from sugarl_ros.core.trainer import TrainerConfig, bag_fit
 
     cfg = TrainerConfig()
+    description = described(list(paths)) if config is None and checkpoint is None else None
+    if description is not None:
+        from sugarl_ros.core.agents import family_for
+
+        cfg = from_parameters(TrainerConfig, {**description["parameters"], "backend": description["backend"],
+                                              "agent_family": family_for(description["backend"]).name})
     if config is not None:
         raw = yaml.safe_load(config.read_text())
         if isinstance(raw, dict) and "nodes" in raw:   # a launch config, read as sugarl-launch reads it: its trainer's
-            from sugarl_ros.tools.launch import load
+            from sugarl_ros.core.launch_config import load, parameters_of
 
-            values = next((n.parameters for n in load(str(config), [])[1].nodes if n.name == "trainer"), None)
+            values = parameters_of(load(str(config), [])[1], "trainer")
             if values is None:
                 raise ValueError(f"{config}: a launch config without a trainer node")
         elif isinstance(raw, dict) and len(raw) == 1 and "ros__parameters" in next(iter(raw.values())):
@@ -121,21 +144,13 @@ def agent_fit(config: Path | None, checkpoint: Path | None) -> Fit:
             raise ValueError(f"{config}: neither a launch config nor a params file (node: ros__parameters: ...)")
         known = {p.name for p in parameters(TrainerConfig)}
         cfg = from_parameters(TrainerConfig, {k: v for k, v in values.items() if k in known})
-    fit = bag_fit(cfg)
-    if checkpoint is not None:
-        from sugarl_ros.core.agents.dqn import load_dqn
-        from sugarl_ros.core.agents.drq import CheckpointError, load_agent
+    if checkpoint is None:
+        return bag_fit(cfg)
+    from sugarl_ros.core.agents import family_of_checkpoint
 
-        try:
-            agent = load_agent(checkpoint, "cpu")   # CheckpointError (a ValueError) names the file and the reason
-            fit = Fit.of(agent.cfg, (agent.image_size, agent.image_size), agent.motor_dim)
-        except CheckpointError as drq_error:
-            try:
-                dqn = load_dqn(checkpoint, "cpu")
-            except CheckpointError:
-                raise drq_error from None
-            fit = Fit.of_dqn(dqn.grid, dqn.channels, dqn.motor)
-    return fit
+    family = family_of_checkpoint(checkpoint)   # CheckpointError (a ValueError) names the file and the reason
+    agent = family.load(checkpoint, "cpu")
+    return family.fit(agent.cfg, family.spaces_of(agent))
 
 
 def check(paths: list[Path], fit: Fit, out=None) -> int:
@@ -145,7 +160,7 @@ def check(paths: list[Path], fit: Fit, out=None) -> int:
     skipped = 0
     bags = bags_of(paths)
     if not bags:
-        print(f"no finished bag in {', '.join(map(str, paths))}", file=out)
+        print(f"no finished bag in {', '.join(map(str, paths))} or in any folder below", file=out)
         return 1
     for bag in bags:
         try:
@@ -170,34 +185,22 @@ def check(paths: list[Path], fit: Fit, out=None) -> int:
 SCORE_TOPIC = "sugarl/r_sugarl"   # under the bag's group namespace
 
 
-def score(bag: Path, agent, out: Path, batch_size: int = 256) -> tuple[Path, int]:
+def score(bag: Path, family, agent, out: Path) -> tuple[Path, int]:
     """Write the r_sugarl of every scorable step of `bag` (see the module docstring) to the bag `out`;
-    returns it and the number of steps scored. BagError when the trainer would skip the bag."""
-    import dataclasses
-
-    import numpy as np
+    returns it and the number of steps scored. BagError when the trainer would skip the bag; ValueError
+    when the agent's family scores no views."""
     from rosbags.typesys.stores.ros2_jazzy import std_msgs__msg__Float64 as Float64
 
     from sugarl_ros.core.bags import BagWriter, typestore
-    from sugarl_ros.core.ingest import fill_replay
-    from sugarl_ros.core.replay import ReplayBuffer
 
-    episodes, fit = trainable(bag, Fit.of(agent.cfg, (agent.image_size, agent.image_size), agent.motor_dim))
-    if agent.intrinsics is None and episodes.intrinsics is not None:
-        agent.intrinsics = episodes.intrinsics
-    stamps = [o.stamp for e in episodes.episodes for o in e]     # replay slot i holds observation i
-    cfg = dataclasses.replace(agent.cfg, replay_size=max(len(stamps) + 1, agent.cfg.frame_stack + agent.cfg.n_step + 1))
-    replay = ReplayBuffer.for_agent(cfg, fit.frame_shape, fit.motor_dim, seed=0)
-    fill_replay(replay, episodes)
-    valid = replay.valid_indices()
-    values = np.concatenate([agent.view_rewards(replay.gather(chunk))
-                             for chunk in np.array_split(valid, max(1, -(-len(valid) // batch_size)))]) if len(valid) else []
+    episodes, _ = trainable(bag, family.fit(agent.cfg, family.spaces_of(agent)))
+    scored = family.score_views(agent, episodes)
     topic = f"{group_namespace(bag)}{SCORE_TOPIC}"
     store = typestore()
     with BagWriter(out, {topic: "std_msgs/msg/Float64"}) as writer:
-        for t, value in zip(valid, values):
-            writer.write(topic, stamps[t + 1], store.serialize_cdr(Float64(data=float(value)), "std_msgs/msg/Float64"))
-    return out, len(valid)
+        for stamp, value in scored:
+            writer.write(topic, stamp, store.serialize_cdr(Float64(data=float(value)), "std_msgs/msg/Float64"))
+    return out, len(scored)
 
 
 def group_namespace(bag: Path) -> str:
@@ -212,10 +215,12 @@ def group_namespace(bag: Path) -> str:
 
 
 def score_main(paths: list[Path], checkpoint: Path, out: Path | None) -> int:
-    from sugarl_ros.core.agents.drq import CheckpointError, load_agent
+    from sugarl_ros.core.agents import family_of_checkpoint
+    from sugarl_ros.core.checkpoints import CheckpointError
 
     try:
-        agent = load_agent(checkpoint, "cpu")
+        family = family_of_checkpoint(checkpoint)
+        agent = family.load(checkpoint, "cpu")
     except CheckpointError as exc:
         print(f"sugarl-bag: {exc}", file=sys.stderr)
         return USAGE_ERROR
@@ -223,7 +228,10 @@ def score_main(paths: list[Path], checkpoint: Path, out: Path | None) -> int:
     for bag in bags_of(paths):
         target = (out or checkpoint.parent / "views") / bag.parent.name / f"{bag.name}.update_{agent.updates}"
         try:
-            written, steps = score(bag, agent, target)
+            written, steps = score(bag, family, agent, target)
+        except ValueError as exc:   # the family scores no views
+            print(f"sugarl-bag: {exc}", file=sys.stderr)
+            return USAGE_ERROR
         except BagError as exc:
             failed += 1
             print(f"SKIP {bag}: {str(exc).removeprefix(f'bag {bag}: ')}")
@@ -256,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "score":
         return score_main(args.bags, args.checkpoint, args.out)
     try:
-        fit = agent_fit(args.config, args.checkpoint)
+        fit = agent_fit(args.config, args.checkpoint, args.bags)
     except (OSError, ValueError, yaml.YAMLError) as exc:
         print(f"sugarl-bag: {exc}", file=sys.stderr)
         return USAGE_ERROR

@@ -36,12 +36,16 @@ from PIL import Image as PILImage
 from sugarl_ros.core.bags import finished_bags
 from sugarl_ros.core.ingest import read_episodes
 from sugarl_ros.ros.graph import ros_domain
-from sugarl_ros.tools.evaluate import CAMERA_POLICIES, evaluate, frame_strip, gaze_panels, gaze_point
+from sugarl_ros.core import backends
+from sugarl_ros.core.camera import gaze_point
+from sugarl_ros.core.plots import frame_strip, gaze_panels, pyplot
+from sugarl_ros.tools import evaluate
 from sugarl_ros.tools.experiment import collect_and_train, max_updates_of
-from sugarl_ros.tools.launch import RunInUse, start_or_resume
+from sugarl_ros.core.runs import RunInUse, start_or_resume
 from sugarl_ros.tools.results import TABLE_TOP_Z, iqm_cell, recorded_episodes
 
 ROOT = Path(__file__).resolve().parents[2]
+CAMERAS = backends.backend("robosuite").eval_views   # the demo's configs are robosuite's: its evaluation views
 CONFIGS = {"look": ROOT / "configs" / "look.yaml", "lift": ROOT / "configs" / "demo.yaml"}
 TITLES = {"look": "Learning to look: random arm, env reward off, camera trained by the held-out r_sugarl alone",
           "lift": "Joint SUGARL on Lift: motor and camera policies learn together"}
@@ -92,12 +96,10 @@ def training_gaze(out: Path, count: int = 10) -> tuple[Path, str] | None:
 
 
 def eval_chart(report: dict, path: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     keys = ("arm_visible_fraction", "gripper_in_view_rate", "object_in_view_rate")
-    cameras = [c for c in CAMERA_POLICIES if c in report["results"]]
+    cameras = [c for c in CAMERAS if c in report["results"]]
     views = list(next(iter(report["results"].values())))
     fig, axes = plt.subplots(1, len(views), figsize=(5 * len(views), 3.2), squeeze=False)
     width = 0.8 / len(cameras)
@@ -161,14 +163,14 @@ def evaluation_lines(metrics: dict, keys: tuple[str, ...]) -> list[str]:
              "IQM over the episodes [95% stratified-bootstrap CI] (rliable).", "",
              "| camera | start view | " + " | ".join(k.replace("_", " ") for k in keys) + " | mean return |",
              "|---|---|" + "---|" * (len(keys) + 1)]
-    for camera in (c for c in CAMERA_POLICIES if c in metrics["results"]):
+    for camera in (c for c in CAMERAS if c in metrics["results"]):
         for view, m in metrics["results"][camera].items():
             cells = [iqm_cell(m, k) if k in m["iqm"] else f"{m[k]:.2f}" for k in keys]   # success_rate: a fraction, no CI
             lines.append(f"| {camera} | {view} | " + " | ".join(cells) + f" | {m['mean_return']:.2f} |")
     lines += ["", "Where the learned camera does not beat a baseline (its IQM not above the baseline's, or the CIs overlap):", ""]
     worse = []
     for view, learned in metrics["results"]["learned"].items():
-        for baseline in (c for c in CAMERA_POLICIES if c != "learned" and c in metrics["results"]):
+        for baseline in (c for c in CAMERAS if c != "learned" and c in metrics["results"]):
             other = metrics["results"][baseline][view]
             for key in (k for k in keys if k in learned["iqm"]):
                 if learned["iqm"][key] <= other["iqm"][key]:
@@ -238,9 +240,9 @@ def run_part(part: str, out: Path, quick: bool, episodes: int, timeout: float, r
                                     resume=resume)
     start = time.monotonic()
     horizon = int(overrides.get("nodes.sim_bridge.parameters.horizon", 200))
-    evaluate(str(out / "checkpoints" / "agent.pt"), out / "eval", 1 if quick else episodes, horizon,
-             seed=1000, look_away_deg=60.0, min_fraction=0.0015, config=CONFIGS[part],
-             overrides=[f"{k}={v}" for k, v in overrides.items()])
+    evaluate.run([out / "checkpoints" / "agent.pt"], out / "eval", episodes=1 if quick else episodes, horizon=horizon,
+                 seed=1000, look_away_deg=60.0, min_fraction=0.0015, config=CONFIGS[part],
+                 set=[f"{k}={v}" for k, v in overrides.items()])
     return part_report(part, out, overrides, train_s, time.monotonic() - start, resumed_at)
 
 

@@ -24,8 +24,8 @@ from pathlib import Path
 from tqdm import tqdm
 
 from sugarl_ros.ros.graph import ros_domain
-from sugarl_ros.tools.evaluate import evaluate
-from sugarl_ros.tools.launch import RunInUse, start_or_resume
+from sugarl_ros.tools import evaluate
+from sugarl_ros.core.runs import RunInUse, start_or_resume
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -77,10 +77,9 @@ def collect_and_train(config: Path, out: Path, overrides: dict, timeout: float, 
 def max_updates_of(config: Path, overrides: dict) -> int | None:
     """The trainer's max_updates in a config after its --set overrides (`launch.load`, as sugarl-launch
     reads it), for the progress bar; None without a trainer or a limit."""
-    from sugarl_ros.tools.launch import load
+    from sugarl_ros.core.launch_config import load, parameters_of
 
-    nodes = load(str(config), [f"{k}={v}" for k, v in overrides.items()])[1].nodes
-    limit = next((n.parameters.get("max_updates") for n in nodes if n.name == "trainer"), None)
+    limit = (parameters_of(load(str(config), [f"{k}={v}" for k, v in overrides.items()])[1], "trainer") or {}).get("max_updates")
     return int(limit or 0) or None
 
 
@@ -113,8 +112,8 @@ def run(config: Path, seeds: list[int], out: Path, overrides: dict, episodes: in
         (run_dir / "DONE").write_text(f"{train_s[seed]:.1f} s\n")
     start = time.monotonic()
     checkpoints = [str(out / f"seed_{seed}" / "checkpoints" / "agent.pt") for seed in seeds]
-    evaluate(checkpoints, out / "eval", episodes, horizon, seed=1000, look_away_deg=look_away_deg, min_fraction=min_fraction,
-             config=config, overrides=[f"{k}={v}" for k, v in overrides.items()])
+    evaluate.run(checkpoints, out / "eval", episodes=episodes, horizon=horizon, seed=1000, look_away_deg=look_away_deg,
+                 min_fraction=min_fraction, config=config, set=[f"{k}={v}" for k, v in overrides.items()])
     summary = {"config": str(config), "overrides": overrides, "seeds": seeds,
                "train_s": {str(k): round(v, 1) for k, v in train_s.items()}, "eval_s": round(time.monotonic() - start, 1),
                "eval_episodes": episodes, "eval_horizon": horizon, "cpu_count": os.cpu_count()}

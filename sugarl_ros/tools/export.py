@@ -34,21 +34,22 @@ from pathlib import Path
 import numpy as np
 
 from sugarl_ros.core.bags import BagError
-from sugarl_ros.core.camera import SENSORY_DIM
 from sugarl_ros.core.ingest import Episodes, Fit, trainable
 from sugarl_ros.tools.bag import agent_fit, bags_of
 
 
-def spaces(fit: Fit, depth: bool):
-    """The env's observation space (rgb, pose, and depth if asked) and action space, at the bags' sizes."""
+def spaces(read: list[Episodes], depth: bool):
+    """The env's observation space (rgb, pose, and depth if asked) and action space (the motor, then the
+    sensory values as the step infos hold them: the 5-DoF camera's 5), at the bags' sizes."""
     import gymnasium as gym
 
-    h, w = fit.frame_shape
-    observation = {"rgb": gym.spaces.Box(0, 255, (h, w, 3), np.uint8),
+    first = next(o for e in read for ep in e.episodes for o in ep[1:])
+    h, w, c = first.rgb.shape
+    observation = {"rgb": gym.spaces.Box(0, 255, (h, w, c), np.uint8),
                    "pose": gym.spaces.Box(-np.inf, np.inf, (4, 4), np.float64)}
     if depth:
         observation["depth"] = gym.spaces.Box(0.0, np.inf, (h, w), np.float32)
-    return gym.spaces.Dict(observation), gym.spaces.Box(-1.0, 1.0, (fit.motor_dim + SENSORY_DIM,), np.float32)
+    return gym.spaces.Dict(observation), gym.spaces.Box(-1.0, 1.0, (first.motor.size + first.sensory.size,), np.float32)
 
 
 @contextlib.contextmanager
@@ -123,7 +124,7 @@ def export_minari(bag_paths: list[Path], name: str, fit: Fit, depth: bool = Fals
     buffers, notes = episode_buffers(read, depth)
     for note in notes:
         log(note)
-    observation_space, action_space = spaces(fit, depth)
+    observation_space, action_space = spaces(read, depth)
     with warnings.catch_warnings(), lossless_images():   # no reminders of metadata (author, code link, env spec)
         warnings.simplefilter("ignore", UserWarning)
         dataset = minari.create_dataset_from_buffers(
@@ -147,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--checkpoint", type=Path, help="agent.pt whose image and action sizes the bags must fit")
     args = parser.parse_args(argv)
     try:
-        fit = agent_fit(args.config, args.checkpoint)
+        fit = agent_fit(args.config, args.checkpoint, args.bags)
         export_minari(args.bags, args.name, fit, args.depth)
     except BagError as exc:
         print(f"sugarl-export: {exc}", file=sys.stderr)

@@ -35,6 +35,9 @@ from pathlib import Path
 
 import numpy as np
 
+from sugarl_ros.core import backends
+from sugarl_ros.core.stats import cell, iqm_ci
+
 ROOT = Path(__file__).resolve().parents[2]
 RUNS = ROOT / "runs" / "results"
 DOC = ROOT / "docs" / "results.md"
@@ -71,8 +74,7 @@ def run(name: str, seeds: list[int] | None) -> None:
 
 def iqm_cell(row: dict, key: str) -> str:
     """A table cell for one metric of a metrics.json row: 'IQM [CI low, CI high]'."""
-    low, high = row["ci95"][key]
-    return f"{row['iqm'][key]:.2f} [{low:.2f}, {high:.2f}]"
+    return cell(row["iqm"][key], row["ci95"][key])
 
 
 def _load(runs: Path, name: str) -> tuple[dict, dict] | None:
@@ -298,9 +300,9 @@ def episode_curves(runs: Path, doc: Path, names, stem: str, keys: tuple[str, ...
         for name, seeds in curves.items():
             for seed, rows in seeds.items():
                 writer.writerows([name, seed, r["agent_step"], *(f"{r[key]:.4f}" for key in keys)] for r in rows)
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from sugarl_ros.core.plots import pyplot
+
+    plt = pyplot()
 
     fig, axes = plt.subplots(1, len(keys), figsize=(5.5 * len(keys), 3.6))
     for key, ax in zip(keys, np.atleast_1d(axes)):
@@ -324,10 +326,8 @@ def episode_curves(runs: Path, doc: Path, names, stem: str, keys: tuple[str, ...
 
 
 def _return_cell(row: dict) -> tuple[str, float, list[float]]:
-    from sugarl_ros.tools.evaluate import interval_estimates
-
-    iqm, ci = interval_estimates(row["returns"])
-    return f"{iqm:.2f} [{ci[0]:.2f}, {ci[1]:.2f}]", iqm, ci
+    iqm, ci = iqm_ci(row["returns"])
+    return cell(iqm, ci), iqm, ci
 
 
 def lift_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
@@ -373,8 +373,8 @@ def lift_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
             for view in ("sideview", "look_away"):
                 (_, a, ca), (_, b, cb) = mine[view], theirs[view]
                 if a <= b or ca[0] <= cb[1]:
-                    lines.append(f"- From {view}, lift_sugarl does not beat {name} on return: {a:.2f} [{ca[0]:.2f}, {ca[1]:.2f}] "
-                                 f"against {b:.2f} [{cb[0]:.2f}, {cb[1]:.2f}]" + (" (CIs overlap)" if a > b else "") + ".")
+                    lines.append(f"- From {view}, lift_sugarl does not beat {name} on return: {cell(a, ca)} "
+                                 f"against {cell(b, cb)}" + (" (CIs overlap)" if a > b else "") + ".")
         metrics, _ = loaded["lift_sugarl"]
         lines += ["", f"Where the learned camera stands after {metrics['agent_step']} agent steps ({metrics['updates']} updates), "
                   "lift_sugarl's checkpoint with each camera policy (gripper in view):", "",
@@ -426,22 +426,21 @@ def atari_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
     `runs/atari/` (its summary: returns per seed, human-normalised IQM with CIs, KL, gaze maps), the budget
     against the paper's, the held-out inverse error against the blind guess at the end of training, and
     the plain statement of which method scored best."""
-    from sugarl_ros.tools import atari
-
+    suite = backends.suite("atari")   # the atari backend's runs without ROS (sugarl-atari)
     lines += ["## (d) Active-vision Atari: SUGARL-DQN against a random view and a raster scan (`sugarl-atari`)", ""]
     folder = runs.parent / "atari"
-    if not any(folder.glob("*/*/*/seed_*/eval.json")):
+    if not suite.evaluated(folder):
         lines += ["Not run (`sugarl-atari train --game boxing --method sugarl --steps 50000 --seed 0`, the same for "
                   "`random` and `raster`, then this).", ""]
         return
-    table = atari.summary(folder, echo=False)
+    table = suite.summary(folder, echo=False)
     target = doc.parent / doc.stem / "atari"
     target.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(folder / "summary.json", target / "summary.json")
     for setting, methods in table.items():
         games = sorted(next(iter(methods.values()))["games"])
         configs = [json.loads(p.read_text()) for g in games for m in methods
-                   for p in sorted((folder / g / setting / m).glob("seed_*/config.json"))]
+                   for p in (d / "config.json" for d in suite.seed_dirs(folder / g / setting / m)) if p.exists()]
         steps = sorted({c["steps"] for c in configs})
         first = configs[0]
         games_per_run = sorted({len(e["returns"]) for g in games for m in methods
@@ -460,14 +459,16 @@ def atari_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
                   "|---" * (len(games) + 5) + "|"]
         best = None
         for method, row in methods.items():
-            cells, iqm, kl = atari.method_cells(row, games)
+            cells, iqm, kl = suite.method_cells(row, games)
             per_game = []
             for g in games:   # per game: the blind guess's error depends on the game's action frequencies
                 errors = []
-                for updates in sorted((folder / g / setting / method).glob("seed_*/updates.csv")):
+                for updates in (d / "updates.csv" for d in suite.seed_dirs(folder / g / setting / method)):
+                    if not updates.exists():
+                        continue
                     shutil.copyfile(updates, target / f"{g}_{setting}_{method}_{updates.parent.name}_updates.csv")
                     rows = list(csv.DictReader(updates.open()))
-                    if rows and "inverse_heldout_error" in rows[-1]:
+                    if rows and rows[-1].get("inverse_heldout_error") not in ("", None):   # '': no inverse model
                         errors.append((float(rows[-1]["inverse_heldout_error"]), float(rows[-1]["inverse_blind_error"])))
                 per_game.append(f"{np.mean([e for e, _ in errors]):.3f} / {np.mean([b for _, b in errors]):.3f}"
                                 if errors else "-")
@@ -502,7 +503,9 @@ def episode_length(method_dir: Path) -> str:
     run's steps, over its seeds: where a lost life ends the episode, SUGARL's never-positive r_sugarl pays
     for short ones ('-' without episodes.csv)."""
     means = []
-    for path in sorted(method_dir.glob("seed_*/episodes.csv")):
+    for path in (d / "episodes.csv" for d in backends.suite("atari").seed_dirs(method_dir)):
+        if not path.exists():
+            continue
         rows = [(int(float(r["step"])), int(float(r["length"]))) for r in csv.DictReader(path.open())]
         if rows:
             late = [n for step, n in rows if step >= 0.8 * rows[-1][0]]
@@ -511,7 +514,8 @@ def episode_length(method_dir: Path) -> str:
 
 
 def atari_evals(folder: Path, game: str, setting: str, method: str) -> list[dict]:
-    return [json.loads(p.read_text()) for p in sorted((folder / game / setting / method).glob("seed_*/eval.json"))]
+    return [json.loads((d / "eval.json").read_text()) for d in backends.suite("atari").seed_dirs(folder / game / setting / method)
+            if (d / "eval.json").exists()]
 
 
 def keep_sources(runs: Path, doc: Path) -> None:
@@ -563,7 +567,7 @@ def write(runs: Path = RUNS, doc: Path = DOC) -> Path:
         lines += part
     part = []
     atari_section(part, runs, doc)
-    if part[0] in previous and not any((runs.parent / "atari").glob("*/*/*/seed_*/eval.json")):
+    if part[0] in previous and not backends.suite("atari").evaluated(runs.parent / "atari"):
         part = previous[part[0]]
     lines += part
     doc.parent.mkdir(parents=True, exist_ok=True)

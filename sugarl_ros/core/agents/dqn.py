@@ -10,7 +10,7 @@
   model of the other fold (held out, as SUGARL-DrQ's), so a view earns what it shows, not what a model
   remembers (the reference code scores the batch it has just trained on).
 - Exploration: epsilon-greedy, each head with its own coin (1.0 -> 0.01 over 100k steps).
-- Baselines: a scripted sensory policy (random, raster, static: `fovea.scripted_options`) with Q^o alone
+- Baselines: a scripted sensory policy (random, raster, static: `scripted.scripted_options`) with Q^o alone
   on the env reward; `single_policy`: one head over every (motor, sensory) pair, env reward only.
 
 Numerics as SUGARL-DrQ's `convs` scope: with `bf16` (where the device computes it natively) the
@@ -26,16 +26,23 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from sugarl_ros.core.agents.drq import (OBSERVATION_FIELDS, CheckpointError, _read_checkpoint, _write_atomically, differences, fold_pairs,
-                                        load_all_or_none, native_bf16, sugarl_reward_discrete)
+from sugarl_ros.core import checkpoints
+from sugarl_ros.core.agents.base import AgentFamily
+from sugarl_ros.core.agents.networks import native_bf16
+from sugarl_ros.core.agents.sugarl import fold_pairs, sugarl_reward_discrete
+from sugarl_ros.core.checkpoints import CheckpointError
 from sugarl_ros.core.config import DqnConfig
-from sugarl_ros.core.fovea import STAY, FoveaGrid, scripted_options
+from sugarl_ros.core.fovea import STAY, FoveaGrid
+from sugarl_ros.core.scripted import scripted_options
+from sugarl_ros.core.spaces import Discrete, Spaces
 from sugarl_ros.core.pvm import PVMBuffer, fuse
 from sugarl_ros.core.replay import Batch, ReplayBuffer
 
 DQN_FORMAT = "sugarl_ros.core.agents.dqn/1"
 DQN_ACTING_FORMAT = "sugarl_ros.core.agents.dqn/acting-1"   # the Q network only (SugarlDqnAgent.save_acting)
 HELDOUT_EMA = 0.01
+# the config fields that change what an observation means to the Q network (not just its shape)
+OBSERVATION_FIELDS = ("pvm_mode", "frame_stack", "single_policy")
 
 
 def epsilon(step: int, cfg: DqnConfig) -> float:
@@ -104,12 +111,15 @@ class SugarlDqnAgent:
     (r_sugarl), `update_q`, then the target copy when one is due.
     """
 
+    family_name = "dqn"   # its entry in sugarl_ros.core.agents.FAMILIES
+
     MODULES = ("q", "q_target", "inverse")
     OPTIMISERS = ("q_opt", "inverse_opt")
 
     def __init__(self, motor: int, grid: FoveaGrid, channels: int = 1, cfg: DqnConfig = DqnConfig(),
-                 game: str = "boxing", device: str | None = None, seed: int = 0) -> None:
-        self.cfg, self.grid, self.game = cfg, grid, game
+                 game: str = "boxing", device: str | None = None, seed: int = 0, backend: str = "atari") -> None:
+        self.cfg, self.grid, self.game, self.backend = cfg, grid, game, backend
+        self.intrinsics = None   # a screen: no camera model
         self.motor, self.channels, self.seed = int(motor), int(channels), int(seed)
         self.sensory = grid.options
         self.beta = cfg.beta_for(game)
@@ -306,7 +316,7 @@ class SugarlDqnAgent:
     def state_dict(self) -> dict:
         state = {name: getattr(self, name).state_dict() for name in self.MODULES + self.OPTIMISERS}
         state.update(config=asdict(self.cfg), grid=asdict(self.grid), motor=self.motor, channels=self.channels,
-                     game=self.game, seed=self.seed, step=self.step, updates=self.updates, q_updates=self.q_updates,
+                     game=self.game, backend=self.backend, seed=self.seed, step=self.step, updates=self.updates, q_updates=self.q_updates,
                      last_copy=self._last_copy, action_freq=self.action_freq.cpu(), heldout_error=self.heldout_error,
                      rng=self.rng.bit_generator.state, format=DQN_FORMAT)
         return state
@@ -317,28 +327,25 @@ class SugarlDqnAgent:
         state = self.state_dict()
         if replay is not None:
             state["replay_rng"] = replay.rng.bit_generator.state
-        _write_atomically(state, os.fspath(path))
+        checkpoints.write(state, path)
 
     def save_acting(self, path: str | os.PathLike) -> None:
         """Write the acting weights (the Q network, what a policy needs; ~1/3 of a checkpoint) atomically:
         what the trainer publishes between checkpoints (`load_acting_weights` reads it, `load_dqn` refuses it)."""
         state = {"q": self.q.state_dict(), "config": asdict(self.cfg), "grid": asdict(self.grid), "motor": self.motor,
-                 "channels": self.channels, "game": self.game, "step": self.step, "updates": self.updates,
+                 "channels": self.channels, "game": self.game, "backend": self.backend, "step": self.step, "updates": self.updates,
                  "format": DQN_ACTING_FORMAT}
-        _write_atomically(state, os.fspath(path))
+        checkpoints.write(state, path)
 
 
 def load_dqn(path: str | os.PathLike, device: str | None = None, replay: ReplayBuffer | None = None) -> SugarlDqnAgent:
     """Rebuild a SUGARL-DQN agent from its checkpoint (with `replay`, its sampling RNG too); CheckpointError
     names the file and the reason."""
     path = os.fspath(path)
-    state = _read_checkpoint(path, (DQN_FORMAT, DQN_ACTING_FORMAT))
-    if state.get("format") == DQN_ACTING_FORMAT:
-        raise CheckpointError(f"checkpoint {path} holds acting weights only (the Q network): resume or evaluate from "
-                              "the full checkpoint beside it (agent.pt)")
+    state = checkpoints.read(path, DQN_FORMAT, DQN_ACTING_FORMAT, what="the Q network")
     try:
         agent = SugarlDqnAgent(state["motor"], FoveaGrid(**state["grid"]), state["channels"], DqnConfig(**state["config"]),
-                               state["game"], device, state["seed"])
+                               state["game"], device, state["seed"], state.get("backend", "atari"))
         for name in SugarlDqnAgent.MODULES + SugarlDqnAgent.OPTIMISERS:
             getattr(agent, name).load_state_dict(state[name])
         agent.rng.bit_generator.state = state["rng"]
@@ -358,19 +365,69 @@ def load_acting_weights(agent: SugarlDqnAgent, path: str | os.PathLike) -> int:
     CheckpointError names the file and the reason (another game, view or observation); `agent` is then
     unchanged."""
     path = os.fspath(path)
-    state = _read_checkpoint(path, (DQN_FORMAT, DQN_ACTING_FORMAT))
+    state = checkpoints.read(path, DQN_FORMAT, DQN_ACTING_FORMAT, accept_acting=True)
     try:
-        differ = differences(state["config"], agent.cfg, OBSERVATION_FIELDS)
+        differ = checkpoints.differences(state["config"], agent.cfg, OBSERVATION_FIELDS)
         differ += [f"{k} {state[k]!r} (this agent: {getattr(agent, k)!r})" for k in ("game", "motor", "channels")
                    if state[k] != getattr(agent, k)]
         if state["grid"] != asdict(agent.grid):
             differ.append(f"view {state['grid']} (this agent: {asdict(agent.grid)})")
         if differ:
             raise CheckpointError(f"checkpoint {path} was trained for other observations or actions: {', '.join(differ)}")
-        load_all_or_none({"q": agent.q}, state)
+        checkpoints.load_all_or_none({"q": agent.q}, state)
     except (KeyError, TypeError, RuntimeError) as exc:
         raise CheckpointError(f"checkpoint {path} does not match the agent: {exc}") from exc
     return int(state.get("step", 0))
+
+
+class DqnFamily(AgentFamily):
+    """SUGARL-DQN as a registered family: discrete motor actions and sensory options on a foveal view."""
+
+    name, title, config_type, default_backend = "dqn", "SUGARL-DQN", DqnConfig, "atari"
+    formats = (DQN_FORMAT, DQN_ACTING_FORMAT)
+    update_fields = ("update", "agent_step", "wall_s", "td_loss", "q", "target", "inverse_loss", "inverse_heldout_error",
+                     "inverse_own_error", "inverse_blind_error", "r_sugarl", "epsilon", "updates_per_s")
+    plot_panels = (({"td_loss": "TD"}, "TD loss"), ({"q": "Q(o, a)", "target": "target"}, "Q values (batch mean)"),
+                   ({"inverse_heldout_error": "held-out", "inverse_own_error": "own samples",
+                     "inverse_blind_error": "blind guess"}, "inverse model: 1 - p(a)"),
+                   ({"r_sugarl": "r_sugarl"}, "r_sugarl (batch mean)"))
+
+    def check(self, cfg: DqnConfig, spaces: Spaces) -> None:
+        if not (isinstance(spaces.motor, Discrete) and isinstance(spaces.sensory, Discrete) and spaces.view is not None):
+            raise ValueError(f"agent_family dqn (SUGARL-DQN) needs discrete motor actions and the sensory options of a "
+                             f"foveal view; backend {spaces.backend}'s are {spaces.motor.describe()} and "
+                             f"{spaces.sensory.describe()}")
+        needs = {"raster": "absolute", "static": "relative"}.get(cfg.sensory_policy)
+        if needs and spaces.view.mode != needs:
+            raise ValueError(f"parameter dqn_sensory_policy {cfg.sensory_policy} needs the {needs} sensory mode, "
+                             f"backend {spaces.backend}'s view is {spaces.view.mode}")
+
+    def build(self, cfg: DqnConfig, spaces: Spaces, device: str | None, seed: int, intrinsics=None) -> "SugarlDqnAgent":
+        return SugarlDqnAgent(spaces.motor.n, spaces.view, spaces.channels, cfg, spaces.task, device, seed, spaces.backend)
+
+    def replay(self, agent: "SugarlDqnAgent", seed: int | None) -> ReplayBuffer:
+        return agent.replay(seed=seed)
+
+    def load(self, path, device: str | None = None, replay=None) -> "SugarlDqnAgent":
+        return load_dqn(path, device, replay)
+
+    def load_acting(self, agent: "SugarlDqnAgent", path) -> int:
+        return load_acting_weights(agent, path)
+
+    def spaces_of(self, agent: "SugarlDqnAgent") -> Spaces:
+        return Spaces(agent.backend, Discrete(agent.motor), Discrete(agent.grid.options), agent.channels, agent.grid.frame,
+                      agent.game, view=agent.grid)
+
+    def check_observation(self, cfg: DqnConfig, spaces: Spaces, shape: tuple[int, ...]) -> None:
+        want = (pvm_channels(spaces.channels, cfg), spaces.size, spaces.size)
+        if tuple(shape) != want:
+            raise ValueError(f"the observation is {shape[0]}x{shape[-1]}x{shape[-2]} (channels x width x height), the view's "
+                             f"{want[0]}x{want[2]}x{want[1]} (the backend's frame size and channels, dqn_pvm_mode, "
+                             "dqn_frame_stack)")
+
+    def first_update(self, cfg: DqnConfig) -> int:
+        """Once a batch is stored: its inverse models learn before Q does (`learning_starts`)."""
+        return cfg.batch_size + cfg.update_every
 
 
 # --- the loop without ROS ---------------------------------------------------------------------------

@@ -11,62 +11,39 @@
   unclipped when acting; the std_clip applies to the target-policy noise in the TD target and the
   actor loss; the clamp to [-1, 1] passes gradients straight through.
 
-Numerics: the convolutions run in bfloat16 when `bf16` is on and the device computes bfloat16
-natively (`native_bf16`: CUDA, or a CPU with AMX or AVX512-BF16; elsewhere oneDNN emulates it at ~1/4
-of fp32's speed, so fp32 runs instead). `bf16_scope: all_but_outputs` extends it to the trunks' Linear
-and the hidden layers of every MLP, as mixed precision does on a GPU. Always float32: the last Linear of
-every head (OutputLinear: Q values, action means, inverse predictions), LayerNorm statistics, targets,
-r_sugarl, losses and the optimisers' state (bf16 cannot resolve a 0.01 reward difference at |Q| ~ 60).
+The networks and their numerics are `networks.py`; targets, r_sugarl, losses and the optimisers'
+state are float32 whatever precision the networks run in. The sensory action is continuous of any
+size (the 5-DoF camera's 5); a scripted camera (`scripted.camera_actions`) may replace it.
 """
 from __future__ import annotations
 
-import contextlib
 import os
 from dataclasses import asdict
-from functools import lru_cache
 
 import numpy as np
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
 
+from sugarl_ros.core import checkpoints
+from sugarl_ros.core.agents.base import AgentFamily
+from sugarl_ros.core.agents.networks import (Actor, Critic, Encoder, InverseModels, LSTMEncoder, frozen, native_bf16,
+                                             weight_init)
+from sugarl_ros.core.agents.sugarl import fold_pairs, prediction_error, sugarl_reward
 from sugarl_ros.core.camera import SENSORY_DIM
+from sugarl_ros.core.checkpoints import CheckpointError
 from sugarl_ros.core.config import AgentConfig
-from sugarl_ros.core.durable import write_atomically
 from sugarl_ros.core.pvm import fuse, rotate_into
 from sugarl_ros.core.replay import Batch
+from sugarl_ros.core.scripted import camera_actions
+from sugarl_ros.core.spaces import Box, Spaces
 
-CHECKPOINT_FORMAT = "sugarl_ros.core.agent/3"   # the module's old path: a format name, kept so saved checkpoints load
-ACTING_FORMAT = "sugarl_ros.core.agent/acting-1"   # encoder + actor only (SugarlAgent.save_acting)
-
-# oneDNN's fused convolution + ReLU (inference only); absent in builds without mkldnn.
-_FUSED_CONV_RELU = getattr(getattr(torch.ops, "mkldnn", None), "_convolution_pointwise", None) \
-    if torch.backends.mkldnn.is_available() else None
+CHECKPOINT_FORMAT = "sugarl_ros.core.agents.drq/3"
+ACTING_FORMAT = "sugarl_ros.core.agents.drq/acting-1"   # encoder + actor only (SugarlAgent.save_acting)
+# the ids written before the agent moved to core/agents/drq.py: read as the new ones
+OLD_FORMATS = {"sugarl_ros.core.agent/3": CHECKPOINT_FORMAT, "sugarl_ros.core.agent/acting-1": ACTING_FORMAT}
 
 
 # --- pure functions ------------------------------------------------------------------------------
-def native_bf16(device: torch.device) -> bool:
-    """The device computes bfloat16 natively: CUDA with bf16, or a CPU with AMX or AVX512-BF16 (measured on
-    an AVX-512 CPU without them: a bf16 matmul at ~1/4 of fp32's speed)."""
-    if device.type == "cuda":
-        return torch.cuda.is_bf16_supported()
-    cpu = getattr(torch, "cpu", None)
-    checks = [getattr(cpu, name, None) for name in ("_is_amx_tile_supported", "_is_avx512_bf16_supported")]
-    return any(check() for check in checks if check is not None)
-
-
-def weight_init(m: nn.Module) -> None:
-    """DrQ-v2's init: orthogonal weights (ReLU gain for convolutions), zero biases."""
-    if isinstance(m, nn.Linear):
-        nn.init.orthogonal_(m.weight.data)
-        if m.bias is not None:
-            m.bias.data.fill_(0.0)
-    elif isinstance(m, nn.Conv2d):
-        nn.init.orthogonal_(m.weight.data, nn.init.calculate_gain("relu"))
-        if m.bias is not None:
-            m.bias.data.fill_(0.0)
-
-
 def std_schedule(step: int, cfg: AgentConfig) -> float:
     """Exploration std: linear from std_start at step 0 to std_end at std_steps (DrQ-v2's schedule, which
     also counts the uniform warm-up steps)."""
@@ -110,378 +87,10 @@ def noisy_action(mean: torch.Tensor, std: float, clip: float | None, generator: 
     return clamp_straight_through(mean + noise, -1.0 + 1e-6, 1.0 - 1e-6)
 
 
-RASTER_YAW_CELLS, RASTER_PITCH_CELLS = 5, 3   # grid of camera poses swept by the raster policy
-RASTER_CELL_STEPS = 2                         # agent steps at full speed between neighbouring cells (10 deg)
-RASTER_DWELL = 2                              # steps the camera holds still at each cell
-
-
-@lru_cache(maxsize=1)
-def _raster_cycle() -> np.ndarray:
-    """One period of the raster sweep, (T, 5) sensory actions: from the start view to the first cell,
-    a serpentine over the yaw x pitch grid (holding RASTER_DWELL steps at each cell), back to the start."""
-    half_yaw, half_pitch = RASTER_YAW_CELLS // 2, RASTER_PITCH_CELLS // 2
-    cells = []
-    for row, pitch in enumerate(range(-half_pitch, half_pitch + 1)):
-        yaws = list(range(-half_yaw, half_yaw + 1))
-        cells += [(yaw, pitch) for yaw in (yaws if row % 2 == 0 else yaws[::-1])]
-    actions, here = [], np.zeros(2, int)
-    for i, target in enumerate([*cells, (0, 0)]):
-        goal = np.array(target) * RASTER_CELL_STEPS
-        while np.any(here != goal):
-            move = np.zeros(SENSORY_DIM, np.float32)
-            axis = 0 if here[0] != goal[0] else 1
-            move[3 + axis] = np.sign(goal[axis] - here[axis])
-            here[axis] += int(move[3 + axis])
-            actions.append(move)
-        actions += [np.zeros(SENSORY_DIM, np.float32)] * (RASTER_DWELL if i < len(cells) else 0)
-    return np.stack(actions)
-
-
-def raster_action(episode_step: np.ndarray | int) -> np.ndarray:
-    """The raster policy's sensory action at an agent step of an episode ((5,) or (N,5)); it restarts
-    at every episode from the start view and repeats its sweep if the episode is longer."""
-    cycle = _raster_cycle()
-    return cycle[np.asarray(episode_step) % len(cycle)]
-
-
-def prediction_error(predicted: torch.Tensor, motor: torch.Tensor) -> torch.Tensor:
-    """Mean squared error over the motor dimensions, per sample (...,), in float32."""
-    return (predicted.float() - motor.float()).pow(2).mean(dim=-1)
-
-
-def sugarl_reward(predicted: torch.Tensor, motor: torch.Tensor, kind: str = "negative",
-                  blind_error: float | None = None) -> torch.Tensor:
-    """Per-sample sensorimotor reward from the inverse model's prediction (..., m) of the motor action.
-
-    negative: -mean squared error over the motor dimensions (the paper's); positive (naive ablation):
-    exp(-error), always positive; information: max(0, blind_error - error), what seeing adds over the
-    blind guess (`blind_error`: the held-out error of predicting the mean action, one number, so the
-    reward never pays a motor action for being far from the mean); a view the model cannot read
-    earns 0, exactly as a blank one, and with no `blind_error` (the models have not yet beaten the
-    blind guess) every view earns 0. Shape (...,): one value per sample, never averaged over the batch.
-    """
-    error = prediction_error(predicted, motor)
-    if kind == "information":
-        return torch.zeros_like(error) if blind_error is None else (blind_error - error).clamp(min=0.0)
-    return -error if kind == "negative" else torch.exp(-error)
-
-
-def sugarl_reward_discrete(logits: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-    """Discrete-action variant: -(1 - p(a | o, o')) per sample."""
-    return -(1.0 - torch.softmax(logits.float(), dim=-1).gather(-1, actions.long().unsqueeze(-1)).squeeze(-1))
-
-
-def fold_pairs(fold: torch.Tensor, crossfit: bool) -> list[tuple[int, torch.Tensor, torch.Tensor]]:
-    """(model k, the samples it trains on, the samples it scores) for cross-fitted inverse models: model k
-    trains on fold k and scores the other fold, so no sample's reward comes from a model that trained on
-    it. Without cross-fitting there is one model, training on and scoring every sample."""
-    if not crossfit:
-        every = torch.arange(len(fold), device=fold.device)
-        return [(0, every, every)]
-    return [(k, torch.nonzero(fold == k).squeeze(1), torch.nonzero(fold == 1 - k).squeeze(1)) for k in (0, 1)]
-
-
 def nstep_return(rewards: torch.Tensor, mask: torch.Tensor, gamma: float) -> torch.Tensor:
     """sum_k gamma^k r_{t+k} over the steps inside the episode; rewards and mask (N, n)."""
     powers = gamma ** torch.arange(rewards.shape[1], device=rewards.device, dtype=torch.float32)
     return (rewards.float() * mask.float() * powers).sum(dim=1)
-
-
-# --- networks ------------------------------------------------------------------------------------
-@contextlib.contextmanager
-def frozen(module: nn.Module):
-    """Parameters of `module` need no gradient inside the block (restored after)."""
-    flags = [p.requires_grad for p in module.parameters()]
-    module.requires_grad_(False)
-    try:
-        yield module
-    finally:
-        for p, flag in zip(module.parameters(), flags):
-            p.requires_grad_(flag)
-
-
-def hidden_precision(x: torch.Tensor, bf16: bool):
-    """The region of a module's trunk and hidden MLP layers: bfloat16 autocast with `bf16`
-    (`bf16_scope: all_but_outputs`); their output layers and LayerNorms compute in float32 whatever it says."""
-    return torch.autocast(x.device.type, dtype=torch.bfloat16, enabled=bf16)
-
-
-class OutputLinear(nn.Linear):
-    """A head's last Linear (a Q value, an action mean, an inverse-model prediction): input, weights and
-    result in the weights' dtype (float32) inside a bfloat16 region too (bf16 resolves 0.25 at |Q| ~ 60,
-    coarser than beta * r_sugarl)."""
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        with torch.autocast(x.device.type, enabled=False):
-            return F.linear(x.to(self.weight.dtype), self.weight, self.bias)
-
-
-class FloatLayerNorm(nn.LayerNorm):
-    """LayerNorm whose statistics and result are in its weights' dtype (float32) inside a bfloat16 region too."""
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        with torch.autocast(x.device.type, enabled=False):
-            return F.layer_norm(x.to(self.weight.dtype), self.normalized_shape, self.weight, self.bias, self.eps)
-
-
-def mlp(inp: int, hidden: int, out: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(inp, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), OutputLinear(hidden, out))
-
-
-def trunk(repr_dim: int, feature_dim: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(repr_dim, feature_dim), FloatLayerNorm(feature_dim), nn.Tanh())
-
-
-class Encoder(nn.Module):
-    """DrQ-v2 conv encoder: 4 conv layers of 32 filters (first stride 2) on pixels scaled to [-0.5, 0.5].
-
-    uint8 (or float 0..255) pixels (N,C,H,W) -> float32 features (N, repr_dim). With `bf16` the
-    convolutions run in bfloat16 (autocast); the features come out float32. With `difference` the input
-    is a frame pair (o, o'), channels C/2 each, and the first convolution's weights read o' and o' - o.
-    """
-
-    def __init__(self, channels: int, image_size: int, bf16: bool = False, difference: bool = False) -> None:
-        super().__init__()
-        self.bf16 = bf16
-        self.difference = difference
-        self.first = nn.Conv2d(channels, 32, 3, stride=2)
-        self.rest = nn.Sequential(nn.ReLU(), nn.Conv2d(32, 32, 3, stride=1), nn.ReLU(),
-                                  nn.Conv2d(32, 32, 3, stride=1), nn.ReLU(),
-                                  nn.Conv2d(32, 32, 3, stride=1), nn.ReLU())
-        side = (image_size - 3) // 2 + 1 - 6
-        if side < 1:
-            raise ValueError(f"image size {image_size} is too small for the encoder (at least 17 pixels)")
-        self.repr_dim = 32 * side * side
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """The scaling x / 255 - 0.5 is folded into the first (unpadded) convolution's weights and bias:
-        the same function, without two full-size elementwise passes over the input. Without autograd
-        on the CPU, oneDNN's fused conv+ReLU runs each layer in one pass (same result)."""
-        dtype = torch.bfloat16 if self.bf16 else torch.float32
-        weight = self.first.weight
-        if self.difference:   # weights (W_frame, W_diff) on (o', o' - o) are (-W_diff, W_frame + W_diff) on (o, o')
-            half = weight.shape[1] // 2
-            weight = torch.cat([-weight[:, half:], weight[:, :half] + weight[:, half:]], dim=1)
-        w, b = weight * (1.0 / 255.0), self.first.bias - 0.5 * weight.sum(dim=(1, 2, 3))
-        x = obs.to(dtype, memory_format=torch.channels_last)
-        if not torch.is_grad_enabled() and x.device.type == "cpu" and _FUSED_CONV_RELU is not None:
-            convs = [(w, b, 2)] + [(m.weight, m.bias, 1) for m in self.rest if isinstance(m, nn.Conv2d)]
-            for weight, bias, stride in convs:
-                x = _FUSED_CONV_RELU(x, weight.to(dtype), bias.to(dtype), [0, 0], [stride, stride], [1, 1], 1, "relu", [], "")
-        else:
-            with torch.autocast(x.device.type, dtype=torch.bfloat16, enabled=self.bf16):
-                x = self.rest(F.conv2d(x, w, b, stride=2))
-        # Flatten in (H, W, C) order: a view for channels_last maps (no copy), and just as good a feature order.
-        return x.permute(0, 2, 3, 1).flatten(1).float()
-
-
-class LSTMEncoder(nn.Module):
-    """PVM `lstm`: the conv encoder on each frame, a small neck (Linear + LayerNorm + tanh to `neck`
-    features per frame), then an LSTM over the B frames (oldest first); its last output is the feature."""
-
-    def __init__(self, frames: int, image_size: int, neck: int, hidden: int, bf16: bool = False) -> None:
-        super().__init__()
-        self.frames = frames
-        self.conv = Encoder(3, image_size, bf16)
-        self.neck = trunk(self.conv.repr_dim, neck)
-        self.lstm = nn.LSTM(neck, hidden, batch_first=True)
-        self.repr_dim = hidden
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """obs (N, 3B, H, W): the B frames' channels, oldest first."""
-        n = obs.shape[0]
-        per_frame = self.neck(self.conv(obs.reshape(n * self.frames, 3, *obs.shape[-2:])))
-        out, _ = self.lstm(per_frame.reshape(n, self.frames, -1))
-        return out[:, -1]
-
-
-class Actor(nn.Module):
-    """One trunk; a motor head and a sensory head, each its own MLP (or one MLP over both actions for
-    the single-policy ablation). Returns the tanh means (motor (N,m), sensory (N,5))."""
-
-    def __init__(self, repr_dim: int, motor_dim: int, cfg: AgentConfig, bf16_hidden: bool = False) -> None:
-        super().__init__()
-        self.motor_dim, self.bf16_hidden = motor_dim, bf16_hidden
-        self.trunk = trunk(repr_dim, cfg.feature_dim)
-        if cfg.single_policy:
-            self.heads = nn.ModuleList([mlp(cfg.feature_dim, cfg.hidden_dim, motor_dim + SENSORY_DIM)])
-        else:
-            self.heads = nn.ModuleList([mlp(cfg.feature_dim, cfg.hidden_dim, motor_dim),
-                                        mlp(cfg.feature_dim, cfg.hidden_dim, SENSORY_DIM)])
-
-    def forward(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        with hidden_precision(h, self.bf16_hidden):
-            z = self.trunk(h)
-            mean = torch.tanh(torch.cat([head(z) for head in self.heads], dim=-1))
-        return mean[:, : self.motor_dim], mean[:, self.motor_dim:]
-
-
-class Critic(nn.Module):
-    """Factored twin critic on one trunk: Q^o_i(z, a^o) and Q^s_i(z, a^s), i = 1, 2 (Q^o never sees the
-    sensory action, Q^s never the motor action); single-policy ablation: Q_i(z, a^o, a^s).
-
-    The heads form *groups*, each fit to one TD target: joint learning [Q^o + Q^s]; separate [Q^o], [Q^s];
-    single policy [Q]. `forward` gives each group's twins (Q_1, Q_2), the sums of its heads' copies i,
-    for the critic loss; `values` gives each group's value for the TD target and the actor loss: the
-    minimum over the twins of those sums, min_i (Q^o_i + Q^s_i) for a joint group. Clipped double Q
-    belongs on what is fitted: only the sums are, so the twins may split a state value f_i(o) between
-    their heads any way, and the per-head min_i Q^o_i + min_i Q^s_i of the reference code subtracts about
-    |f_1 - f_2| from every target, compounding over ~1/(1-gamma) steps (`split_gap` measures it).
-    """
-
-    def __init__(self, repr_dim: int, motor_dim: int, cfg: AgentConfig, bf16_hidden: bool = False) -> None:
-        super().__init__()
-        self.trunk = trunk(repr_dim, cfg.feature_dim)
-        self.single, self.joint, self.bf16_hidden = cfg.single_policy, cfg.joint_learning, bf16_hidden
-        f, hid = cfg.feature_dim, cfg.hidden_dim
-        if self.single:
-            self.q_joint = nn.ModuleList([mlp(f + motor_dim + SENSORY_DIM, hid, 1) for _ in range(2)])
-        else:
-            self.q_motor = nn.ModuleList([mlp(f + motor_dim, hid, 1) for _ in range(2)])
-            self.q_sensory = nn.ModuleList([mlp(f + SENSORY_DIM, hid, 1) for _ in range(2)])
-
-    def heads(self, h: torch.Tensor, motor: torch.Tensor, sensory: torch.Tensor) -> dict[str, tuple[torch.Tensor, ...]]:
-        """The raw twin heads: {"motor": (Q^o_1, Q^o_2), "sensory": (Q^s_1, Q^s_2)} or {"joint": (Q_1, Q_2)}."""
-        with hidden_precision(h, self.bf16_hidden):
-            z = self.trunk(h)
-            run = lambda qs, *a: tuple(q(torch.cat([z, *a], dim=-1)).squeeze(-1) for q in qs)  # noqa: E731
-            if self.single:
-                return {"joint": run(self.q_joint, motor, sensory)}
-            return {"motor": run(self.q_motor, motor), "sensory": run(self.q_sensory, sensory)}
-
-    def groups(self) -> list[tuple[str, ...]]:
-        if self.single:
-            return [("joint",)]
-        return [("motor", "sensory")] if self.joint else [("motor",), ("sensory",)]
-
-    def forward(self, h: torch.Tensor, motor: torch.Tensor, sensory: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
-        return self.twins(self.heads(h, motor, sensory))
-
-    def twins(self, q: dict[str, tuple[torch.Tensor, ...]]) -> list[tuple[torch.Tensor, torch.Tensor]]:
-        """Each group's twins (Q_1, Q_2) from the raw heads: the sums of its heads' copies i."""
-        return [tuple(sum(q[name][i] for name in group) for i in range(2)) for group in self.groups()]
-
-    def values(self, h: torch.Tensor, motor: torch.Tensor, sensory: torch.Tensor) -> list[torch.Tensor]:
-        """Each group's value for the TD target and the actor loss (see the class docstring)."""
-        return [torch.min(*twins) for twins in self.forward(h, motor, sensory)]
-
-    def split_gap(self, q: dict[str, tuple[torch.Tensor, ...]]) -> float:
-        """Mean of min_i (Q^o_i + Q^s_i) - (min_i Q^o_i + min_i Q^s_i) of the joint group, from the raw heads
-        (0 without one): how far a per-head min would pull the target down, because only the sums are
-        fitted and the twins may split a state value between their heads any way."""
-        if self.single or not self.joint:
-            return 0.0
-        (q1, q2), = self.twins(q)
-        return float((torch.min(q1, q2) - torch.min(*q["motor"]) - torch.min(*q["sensory"])).detach().mean())
-
-
-class InverseModel(nn.Module):
-    """u(o_t, o_{t+1}) -> motor action a_t (tanh).
-
-    own_encoder (the paper's text): its own conv encoder on the two consecutive single frames (6
-    channels), a trunk and an MLP. The trunk reads every conv feature (`inverse_readout: flatten`,
-    DrQ-v2's) or each channel's mean and max over the image (`pool`: where the arm is in the image does
-    not change how a motion looks, and 64 features leave far less to memorise than 39,200).
-    shared_features (the reference code): a trunk on the concatenated, *detached* shared-encoder
-    features of the PVM observations o_t and o_{t+1} (2 repr_dim -> 2 feature_dim), then an MLP.
-    """
-
-    def __init__(self, motor_dim: int, image_size: int, repr_dim: int, cfg: AgentConfig, bf16: bool = False,
-                 bf16_hidden: bool = False) -> None:
-        super().__init__()
-        self.own_encoder, self.bf16_hidden = cfg.inverse_input == "own_encoder", bf16_hidden
-        self.pool = self.own_encoder and cfg.inverse_readout == "pool"
-        if self.own_encoder:
-            self.encoder = Encoder(6, image_size, bf16, difference=cfg.inverse_frames == "difference")
-            self.trunk = trunk(2 * 32 if self.pool else self.encoder.repr_dim, cfg.feature_dim)
-            self.head = mlp(cfg.feature_dim, cfg.hidden_dim, motor_dim)
-        else:
-            self.trunk = trunk(2 * repr_dim, 2 * cfg.feature_dim)
-            self.head = mlp(2 * cfg.feature_dim, cfg.hidden_dim, motor_dim)
-
-    def forward(self, first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
-        """own_encoder: frames (N,3,H,W) uint8; shared_features: shared-encoder features (N, repr_dim)."""
-        if self.own_encoder:
-            return self.pairs(torch.cat([first, second], dim=1))
-        # the trunk's Linear on [first, second] as two matmuls on its weight's halves: the same sum,
-        # without writing a (N, 2 repr_dim) concatenation of the features first
-        linear, half = self.trunk[0], first.shape[-1]
-        with hidden_precision(first, self.bf16_hidden):
-            joined = F.linear(first, linear.weight[:, :half]) + F.linear(second, linear.weight[:, half:], linear.bias)
-            return torch.tanh(self.head(self.trunk[1:](joined)))
-
-    def pairs(self, frames: torch.Tensor) -> torch.Tensor:
-        """own_encoder on frame pairs already joined: (N,6,H,W) uint8, o_t's channels then o_{t+1}'s.
-        With `inverse_frames: difference` the encoder reads o_{t+1} / 255 - 0.5 and (o_{t+1} - o_t) / 255
-        instead: the same information, but the motion is there from the first convolution rather than
-        something to discover (done on the first convolution's weights: no copy of the frames)."""
-        features = self.encoder(frames)
-        if self.pool:   # (N, H'W'32) in (H, W, C) order -> each channel's mean and max over the image
-            maps = features.unflatten(1, (-1, 32))
-            features = torch.cat([maps.mean(1), maps.amax(1)], dim=1)
-        with hidden_precision(features, self.bf16_hidden):
-            return torch.tanh(self.head(self.trunk(features)))
-
-
-HELDOUT_EMA = 0.02   # update rate of the running held-out and blind errors (about the last 50 updates)
-GATE_AFTER = round(2 / HELDOUT_EMA)   # updates before the gate may open: the running errors average ~50 batches by then
-
-
-class InverseModels(nn.Module):
-    """The inverse models behind r_sugarl and what they are measured by.
-
-    With `sugarl_heldout` there are two, cross-fitted: every episode belongs to one of two folds (a
-    fixed hash, `replay.fold_of`), model k trains only on fold k's transitions and scores only the
-    other fold's. So a transition's reward always comes from a model that never trained on it, and
-    measures what its view shows rather than what a model remembers (a memorising model drives its
-    own training error to ~0 whatever the view). Without it, one model trains on and scores the same
-    samples (the paper's code).
-
-    Running measures (buffers, so checkpoints keep them), all on transitions the scoring model did
-    not train on: `heldout_error` of the inverse models, `blind_error` of the blind guess (the running
-    mean action, which sees no image), and `informative_since`, the update at which the held-out error
-    first fell below (1 - `informative_margin`) x the blind guess (-1: not yet). Not before update
-    GATE_AFTER: until then the running errors hold a few batches' noise (a seed opened the gate at
-    update 1, 5% margin or not); the margin keeps a later noisy crossing out. The `information`
-    reward is 0 until then.
-    """
-
-    def __init__(self, motor_dim: int, image_size: int, repr_dim: int, cfg: AgentConfig, bf16: bool = False,
-                 bf16_hidden: bool = False) -> None:
-        super().__init__()
-        self.models = nn.ModuleList([InverseModel(motor_dim, image_size, repr_dim, cfg, bf16, bf16_hidden)
-                                     for _ in range(2 if cfg.sugarl_heldout else 1)])
-        self.own_encoder = self.models[0].own_encoder
-        self.margin = cfg.informative_margin
-        self.register_buffer("action_mean", torch.full((motor_dim,), float("nan")))
-        self.register_buffer("blind_error", torch.tensor(float("nan")))
-        self.register_buffer("heldout_error", torch.tensor(float("nan")))
-        self.register_buffer("informative_since", torch.tensor(-1, dtype=torch.int64))
-
-    @property
-    def crossfit(self) -> bool:
-        return len(self.models) == 2
-
-    @property
-    def informative(self) -> bool:
-        return int(self.informative_since) >= 0
-
-    @torch.no_grad()
-    def track(self, heldout: torch.Tensor, motor: torch.Tensor, update: int) -> dict[str, float]:
-        """Update the running measures from one batch: `heldout` (N,) errors of the scoring models and the
-        motor actions (N, m) they predicted. The blind guess is scored before this batch moves its mean."""
-        first = not bool(torch.isfinite(self.action_mean).all()) or not bool(torch.isfinite(self.heldout_error))
-        blind = prediction_error(self.action_mean.expand_as(motor), motor).mean()
-        if first:
-            self.action_mean.copy_(motor.float().mean(0))
-            self.heldout_error.copy_(heldout.mean())
-            return {"inverse_heldout_error": float(heldout.mean())}
-        self.heldout_error.lerp_(heldout.mean(), HELDOUT_EMA)
-        self.blind_error.copy_(blind if not bool(torch.isfinite(self.blind_error)) else self.blind_error.lerp(blind, HELDOUT_EMA))
-        self.action_mean.lerp_(motor.float().mean(0), HELDOUT_EMA)
-        if not self.informative and update >= GATE_AFTER and bool(self.heldout_error < (1.0 - self.margin) * self.blind_error):
-            self.informative_since.fill_(update)
-        return {"inverse_heldout_error": float(heldout.mean()), "inverse_blind_error": float(blind)}
 
 
 # --- the agent -----------------------------------------------------------------------------------
@@ -493,13 +102,16 @@ class SugarlAgent:
     `update_inverse`, `update_critic`, `update_actor`, then the soft target update.
     """
 
+    family_name = "drq"   # its entry in sugarl_ros.core.agents.FAMILIES
+
     MODULES = ("encoder", "actor", "critic", "critic_target", "inverse")
     OPTIMISERS = ("encoder_opt", "actor_opt", "critic_opt", "inverse_opt")
 
     def __init__(self, motor_dim: int, image_size: int, cfg: AgentConfig = AgentConfig(), task: str = "Lift",
                  device: str | None = None, intrinsics: np.ndarray | None = None, action_repeat: int = 2,
-                 seed: int = 0) -> None:
+                 seed: int = 0, sensory_dim: int = SENSORY_DIM, backend: str = "robosuite") -> None:
         self.cfg, self.task, self.motor_dim, self.image_size = cfg, task, motor_dim, image_size
+        self.sensory_dim, self.backend = int(sensory_dim), backend
         self.action_repeat, self.seed = action_repeat, seed
         self.intrinsics = None if intrinsics is None else np.asarray(intrinsics, np.float64)
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
@@ -528,9 +140,9 @@ class SugarlAgent:
             encoder = Encoder(3 if cfg.pvm_mode == "max" else 3 * cfg.frame_stack, self.image_size, self.bf16)
         self.encoder = encoder
         hidden = self.bf16_hidden
-        self.actor = Actor(encoder.repr_dim, self.motor_dim, cfg, hidden)
-        self.critic = Critic(encoder.repr_dim, self.motor_dim, cfg, hidden)
-        self.critic_target = Critic(encoder.repr_dim, self.motor_dim, cfg, hidden)
+        self.actor = Actor(encoder.repr_dim, self.motor_dim, self.sensory_dim, cfg, hidden)
+        self.critic = Critic(encoder.repr_dim, self.motor_dim, self.sensory_dim, cfg, hidden)
+        self.critic_target = Critic(encoder.repr_dim, self.motor_dim, self.sensory_dim, cfg, hidden)
         self.inverse = InverseModels(self.motor_dim, self.image_size, encoder.repr_dim, cfg, self.bf16, hidden)
         for name in ("encoder", "actor", "critic", "inverse"):
             getattr(self, name).apply(weight_init)
@@ -566,7 +178,7 @@ class SugarlAgent:
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, explore: bool = True, episode_step: int = 0) -> tuple[np.ndarray, np.ndarray]:
-        """Motor (m,) and sensory (5,) actions in [-1, 1] for one fused PVM observation.
+        """Motor (m,) and sensory (s,) actions in [-1, 1] for one fused PVM observation.
 
         explore=True is one agent step of training (and advances `step`): uniform random motor actions before
         `learning_starts` and the `warmup_camera`'s sensory ones (`warmup_sensory`), then the means plus
@@ -605,15 +217,15 @@ class SugarlAgent:
         actor's first steps drove the turn to its limit, in whichever direction the untrained slope said)."""
         kind = self.cfg.warmup_camera
         if kind == "uniform":
-            return self.rng.uniform(-1, 1, SENSORY_DIM).astype(np.float32)
+            return self.rng.uniform(-1, 1, self.sensory_dim).astype(np.float32)
         if kind == "sweep":
             if episode_step == 0 or self._sweep is None:
-                self._sweep = (self.rng.uniform(-1, 1, SENSORY_DIM).astype(np.float32),
+                self._sweep = (self.rng.uniform(-1, 1, self.sensory_dim).astype(np.float32),
                                int(self.rng.integers(0, self.cfg.warmup_sweep_steps + 1)))
             action, steps = self._sweep
             if episode_step < steps:
                 return action.copy()
-        return np.zeros(SENSORY_DIM, np.float32)
+        return np.zeros(self.sensory_dim, np.float32)
 
     def scripted_motor(self, n: int) -> np.ndarray | None:
         """The diagnostic random motor policy's fresh actions (n, m) of amplitude random_motor_scale per
@@ -626,15 +238,11 @@ class SugarlAgent:
         return (self.rng.uniform(-1, 1, (n, self.motor_dim)) * self._motor_scale).astype(np.float32)
 
     def scripted_sensory(self, episode_steps: np.ndarray) -> np.ndarray | None:
-        """The scripted camera policy's actions (N,5) at these episode steps; None for the learned one."""
-        kind, n = self.cfg.sensory_policy, len(episode_steps)
-        if kind == "fixed":
-            return np.zeros((n, SENSORY_DIM), np.float32)
-        if kind == "random":
-            return self.rng.uniform(-1, 1, (n, SENSORY_DIM)).astype(np.float32)
-        if kind == "raster":
-            return raster_action(episode_steps).astype(np.float32)
-        return None
+        """The scripted camera policy's actions (N, s) at these episode steps (`scripted.camera_actions`);
+        None for the learned one."""
+        if self.cfg.sensory_policy == "learned":
+            return None
+        return camera_actions(self.cfg.sensory_policy, episode_steps, self.rng, self.sensory_dim)
 
     def updates_due(self) -> int:
         """Updates owed at the current step: one at learning_starts, then one every update_every steps."""
@@ -866,6 +474,7 @@ class SugarlAgent:
         """Everything a resumed run needs: modules, optimisers, counters, config and RNG states."""
         state = {name: getattr(self, name).state_dict() for name in self.MODULES + self.OPTIMISERS}
         state.update(config=asdict(self.cfg), task=self.task, motor_dim=self.motor_dim, image_size=self.image_size,
+                     sensory_dim=self.sensory_dim, backend=self.backend,
                      intrinsics=None if self.intrinsics is None else torch.as_tensor(self.intrinsics),
                      action_repeat=self.action_repeat, seed=self.seed, step=self.step, updates=self.updates,
                      rng={"torch": self.generator.get_state(), "numpy": self.rng.bit_generator.state},
@@ -879,70 +488,21 @@ class SugarlAgent:
         state = self.state_dict()
         if replay is not None:
             state["replay_rng"] = replay.rng.bit_generator.state
-        _write_atomically(state, os.fspath(path))
+        checkpoints.write(state, path)
 
     def save_acting(self, path: str | os.PathLike) -> None:
         """Write the acting weights (encoder and actor, what a policy needs; ~1/5 of a checkpoint at the
         paper's sizes) atomically: what the trainer publishes every few tens of updates so that
         policies act on current weights (`load_policy_weights` reads it; `load_agent` refuses it)."""
         state = {"encoder": self.encoder.state_dict(), "actor": self.actor.state_dict(), "config": asdict(self.cfg),
-                 "task": self.task, "motor_dim": self.motor_dim, "image_size": self.image_size, "step": self.step,
+                 "task": self.task, "motor_dim": self.motor_dim, "image_size": self.image_size,
+                 "sensory_dim": self.sensory_dim, "backend": self.backend, "step": self.step,
                  "updates": self.updates, "format": ACTING_FORMAT}
-        _write_atomically(state, os.fspath(path))
-
-
-def _write_atomically(state: dict, path: str) -> None:
-    def write(f) -> None:
-        try:
-            torch.save(state, f)
-        except RuntimeError as exc:   # torch's zip writer turns a failed write (a full disk) into a RuntimeError
-            if isinstance(exc.__context__, OSError):
-                raise OSError(exc.__context__.errno, exc.__context__.strerror) from exc
-            raise
-
-    write_atomically(path, write)
-
-
-class CheckpointError(ValueError):
-    """A checkpoint that cannot be loaded; the message names the file and the reason."""
-
-
-def _read_checkpoint(path: str, formats: tuple[str, ...] = (CHECKPOINT_FORMAT,)) -> dict:
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError as exc:
-        raise CheckpointError(f"checkpoint {path}: no such file") from exc
-    except Exception as exc:
-        raise CheckpointError(f"checkpoint {path} is damaged or not a torch checkpoint: {exc}") from exc
-    found = state.get("format") if isinstance(state, dict) else None
-    if found == ACTING_FORMAT and ACTING_FORMAT not in formats and CHECKPOINT_FORMAT in formats:
-        raise CheckpointError(f"checkpoint {path} holds acting weights only (encoder and actor): resume or evaluate "
-                              f"from the full checkpoint beside it (agent.pt)")
-    if found not in formats:
-        raise CheckpointError(f"checkpoint {path} is not a {formats[0]} checkpoint (format {found!r})")
-    return state
+        checkpoints.write(state, path)
 
 
 # the config fields that change what an observation means to the networks (not just their shapes)
 OBSERVATION_FIELDS = ("pvm_mode", "frame_stack", "single_policy")
-
-
-def differences(theirs: dict, cfg, fields: tuple[str, ...]) -> list[str]:
-    """'field theirs (this agent: ours)' for each of `fields` where a checkpoint's config differs from `cfg`."""
-    return [f"{k} {theirs[k]!r} (this agent: {getattr(cfg, k)!r})" for k in fields if theirs[k] != getattr(cfg, k)]
-
-
-def load_all_or_none(modules: dict[str, nn.Module], state: dict) -> None:
-    """Load state[name] into each module; if one does not fit (RuntimeError), every module gets its own
-    weights back before the error goes on, so a failed hot reload leaves the agent as it was."""
-    backup = {name: {k: v.clone() for k, v in m.state_dict().items()} for name, m in modules.items()}
-    try:
-        for name, module in modules.items():
-            module.load_state_dict(state[name])
-    except RuntimeError:
-        for name, weights in backup.items():
-            modules[name].load_state_dict(weights)
-        raise
 
 
 def load_policy_weights(agent: SugarlAgent, path: str | os.PathLike) -> int:
@@ -951,14 +511,15 @@ def load_policy_weights(agent: SugarlAgent, path: str | os.PathLike) -> int:
     checkpoint's agent step. Full checkpoints and acting weights (`save_acting`) both load.
     CheckpointError names the file and the reason; `agent` is then unchanged."""
     path = os.fspath(path)
-    state = _read_checkpoint(path, (CHECKPOINT_FORMAT, ACTING_FORMAT))
+    state = checkpoints.read(path, CHECKPOINT_FORMAT, ACTING_FORMAT, accept_acting=True, aliases=OLD_FORMATS)
     try:
-        differ = differences(state["config"], agent.cfg, OBSERVATION_FIELDS)
-        differ += [f"{k} {state[k]} (this agent: {getattr(agent, k)})" for k in ("motor_dim", "image_size")
+        differ = checkpoints.differences(state["config"], agent.cfg, OBSERVATION_FIELDS)
+        state.setdefault("sensory_dim", SENSORY_DIM)   # checkpoints written before it was saved: the 5-DoF camera's
+        differ += [f"{k} {state[k]} (this agent: {getattr(agent, k)})" for k in ("motor_dim", "image_size", "sensory_dim")
                    if state[k] != getattr(agent, k)]
         if differ:
             raise CheckpointError(f"checkpoint {path} was trained for other observations: {', '.join(differ)}")
-        load_all_or_none({name: getattr(agent, name) for name in ("encoder", "actor")}, state)
+        checkpoints.load_all_or_none({name: getattr(agent, name) for name in ("encoder", "actor")}, state)
     except (KeyError, TypeError, RuntimeError) as exc:
         raise CheckpointError(f"checkpoint {path} does not match the agent: {exc}") from exc
     return int(state.get("step", 0))
@@ -968,12 +529,13 @@ def load_agent(path: str | os.PathLike, device: str | None = None, replay=None) 
     """Rebuild an agent (weights, optimisers, counters, config, RNG states) from a checkpoint
     (weights_only load). With `replay`, its sampling RNG state is restored too."""
     path = os.fspath(path)
-    state = _read_checkpoint(path)
+    state = checkpoints.read(path, CHECKPOINT_FORMAT, ACTING_FORMAT, aliases=OLD_FORMATS, what="encoder and actor")
     try:
         cfg = AgentConfig(**state["config"])
         k = state.get("intrinsics")
         agent = SugarlAgent(state["motor_dim"], state["image_size"], cfg, state["task"], device,
-                            None if k is None else k.numpy(), state["action_repeat"], state["seed"])
+                            None if k is None else k.numpy(), state["action_repeat"], state["seed"],
+                            state.get("sensory_dim", SENSORY_DIM), state.get("backend", "robosuite"))
         for name in SugarlAgent.MODULES + SugarlAgent.OPTIMISERS:
             getattr(agent, name).load_state_dict(state[name])
         agent.generator.set_state(state["rng"]["torch"])
@@ -984,3 +546,79 @@ def load_agent(path: str | os.PathLike, device: str | None = None, replay=None) 
         raise CheckpointError(f"checkpoint {path} does not match the agent: {exc}") from exc
     agent.step, agent.updates = int(state["step"]), int(state["updates"])
     return agent
+
+
+class DrqFamily(AgentFamily):
+    """SUGARL-DrQ as a registered family: continuous motor and sensory actions, sizes from the data."""
+
+    name, title, config_type, default_backend = "drq", "SUGARL-DrQ", AgentConfig, "robosuite"
+    formats = (CHECKPOINT_FORMAT, ACTING_FORMAT, *OLD_FORMATS)
+    update_fields = ("update", "agent_step", "wall_s", "critic_loss", "actor_loss", "inverse_loss", "inverse_heldout_error",
+                     "inverse_blind_error", "informative_since", "r_sugarl", "nstep_r_sugarl", "nstep_r_env", "q",
+                     "q_split_gap", "reward_env", "std", "updates_per_s")
+    plot_panels = (({"critic_loss": "critic"}, "critic loss"), ({"actor_loss": "actor"}, "actor loss"),
+                   ({"inverse_loss": "training", "inverse_heldout_error": "held-out", "inverse_blind_error": "blind guess"},
+                    "inverse-model error"),
+                   ({"nstep_r_env": "r_env", "nstep_r_sugarl": "beta r_sugarl"}, "n-step returns (batch mean)"))
+
+    def check(self, cfg: AgentConfig, spaces: Spaces) -> None:
+        if not (isinstance(spaces.motor, Box) and isinstance(spaces.sensory, Box)):
+            raise ValueError(f"agent_family drq (SUGARL-DrQ) needs continuous motor and sensory actions; backend "
+                             f"{spaces.backend}'s are {spaces.motor.describe()} and {spaces.sensory.describe()}")
+        if cfg.sensory_policy == "raster" and spaces.sensory.size != SENSORY_DIM:
+            raise ValueError(f"sensory_policy raster sweeps a 5-DoF camera; backend {spaces.backend}'s sensory action is "
+                             f"{spaces.sensory.describe()}")
+
+    def build(self, cfg: AgentConfig, spaces: Spaces, device: str | None, seed: int,
+              intrinsics: np.ndarray | None = None) -> SugarlAgent:
+        return SugarlAgent(spaces.motor.size, spaces.size, cfg, spaces.task, device, intrinsics, spaces.action_repeat, seed,
+                           spaces.sensory.size, spaces.backend)
+
+    def replay(self, agent: SugarlAgent, seed: int | None):
+        from sugarl_ros.core.replay import ReplayBuffer
+
+        return ReplayBuffer.for_agent(agent.cfg, (agent.image_size, agent.image_size), agent.motor_dim, seed=seed,
+                                      sensory_dim=agent.sensory_dim)
+
+    def fit(self, cfg: AgentConfig, spaces: Spaces):
+        import dataclasses
+
+        return dataclasses.replace(super().fit(cfg, spaces), geometry=cfg.pvm_mode.startswith("reproject"),
+                                   poses=bool(cfg.inverse_stabilise))
+
+    def load(self, path, device: str | None = None, replay=None) -> SugarlAgent:
+        return load_agent(path, device, replay)
+
+    def load_acting(self, agent: SugarlAgent, path) -> int:
+        return load_policy_weights(agent, path)
+
+    def spaces_of(self, agent: SugarlAgent) -> Spaces:
+        return Spaces(agent.backend, Box(agent.motor_dim), Box(agent.sensory_dim), 3, agent.image_size, agent.task,
+                      agent.action_repeat)
+
+    def first_update(self, cfg: AgentConfig) -> int:
+        return cfg.learning_starts
+
+    def score_views(self, agent: SugarlAgent, episodes, batch_size: int = 256) -> list[tuple[int, float]]:
+        """(stamp of o_t+1, r_sugarl of step t) of every scorable step of a bag's episodes, as an update scores
+        it (`SugarlAgent.view_rewards`: held out, nothing trained)."""
+        import dataclasses
+
+        from sugarl_ros.core.ingest import fill_replay
+        from sugarl_ros.core.replay import ReplayBuffer
+
+        if agent.intrinsics is None and episodes.intrinsics is not None:
+            agent.intrinsics = episodes.intrinsics
+        stamps = [o.stamp for e in episodes.episodes for o in e]     # replay slot i holds observation i
+        cfg = dataclasses.replace(agent.cfg, replay_size=max(len(stamps) + 1, agent.cfg.frame_stack + agent.cfg.n_step + 1))
+        replay = ReplayBuffer.for_agent(cfg, (agent.image_size, agent.image_size), agent.motor_dim, seed=0,
+                                        sensory_dim=agent.sensory_dim)
+        fill_replay(replay, episodes)
+        valid = replay.valid_indices()
+        chunks = np.array_split(valid, max(1, -(-len(valid) // batch_size)))
+        values = np.concatenate([agent.view_rewards(replay.gather(chunk)) for chunk in chunks]) if len(valid) else []
+        return [(stamps[t + 1], float(v)) for t, v in zip(valid, values)]
+
+    def reseed(self, agent: SugarlAgent, seed: int, step: int) -> None:
+        agent.generator.manual_seed(hash((seed, step)) & 0x7FFF_FFFF_FFFF)
+        agent.rng = np.random.default_rng([seed, step])

@@ -1,5 +1,11 @@
-"""What defines an active-vision Atari episode (pure: no emulator until asked): the bridge's env, the
-policy and the trainer read the same `AtariConfig`, so one YAML block (`atari_*`) configures all three.
+"""The Atari backend's spec (pure: no emulator until asked): what defines an active-vision Atari episode,
+the spaces it declares and how a policy sends it a sensory option. Its runtime is
+`sim_bridge.backends.atari` (the game, `sim_bridge.atari_env`).
+
+The bridge's env, the policy and the trainer read the same `AtariConfig`, so one block of `atari_*`
+parameters configures all three. Motor actions are the game's minimal action set (discrete), sensory
+options the foveal grid's: an absolute cell (sent on camera/cell) or a relative move (a Twist's linear.y
+and linear.z, `fovea.option_to_twist`).
 """
 from __future__ import annotations
 
@@ -8,7 +14,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from sugarl_ros.core.fovea import FoveaGrid
+from sugarl_ros.core.backends.spec import BackendSpec
+from sugarl_ros.core.fovea import FoveaGrid, option_to_twist
+from sugarl_ros.core.spaces import Discrete, Spaces
 
 MAX_NOOPS = 30
 FRAME_RATE = 60.0   # emulator frames per second of game time (NTSC)
@@ -81,3 +89,38 @@ def game_actions(game: str) -> int:
     ale = ALEInterface()
     ale.loadROM(roms.get_rom_path(game))
     return len(ale.getMinimalActionSet())
+
+
+class AtariSpec(BackendSpec):
+    """atari: an ale-py game seen through a foveal crop (the paper's active-vision Atari)."""
+
+    name, settings_type, runtime = "atari", AtariConfig, "sim_bridge.backends.atari:AtariBackend"
+    suite = "sim_bridge.backends.atari_runs"
+    eval_views = ("learned", "random", "raster", "static_center", "static_upper_left", "static_bottom_right")
+    description = "an Atari game seen through a foveal crop (discrete game actions and crop positions)"
+
+    def spaces(self, settings: AtariConfig) -> Spaces:
+        try:
+            actions = game_actions(settings.game)
+        except ValueError as exc:
+            raise ValueError(f"parameter atari_game: {exc}") from None
+        grid = settings.grid
+        return Spaces(self.name, Discrete(actions), Discrete(grid.options), settings.channels, settings.frame_size,
+                      settings.game, settings.frame_skip, grid)
+
+    def step_duration(self, settings: AtariConfig) -> float:
+        return settings.step_duration
+
+    def sensory_topics(self, settings: AtariConfig) -> dict[str, str]:
+        """camera/cmd_vel always (a Twist moves the crop in the relative mode; in the absolute mode the bridge
+        rejects one, naming camera/cell), and camera/cell in the absolute mode."""
+        return {"camera/cmd_vel": "twist", **({"camera/cell": "cell"} if settings.sensory_mode == "absolute" else {})}
+
+    def sensory_command(self, sensory: np.ndarray, settings: AtariConfig) -> tuple[str, object]:
+        option = int(sensory[0])
+        if settings.sensory_mode == "absolute":
+            return "camera/cell", option
+        return "camera/cmd_vel", ((0.0, *option_to_twist(option)), (0.0, 0.0, 0.0))
+
+    def describe(self, settings: AtariConfig) -> str:
+        return f"{settings.game} seen through a {settings.fovea}x{settings.fovea} crop ({settings.sensory_mode})"

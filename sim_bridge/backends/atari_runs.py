@@ -1,4 +1,5 @@
-"""`sugarl-atari train | summary`: SUGARL-DQN and its baselines on active-vision Atari, without ROS.
+"""`sugarl-atari train | eval | summary`: SUGARL-DQN and its baselines on active-vision Atari, without ROS (the
+atari backend's protocol: `sugarl_ros.core.backends.suite("atari")`).
 
 `train` runs one (game, method, seed) in the gymnasium env directly (the same env, agent, PVM and replay
 the nodes use) and writes to `<out>/<game>/fovea<F>[_p<P>]/<method>/seed_<S>/`:
@@ -11,7 +12,7 @@ the nodes use) and writes to `<out>/<game>/fovea<F>[_p<P>]/<method>/seed_<S>/`:
   and its KL divergence from uniform, and `seen.npy`, how often each pixel of the frame was inside the
   crop (the heat map of observed pixels; `summary` draws it).
 
-A rerun of the same (game, method, seed) is a fresh run (the previous one is kept under `previous/`);
+A rerun of the same (game, method, seed) is a fresh run (the previous one is kept as `seed_<S>.1`, ...);
 `--resume` continues from its last checkpoint (`--checkpoint-every`, 25k steps by default) with an empty
 replay that refills before learning goes on (the frames are not saved), the logs cut back to the
 checkpoint's step.
@@ -42,7 +43,7 @@ each method's heat map of observed pixels over its sensory-option histogram.
 from __future__ import annotations
 
 import argparse
-import csv
+import re
 import dataclasses
 import json
 import sys
@@ -54,9 +55,14 @@ import torch
 from tqdm import tqdm
 
 from sim_bridge.atari_env import ActiveAtariEnv, AtariConfig
-from sugarl_ros.core.agents.dqn import SugarlDqnAgent, load_dqn, run
+from sugarl_ros.core.agents.dqn import DqnFamily, SugarlDqnAgent, load_dqn, run
 from sugarl_ros.core.config import DqnConfig
+from sugarl_ros.core.backends.atari import AtariSpec
 from sugarl_ros.core.fovea import option_histogram
+from sugarl_ros.core.metrics import MetricsLog
+from sugarl_ros.core.runs import set_aside
+from sugarl_ros.core.plots import gaze_figure
+from sugarl_ros.core.stats import cell, iqm_ci
 
 METHODS = ("sugarl", "sugarl_info", "random", "raster", "static_center", "static_upper_left", "static_bottom_right",
            "single", "no_sugarl", "dqn_full")
@@ -95,34 +101,40 @@ def run_dir(out: Path, game: str, fovea: int, periphery: int, method: str, seed:
     return out / game / (f"fovea{fovea}" + (f"_p{periphery}" if periphery else "")) / method / f"seed_{seed}"
 
 
-class UpdateLog:
-    """updates.csv: the mean of each metric over every `every` agent steps."""
+def seed_dirs(method_dir: Path) -> list[Path]:
+    """The runs of a method, `seed_<S>/` in seed order (previous runs set aside as `seed_<S>.N` are not runs)."""
+    found = [d for d in method_dir.glob("seed_*") if re.fullmatch(r"seed_\d+", d.name)]
+    return sorted(found, key=lambda d: int(d.name.removeprefix("seed_")))
 
-    def __init__(self, path: Path, agent: SugarlDqnAgent, every: int = 1000) -> None:
-        self.path, self.agent, self.every = path, agent, every
+
+def evaluated(out: Path) -> list[Path]:
+    """Every evaluated run under `out` (`<game>/<setting>/<method>/seed_<S>/eval.json`)."""
+    return [d / "eval.json" for m in sorted(out.glob("*/*/*")) for d in seed_dirs(m) if (d / "eval.json").exists()]
+
+
+EPISODE_FIELDS = ("step", "return", "length")   # episodes.csv: the agent step at its end, the game's score over it, its length
+
+
+class UpdateMeans:
+    """updates.csv (`MetricsLog`): the mean of each metric over every `every` agent steps, a row per period."""
+
+    FIELDS = ("step",) + tuple(f for f in DqnFamily.update_fields if f not in ("update", "agent_step", "wall_s", "updates_per_s"))
+
+    def __init__(self, metrics: MetricsLog, agent: SugarlDqnAgent, every: int = 1000) -> None:
+        self.metrics, self.agent, self.every = metrics, agent, every
         self.sums: dict[str, list[float]] = defaultdict(list)
-        self.header: list[str] | None = None
 
-    def __call__(self, metrics: dict) -> None:
-        for k, v in metrics.items():
+    def __call__(self, values: dict) -> None:
+        for k, v in values.items():
             self.sums[k].append(v)
         if self.agent.step % self.every < self.agent.cfg.update_every:
             self.flush()
 
     def flush(self) -> None:
-        if not self.sums:
-            return
-        row = {"step": self.agent.step, **{k: float(np.mean(v)) for k, v in sorted(self.sums.items())}}
-        self.sums.clear()
-        if self.header is None or set(row) - set(self.header):
-            self.header = list(row) if self.header is None else self.header + sorted(set(row) - set(self.header))
-            rows = list(csv.DictReader(self.path.open())) if self.path.exists() else []
-            with self.path.open("w", newline="") as f:
-                writer = csv.DictWriter(f, self.header)
-                writer.writeheader()
-                writer.writerows(rows)
-        with self.path.open("a", newline="") as f:
-            csv.DictWriter(f, self.header).writerow(row)
+        if self.sums:
+            self.metrics.row("updates", self.FIELDS, {"step": self.agent.step, **{k: float(np.mean(v)) for k, v in self.sums.items()}},
+                             self.agent.step)
+            self.sums.clear()
 
 
 def evaluate(agent: SugarlDqnAgent, env_config: AtariConfig, episodes: int, seed: int) -> dict:
@@ -142,55 +154,48 @@ def train(args: argparse.Namespace) -> Path:
                               args.eps_steps)
     out = run_dir(Path(args.out), args.game, args.fovea, args.periphery, args.method, args.seed)
     resume = args.resume and (out / "agent.pt").exists()
-    if not resume and (out / "config.json").exists():   # a rerun is a fresh run; the previous one is kept whole
-        kept = next(out.parent / "previous" / f"{out.name}.{n}" for n in range(1, 10**6)
-                    if not (out.parent / "previous" / f"{out.name}.{n}").exists())
-        kept.parent.mkdir(parents=True, exist_ok=True)
-        out.rename(kept)
-        print(f"[atari] fresh run in {out}; the previous one there is kept as {kept} (--resume continues a run instead)")
+    if not resume:   # a rerun is a fresh run; the previous one is kept whole, as <seed dir>.N (`runs.set_aside`)
+        kept = set_aside(out, holds=lambda path: (path / "config.json").exists())
+        if kept is not None:
+            print(f"[atari] fresh run in {out}; the previous one there is kept as {kept} (--resume continues a run instead)")
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
     env = ActiveAtariEnv(env_config, seed=args.seed)
     env.reset(seed=args.seed)
+    metrics = MetricsLog(out, tensorboard=False)
     if resume:   # the agent as checkpointed; the replay starts empty and refills (learning waits for a batch)
         agent = load_dqn(out / "agent.pt")   # its own config: the schedule of the run it continues
-        for name in ("episodes.csv", "updates.csv"):   # rows written after the checkpoint are done again
-            rows = list(csv.reader((out / name).open())) if (out / name).exists() else []
-            with (out / name).open("w", newline="") as f:
-                csv.writer(f).writerows(rows[:1] + [r for r in rows[1:] if int(float(r[0])) <= agent.step])
+        for table in ("episodes", "updates"):   # rows written after the checkpoint are done again
+            metrics.truncate(table, "step", agent.step)
         print(f"[atari] resuming {out} at agent step {agent.step:,} (update {agent.updates:,}); the replay refills first")
     else:
         agent = SugarlDqnAgent(env.action_space["motor"].n, env.grid, env_config.channels, cfg, args.game, seed=args.seed)
         (out / "config.json").write_text(json.dumps({"env": dataclasses.asdict(env_config), "agent": dataclasses.asdict(cfg),
                                                      "method": args.method, "steps": args.steps, "seed": args.seed,
                                                      "beta": agent.beta if cfg.uses_sugarl else 0.0}, indent=1))
-    log_update = UpdateLog(out / "updates.csv", agent)
-    if resume and (out / "updates.csv").exists():
-        log_update.header = next(csv.reader((out / "updates.csv").open()), None)
+    log_update = UpdateMeans(metrics, agent)
+    metrics.open("episodes", EPISODE_FIELDS)   # there from the start, also before a game has ended
 
-    def updates(metrics: dict) -> None:
-        log_update(metrics)
+    def updates(values: dict) -> None:
+        log_update(values)
         if agent.step - bar.n >= 500:
             bar.update(agent.step - bar.n)
         if agent.step % args.checkpoint_every < agent.cfg.update_every:
             agent.save(out / "agent.pt")
     bar = tqdm(total=args.steps, initial=agent.step, desc=f"{args.game} {args.method} seed {args.seed}", unit="step",
                mininterval=5, disable=args.quiet)
-    with (out / "episodes.csv").open("a" if resume else "w", newline="") as f:
-        log = csv.writer(f)
-        if not resume:
-            log.writerow(["step", "return", "length"])
 
-        def on_episode(record: dict) -> None:
-            log.writerow([agent.step, record["return"], record["steps"]])
-            f.flush()
-            bar.update(agent.step - bar.n)
-            bar.set_postfix(ret=f"{record['return']:.0f}", eps=f"{agent.epsilon:.2f}")
+    def on_episode(record: dict) -> None:
+        metrics.row("episodes", EPISODE_FIELDS,
+                    {"step": agent.step, "return": record["return"], "length": record["steps"]}, agent.step)
+        bar.update(agent.step - bar.n)
+        bar.set_postfix(ret=f"{record['return']:.0f}", eps=f"{agent.epsilon:.2f}")
 
-        run(env, agent, max(0, args.steps - agent.step), agent.replay(args.seed + agent.step), on_episode=on_episode,
-            on_update=updates)
+    run(env, agent, max(0, args.steps - agent.step), agent.replay(args.seed + agent.step), on_episode=on_episode,
+        on_update=updates)
     log_update.flush()
+    metrics.close()
     bar.close()
     agent.save(out / "agent.pt")
     result = evaluate(agent, env_config, args.eval_episodes, args.seed)
@@ -206,16 +211,6 @@ def normalised(game: str, score: float) -> float:
     return (score - low) / (high - low)
 
 
-def iqm_over_runs(matrix: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[float, list[float]]:
-    """IQM of a (runs, games) score matrix with its stratified-bootstrap 95% CI (rliable, as the paper)."""
-    from rliable import library as rly
-    from rliable import metrics as rly_metrics
-
-    np.random.seed(seed)
-    point, ci = rly.get_interval_estimates({"x": matrix}, lambda x: np.array([rly_metrics.aggregate_iqm(x)]), reps=reps)
-    return float(point["x"][0]), [float(ci["x"][0, 0]), float(ci["x"][1, 0])]
-
-
 def method_cells(row: dict, games: list[str]) -> tuple[list[str], str, float]:
     """A summary row as a table shows it: per game the mean return and the per-seed means ('not run'
     where none), the human-normalised IQM [95% CI] ('-' without one), the mean KL from uniform."""
@@ -224,14 +219,14 @@ def method_cells(row: dict, games: list[str]) -> tuple[list[str], str, float]:
         seeds = row["games"][g]["seeds"]
         cells.append(f"{np.mean(list(seeds.values())):.1f} ({', '.join(f'{v:.1f}' for v in seeds.values())})"
                      if seeds else "not run")
-    iqm = f"{row['human_normalised_iqm']:.3f} [{row['ci95'][0]:.3f}, {row['ci95'][1]:.3f}]" if "ci95" in row else "-"
+    iqm = cell(row["human_normalised_iqm"], row["ci95"], 3) if "ci95" in row else "-"
     kls = [row["games"][g]["kl_from_uniform"] for g in games if row["games"][g]["kl_from_uniform"] is not None]
     return cells, iqm, float(np.mean(kls)) if kls else float("nan")
 
 
 def summary(out: Path, echo: bool = True) -> dict:
     runs: dict[tuple[str, str, str], dict[int, dict]] = defaultdict(dict)
-    for path in sorted(out.glob("*/*/*/seed_*/eval.json")):
+    for path in evaluated(out):
         seed_dir = path.parent
         method, setting, game = seed_dir.parent.name, seed_dir.parent.parent.name, seed_dir.parent.parent.parent.name
         runs[(setting, method, game)][int(seed_dir.name.removeprefix("seed_"))] = json.loads(path.read_text())
@@ -248,7 +243,7 @@ def summary(out: Path, echo: bool = True) -> dict:
                                  if cells[g] else None} for g in games}}
             if seeds and all(g in REFERENCE_SCORES for g in games):
                 matrix = np.array([[normalised(g, cells[g][s]["mean_return"]) for g in games] for s in seeds])
-                row["human_normalised_iqm"], row["ci95"] = iqm_over_runs(matrix)
+                row["human_normalised_iqm"], row["ci95"] = iqm_ci(matrix)
                 row["runs"] = len(seeds)
             table.setdefault(setting, {})[method] = row
     (out / "summary.json").write_text(json.dumps(table, indent=1))
@@ -286,34 +281,8 @@ def figures(out: Path, runs: dict) -> None:
                     out / game / setting / "gaze.png")
 
 
-def gaze_figure(panels: list[tuple[str, np.ndarray | None, np.ndarray, float]], title: str, path: Path) -> None:
-    """One column per (name, share of steps each pixel was in the crop, option frequencies, their KL from
-    uniform): the heat map over the histogram (the uniform level dashed)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(2, len(panels), figsize=(2.6 * len(panels), 5.4), squeeze=False)
-    for i, (name, seen, freq, kl) in enumerate(panels):
-        if seen is not None:
-            axes[0, i].imshow(seen, cmap="magma", vmin=0, vmax=1)
-        axes[0, i].set_title(name, fontsize=9)
-        axes[0, i].axis("off")
-        axes[1, i].bar(np.arange(len(freq)), freq, color="tab:blue")
-        axes[1, i].axhline(1 / len(freq), color="grey", lw=0.8, ls="--")
-        axes[1, i].set_title(f"KL from uniform {kl:.2f}", fontsize=8)
-        axes[1, i].set_xlabel("sensory option", fontsize=8)
-    axes[0, 0].set_ylabel("share of steps in view")
-    axes[1, 0].set_ylabel("frequency")
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
 # --- evaluating checkpoints (sugarl-atari eval, and sugarl-eval given a SUGARL-DQN checkpoint) -----------
-EVAL_VIEWS = ("learned", "random", "raster", "static_center", "static_upper_left", "static_bottom_right")
+EVAL_VIEWS = AtariSpec.eval_views   # the atari backend's evaluation views, by id
 
 
 def view_setup(agent: SugarlDqnAgent, view: str, periphery: int = 0) -> AtariConfig:
@@ -368,7 +337,7 @@ def evaluate_checkpoints(checkpoints: list[str | Path], out: Path, episodes: int
                "returns": returns.tolist(), "option_frequencies": freq.tolist(), "option_kl_from_uniform": kl}
         if first.game in REFERENCE_SCORES:
             scores = np.vectorize(lambda r: normalised(first.game, r))(returns.reshape(-1, 1))
-            row["human_normalised_iqm"], row["ci95"] = iqm_over_runs(scores)
+            row["human_normalised_iqm"], row["ci95"] = iqm_ci(scores)
         results[view] = row
         seen = np.sum([e["seen"] for e in evals], axis=0) / max(1, sum(sum(e["lengths"]) for e in evals))
         panels.append((view, seen, freq, kl))
@@ -386,7 +355,7 @@ def evaluate_checkpoints(checkpoints: list[str | Path], out: Path, episodes: int
 
 def print_report(report: dict) -> None:
     for view, row in report["results"].items():
-        iqm = f"  human-norm. IQM {row['human_normalised_iqm']:.3f} [{row['ci95'][0]:.3f}, {row['ci95'][1]:.3f}]" \
+        iqm = f"  human-norm. IQM {cell(row['human_normalised_iqm'], row['ci95'], 3)}" \
             if "ci95" in row else ""
         print(f"{view:20s} return {row['mean_return']:8.2f}{iqm}  KL from uniform {row['option_kl_from_uniform']:.2f}")
 
@@ -402,16 +371,39 @@ def add_eval_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--periphery", type=int, default=0, help="the periphery the checkpoint was trained with (0: none)")
 
 
-def eval_main(args: argparse.Namespace) -> int:
-    """sugarl-atari eval (and sugarl-eval given a SUGARL-DQN checkpoint); exit 2 on a bad checkpoint or option."""
+def periphery_of(config: Path | None, overrides: list[str] = ()) -> int:
+    """The sim_bridge's atari_periphery in a launch config (a checkpoint does not hold it; 0 without one)."""
+    if config is None:
+        return 0
+    from sugarl_ros.core.launch_config import load, parameters_of
+
+    value = (parameters_of(load(str(config), list(overrides))[1], "sim_bridge") or {}).get("atari_periphery", 0)
+    if not isinstance(value, int) or value < 0:
+        raise ValueError(f"{config}: sim_bridge parameter atari_periphery must be an integer >= 0, got {value!r}")
+    return value
+
+
+def evaluation(checkpoints: list[str], args) -> int:
+    """sugarl-eval of atari checkpoints (its arguments in `args`: --config gives the periphery)."""
+    try:
+        periphery = periphery_of(args.config, args.set)
+    except ValueError as exc:
+        print(f"sugarl-eval: {exc}", file=sys.stderr)
+        return 2
+    return eval_main(argparse.Namespace(checkpoint=checkpoints, out=args.out, episodes=args.episodes, seed=args.seed,
+                                        views=list(args.views or EVAL_VIEWS), periphery=periphery), "sugarl-eval")
+
+
+def eval_main(args: argparse.Namespace, prog: str = "sugarl-atari eval") -> int:
+    """sugarl-atari eval (and sugarl-eval of an atari checkpoint); exit 2 on a bad checkpoint or option."""
     if args.episodes < 1:
-        print("sugarl-atari eval: --episodes must be >= 1", file=sys.stderr)
+        print(f"{prog}: --episodes must be >= 1", file=sys.stderr)
         return 2
     out = Path(args.out or Path(args.checkpoint[0]).resolve().parent.parent / "eval")
     try:
         report = evaluate_checkpoints(args.checkpoint, out, args.episodes, args.seed, tuple(args.views), args.periphery)
     except ValueError as exc:   # CheckpointError is one: it names the file and the reason
-        print(f"sugarl-atari eval: {exc}", file=sys.stderr)
+        print(f"{prog}: {exc}", file=sys.stderr)
         return 2
     print_report(report)
     print(f"wrote {out / 'metrics.json'} and {out / 'gaze.png'}")
