@@ -95,14 +95,14 @@ def main() -> None:
     import sugarl_ros.core.agents.drq as drq
 
     drq.native_bf16 = dqn.native_bf16 = lambda d: not unsupported   # measure bf16 wherever it computes at all
-    timed, window, steps = (2, 2.0, 600) if args.quick else (10, args.seconds, 5000)
+    timed, window, steps, warmup = (1, 0.1, 600, 1) if args.quick else (10, args.seconds, 5000, 3)
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
     for name in args.families:
         results = {}
         for mode in modes:
             family, agent, spaces, episode = build(name, mode, str(device))
             replay = recorded_replay(family, agent, spaces, episode, steps)
-            for _ in range(3 if mode != "bf16 compiled" else 5):   # warm-up (compilation)
+            for _ in range(warmup + (2 if mode == "bf16 compiled" else 0)):   # warm-up (and compilation)
                 agent.update(replay.sample())
             sync()
             seconds = []

@@ -6,7 +6,7 @@ Prints, side by side in one run:
   is compared with;
 - the median seconds per `SugarlAgent.update` of each precision mode (`AgentConfig.bf16`, `bf16_scope`),
   updates interleaved mode by mode on the same batches so that a shared machine's load swings hit all
-  alike: fp32, bf16 `convs` (before this bench's issue, the default), bf16 `all_but_outputs`, and with
+  alike: fp32, bf16 `convs` (the default), bf16 `all_but_outputs`, and with
   `--compile` the same modes with the networks under torch.compile (inductor); the speed-up over fp32
   and the issue's target (<= 0.25 s);
 - per phase (windows: gather, PVM fuse and random shift; encoder: the shared encoder's forward; inverse:

@@ -138,6 +138,16 @@ def episode_events(observations: list[Observation], step_duration: float, cause:
     return events
 
 
+def waiting_note(waited_s: float, pending: Observation, policy_status: str) -> tuple[bool, str]:
+    """What a lockstep bridge says after waiting `waited_s` for the command answering `pending`: (deliberate,
+    line). A policy that holds the step back on purpose says why on policy/status (`policy_status`: the
+    trainer owes updates, the recorder has not joined): a note, not a warning; otherwise the policy may be gone."""
+    where = f"the motor/command answering stamp {pending.stamp_ns} ns (episode {pending.episode_id}, step {pending.step})"
+    if policy_status:
+        return True, f"waiting {waited_s:.0f} s for {where}: the policy holds it back ({policy_status})"
+    return False, f"waiting {waited_s:.0f} s for {where}: is the policy running?"
+
+
 class BridgeCore:
     """Steps a backend's simulator (`sim_bridge.backends.base.Backend`) on validated commands and keeps a
     monotonic sim clock. What a motor or sensory command means is the backend's (`motor_command`,

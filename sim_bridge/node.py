@@ -40,7 +40,7 @@ from sugarl_msgs.srv import Reset
 from sugarl_ros.core import backends
 from sugarl_ros.core.bags import DESCRIPTION
 from sim_bridge.bridge import (DEPRECATED_PARAMETERS, RUNTIME_PARAMETERS, BridgeConfig, BridgeCore, InputRejected, Observation,
-                               episode_events, make_backend)
+                               episode_events, make_backend, waiting_note)
 from sugarl_ros.ros import ros_io
 from sugarl_ros.ros.node_main import run_node
 from sugarl_ros.ros.parameters import declare_config
@@ -192,11 +192,9 @@ class SimBridgeNode(Node):
         if waited >= WAIT_WARNING_PERIOD * (self._wait_warnings + 1) and not self.core.last.episode_over:
             self._wait_warnings += 1
             last = self.core.last
-            where = f"the motor/command answering stamp {last.stamp_ns} ns (episode {last.episode_id}, step {last.step})"
-            if self.policy_status and self.count_publishers("policy/status"):   # a live policy holds the step back
-                self.get_logger().info(f"waiting {waited:.0f} s for {where}: the policy holds it back ({self.policy_status})")
-            else:
-                self.get_logger().warning(f"waiting {waited:.0f} s for {where}: is the policy running?")
+            status = self.policy_status if self.count_publishers("policy/status") else ""   # a live policy's only
+            deliberate, line = waiting_note(waited, last, status)
+            (self.get_logger().info if deliberate else self.get_logger().warning)(line)
         if now - self._published_wall > self.config.republish_period:
             self._publish(self.core.last)
 

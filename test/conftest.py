@@ -1,15 +1,17 @@
-"""Shared fixtures: an isolated ROS domain per test run, a private rclpy context, and a ready env."""
+"""Shared fixtures: an isolated ROS domain per test run, a private rclpy context, a ready env, and the two
+recordings of a real graph the bag, trainer and Atari tests read (made once a run)."""
 from __future__ import annotations
 
 import os
 import subprocess
+from pathlib import Path
 
 import pytest
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"   # the test graph stays on this machine
 
 # modules whose tests start node processes without the ros_domain fixture (they pick their own domain)
-GRAPH_MODULES = {"test_launch", "test_fuzz", "test_kill_matrix", "test_memory", "test_setup_and_teleop"}
+GRAPH_MODULES = {"test_launch", "test_fuzz", "test_kill_matrix", "test_setup_and_teleop"}
 
 
 def pytest_collection_modifyitems(items) -> None:
@@ -78,3 +80,38 @@ def fill(folder) -> int:
                 written += f.write(b"\0" * 4096)
         except OSError:
             return written
+
+
+# --- the two recordings several test modules read (session-scoped: each is made once a run) -------------------
+ROOT = Path(__file__).resolve().parents[1]
+BOXING_UPDATES = 200
+BOXING_SHARED = {"dqn_learning_starts": 100}   # Q learns within the short run (the inverse models from the first batch)
+
+
+@pytest.fixture(scope="session")
+def recorded(tmp_path_factory, ros_domain) -> Path:
+    """Three 15-step Lift episodes recorded by the stack itself (uniform random actions: the warm-up)."""
+    from launch_run import Launch, group_bags
+
+    runs = tmp_path_factory.mktemp("runs")
+    with Launch(runs, "nodes.sim_bridge.parameters.horizon=30", "nodes.recorder.parameters.max_episodes=3") as run:
+        assert run.wait(240) == 0, run.output()[-3000:]
+    (bag,) = group_bags(run.run_dir)
+    return bag
+
+
+@pytest.fixture(scope="session")
+def boxing_run(tmp_path_factory, ros_domain) -> Path:
+    """configs/atari_boxing.yaml, as shipped but short: ~100-step games (400 emulator frames) and 200 updates,
+    the acting weights written every 10 updates, collecting and training alternating (max_due_updates 0)."""
+    sets = ["nodes.sim_bridge.parameters.atari_max_frames=400", f"nodes.trainer.parameters.max_updates={BOXING_UPDATES}",
+            "nodes.trainer.parameters.acting_every=10", "nodes.trainer.parameters.checkpoint_every=20",
+            "nodes.trainer.parameters.watch_period=0.5", "nodes.policy_node.parameters.max_due_updates=0"]
+    sets += [f"shared.{k}={v}" for k, v in BOXING_SHARED.items()]   # the config's shared block: policy and trainer alike
+    from launch_run import Launch
+
+    runs = tmp_path_factory.mktemp("runs")
+    with Launch(runs, *sets, config=ROOT / "configs" / "atari_boxing.yaml", name="atari_boxing") as run:
+        assert run.wait(400) == 0, run.output()[-3000:]
+    (run.run_dir / "launch.log").write_text(run.output())
+    return run.run_dir

@@ -13,28 +13,10 @@ from sugarl_ros.core.agents.drq import (CheckpointError, SugarlAgent, load_agent
 from sugarl_ros.core.agents.networks import GATE_AFTER, LSTMEncoder
 from sugarl_ros.core.agents.sugarl import sugarl_reward, sugarl_reward_discrete
 from sugarl_ros.core.scripted import raster_action
+from factories import SIZE, SMALL, filled_replay
 from sugarl_ros.core.config import AgentConfig, load_config
 from sugarl_ros.core.pvm import PVMBuffer
 from sugarl_ros.core.replay import ReplayBuffer
-
-SIZE = 20
-SMALL = dict(hidden_dim=32, feature_dim=16, batch_size=8, replay_size=200, learning_starts=0)
-
-
-def filled_replay(cfg: AgentConfig, seed: int = 0, geometry: bool = False) -> ReplayBuffer:
-    """Episodes that end terminated (after 5 steps), truncated (after 4) and one still open (6 so far)."""
-    rng = np.random.default_rng(seed)
-    replay = ReplayBuffer.for_agent(cfg, (SIZE, SIZE), 7, seed=seed)
-    frame = lambda: rng.integers(0, 256, (SIZE, SIZE, 3), dtype=np.uint8)  # noqa: E731
-    geo = lambda: (rng.uniform(0.5, 2.0, (SIZE, SIZE)), np.eye(4)) if geometry else (None, None)  # noqa: E731
-    for length, end in ((5, "terminated"), (4, "truncated"), (6, "open")):
-        replay.add_first(frame(), *geo())
-        for k in range(length):
-            last = k == length - 1
-            replay.add_step(rng.uniform(-1, 1, 7), rng.uniform(-1, 1, 5), rng.normal(), frame(),
-                            last and end == "terminated", last and end == "truncated", *geo())
-    return replay
-
 
 def obs(agent: SugarlAgent) -> np.ndarray:
     return np.random.default_rng(0).integers(0, 255, (3 * agent.cfg.frame_stack, SIZE, SIZE), dtype=np.uint8)

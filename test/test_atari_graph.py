@@ -20,7 +20,8 @@ from sugarl_ros.core.backends.atari import AtariConfig, game_actions
 from sugarl_ros.core.config import AgentConfig, DqnConfig
 from sugarl_ros.core.fovea import MOVE_NAMES, twist_to_option
 from sugarl_ros.core.ingest import read_episodes
-from factories import copy_bag, policy_config, trainer_config
+from conftest import BOXING_UPDATES
+from factories import TINY, copy_bag, policy_config, trainer_config
 from sugarl_ros.core.bags import DESCRIPTION
 from sugarl_ros.core.policy import PolicyCore
 from sugarl_ros.core.trainer import TrainerCore
@@ -28,23 +29,7 @@ from sugarl_ros.ros import ros_io
 from sugarl_ros.tools import bag as bag_tool
 
 CONFIG = REPO / "configs" / "atari_boxing.yaml"
-UPDATES = 200
-SMALL = {"dqn_learning_starts": 100}   # Q learns within the short run (the inverse models from the first batch)
-
-
-@pytest.fixture(scope="module")
-def boxing_run(tmp_path_factory, ros_domain) -> Path:
-    """configs/atari_boxing.yaml, as shipped but short: ~100-step games (400 emulator frames) and 200 updates,
-    the acting weights written every 10 updates, collecting and training alternating (max_due_updates 0)."""
-    sets = ["nodes.sim_bridge.parameters.atari_max_frames=400", f"nodes.trainer.parameters.max_updates={UPDATES}",
-            "nodes.trainer.parameters.acting_every=10", "nodes.trainer.parameters.checkpoint_every=20",
-            "nodes.trainer.parameters.watch_period=0.5", "nodes.policy_node.parameters.max_due_updates=0"]
-    sets += [f"shared.{k}={v}" for k, v in SMALL.items()]   # the config's shared block: policy and trainer alike
-    runs = tmp_path_factory.mktemp("runs")
-    with Launch(runs, *sets, config=CONFIG, name="atari_boxing") as run:
-        assert run.wait(400) == 0, run.output()[-3000:]
-    (run.run_dir / "launch.log").write_text(run.output())
-    return run.run_dir
+UPDATES = BOXING_UPDATES   # the session's boxing_run (conftest.py): configs/atari_boxing.yaml, short
 
 
 def dqn_trainer_config(run_dir: Path, **atari):
@@ -141,7 +126,7 @@ def test_the_policys_hot_reload_takes_the_trainers_q_network_and_refuses_another
     with pytest.raises(ValueError, match="dqn_sensory_policy raster needs the absolute sensory mode"):
         policy_config(agent_family="dqn", dqn=DqnConfig(sensory_policy="raster"), atari=AtariConfig(sensory_mode="relative"))
     # a SUGARL-DrQ policy given SUGARL-DQN weights says so, and acts on with its own
-    drq = PolicyCore(policy_config(checkpoint=str(acting), agent=AgentConfig(hidden_dim=32, feature_dim=16, bf16=False)))
+    drq = PolicyCore(policy_config(checkpoint=str(acting), agent=AgentConfig(**TINY)))
     _, _, log = drq.act(1, np.zeros((9, 84, 84), np.uint8), 0)
     assert any(f"checkpoint {acting} is not a sugarl_ros.core.agents.drq/3 checkpoint" in line for line in log), log
 
@@ -164,7 +149,7 @@ def test_a_bag_of_another_game_view_or_agent_family_is_named_and_skipped(boxing_
             core = TrainerCore(dqn_trainer_config(run, **atari))
             assert core.scan() == 0
             # every bag with a step to check is named; one the graph stopped in right after a reset holds no
-            # action or move to tell (CI: its last bag had one step), and adds nothing
+            # action or move to tell (a bag may end one step after a reset), and adds nothing
             named = {bag: why for bag, why in core.seen.items() if why}
             expected = reason if described else old_reason
             assert named and all(expected in why and "bag " in why for why in named.values()), core.seen
@@ -179,7 +164,7 @@ def test_a_bag_of_another_game_view_or_agent_family_is_named_and_skipped(boxing_
             TrainerCore(dqn_trainer_config(copy, **atari))
     # SUGARL-DrQ's trainer of the robosuite backend names what made the bags
     drq = TrainerCore(trainer_config(bag_dirs=(str(boxing_run / "bags" / "*"),), checkpoint_dir=str(tmp_path / "drq"),
-                                    agent=AgentConfig(hidden_dim=32, feature_dim=16, batch_size=8, bf16=False)))
+                                    agent=AgentConfig(**TINY, batch_size=8)))
     assert drq.scan() == 0
     assert drq.seen and all("made by backend atari (boxing); the agent learns on robosuite" in why
                             for why in drq.seen.values()), drq.seen

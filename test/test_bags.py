@@ -22,8 +22,7 @@ def _serialized(i: int) -> bytes:
 
 
 # serialised once, at import (before any test forks a writer): rclpy leaves CDR alignment padding uninitialised,
-# so two serialisations of one message may differ in their padding bytes (seen after other tests had run in the
-# process), and a bag's bytes are compared with these
+# so two serialisations of one message may differ in their padding bytes, and a bag's bytes are compared with these
 _IMAGES = [_serialized(i) for i in range(64)]
 
 
@@ -144,3 +143,23 @@ def test_a_salvage_that_fails_midway_publishes_nothing_keeps_the_source_and_a_re
     assert report.bag == bag_dir / "bag_0002" and [raw for _, _, raw in read(report.bag)] == [image(i) for i in range(20)]
     assert finished_bags(bag_dir) == [report.bag] and unfinished_bags(bag_dir) == []
     assert not (bag_dir / "in_progress").exists() or not any((bag_dir / "in_progress").iterdir())
+
+
+def test_a_runs_bag_root_is_searched_into_its_actor_folders_and_a_path_without_bags_says_so(tmp_path, capsys):
+    """`runs/NAME/bags` holds one folder per actor group: sugarl-bag, sugarl-export and the trainer's listing
+    (`bags_under`) find the bags below it; a folder with none at any depth is named."""
+    from factories import write_bags
+    from sugarl_ros.core.bags import bags_under
+    from sugarl_ros.tools import bag as bag_tool
+
+    for group in ("actor_0", "actor_1"):
+        write_bags(tmp_path / "run" / "bags" / group, episodes=2, steps=3)
+    finished, unfinished = bags_under([tmp_path / "run" / "bags"])
+    assert [(b.parent.name, b.name) for b in finished] == [("actor_0", "bag_0000"), ("actor_1", "bag_0000"),
+                                                           ("actor_0", "bag_0001"), ("actor_1", "bag_0001")]
+    assert unfinished == [] and bags_under([tmp_path / "run" / "bags" / "*"])[0] == finished, "as the trainer's glob"
+    assert bag_tool.main(["check", str(tmp_path / "run" / "bags")]) == 0
+    assert "4 of 4 bags would be trained on" in capsys.readouterr().out
+    (tmp_path / "empty" / "actor_0").mkdir(parents=True)
+    assert bag_tool.main(["check", str(tmp_path / "empty")]) == 1
+    assert f"no finished bag in {tmp_path / 'empty'} or in any folder below" in capsys.readouterr().out

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from sim_bridge.bridge import BridgeCore, InputRejected, episode_events
+from sim_bridge.bridge import BridgeCore, InputRejected, episode_events, waiting_note
 from sim_bridge.backends.robosuite import RobosuiteBackend
 from sim_bridge.env import make_env
 
@@ -289,3 +289,12 @@ def test_atari_bad_sensory_commands_are_rejected_and_named():
     assert absolute.counters.rejected_cmd_vel == 2 and relative.counters.rejected_cmd_vel == 4
     (after,) = relative.on_motor(np.array([0.0]), relative.last.stamp_ns, now=0.0)   # nothing rejected was applied
     assert after.world_from_optical[:2, 3].tolist() == [27.0, 27.0]
+
+
+def test_a_wait_for_a_policy_that_holds_back_on_purpose_is_a_note_and_otherwise_a_warning(env):
+    pending = core(env).last
+    deliberate, line = waiting_note(12.3, pending, "the trainer owes 140 updates (max_due_updates 100)")
+    assert deliberate and line.startswith("waiting 12 s for the motor/command answering stamp") and \
+        "the policy holds it back (the trainer owes 140 updates" in line and "is the policy running" not in line
+    deliberate, line = waiting_note(10.0, pending, "")
+    assert not deliberate and line.endswith("is the policy running?")

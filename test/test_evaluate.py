@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 
 import numpy as np
+
+from factories import TINY
 import pytest
 
 from sim_bridge.env import make_env
@@ -47,9 +49,10 @@ def test_the_gaze_point_is_where_the_optical_axis_meets_the_table():
     assert gaze_point(up, 0.8) is None
 
 
+@pytest.mark.slow
 def test_metrics_json_compares_the_checkpoints_with_random_fixed_and_raster_views_from_both_start_views(tmp_path):
     for seed, motor in ((0, "learned"), (1, "random")):   # the diagnostic random arm moves alike in every row
-        SugarlAgent(7, 48, AgentConfig(hidden_dim=32, feature_dim=16, bf16=False, motor_policy=motor),
+        SugarlAgent(7, 48, AgentConfig(**TINY, motor_policy=motor),
                     seed=seed).save(tmp_path / f"agent{seed}.pt")
     checkpoints = [str(tmp_path / "agent0.pt"), str(tmp_path / "agent1.pt")]
     assert main([*checkpoints, "--out", str(tmp_path / "eval"), "--episodes", "2", "--horizon", "16"]) == 0
@@ -94,10 +97,11 @@ def test_metrics_json_compares_the_checkpoints_with_random_fixed_and_raster_view
     assert main([str(tmp_path / "missing.pt"), "--out", str(tmp_path / "x")]) == 2
 
 
+@pytest.mark.slow
 def test_config_gives_the_evaluation_camera_the_limits_it_was_trained_with(tmp_path):
     """A pan camera trained with a narrowed tilt must not be evaluated with the bridge's default limits
     (1 cm of travel and 130 deg of tilt it never had): --config reads them from the launch config."""
-    SugarlAgent(7, 48, AgentConfig(hidden_dim=32, feature_dim=16, bf16=False)).save(tmp_path / "agent.pt")
+    SugarlAgent(7, 48, AgentConfig(**TINY)).save(tmp_path / "agent.pt")
     config = tmp_path / "pan.yaml"
     config.write_text("name: pan\nnodes:\n  - name: sim_bridge\n    parameters: {camera_max_translation: 0.0001, "
                       "camera_pitch_min_deg: 10.0, camera_pitch_max_deg: 25.0, seed: '{seed}', horizon: 40}\n")

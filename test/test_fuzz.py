@@ -17,6 +17,8 @@ from collections import Counter, defaultdict
 from pathlib import Path
 
 import numpy as np
+
+from factories import TINY
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
@@ -194,7 +196,7 @@ def bad_checkpoints(folder: Path, elsewhere: Path) -> None:
     file that is no checkpoint; and a good one outside it."""
     folder.mkdir(parents=True)
     elsewhere.mkdir(parents=True)
-    SugarlAgent(7, SIZE, AgentConfig(hidden_dim=32, feature_dim=16), "Lift").save_acting(folder / "foreign.pt")
+    SugarlAgent(7, SIZE, AgentConfig(**TINY), "Lift").save_acting(folder / "foreign.pt")
     ours = SugarlAgent(7, SIZE, AgentConfig(), "Lift")
     ours.save_acting(elsewhere / "acting.pt")
     data = (elsewhere / "acting.pt").read_bytes()
@@ -235,8 +237,8 @@ def test_every_node_survives_a_hostile_client_rejects_and_counts_each_kind_and_r
     sent = sum(client.sent.values())
     print(f"\nhostile messages: {sent} in {FUZZ_S:.0f} s ({sent / FUZZ_S:.0f}/s) while the graph made "
           f"{steps_during} steps ({steps_during / FUZZ_S:.1f}/s, {rate_before:.1f}/s before); by case: {dict(client.sent)}")
-    # the flood costs the graph CPU (the client shares the 2 cores: 0.9x the calm rate alone here, 0.47x in
-    # a loaded CI run), never its steps: no stray piece holds a real set back, and no reset or bad checkpoint
+    # the flood costs the graph CPU (the client shares the 2 cores: measured 0.9x the calm rate on an idle
+    # machine, 0.47x on a loaded one), never its steps: no stray piece holds a real set back, and no reset or bad checkpoint
     # stops the policy. A stray that held its set for the matcher's timeout leaves 0.06x (measured).
     assert steps_during / FUZZ_S > 0.2 * rate_before, (steps_during / FUZZ_S, rate_before)
 

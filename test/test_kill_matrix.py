@@ -27,10 +27,10 @@ ROUNDS = int(os.environ.get("SUGARL_KILL_ROUNDS", "2"))
 TOY = {"hidden_dim": 64, "feature_dim": 32, "batch_size": 32, "learning_starts": 60, "replay_size": 5000,
        "bf16": "false"}
 FLUSH_WINDOW_S = 1.5       # what a SIGKILLed recorder may lose: its last ~1 s flush period, and the kill's own moment
-# The watcher times a step by its arrival here, which on a loaded machine can lag its publication past the
-# kill: a step published (and acknowledged by the recorder) just before the kill arrived just after it in
-# one CI rehearsal. A step published after the kill cannot be lost (no recorder acknowledges it, so the
-# policy waits, and the respawned recorder takes the republished set), so arrivals this soon after count.
+# The watcher times a step by its arrival here, which on a loaded machine can lag its publication (and the
+# recorder's acknowledgement) past the kill. A step published after the kill cannot be lost (no recorder
+# acknowledges it, so the policy waits, and the respawned recorder takes the republished set), so arrivals
+# this soon after the kill count as before it.
 DELIVERY_SLACK_S = 0.5
 
 

@@ -43,6 +43,7 @@ def steady_page_faults_per_update(mode: str) -> int:
 
 @pytest.mark.skipif(any(k.startswith("MALLOC_") for k in os.environ) or "LD_PRELOAD" in os.environ,
                     reason="the allocator is tuned or replaced in this environment: its defaults are not what is compared")
+@pytest.mark.slow
 def test_an_update_reuses_the_memory_the_last_one_freed():
     """With glibc's defaults every update's large activations are fresh mmaps, each page faulted in (and
     zeroed by the kernel) again; with retain_freed_memory a later update finds them in the heap."""

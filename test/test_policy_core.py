@@ -9,10 +9,10 @@ import pytest
 from sugarl_ros.core.agents.drq import SugarlAgent
 from sugarl_ros.core.checks import InputRejected
 from sugarl_ros.core.config import AgentConfig
-from factories import policy_config
+from factories import TINY, policy_config
 from sugarl_ros.core.policy import TRAINER_QUIET, PolicyCore, trainer_hold
 
-SMALL = AgentConfig(feature_dim=16, hidden_dim=32, learning_starts=3, bf16=False)
+SMALL = AgentConfig(**TINY, learning_starts=3)
 
 
 def obs(seed: int) -> np.ndarray:

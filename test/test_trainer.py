@@ -22,29 +22,19 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from conftest import fill
-from launch_run import Launch, decoded_messages, group_bags
+from launch_run import Launch, decoded_messages
 from sugarl_ros.core.agents.drq import CheckpointError, SugarlAgent, load_agent, load_policy_weights
 from sugarl_ros.core.bags import DESCRIPTION, RELIABLE_QOS, TOPICS, BagError, typestore
 from sugarl_ros.core.config import AgentConfig
 from sugarl_ros.core.ingest import Fit, fill_replay, read_episodes
 from sugarl_ros.core.replay import ReplayBuffer
-from factories import trainer_config
+from factories import TINY, trainer_config
 from sugarl_ros.core.trainer import TrainerCore
 from sugarl_ros.tools import bag as bag_tool
 from sugarl_ros.tools.results import training_episodes
 
 REPO = Path(__file__).resolve().parents[1]
 SMALL = dict(hidden_dim=64, feature_dim=32, batch_size=32, learning_starts=0, bf16=False)
-
-
-@pytest.fixture(scope="module")
-def recorded(tmp_path_factory, ros_domain) -> Path:
-    """Three 15-step Lift episodes recorded by the stack itself (uniform random actions: the warm-up)."""
-    runs = tmp_path_factory.mktemp("runs")
-    with Launch(runs, "nodes.sim_bridge.parameters.horizon=30", "nodes.recorder.parameters.max_episodes=3") as run:
-        assert run.wait(240) == 0, run.output()[-3000:]
-    (bag,) = group_bags(run.run_dir)
-    return bag
 
 
 def rewrite(src: Path, dst: Path, drop=lambda topic, stamp, i: False, retype: str | None = None,
@@ -140,7 +130,7 @@ def test_each_transition_carries_the_reward_end_flags_and_actions_of_the_next_st
 def test_sugarl_bag_check_applies_the_agents_sizes_and_streams_as_the_trainer_does(recorded, tmp_path, capsys):
     """Beyond read_episodes: a checkpoint's image size, and the streams a reproject PVM needs."""
     small = tmp_path / "agent48.pt"
-    SugarlAgent(7, 48, AgentConfig(hidden_dim=32, feature_dim=16, bf16=False), seed=0).save(small)
+    SugarlAgent(7, 48, AgentConfig(**TINY), seed=0).save(small)
     assert bag_tool.main(["check", str(recorded), "--checkpoint", str(small)]) == 1
     said = capsys.readouterr().out
     assert "an image of 84x84 at stamp" in said and "the replay's are 48x48" in said, said
@@ -520,26 +510,3 @@ def test_sugarl_bag_score_writes_every_steps_held_out_r_sugarl_where_the_foxglov
         expected = -float((predicted.float() - torch.as_tensor(after.motor)).pow(2).mean())
         assert scored[after.stamp] == pytest.approx(expected, abs=1e-5)
     assert len({round(v, 6) for v in scored.values()}) > 20, "a score per view, not one number"
-
-
-def test_a_resume_cuts_the_update_rows_at_the_checkpoints_update_and_redoes_the_rest_once(tmp_path):
-    """Without a graph or a kill's timing: train past a checkpoint, stop without another (as a SIGKILL
-    would), resume: updates.csv keeps the rows up to the checkpoint's update, and the redone ones once."""
-    from factories import write_bags
-
-    write_bags(tmp_path / "bags" / "actor_0", episodes=2, steps=6)
-    cfg = trainer_config(agent=AgentConfig(**{**SMALL, "batch_size": 8}), bag_dirs=(str(tmp_path / "bags" / "*"),),
-                         checkpoint_dir=str(tmp_path / "ckpt"), max_updates=7, checkpoint_every=3, acting_every=100,
-                         retain_memory=False)
-    rows = lambda: [int(r["update"]) for r in csv.DictReader(open(tmp_path / "ckpt" / "metrics" / "updates.csv"))]  # noqa: E731
-    first = TrainerCore(cfg)
-    first.scan()
-    first.train(budget_s=60)
-    assert first.agent.updates == 7 and first.saved_updates == 6 and rows() == list(range(1, 8))
-    first.close()                       # no checkpoint at the end: updates 7 are lost, as in a kill
-    again = TrainerCore(cfg)
-    assert again.agent.updates == 6 and rows() == list(range(1, 7)), "cut at the checkpoint's update"
-    again.scan()
-    again.train(budget_s=60)
-    assert again.agent.updates == 7 and rows() == list(range(1, 8)), "the lost update redone, logged once"
-    again.close()

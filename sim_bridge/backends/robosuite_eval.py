@@ -1,8 +1,5 @@
-"""`sugarl-eval CHECKPOINT [CHECKPOINT ...]`: how a trained agent acts and where it looks, against scripted-view baselines.
-
-(A SUGARL-DQN checkpoint, the atari backend's, goes to `sugarl-atari eval`: greedy whole games with its
-own view and the random, raster and static views, `--episodes` games each; `--config` gives the
-periphery it was trained with. What follows is SUGARL-DrQ's evaluation.)
+"""The robosuite backend's evaluation (what `sugarl-eval` runs for its checkpoints): how a trained agent acts
+and where it looks, against scripted-view baselines.
 
 For each camera policy — the checkpoint's own (`learned`), a `random` view, the `fixed` start view and
 a `raster` sweep, all with the checkpoint's motor policy (mean actions, or its diagnostic random

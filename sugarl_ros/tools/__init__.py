@@ -1,1 +1,2 @@
-"""Tools a user runs: teleop, the demo (and the launcher to come)."""
+"""The commands a user runs (the top floor: they may use sim_bridge): sugarl-launch, sugarl-eval,
+sugarl-experiment, sugarl-teleop, sugarl-topic, sugarl-bag, sugarl-export, the demo and the results."""

@@ -42,6 +42,8 @@ ROOT = Path(__file__).resolve().parents[2]
 RUNS = ROOT / "runs" / "results"
 DOC = ROOT / "docs" / "results.md"
 VIS = ("arm_visible_fraction", "gripper_in_view_rate", "object_in_view_rate")
+# sections (a)-(c) are robosuite experiments: the baselines are its evaluation views after its own ("learned")
+BASELINES = tuple(v for v in backends.backend("robosuite").eval_views if v != "learned")
 AGENT_NODES = ("policy_node", "trainer")   # the nodes that hold an AgentConfig
 EXPERIMENTS = {
     "look": ("configs/look.yaml", [0, 2, 4, 6, 8], {}),   # actors: 2 (group k runs seed + k): no seed shared
@@ -157,7 +159,7 @@ def look_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
               f"view with CIs apart. Measured: {measured}, CIs {'apart' if apart else 'overlapping'}: "
               f"**{'met' if ratio >= 2 and apart else 'not met'}**.", ""]
     for view in metrics["results"]["learned"]:
-        for baseline in ("random", "fixed", "raster"):
+        for baseline in BASELINES:
             if baseline in metrics["results"] and metrics["results"][baseline][view]["iqm"][VIS[0]] >= \
                     metrics["results"]["learned"][view]["iqm"][VIS[0]]:
                 lines.append(f"- From {view} the {baseline} camera keeps the arm in view at least as often as the learned one.")
@@ -383,7 +385,7 @@ def lift_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
             lines.append(f"| {camera} | {iqm_cell(views['sideview'], VIS[1])} | {iqm_cell(views['look_away'], VIS[1])} "
                          f"| {views['sideview']['mean_return']:.2f} / {views['look_away']['mean_return']:.2f} |")
         lines.append("")
-        for camera in ("random", "fixed", "raster"):
+        for camera in BASELINES:
             for view in ("sideview", "look_away"):
                 if camera in metrics["results"] and metrics["results"][camera][view]["iqm"][VIS[1]] >= \
                         metrics["results"]["learned"][view]["iqm"][VIS[1]]:

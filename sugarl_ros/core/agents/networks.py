@@ -25,17 +25,22 @@ _FUSED_CONV_RELU = getattr(getattr(torch.ops, "mkldnn", None), "_convolution_poi
     if torch.backends.mkldnn.is_available() else None
 
 
+NO_BF16 = "SUGARL_NO_BF16"   # set (to 1) in the environment: behave as a device that cannot compute bf16 at all
+
+
 def native_bf16(device: torch.device) -> bool:
     """The device computes bfloat16 natively: CUDA with bf16, or a CPU with AMX or AVX512-BF16 (measured on
-    an AVX-512 CPU without them: a bf16 matmul at ~1/4 of fp32's speed)."""
+    an AVX-512 CPU without them: a bf16 matmul at ~1/4 of fp32's speed); never with SUGARL_NO_BF16 set."""
+    import os
+
+    if os.environ.get(NO_BF16):
+        return False
     if device.type == "cuda":
         return torch.cuda.is_bf16_supported()
     cpu = getattr(torch, "cpu", None)
     checks = [getattr(cpu, name, None) for name in ("_is_amx_tile_supported", "_is_avx512_bf16_supported")]
     return any(check() for check in checks if check is not None)
 
-
-NO_BF16 = "SUGARL_NO_BF16"   # set (to 1) in the environment: behave as a CPU that cannot compute bf16 at all
 
 
 def bf16_unsupported(device: torch.device | str = "cpu") -> str:

@@ -1,0 +1,112 @@
+"""The active-vision Atari env (ale-py): each observation the crop of the preprocessed frame, DQN's
+preprocessing, lost lives, reward clipping, and a bag's crops checked against the view."""
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from sim_bridge.atari_env import ActiveAtariEnv, AtariConfig
+from sugarl_ros.core.bags import BagError
+from sugarl_ros.core.fovea import FoveaGrid
+from sugarl_ros.core.ingest import Episodes, Fit, Observation, check_fit
+
+
+# --- the env --------------------------------------------------------------------------------------------
+def test_each_observation_is_the_crop_of_the_preprocessed_frame_where_the_last_sensory_option_put_it():
+    env = ActiveAtariEnv(AtariConfig(game="boxing", fovea=30, periphery=20), seed=3)
+    obs, info = env.reset(seed=3)
+    assert obs["position"].tolist() == env.grid.start("center").tolist() == [27, 27]
+    assert env.observation_space.contains(obs)
+    for option in (0, 15, 6, 6, 9):
+        obs, _, _, _, info = env.step({"motor": 3, "sensory": option})
+        assert obs["position"].tolist() == env.grid.positions[option].tolist() == info["position"].tolist()
+        r, c = obs["position"]
+        assert (obs["fovea"] == env.frame[r:r + 30, c:c + 30]).all()
+        expected = cv2.resize(env.frame, (20, 20), interpolation=cv2.INTER_AREA)[:, :, None]
+        assert (obs["periphery"] == expected).all()
+        assert env.observation_space.contains(obs)
+    assert env.frame.std() > 0   # a real game screen, not a blank
+    with pytest.raises(ValueError, match="sensory option 16 is outside"):
+        env.step({"motor": 0, "sensory": 16})
+    with pytest.raises(ValueError, match="motor action 18 is outside 0..17 \\(boxing\\)"):
+        env.step({"motor": 18, "sensory": 0})
+    with pytest.raises(ValueError, match="unknown Atari game 'boxen'"):
+        ActiveAtariEnv(AtariConfig(game="boxen"))
+
+
+def test_a_step_plays_four_frames_and_keeps_the_max_of_the_last_two_grey_and_resized():
+    config = AtariConfig(game="breakout", noop_max=0, clip_reward=False)
+    skip4 = ActiveAtariEnv(config, seed=5)
+    skip1 = ActiveAtariEnv(AtariConfig(game="breakout", noop_max=0, clip_reward=False, frame_skip=1), seed=5)
+    skip4.reset(seed=5)
+    skip1.reset(seed=5)
+    for motor in (1, 2, 2, 3, 0, 2):
+        screens, raw = [], 0.0
+        for _ in range(4):
+            raw += skip1.step({"motor": motor, "sensory": 0})[4]["raw_reward"]
+            screens.append(skip1.render())
+        _, reward, _, _, info = skip4.step({"motor": motor, "sensory": 0})
+        grey = cv2.cvtColor(np.maximum(screens[2], screens[3]), cv2.COLOR_RGB2GRAY)
+        assert (skip4.frame[:, :, 0] == cv2.resize(grey, (84, 84), interpolation=cv2.INTER_AREA)).all()
+        assert info["raw_reward"] == raw == reward
+    assert skip4.frame.shape == (84, 84, 1)
+
+
+def test_a_lost_life_ends_the_training_episode_and_the_game_goes_on_and_rewards_are_clipped():
+    env = ActiveAtariEnv(AtariConfig(game="breakout"), seed=0)
+    obs, info = env.reset(seed=0)
+    assert info["lives"] == 5 and env.fire_reset
+    rng = np.random.default_rng(0)
+    lives, ends, clipped = [5], [], []
+    for _ in range(20_000):
+        _, reward, terminated, truncated, info = env.step({"motor": int(rng.integers(4)), "sensory": 0})
+        if info["raw_reward"]:
+            clipped.append((reward, info["raw_reward"]))
+        if terminated or truncated:
+            ends.append((info["lives"], terminated, env.ale.game_over()))
+            if env.ale.game_over():
+                break
+            _, info = env.reset()
+            lives.append(info["lives"])
+    assert lives == [5, 4, 3, 2, 1], lives   # each reset after a lost life goes on with the game
+    assert [e[:2] for e in ends] == [(4, True), (3, True), (2, True), (1, True), (0, True)] and ends[-1][2]
+    assert env.reset()[1]["lives"] == 5   # game over: a new game
+    boxing = ActiveAtariEnv(AtariConfig(game="boxing"), seed=0)
+    boxing.reset(seed=0)
+    for _ in range(1500):
+        _, reward, _, _, info = boxing.step({"motor": int(rng.integers(18)), "sensory": 0})
+        if info["raw_reward"]:
+            clipped.append((reward, info["raw_reward"]))
+    assert len(clipped) > 5 and all(r == math.copysign(1.0, raw) for r, raw in clipped), clipped
+    # in evaluation a game is one episode
+    whole = ActiveAtariEnv(AtariConfig(game="breakout", terminal_on_life_loss=False), seed=0)
+    whole.reset(seed=0)
+    for steps in range(1, 20_000):
+        _, _, terminated, truncated, info = whole.step({"motor": int(rng.integers(4)), "sensory": 0})
+        if terminated or truncated:
+            break
+    assert terminated and info["lives"] == 0 and steps > 50
+
+
+def test_a_bags_crops_must_follow_the_views_options_and_a_short_sensory_action_is_named_by_its_stamp(tmp_path):
+    grid = FoveaGrid(84, 50, "absolute")
+    fit = Fit((84, 84), 1, channels=1, motor_actions=18, view=grid)
+
+    def episode(*sensory):   # step info's [option, row, col, 0, 0] per observation, the first an episode start
+        return [Observation(stamp=1000 * (i + 1), episode=0, step=i, rgb=np.zeros((84, 84, 1), np.uint8), depth=None,
+                            pose=None, reward=0.0, terminated=False, truncated=False, success=False,
+                            motor=np.array([2.0]) if i else np.zeros(0), sensory=np.array(s, np.float64))
+                for i, s in enumerate(sensory)]
+
+    start, cell_5, cell_12 = [-1, 17, 17, 0, 0], [5, *grid.positions[5], 0, 0], [12, *grid.positions[12], 0, 0]
+    check_fit(Episodes(tmp_path, [episode(start, cell_5, cell_12)]), fit)   # each crop where its option puts it
+    with pytest.raises(BagError, match=r"stamp 3000 ns option 12 took the crop to \[0, 0\]"):
+        check_fit(Episodes(tmp_path, [episode(start, cell_5, [12, 0, 0, 0, 0])]), fit)
+    for short, stamp in ((2, 3000), (0, 1000)):   # the short one named, also where it is the previous step's
+        sensory = [start, cell_5, cell_12]
+        sensory[short] = [sensory[short][0]]
+        with pytest.raises(BagError, match=f"bag {tmp_path}: the sensory action at stamp {stamp} ns has 1 values"):
+            check_fit(Episodes(tmp_path, [episode(*sensory)]), fit)

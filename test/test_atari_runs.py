@@ -1,0 +1,93 @@
+"""`sugarl-atari` end to end: train, evaluate and summarise each method with its views (a few hundred
+steps of Boxing), and a single-policy checkpoint evaluated with its own view."""
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+from sim_bridge.atari_env import AtariConfig
+from sugarl_ros.core.agents.dqn import SugarlDqnAgent, load_dqn
+from sugarl_ros.core.config import DqnConfig
+
+
+@pytest.mark.slow
+def test_sugarl_atari_trains_evaluates_and_summarises_each_method_with_its_views(tmp_path, capsys):
+    """The CLI end to end on Boxing, a few hundred steps per method: the files a user reads, the baselines'
+    views as evaluated (raster: every cell alike; static: one place) and the IQM as normalised by hand."""
+    from sim_bridge.backends import atari_runs as atari
+
+    out = tmp_path / "atari"
+    for method in ("sugarl", "raster", "static_upper_left"):
+        assert atari.main(["train", "--game", "boxing", "--method", method, "--steps", "300", "--eval-episodes", "1",
+                           "--out", str(out), "--quiet"]) == 0
+    runs = {m: out / "boxing" / "fovea50" / m / "seed_0" for m in ("sugarl", "raster", "static_upper_left")}
+    for method, path in runs.items():
+        assert {"config.json", "episodes.csv", "updates.csv", "agent.pt", "eval.json", "seen.npy"} <= {p.name for p in path.iterdir()}
+    config = json.loads((runs["sugarl"] / "config.json").read_text())
+    assert config["agent"]["learning_starts"] == 24 and config["agent"]["eps_steps"] == 30 and config["beta"] == pytest.approx(0.08)
+    updates = (runs["sugarl"] / "updates.csv").read_text().splitlines()
+    assert "inverse_heldout_error" in updates[0] and "td_loss" in updates[0]
+    evals = {m: json.loads((p / "eval.json").read_text()) for m, p in runs.items()}
+    assert evals["sugarl"]["lengths"][0] > 1000   # a whole game of Boxing (2 minutes of play)
+    raster = evals["raster"]
+    assert max(raster["option_frequencies"]) - min(raster["option_frequencies"]) <= 1 / raster["lengths"][0] + 1e-9
+    static = evals["static_upper_left"]
+    assert static["option_kl_from_uniform"] == pytest.approx(math.log(9))   # always "stay"
+    seen = np.load(runs["static_upper_left"] / "seen.npy")
+    assert seen[:50, :50].min() == seen.max() == static["lengths"][0] + 1 and seen[50:].sum() == seen[:, 50:].sum() == 0
+    capsys.readouterr()
+    table = atari.summary(out)
+    row = table["fovea50"]["raster"]
+    assert row["human_normalised_iqm"] == pytest.approx((raster["mean_return"] - 0.1) / 12.0)
+    assert "| raster |" in (out / "summary.md").read_text()
+    assert (out / "boxing" / "fovea50" / "gaze.png").stat().st_size > 10_000
+    # docs/results.md's section (d) is generated from the same files
+    from sugarl_ros.tools.results import atari_section
+
+    (tmp_path / "results").mkdir()
+    lines: list[str] = []
+    atari_section(lines, tmp_path / "results", tmp_path / "docs" / "results.md")
+    text = "\n".join(lines)
+    assert f"| raster | {raster['mean_return']:.1f} ({raster['mean_return']:.1f}) |" in text
+    assert "300 agent steps a run (the paper: 1,000,000), learning from step 24" in text
+    assert "Best human-normalised IQM" in text and "With 1 seed a method" in text
+    assert next(line for line in lines if line.startswith("| raster |")).endswith("| - |"), "no game ended in 300 steps"
+    # the training episode length column: each seed's episodes in its last 20% of steps, then over the seeds
+    from sugarl_ros.tools.results import episode_length
+
+    for seed, rows in ((0, [(10, 10), (50, 40), (90, 40), (100, 10)]), (1, [(100, 100), (240, 40), (250, 10)])):
+        (tmp_path / "lengths" / f"seed_{seed}").mkdir(parents=True)
+        with (tmp_path / "lengths" / f"seed_{seed}" / "episodes.csv").open("w", newline="") as f:
+            csv.writer(f).writerows([("step", "return", "length")] + [(step, 0.0, n) for step, n in rows])
+    assert episode_length(tmp_path / "lengths") == f"{np.mean([(40 + 10) / 2, (40 + 10) / 2]):.1f}"
+    assert (tmp_path / "docs" / "results" / "atari" / "boxing_fovea50_gaze.png").exists()
+    # --resume continues the checkpoint (a kill loses at most --checkpoint-every steps); a rerun is a fresh run
+    run = ["train", "--game", "boxing", "--method", "sugarl", "--eval-episodes", "1", "--out", str(out), "--quiet"]
+    assert atari.main(run + ["--steps", "400", "--resume"]) == 0
+    assert load_dqn(runs["sugarl"] / "agent.pt").step == 400
+    assert json.loads((runs["sugarl"] / "config.json").read_text()) == config   # the run's own schedule
+    rows = (runs["sugarl"] / "updates.csv").read_text().splitlines()
+    assert rows[0] == updates[0] and [int(r.split(",")[0]) for r in rows[1:]] == [300, 400]   # logged on, once each
+    assert atari.main(run + ["--steps", "100"]) == 0
+    assert (out / "boxing" / "fovea50" / "sugarl" / "seed_0.1" / "agent.pt").exists()   # the previous run, set aside
+    assert [d.name for d in atari.seed_dirs(out / "boxing" / "fovea50" / "sugarl")] == ["seed_0"], "and not a run of its own"
+    assert load_dqn(runs["sugarl"] / "agent.pt").step == 100
+    assert atari.main(["train", "--game", "boxen", "--steps", "10", "--out", str(out)]) == 2
+    assert "unknown Atari game 'boxen'" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_single_policy_checkpoint_is_evaluated_with_its_own_view_only(tmp_path, capsys):
+    """Its one head picks the view with the action: the scripted views have no motor policy to pair with."""
+    from sim_bridge.backends import atari_runs as atari
+
+    agent = SugarlDqnAgent(18, AtariConfig().grid, 1, DqnConfig(single_policy=True, bf16=False), "boxing", seed=0)
+    agent.save(tmp_path / "agent.pt")
+    report = atari.evaluate_checkpoints([tmp_path / "agent.pt"], tmp_path / "eval", episodes=1)
+    assert report["views"] == ["learned"] and list(report["results"]) == ["learned"]
+    assert "single-policy checkpoint: only its own view" in capsys.readouterr().out
+    assert (tmp_path / "eval" / "metrics.json").exists() and (tmp_path / "eval" / "gaze.png").exists()
