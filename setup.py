@@ -35,7 +35,7 @@ setup(
             "sugarl-bag = sugarl_ros.tools.bag:main",
             "sugarl-topic = sugarl_ros.tools.topic:main",
             "sugarl-export = sugarl_ros.tools.export:main",
-            "sugarl-atari = sim_bridge.backends.atari_runs:main",
+            "sugarl-atari = sugarl_ros.tools.atari:main",
         ],
     },
 )

@@ -51,11 +51,11 @@ SIZES = (0.5,)               # fractions of the training episodes, for the first
 
 
 def look_agent_config() -> AgentConfig:
-    """The agent block of configs/look.yaml (the trainer's parameters that are AgentConfig fields)."""
-    import yaml
+    """The agent block of configs/look.yaml (the trainer's parameters, shared and its own, that are
+    AgentConfig fields)."""
+    from sugarl_ros.core.launch_config import load, parameters_of
 
-    nodes = yaml.safe_load(LOOK.read_text())["nodes"]
-    trainer = next(n for n in nodes if n["name"] == "trainer")["parameters"]
+    trainer = parameters_of(load(str(LOOK), [])[1], "trainer")
     fields = {f.name for f in dataclasses.fields(AgentConfig)}
     # only step t is scored (sugarl_nstep once): the bench needs no reward for the rest of a window
     return AgentConfig(**{**{k: v for k, v in trainer.items() if k in fields}, "sugarl_nstep": "once"})

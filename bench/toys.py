@@ -1,6 +1,6 @@
 """Per-seed values of every toy learning test, to set (and re-check) the pooled margins the tests hold.
 
-A toy test (test/test_learning.py, test/test_atari.py) pools a few seeds and holds their mean to a
+A toy test (test/test_learning.py, test/test_dqn.py) pools a few seeds and holds their mean to a
 margin. One seed's training path changes with the CPU's float kernels (AVX2 against AVX-512) and with
 the threads, so a margin must sit well inside the spread over seeds. This runs each test's own function
 (test/toy_runs.py) for `--seeds` seeds, two at a time, and prints every seed's value, the mean, the

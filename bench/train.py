@@ -29,7 +29,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import yaml
 
 from sugarl_ros.core.config import PRECISIONS
 from sugarl_ros.ros.graph import ros_domain
@@ -45,8 +44,9 @@ def agent_overrides(nodes: tuple[str, ...], **values) -> list[str]:
 def paper_schedule() -> tuple[int, int, int]:
     """paper_lift.yaml's warm-up steps, total agent steps (learning_starts + update_every x max_updates)
     and agent steps per update."""
-    nodes = {n["name"]: n["parameters"] for n in yaml.safe_load(CONFIG.read_text())["nodes"]}
-    trainer = nodes["trainer"]
+    from sugarl_ros.core.launch_config import load, parameters_of
+
+    trainer = parameters_of(load(str(CONFIG), [])[1], "trainer")
     return (trainer["learning_starts"], trainer["learning_starts"] + trainer["update_every"] * trainer["max_updates"],
             trainer["update_every"])
 

@@ -1,6 +1,7 @@
 # sugarl-launch configs/collect.yaml: actor groups (bridge + pvm + policy + recorder) in lockstep,
-# every step recorded into runs/collect/bags/<group>/. Keys starting with x- are YAML anchors only. The policy explores as DrQ-v2 does (uniform
-# random actions during the warm-up); give it a checkpoint to collect with a trained agent.
+# every step recorded into runs/collect/bags/<group>/. The shared block reaches every node that declares
+# its keys. The policy explores as DrQ-v2 does (uniform random actions during the warm-up); give it a
+# checkpoint to collect with a trained agent.
 #   sugarl-launch configs/collect.yaml                       # one group, until Ctrl-C
 #   sugarl-launch configs/collect.yaml --set actors=2 --set nodes.recorder.parameters.max_episodes=4
 # The bridge, pvm and policy of a group share one process (container: loop; their topics and messages
@@ -11,12 +12,12 @@ runs_dir: runs
 actors: 1
 seed: 0
 
-x-timing: &timing           # shared by the bridge and the policy (the Twist conversion needs them)
+shared:                     # given to every node that declares them (--set shared.KEY=VALUE changes it for all)
+  task: Lift
   action_repeat: 2
   control_freq: 20.0
   camera_max_translation: 0.01
   camera_max_rotation_deg: 5.0
-x-pvm: &pvm                 # shared by the pvm node and the policy
   pvm_mode: stack
   frame_stack: 3
 
@@ -26,22 +27,17 @@ nodes:
     required: true
     respawn: true             # a crash restarts it, its sim clock and episode count going on (state_file)
     parameters:
-      <<: *timing
-      task: Lift
       horizon: 500            # control steps: 250 agent steps per episode
       seed: "{seed}"
       state_file: "{run_dir}/{group}/bridge_state.json"
   - name: pvm_node
     container: loop
     respawn: true
-    parameters:
-      <<: *pvm
   - name: policy_node
     container: loop
     respawn: true
     respawn_delay: 0.5
     parameters:
-      <<: [*timing, *pvm]
       mode: train
       seed: "{seed}"
       state_file: "{run_dir}/{group}/policy_state.json"

@@ -14,12 +14,12 @@ runs_dir: runs
 actors: 1
 seed: 0
 
-x-timing: &timing
+shared:                     # given to every node that declares them (--set shared.KEY=VALUE changes it for all)
+  task: Lift
   action_repeat: 2
   control_freq: 20.0
   camera_max_translation: 0.01
   camera_max_rotation_deg: 5.0
-x-agent: &agent
   pvm_mode: stack
   frame_stack: 3
   learning_starts: 600
@@ -36,8 +36,6 @@ nodes:
     container: loop         # bridge, pvm and policy in one process: ~30% more steps/s (bench/loop.py)
     required: true
     parameters:
-      <<: *timing
-      task: Lift
       horizon: 200
       image_width: 64
       image_height: 64
@@ -45,15 +43,11 @@ nodes:
   - name: pvm_node
     container: loop
     respawn: true
-    parameters:
-      pvm_mode: stack
-      frame_stack: 3
   - name: policy_node
     container: loop
     respawn: true
     respawn_delay: 0.5
     parameters:
-      <<: [*timing, *agent]
       mode: train
       seed: "{seed}"
       checkpoint: "{run_dir}/checkpoints/acting.pt"
@@ -73,12 +67,9 @@ nodes:
     respawn: true
     sim_time: false
     parameters:
-      <<: *agent
       bag_dirs: ["{run_dir}/bags/*"]
       checkpoint_dir: "{run_dir}/checkpoints"
       watch: true
       watch_period: 0.5
       checkpoint_every: 100
       max_updates: 800
-      task: Lift
-      action_repeat: 2

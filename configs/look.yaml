@@ -63,12 +63,12 @@ runs_dir: runs
 actors: 2
 seed: 0
 
-x-timing: &timing
+shared:                     # given to every node that declares them (--set shared.KEY=VALUE changes it for all)
+  task: Lift
   action_repeat: 2
   control_freq: 20.0
   camera_max_translation: 0.0001  # a pan-tilt camera: it turns (5 deg a step, the paper's) but stays put
   camera_max_rotation_deg: 5.0
-x-agent: &agent              # shared by the policy and the trainer
   pvm_mode: stack
   frame_stack: 3
   learning_starts: 3000
@@ -98,8 +98,6 @@ nodes:
     container: loop
     required: true
     parameters:
-      <<: *timing
-      task: Lift
       horizon: 200            # control steps: 100 agent steps per episode
       image_width: 84
       image_height: 84
@@ -112,15 +110,11 @@ nodes:
   - name: pvm_node
     container: loop
     respawn: true
-    parameters:
-      pvm_mode: stack
-      frame_stack: 3
   - name: policy_node
     container: loop
     respawn: true
     respawn_delay: 0.5
     parameters:
-      <<: [*timing, *agent]
       mode: train
       seed: "{seed}"
       checkpoint: "{run_dir}/checkpoints/acting.pt"
@@ -141,7 +135,6 @@ nodes:
     respawn: true
     sim_time: false
     parameters:
-      <<: *agent
       bag_dirs: ["{run_dir}/bags/*"]
       checkpoint_dir: "{run_dir}/checkpoints"
       watch: true
@@ -150,5 +143,3 @@ nodes:
       acting_every: 20
       max_updates: 800
       torch_threads: 2        # both cores: the actors wait for the trainer after the warm-up
-      task: Lift
-      action_repeat: 2

@@ -5,19 +5,19 @@
 #   sugarl-launch configs/train.yaml                          # one machine, until Ctrl-C
 #   sugarl-launch configs/train.yaml --only actors            # on the actor hosts (same ROS domain) ...
 #   sugarl-launch configs/train.yaml --only learner           # ... and the trainer on another
-# Values follow the paper's Robosuite settings; on 2 CPU cores see configs/demo.yaml. Keys starting
-# with x- are YAML anchors only.
+# Values follow the paper's Robosuite settings; on 2 CPU cores see configs/demo.yaml. The shared block
+# reaches every node that declares its keys; a node's own value wins.
 name: train
 runs_dir: runs
 actors: 1
 seed: 0
 
-x-timing: &timing
+shared:                     # given to every node that declares them (--set shared.KEY=VALUE changes it for all)
+  task: Lift
   action_repeat: 2
   control_freq: 20.0
   camera_max_translation: 0.01
   camera_max_rotation_deg: 5.0
-x-agent: &agent              # shared by the policies and the trainer (one source for the schedule)
   pvm_mode: stack
   frame_stack: 3
   learning_starts: 8000
@@ -32,23 +32,17 @@ nodes:
     required: true
     respawn: true             # a crash restarts it, its sim clock and episode count going on (state_file)
     parameters:
-      <<: *timing
-      task: Lift
       horizon: 500
       seed: "{seed}"
       state_file: "{run_dir}/{group}/bridge_state.json"
   - name: pvm_node
     container: loop
     respawn: true
-    parameters:
-      pvm_mode: stack
-      frame_stack: 3
   - name: policy_node
     container: loop
     respawn: true
     respawn_delay: 0.5
     parameters:
-      <<: [*timing, *agent]
       mode: train
       seed: "{seed}"
       checkpoint: "{run_dir}/checkpoints/acting.pt"  # acting weights, written and announced by the trainer every acting_every updates
@@ -69,11 +63,8 @@ nodes:
     respawn: true               # a crash resumes from its last checkpoint
     sim_time: false
     parameters:
-      <<: *agent
       bag_dirs: ["{run_dir}/bags/*"]
       checkpoint_dir: "{run_dir}/checkpoints"
       watch: true
       checkpoint_every: 500
       max_updates: 46000        # 100k agent steps: (100000 - 8000) / 2
-      task: Lift
-      action_repeat: 2

@@ -99,9 +99,10 @@ def write_bags(bag_dir, episodes: int = 2, steps: int = 6, size: int = SIZE, mot
     return finished_bags(bag_dir)
 
 
-def copy_bag(src, dst, keep=lambda topic: True) -> None:
+def copy_bag(src, dst, keep=lambda topic: True, drop=lambda topic, raw: False) -> None:
     """A finished copy of bag `src` at `dst` (mcap, the same topics, types, log times and bytes) with only the
-    topics `keep` takes: e.g. a recording as another tool, which writes no sim/description, would have it."""
+    topics `keep` takes (e.g. a recording as another tool, which writes no sim/description, would have it)
+    and without the messages `drop(topic, cdr_bytes)` picks."""
     from rosbags.highlevel import AnyReader
     from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -113,5 +114,5 @@ def copy_bag(src, dst, keep=lambda topic: True) -> None:
         out = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=store, offered_qos_profiles=[RELIABLE_QOS])
                for c in reader.connections if keep(c.topic)}
         for c, timestamp, raw in reader.messages():
-            if c.id in out:
+            if c.id in out and not drop(c.topic, raw):
                 writer.write(out[c.id], timestamp, raw)

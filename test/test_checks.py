@@ -71,6 +71,7 @@ def test_good_pieces_pass_every_rule():
     ("pose_quaternion", lambda: checks.check_piece("g/camera/pose", pose(orientation=(2.0, 0, 0, 0)), CLOCK)),
     ("step_info_values", lambda: checks.check_piece("g/sim/step_info", info(reward=np.nan), CLOCK, order=StepOrder())),
     ("step_info_values", lambda: checks.check_piece("g/sim/step_info", info(step=-1), CLOCK, order=StepOrder())),
+    ("step_info_values", lambda: checks.check_piece("g/sim/step_info", info(episode=-1), CLOCK, order=StepOrder())),
 ])
 def test_each_rule_rejects_its_input_by_kind(kind, call):
     rejected(kind, call)

@@ -36,10 +36,10 @@ def test_the_quick_demo_collects_trains_evaluates_and_reports_both_parts_from_th
         for image in ("checkpoints/metrics/learning_curves.png", "eval/eval.png", "eval/gaze.png",
                       "observations_first.png", "observations_last.png", "gaze_training.png"):
             assert f"]({part}/{image})" in report and (run / image).stat().st_size > 1000, (part, image)
-    import yaml
+    from sugarl_ros.core.launch_config import load, parameters_of
 
-    trainer = next(n for n in yaml.safe_load((out / "look" / "config.yaml").read_text())["nodes"] if n["name"] == "trainer")
-    assert trainer["parameters"]["motor_policy"] == "random" and trainer["parameters"]["env_reward_weight"] == 0.0
+    trainer = parameters_of(load(str(out / "look" / "config.yaml"), [])[1], "trainer")
+    assert trainer["motor_policy"] == "random" and trainer["env_reward_weight"] == 0.0
     assert "Learning to look" in report and "Joint SUGARL on Lift" in report
     assert "never fell below the blind guess" in report or "first fell below the blind guess" in report
 

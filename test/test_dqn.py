@@ -142,7 +142,8 @@ def test_sugarl_dqn_learns_to_look_where_the_motor_action_shows_from_r_sugarl_al
     precision = {"bf16": bf16, "bf16_scope": "convs"} if bf16 else {"bf16": False}
     mean, runs = pooled("dqn_look", precision)
     print(f"dqn toy per seed: {runs}")
-    # measured (fp32) per seed 0..7, share of greedy steps at cell 3: DQN_LOOK_SEEDS; held-out error / blind 0.49 0.45 0.44 0.40 0.51 ...
+    # measured (fp32) per seed 0..7, share of greedy steps at cell 3: 1.0 1.0 0.9 1.0 1.0 1.0 1.0 1.0;
+    # held-out error over the blind guess's on seeds 0..4: 0.49 0.45 0.44 0.40 0.51
     assert mean > TOYS["dqn_look"].margin, runs
     assert np.mean([r["heldout_over_blind"] for r in runs]) < 0.7, runs
 
@@ -153,11 +154,11 @@ def test_the_information_reward_plays_on_where_quitting_ends_the_episode_and_sti
     env reward 0). The information reward max(0, p - f(a)) is never negative: the greedy agent plays the
     whole episode and still looks at the cell that shows the motor action. (The paper's -(1 - p) is never
     positive, so a shorter episode collects less of it; whether the greedy agent learns to quit depends on
-    the seed: mean game lengths 15.4, 7.6, 20.7, 25.0 of 25 on seeds 0..3, so it is measured by
+    the seed: mean game lengths 15.4, 7.6, 20.7, 25.0 and 1.4 of 25 on seeds 0..4, so it is measured by
     bench/toys.py, not asserted.)"""
     _, runs = pooled("quit", {"bf16": False})
     print(f"quit toy, information reward, per seed: {runs}")
-    # measured per seed 0..3: length 25.0 and look 1.0 on every one
+    # measured: length 25.0 on every seed 0..7 (bench/toys.py), look 1.0 on every seed 0..4
     assert np.mean([r["length"] for r in runs]) >= TOYS["quit"].margin * FovealMotion.horizon, runs
     assert np.mean([r["look"] for r in runs]) >= 0.9, runs
 

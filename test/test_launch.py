@@ -72,6 +72,20 @@ def test_overrides_reach_top_level_values_and_node_parameters_by_node_name():
             apply_override(raw, bad)
 
 
+def test_shared_parameters_reach_every_node_that_declares_them_and_a_nodes_own_value_wins(tmp_path):
+    from sugarl_ros.core.launch_config import parameters_of
+
+    config = {"shared": {"backend": "atari", "atari_game": "boxing", "dqn_lr": 0.001},
+              "nodes": [{"name": "sim_bridge"}, {"name": "policy_node", "parameters": {"atari_game": "pong"}},
+                        {"name": "recorder"}]}
+    _, cfg = load(str(write(tmp_path, config)), ["shared.atari_game=breakout"])
+    assert parameters_of(cfg, "sim_bridge") == {"backend": "atari", "atari_game": "breakout"}   # no dqn_lr: not its
+    assert parameters_of(cfg, "policy_node") == {"backend": "atari", "atari_game": "pong", "dqn_lr": 0.001}
+    assert parameters_of(cfg, "recorder") == {}
+    with pytest.raises(ConfigError, match=r"shared parameters \['atari_gmae'\] are declared by no node"):
+        load(str(write(tmp_path, dict(config, shared={"atari_gmae": "boxing"}))), [])
+
+
 SEPARATE = [f"nodes.{n}.container=" for n in ("sim_bridge", "pvm_node", "policy_node")]   # one process per node
 
 

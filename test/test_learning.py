@@ -73,17 +73,20 @@ def test_the_difference_input_reads_the_next_frame_and_the_motion():
 def test_motor_policy_learns_to_reach_a_visible_target(precision):
     mean, runs = pooled("reach", precision)
     print(f"reach: (learned, random) return per seed {runs}; pooled learned - random {mean:.2f}")
-    # measured learned - random per seed 0..7: REACH_SEEDS; with the critic learning rate 0 (one seed): -5.2
+    # measured learned - random per seed 0..7: 5.07 3.57 6.55 6.62 5.94 6.18 5.74 5.83 (mean 5.69, sd 0.99;
+    # AMD EPYC, AVX2, fp32); with the critic learning rate 0 (one seed): -5.2
     assert mean > TOYS["reach"].margin, runs
 
 
 def test_motor_policy_learns_a_far_reward_only_through_the_bootstrap_term(precision):
     """Corridor: the right end (1.0) lies 5 steps from the start, beyond the 3-step return; the left end
-    (0.1) one step away. Both are true terminals."""
+    (0.1) one step away. Both are true terminals. Trained off-policy on random motor actions, the greedy
+    motor policy walks to the far end."""
     mean, runs = pooled("corridor", precision)
     print(f"corridor: far end reached (learned, random) per seed {runs}")
-    # measured per seed 0..7: CORRIDOR_SEEDS (random: ~0.07); with the bootstrap zeroed (batch.bootstrap all False,
-    # one seed): 0.00
+    # measured (fp32, AMD EPYC, AVX2) per seed 0..7: 1 1 1 1 0 1 1 1, seeds 8..12 (3,000 steps) 1 1 1 1 1, random
+    # ~0.07; with the bootstrap zeroed (batch.bootstrap all False, seeds 0, 1): 0 0. Trained on its own actions
+    # instead (the corridor unlit), seeds 0..7 gave 0 1 1 0 1 0 1 1.
     assert mean > TOYS["corridor"].margin and np.mean([r for _, r in runs]) < 0.3, runs
 
 
@@ -96,7 +99,7 @@ def test_sensory_policy_learns_to_keep_the_moved_object_in_view_from_r_sugarl_al
     mean, runs = pooled("track", precision)
     print(f"track: object in view (learned, random) per seed {runs}; pooled learned - random {mean:.3f}")
     # measured learned - random per seed 0..7: 0.227 0.207 0.244 0.264 0.252 0.206 0.308 0.265 (mean 0.247, sd 0.033);
-    # every learning rate 1e-9 (nothing learns; seeds 0, 1): TRACK_BROKEN. At the 2,100 steps this test took
+    # every learning rate 1e-9 (nothing learns; seeds 0, 1): -0.129, -0.083. At the 2,100 steps this test took
     # before, seeds 0..5 gave 0.134 0.133 0.299 0.175 0.279 -0.038.
     assert mean > TOYS["track"].margin, runs
 
@@ -110,7 +113,8 @@ def test_held_out_r_sugarl_gives_a_memorisable_view_no_advantage_unlike_a_models
     assert {fold_of(k) for k in keys[:8]} == {fold_of(k) for k in keys[8:]} == {0, 1}, "both folds hold both views"
     _, runs = pooled("heldout", precision)
     print(f"r_sugarl per seed (held out, own samples): {runs}")
-    # measured per seed 0..7, held out blank - textured: HELDOUT_SEEDS; own samples textured - blank: OWN_SEEDS
+    # measured per seed 0..7, held out blank - textured: 0.129 0.149 0.118 0.232 0.060 0.166 0.254 0.098
+    # (mean 0.151, sd 0.065); own samples textured - blank: 0.308 0.290 0.317 0.279 0.334 0.300 0.291 0.348
     assert np.mean([r[False]["textured"] - r[False]["blank"] for r in runs]) > 0.1, "the memorising model pays the textured view"
     assert np.mean([r[True]["blank"] - r[True]["textured"] for r in runs]) > TOYS["heldout"].margin, \
         "held out, the memorisable view earns nothing more"

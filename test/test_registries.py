@@ -12,6 +12,7 @@ import ast
 import dataclasses
 import re
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -311,6 +312,11 @@ def test_a_backend_and_a_family_defined_here_run_through_the_bridge_the_recorder
     assert trainer.agent.updates == 5 and trainer.save() is not None
     assert (tmp_path / "ckpt" / "metrics" / "updates.csv").read_text().splitlines()[0] == "update,agent_step,loss"
     trainer.close()
+    from sugarl_ros.core.plots import learning_curves   # the family's panels, and none at all
+
+    for panels in (MeanFamily.plot_panels, ()):
+        out = learning_curves(tmp_path / "ckpt" / "metrics", panels, tmp_path / f"curves{len(panels)}.png")
+        assert out is not None and out.stat().st_size > 1000
 
     policy = PolicyCore(policy_config(agent_family="mean", checkpoint=str(tmp_path / "ckpt" / "acting.pt")))
     pvm = PVMBuffer(1, "stack")
@@ -323,3 +329,32 @@ def test_a_backend_and_a_family_defined_here_run_through_the_bridge_the_recorder
     with pytest.raises(ValueError, match="the mean family needs continuous actions"):
         policy_config(agent_family="mean", backend="atari")
     assert dataclasses.replace(cfg, backend="").backend_name == "line"
+
+
+OLD = Path(__file__).resolve().parent / "data" / "old_checkpoints"   # written by c5c198b (test/data/README.md)
+
+
+@pytest.mark.parametrize("name", ["drq", "dqn"])
+def test_checkpoints_written_before_the_registries_load_through_them_and_act_as_they_did(name):
+    """Tiny full and acting checkpoints of both families saved by the code before this layout (old format
+    ids, no sensory size or backend): the registry finds their family, they load, and they choose the
+    actions that code chose on the same observation."""
+    import json
+
+    expected = json.loads((OLD / "c5c198b_actions.json").read_text())[name]
+    obs = np.random.default_rng(expected["obs_seed"]).integers(0, 256 if name == "dqn" else 255, expected["obs_shape"],
+                                                              dtype=np.uint8)
+    full, acting = OLD / f"{name}_c5c198b.pt", OLD / f"{name}_acting_c5c198b.pt"
+    family = agents.family_of_checkpoint(full)
+    assert family.name == name and agents.family_of_checkpoint(acting).name == name
+    agent = family.load(full, "cpu")
+    assert agent.step == expected["step"]
+    motor, sensory = family.act(agent, obs, False, 0)
+    want = (expected["motor"], expected["sensory"]) if name == "drq" else ([expected["action"][0]], [expected["action"][1]])
+    np.testing.assert_allclose(motor, want[0], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(sensory, want[1], rtol=0, atol=1e-6)
+    fresh = family.build(agent.cfg, family.spaces_of(agent), "cpu", seed=99)
+    assert family.load_acting(fresh, acting) == expected["step"]
+    np.testing.assert_allclose(np.concatenate(family.act(fresh, obs, False, 0)), np.concatenate(want), rtol=0, atol=1e-6)
+    with pytest.raises(checkpoints.CheckpointError, match="acting weights only"):
+        family.load(acting, "cpu")

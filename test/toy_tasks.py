@@ -31,8 +31,9 @@ from sugarl_ros.core.replay import ReplayBuffer
 TOY = dict(hidden_dim=128, feature_dim=32, batch_size=128, lr=1e-3, inverse_lr=1e-3, update_every=1, replay_size=20_000, tau=0.02,
            shift_pad=1)   # 1 px of a 20-24 px image: about what 4 px is of 84
 REACH = dict(TOY, gamma=0.9, learning_starts=400, std_steps=3000, frame_stack=1, sensory_policy="fixed")
-# Corridor: a warm-up of 1,000 uniform steps sees the far end in ~7% of its ~120 episodes; after a warm-up of 400,
-# 2 seeds in 5 had learned only the near end (0.1) and pushed left at -1 from then on (Q ~0.09)
+# Corridor: random motor actions see the far end in ~7% of the episodes. Trained on its own actions, the actor
+# of 3 seeds in 8 learned only the near end (0.1) and pushed left at -1 from then on (Q ~0.09): its data no
+# longer showed the far end. It trains on random motor actions (off-policy), the corridor behind the block lit.
 CORRIDOR = dict(TOY, gamma=0.9, learning_starts=1000, std_steps=1500, frame_stack=1, sensory_policy="fixed")
 # Track scores r_sugarl in-sample (the paper's code): in 2,100 steps its held-out inverse models do not beat
 # the blind guess (held-out error 0.27-0.33 against 0.316, flatten or pool readout, negative or information
@@ -68,6 +69,11 @@ class Reach:
 
 
 class Corridor:
+    """A red block on a line between two true terminals: the left end (0.1) one step from the start, the
+    right end (1.0) five steps away. The corridor behind the block is lit, so that where the block is
+    reads from the image at a glance (with the block alone, a policy that pushes left near the start
+    pushed left everywhere)."""
+
     size, horizon, speed = 24, 20, 0.15
     start, left_end, right_end = 0.2, 0.05, 0.95
     left_reward, right_reward = 0.1, 1.0
@@ -83,6 +89,7 @@ class Corridor:
         img = np.zeros((self.size, self.size, 3), np.uint8)
         img[:, :2, 2] = img[:, -2:, 1] = 255                       # blue left end, green right end
         x = int(round(self.pos * (self.size - 4))) + 1
+        img[10:14, 2:x, 0] = 120                                   # the corridor behind the block
         img[10:14, x:x + 3, 0] = 255
         return img
 

@@ -49,10 +49,11 @@ from sugarl_ros.core.camera import gaze_point
 from sugarl_ros.core.checkpoints import CheckpointError
 from sugarl_ros.core.plots import frame_strip, gaze_panels
 from sugarl_ros.core.pvm import PVMBuffer
+from sugarl_ros.core.backends.robosuite import RobosuiteSpec
 from sugarl_ros.core.scripted import camera_actions
 from sugarl_ros.core.stats import iqm_ci
 
-CAMERA_POLICIES = ("learned", "random", "fixed", "raster")
+CAMERA_POLICIES = RobosuiteSpec.eval_views   # the checkpoint's own camera, then the scripted ones
 VISIBILITY = ("arm_visible_fraction", "gripper_in_view_rate", "object_in_view_rate")
 DEFINITIONS = {
     "mean_return": "mean env return of an episode",
@@ -118,7 +119,7 @@ def run_episodes(agent, env: ActiveCameraEnv, camera: str, episodes: int, seed: 
             motor, sensory = family.act(agent, pvm.observation(env.intrinsics), False, step)
             motor_abs.append(float(np.abs(motor).mean()))
             if camera != "learned":   # a baseline camera with the checkpoint's motor policy
-                sensory = camera_actions(camera, np.array([step]), rng, len(sensory))[0].astype(np.float64)
+                sensory = camera_actions(camera, np.array([step]), rng, len(sensory), np.float64)[0]
             obs, reward, terminated, truncated, info = env.step(np.concatenate([motor, sensory]))
             total += reward
             success |= info["success"]

@@ -137,6 +137,24 @@ def read_episodes(path: str | os.PathLike, geometry: bool = True) -> Episodes:
     return out
 
 
+def read_description(path: str | os.PathLike) -> dict | None:
+    """A finished bag's sim/description alone (no other stream is read); None when it has none. BagError
+    for a bag that cannot be read or a description that is not one."""
+    from rosbags.highlevel import AnyReader
+
+    path = Path(path)
+    try:
+        with AnyReader([path], default_typestore=typestore()) as reader:
+            wanted = [c for c in reader.connections if _suffix(c.topic) == DESCRIPTION and c.msgtype == TOPICS[DESCRIPTION]]
+            for c, _, raw in reader.messages(connections=wanted):
+                return parse_description(reader.deserialize(raw, c.msgtype).data, path)
+    except BagError:
+        raise
+    except Exception as exc:   # rosbags' reader and deserialiser errors: a damaged or truncated bag
+        raise BagError(f"bag {path}: unreadable ({type(exc).__name__}: {exc})") from exc
+    return None
+
+
 def parse_description(text: str, path: Path) -> dict:
     """A bag's sim/description (JSON: "backend", "parameters" of its settings, "image_encoding"); BagError
     names the bag when it is not one."""
@@ -285,11 +303,20 @@ def check_description(episodes: Episodes, spaces: Spaces) -> None:
                        f"read: {exc}") from None
     if theirs.backend != spaces.backend:
         raise BagError(f"bag {episodes.bag}: made by backend {theirs.backend} ({theirs.task}); the agent learns on "
-                       f"{spaces.backend}")
+                       f"{spaces.backend} (an agent for it: backend={theirs.backend}{_settings_hint(described)})")
     conflicts = spaces.conflicts(theirs)
     if conflicts:
         raise BagError(f"bag {episodes.bag}: made by backend {theirs.backend} with {'; '.join(conflicts)} "
-                       f"(a bag of another task, game or view)")
+                       f"(a bag of another task, game or view; an agent for it: {_settings_hint(described)[2:] or 'the defaults'})")
+
+
+def _settings_hint(described: dict) -> str:
+    """', key=value' for each of a description's parameters that is not its backend's default."""
+    from sugarl_ros.core import backends
+    from sugarl_ros.core.backends import BackendSettings
+
+    defaults = backends.description(described["backend"], BackendSettings())["parameters"]
+    return "".join(f", {k}={v}" for k, v in described["parameters"].items() if defaults.get(k) != v)
 
 
 def _check_motor_index(bag: Path, obs: Observation, fit: Fit) -> None:

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -132,25 +134,27 @@ def parse_config(raw: Any, source: str) -> LaunchConfig:
 
 
 # the config class whose fields are each executable's parameters (what `shared` values go to)
-NODE_CONFIGS = {
-    "sim_bridge": "sim_bridge.bridge:BridgeConfig",
-    "pvm_node": "sugarl_ros.core.pvm:PvmConfig",
-    "policy_node": "sugarl_ros.core.policy:PolicyConfig",
-    "recorder": "sugarl_ros.core.recording:RecorderConfig",
-    "trainer": "sugarl_ros.core.trainer:TrainerConfig",
-}
+CONFIG_DIRS = (Path(__file__).resolve().parents[2] / "config",   # the source tree's (an editable install)
+               Path(sys.prefix) / "share" / "sugarl_ros" / "config")  # an installed package's data files
 
 
 def node_parameters(spec: NodeSpec) -> set[str]:
-    """The parameter names a node declares (its executable's config fields; a `module:` node's are unknown: none)."""
-    if spec.module or spec.executable not in NODE_CONFIGS:
+    """The parameter names a node declares: the keys of its executable's generated parameters file
+    (config/NODE.yaml, which a test keeps equal to its config's fields), read without importing the node;
+    a `module:` node's are unknown: none."""
+    if spec.module or spec.executable not in EXECUTABLES:
         return set()
-    import importlib
+    return set(_declared(spec.executable))
 
-    from sugarl_ros.core.params import parameters
 
-    module, _, name = NODE_CONFIGS[spec.executable].partition(":")
-    return {p.name for p in parameters(getattr(importlib.import_module(module), name))}
+@functools.lru_cache(maxsize=None)
+def _declared(executable: str) -> tuple[str, ...]:
+    for folder in CONFIG_DIRS:
+        path = folder / f"{executable}.yaml"
+        if path.exists():
+            return tuple(yaml.safe_load(path.read_text())["/**"]["ros__parameters"])
+    raise ConfigError(f"no generated parameters file {executable}.yaml in {' or '.join(map(str, CONFIG_DIRS))}: "
+                      "reinstall the package (its config/ files are data files)")
 
 
 def shared_for(cfg: LaunchConfig, spec: NodeSpec) -> dict:
@@ -166,17 +170,14 @@ def parameters_of(cfg: LaunchConfig, name: str) -> dict | None:
 
 
 def _check_shared(cfg: LaunchConfig, source: str) -> None:
-    """ConfigError for a shared parameter no node declares (a misspelt name) or one a node also sets itself."""
+    """ConfigError for a shared parameter no node declares (a misspelt name). A node that sets a shared
+    parameter itself keeps its own value (`parameters_of`)."""
     if not cfg.shared:
         return
-    declared = {spec.name: node_parameters(spec) for spec in cfg.nodes}
-    unused = sorted(set(cfg.shared) - set().union(*declared.values()))
+    declared = set().union(*(node_parameters(spec) for spec in cfg.nodes))
+    unused = sorted(set(cfg.shared) - declared)
     if unused:
         raise ConfigError(f"{source}: shared parameters {unused} are declared by no node of the config")
-    for spec in cfg.nodes:
-        twice = sorted(set(cfg.shared) & set(spec.parameters) & declared[spec.name])
-        if twice:
-            raise ConfigError(f"{source}: node {spec.name} sets {twice}, which shared sets too: set each in one place")
 
 
 def apply_override(raw: dict, assignment: str) -> None:

@@ -17,7 +17,7 @@ class MetricsLog:
     def __init__(self, folder: Path, log=print, tensorboard: bool = True) -> None:
         self.folder, self.log = folder, log
         folder.mkdir(parents=True, exist_ok=True)
-        self._files = {}
+        self._files, self._headers = {}, {}
         self.lost = 0
         self.tb = None
         if tensorboard:
@@ -37,11 +37,12 @@ class MetricsLog:
         path = self.folder / f"{table}.csv"
         try:
             if table not in self._files:
+                self._headers[table] = self._header(path, fields)
                 new = not path.exists() or path.stat().st_size == 0
                 self._files[table] = open(path, "a", newline="")
                 if new:
                     csv.writer(self._files[table]).writerow(fields)
-            csv.writer(self._files[table]).writerow([values.get(f, "") for f in fields])
+            csv.writer(self._files[table]).writerow([values.get(f, "") for f in self._headers[table]])
             self._files[table].flush()
         except OSError as exc:
             self.lost += 1
@@ -55,6 +56,22 @@ class MetricsLog:
             except OSError as exc:   # its writer thread failed (a full disk): the CSVs go on without it
                 self.tb = None
                 self.log(f"cannot write the TensorBoard events in {self.folder / 'tensorboard'}: {exc}; they stop here")
+
+    @staticmethod
+    def _header(path: Path, fields: tuple[str, ...]) -> tuple[str, ...]:
+        """The columns rows of `path` are written in: an existing file's header (the order of a run being
+        resumed, which may come from an older version), extended by `fields` it lacks (its rows left empty
+        there, rewritten atomically); `fields` for a new file."""
+        if not path.exists() or path.stat().st_size == 0:
+            return tuple(fields)
+        rows = list(csv.reader(open(path, newline="")))
+        header = tuple(rows[0]) if rows else ()
+        missing = tuple(f for f in fields if f not in header)
+        if missing:
+            text = io.StringIO()
+            csv.writer(text).writerows([header + missing] + [r + [""] * len(missing) for r in rows[1:] if r])
+            write_text_atomically(path, text.getvalue())
+        return header + missing
 
     def keys(self, table: str, columns: tuple[str, ...]) -> set[tuple[str, ...]]:
         """The `columns` of every row of a CSV, as written."""

@@ -92,7 +92,8 @@ def learning_curves(folder: Path, panels, out: Path) -> Path | None:
         return None
     episodes = list(csv.DictReader(open(folder / "episodes.csv"))) if (folder / "episodes.csv").exists() else []
     plt = pyplot()
-    fig, axes = plt.subplots(1, len(panels) + 1, figsize=(4 * (len(panels) + 1), 3.2))
+    fig, axes = plt.subplots(1, len(panels) + 1, figsize=(4 * (len(panels) + 1), 3.2), squeeze=False)
+    axes = axes[0]
     x = np.array([float(r["update"]) for r in rows])
     for ax, (keys, title) in zip(axes, panels):
         for key, label in keys.items():

@@ -53,18 +53,20 @@ def raster_action(episode_step: np.ndarray | int) -> np.ndarray:
     cycle = _raster_cycle()
     return cycle[np.asarray(episode_step) % len(cycle)]
 
-def camera_actions(kind: str, episode_steps: np.ndarray, rng: np.random.Generator, dim: int = SENSORY_DIM) -> np.ndarray:
-    """A scripted camera's sensory actions (N, dim) float32 at these agent steps of an episode: fixed
+
+def camera_actions(kind: str, episode_steps: np.ndarray, rng: np.random.Generator, dim: int = SENSORY_DIM,
+                   dtype=np.float32) -> np.ndarray:
+    """A scripted camera's sensory actions (N, dim) of `dtype` at these agent steps of an episode: fixed
     zeros, random uniform in [-1, 1] (drawn from `rng`), raster the sweep (the 5-DoF camera's only)."""
     n = len(episode_steps)
     if kind == "fixed":
-        return np.zeros((n, dim), np.float32)
+        return np.zeros((n, dim), dtype)
     if kind == "random":
-        return rng.uniform(-1, 1, (n, dim)).astype(np.float32)
+        return rng.uniform(-1, 1, (n, dim)).astype(dtype)
     if kind == "raster":
         if dim != SENSORY_DIM:
             raise ValueError(f"the raster sweep turns a 5-DoF camera; this sensory action has {dim} dimensions")
-        return raster_action(episode_steps).astype(np.float32)
+        return raster_action(episode_steps).astype(dtype)
     raise ValueError(f"unknown scripted camera {kind!r}: one of {', '.join(CAMERA_POLICIES)}")
 
 

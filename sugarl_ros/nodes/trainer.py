@@ -1,5 +1,5 @@
-"""trainer: learns SUGARL-DrQ (robosuite bags) or SUGARL-DQN (atari bags, `agent_family: dqn`) from
-finished bags and announces its checkpoints.
+"""trainer: learns its agent family (`agent_family`, sugarl_ros.core.agents: SUGARL-DrQ, SUGARL-DQN) on
+its backend's bags (`backend`) from finished bags and announces its checkpoints.
 
 It needs no graph: `trainer --params-file F` trains on the bags of `bag_dirs` alone. In a graph
 (`watch: true`) it picks up bags as recorders finish them, trains on the paper's schedule, and

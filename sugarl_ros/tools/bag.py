@@ -43,7 +43,7 @@ from pathlib import Path
 import yaml
 
 from sugarl_ros.core.bags import IN_PROGRESS, BagError, bags_under
-from sugarl_ros.core.ingest import Fit, read_episodes, trainable
+from sugarl_ros.core.ingest import Fit, read_description, trainable
 
 USAGE_ERROR = 2
 
@@ -107,7 +107,7 @@ def described(paths: list[Path]) -> dict | None:
     `paths` that has one; None when none has (bags of other tools, or of a recorder before it was recorded)."""
     for bag in bags_of(paths):
         try:
-            found = read_episodes(bag, geometry=False).description
+            found = read_description(bag)
         except BagError:
             continue
         if found is not None:
@@ -187,7 +187,7 @@ SCORE_TOPIC = "sugarl/r_sugarl"   # under the bag's group namespace
 
 def score(bag: Path, family, agent, out: Path) -> tuple[Path, int]:
     """Write the r_sugarl of every scorable step of `bag` (see the module docstring) to the bag `out`;
-    returns it and the number of steps scored. BagError when the trainer would skip the bag; ValueError
+    returns it and the number of steps scored. BagError when the trainer would skip the bag; NoViewScore
     when the agent's family scores no views."""
     from rosbags.typesys.stores.ros2_jazzy import std_msgs__msg__Float64 as Float64
 
@@ -216,6 +216,7 @@ def group_namespace(bag: Path) -> str:
 
 def score_main(paths: list[Path], checkpoint: Path, out: Path | None) -> int:
     from sugarl_ros.core.agents import family_of_checkpoint
+    from sugarl_ros.core.agents.base import NoViewScore
     from sugarl_ros.core.checkpoints import CheckpointError
 
     try:
@@ -229,7 +230,7 @@ def score_main(paths: list[Path], checkpoint: Path, out: Path | None) -> int:
         target = (out or checkpoint.parent / "views") / bag.parent.name / f"{bag.name}.update_{agent.updates}"
         try:
             written, steps = score(bag, family, agent, target)
-        except ValueError as exc:   # the family scores no views
+        except NoViewScore as exc:
             print(f"sugarl-bag: {exc}", file=sys.stderr)
             return USAGE_ERROR
         except BagError as exc:

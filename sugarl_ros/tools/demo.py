@@ -36,7 +36,6 @@ from PIL import Image as PILImage
 from sugarl_ros.core.bags import finished_bags
 from sugarl_ros.core.ingest import read_episodes
 from sugarl_ros.ros.graph import ros_domain
-from sugarl_ros.core import backends
 from sugarl_ros.core.camera import gaze_point
 from sugarl_ros.core.plots import frame_strip, gaze_panels, pyplot
 from sugarl_ros.tools import evaluate
@@ -45,7 +44,6 @@ from sugarl_ros.core.runs import RunInUse, start_or_resume
 from sugarl_ros.tools.results import TABLE_TOP_Z, iqm_cell, recorded_episodes
 
 ROOT = Path(__file__).resolve().parents[2]
-CAMERAS = backends.backend("robosuite").eval_views   # the demo's configs are robosuite's: its evaluation views
 CONFIGS = {"look": ROOT / "configs" / "look.yaml", "lift": ROOT / "configs" / "demo.yaml"}
 TITLES = {"look": "Learning to look: random arm, env reward off, camera trained by the held-out r_sugarl alone",
           "lift": "Joint SUGARL on Lift: motor and camera policies learn together"}
@@ -99,7 +97,7 @@ def eval_chart(report: dict, path: Path) -> None:
     plt = pyplot()
 
     keys = ("arm_visible_fraction", "gripper_in_view_rate", "object_in_view_rate")
-    cameras = [c for c in CAMERAS if c in report["results"]]
+    cameras = list(report["results"])   # the views the evaluation ran, in its order
     views = list(next(iter(report["results"].values())))
     fig, axes = plt.subplots(1, len(views), figsize=(5 * len(views), 3.2), squeeze=False)
     width = 0.8 / len(cameras)
@@ -163,14 +161,14 @@ def evaluation_lines(metrics: dict, keys: tuple[str, ...]) -> list[str]:
              "IQM over the episodes [95% stratified-bootstrap CI] (rliable).", "",
              "| camera | start view | " + " | ".join(k.replace("_", " ") for k in keys) + " | mean return |",
              "|---|---|" + "---|" * (len(keys) + 1)]
-    for camera in (c for c in CAMERAS if c in metrics["results"]):
+    for camera in metrics["results"]:
         for view, m in metrics["results"][camera].items():
             cells = [iqm_cell(m, k) if k in m["iqm"] else f"{m[k]:.2f}" for k in keys]   # success_rate: a fraction, no CI
             lines.append(f"| {camera} | {view} | " + " | ".join(cells) + f" | {m['mean_return']:.2f} |")
     lines += ["", "Where the learned camera does not beat a baseline (its IQM not above the baseline's, or the CIs overlap):", ""]
     worse = []
     for view, learned in metrics["results"]["learned"].items():
-        for baseline in (c for c in CAMERAS if c != "learned" and c in metrics["results"]):
+        for baseline in (c for c in metrics["results"] if c != "learned"):
             other = metrics["results"][baseline][view]
             for key in (k for k in keys if k in learned["iqm"]):
                 if learned["iqm"][key] <= other["iqm"][key]:

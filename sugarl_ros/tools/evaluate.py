@@ -77,9 +77,14 @@ def run(checkpoints: list[str], out: Path, **options) -> dict:
     returns metrics.json's report. RuntimeError when the evaluation fails (its reason went to stderr)."""
     argv = [*map(str, checkpoints), "--out", str(out)]
     for key, value in options.items():
-        for item in value if isinstance(value, list) else [value]:
-            if item is not None:
-                argv += [f"--{key.replace('_', '-')}", str(item)]
+        if value is None:
+            continue
+        flag = f"--{key.replace('_', '-')}"
+        if key == "set":   # --set is appended: one flag per override
+            for item in value if isinstance(value, list) else [value]:
+                argv += [flag, str(item)]
+        else:              # the other list options take their values after one flag
+            argv += [flag, *map(str, value if isinstance(value, list) else [value])]
     code = main(argv)
     if code:
         raise RuntimeError(f"sugarl-eval {' '.join(argv)} failed (exit code {code})")

@@ -75,7 +75,7 @@ def collect_and_train(config: Path, out: Path, overrides: dict, timeout: float, 
 
 
 def max_updates_of(config: Path, overrides: dict) -> int | None:
-    """The trainer's max_updates in a config after its --set overrides (`launch.load`, as sugarl-launch
+    """The trainer's max_updates in a config after its --set overrides (`launch_config.load`, as sugarl-launch
     reads it), for the progress bar; None without a trainer or a limit."""
     from sugarl_ros.core.launch_config import load, parameters_of
 

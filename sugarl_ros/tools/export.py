@@ -3,11 +3,12 @@
 Every bag is read and checked by the trainer's own code (`ingest.trainable`, as `sugarl-bag check`):
 a bag the trainer would skip is skipped here too, with its reason, and the episodes are exactly the
 ones it would put in its replay. Each episode of N+1 observations becomes a Minari episode of N steps
-in the env's own spaces (`sim_bridge.env.ActiveCameraEnv`):
+in the robosuite backend's spaces (`sim_bridge.env.ActiveCameraEnv`; bags of a backend with discrete
+actions, such as atari's, are refused: a Minari Box action space cannot hold them):
 
 - observations: a Dict of `rgb` (HxWx3 uint8) and `pose` (4x4 world_from_optical of the camera), and
   `depth` (HxW float32, metres) with `--depth`;
-- actions: the env's Box(-1, 1, motor + 5): the motor action and the 5 sensory (camera) values *as
+- actions: Box(-1, 1, motor + 5): the motor action and the 5 sensory (camera) values *as
   applied* (what the step info of step t+1 says was done, as the trainer takes them);
 - rewards, terminations, truncations: from the step info of step t+1. An episode cut by the end of a
   recording (neither terminated nor truncated at its last step) is marked truncated there, the
@@ -104,6 +105,9 @@ def export_minari(bag_paths: list[Path], name: str, fit: Fit, depth: bool = Fals
     """Write the Minari dataset `name` of the episodes the trainer would take from these bags; returns it."""
     import minari
 
+    if fit.motor_actions is not None or fit.view is not None:
+        raise BagError("these bags hold discrete actions (a game's motor action and a foveal view's option): "
+                       "sugarl-export minari writes continuous (Box) actions only")
     read, skipped = [], 0
     if depth:   # depth is read (and checked: of the image's size, with pose and camera_info) as for the reproject PVM
         fit = dataclasses.replace(fit, geometry=True)
@@ -124,6 +128,8 @@ def export_minari(bag_paths: list[Path], name: str, fit: Fit, depth: bool = Fals
     buffers, notes = episode_buffers(read, depth)
     for note in notes:
         log(note)
+    if not buffers:
+        raise BagError(f"no episode in {', '.join(map(str, bag_paths))} has a step (every one is a single observation)")
     observation_space, action_space = spaces(read, depth)
     with warnings.catch_warnings(), lossless_images():   # no reminders of metadata (author, code link, env spec)
         warnings.simplefilter("ignore", UserWarning)

@@ -18,8 +18,9 @@
 - `actors: N` starts the actor nodes N times, under namespaces actor_0 .. actor_{N-1}, each group
   on its own bridge's clock (/clock remapped into the group) and with seed = seed + k.
   `--only actors|learner` starts one role, so one config serves one machine or several.
-- `--set key=value` overrides a config value (YAML value; `nodes.NAME.parameters.KEY` reaches a
-  node's parameter).
+- `shared:` parameters go to every node that declares them (a node's own value wins); `--set
+  key=value` overrides a config value (YAML value; `shared.KEY` reaches every node that declares KEY,
+  `nodes.NAME.parameters.KEY` one node's parameter).
 - The run directory `runs/<name>/` gets the resolved config, each node's params file and log, and
   `pids.json` (the process ids, kept current). A launch starts a fresh run: a previous run in that
   directory is kept as `runs/<name>.1` (the first free `.N`), so that its bags and checkpoint are not

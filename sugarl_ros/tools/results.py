@@ -42,8 +42,12 @@ ROOT = Path(__file__).resolve().parents[2]
 RUNS = ROOT / "runs" / "results"
 DOC = ROOT / "docs" / "results.md"
 VIS = ("arm_visible_fraction", "gripper_in_view_rate", "object_in_view_rate")
-# sections (a)-(c) are robosuite experiments: the baselines are its evaluation views after its own ("learned")
-BASELINES = tuple(v for v in backends.backend("robosuite").eval_views if v != "learned")
+
+
+def baselines(metrics: dict) -> list[str]:
+    """The baseline views an evaluation ran (metrics.json `results`, in its order: every view but the
+    checkpoint's own)."""
+    return [v for v in metrics["results"] if v != "learned"]
 AGENT_NODES = ("policy_node", "trainer")   # the nodes that hold an AgentConfig
 EXPERIMENTS = {
     "look": ("configs/look.yaml", [0, 2, 4, 6, 8], {}),   # actors: 2 (group k runs seed + k): no seed shared
@@ -159,8 +163,8 @@ def look_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
               f"view with CIs apart. Measured: {measured}, CIs {'apart' if apart else 'overlapping'}: "
               f"**{'met' if ratio >= 2 and apart else 'not met'}**.", ""]
     for view in metrics["results"]["learned"]:
-        for baseline in BASELINES:
-            if baseline in metrics["results"] and metrics["results"][baseline][view]["iqm"][VIS[0]] >= \
+        for baseline in baselines(metrics):
+            if metrics["results"][baseline][view]["iqm"][VIS[0]] >= \
                     metrics["results"]["learned"][view]["iqm"][VIS[0]]:
                 lines.append(f"- From {view} the {baseline} camera keeps the arm in view at least as often as the learned one.")
         for seed, mine, theirs in zip(seeds, metrics["results"]["learned"][view]["seeds"], metrics["results"]["random"][view]["seeds"]):
@@ -385,9 +389,9 @@ def lift_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
             lines.append(f"| {camera} | {iqm_cell(views['sideview'], VIS[1])} | {iqm_cell(views['look_away'], VIS[1])} "
                          f"| {views['sideview']['mean_return']:.2f} / {views['look_away']['mean_return']:.2f} |")
         lines.append("")
-        for camera in BASELINES:
+        for camera in baselines(metrics):
             for view in ("sideview", "look_away"):
-                if camera in metrics["results"] and metrics["results"][camera][view]["iqm"][VIS[1]] >= \
+                if metrics["results"][camera][view]["iqm"][VIS[1]] >= \
                         metrics["results"]["learned"][view]["iqm"][VIS[1]]:
                     lines.append(f"- From {view} the {camera} camera keeps the gripper in view at least as often as the learned one.")
     for name in ("lift_sugarl", "lift_information"):

@@ -36,12 +36,15 @@ def family(name: str):
         raise ValueError(f"parameter agent_family must be one of {sorted(FAMILIES)}, got {name!r}")
     if isinstance(entry, str):
         module, _, attr = entry.partition(":")
-        entry = FAMILIES[name] = getattr(importlib.import_module(module), attr)()
+        entry = getattr(importlib.import_module(module), attr)
+    if isinstance(entry, type):   # a class: the family is its one instance
+        entry = entry()
+    FAMILIES[name] = entry
     return entry
 
 
 def register(name: str, entry) -> None:
-    """Add a family (an AgentFamily, or a "module:Class" string) under `name`."""
+    """Add a family (an AgentFamily, its class, or a "module:Class" string) under `name`."""
     FAMILIES[name] = entry
 
 

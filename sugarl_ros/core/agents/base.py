@@ -20,6 +20,10 @@ import numpy as np
 from sugarl_ros.core.spaces import Box, Spaces
 
 
+class NoViewScore(ValueError):
+    """The agent family has no score of recorded views (`AgentFamily.score_views`)."""
+
+
 class AgentFamily:
     """One agent family (a registry entry): its config, how it is built from a backend's spaces, its
     checkpoints, and what its updates log. Subclasses override every method that raises here."""
@@ -93,8 +97,8 @@ class AgentFamily:
 
     def score_views(self, agent, episodes, batch_size: int = 256) -> list[tuple[int, float]]:
         """(stamp of o_t+1, r_sugarl of step t) of every scorable step of a bag's episodes, as an update
-        would score it, training nothing (`sugarl-bag score`); ValueError where the family has no such score."""
-        raise ValueError(f"agent family {self.name} ({self.title}) does not score recorded views")
+        would score it, training nothing (`sugarl-bag score`); NoViewScore where the family has no such score."""
+        raise NoViewScore(f"agent family {self.name} ({self.title}) does not score recorded views")
 
     def reads(self, format_id: str | None) -> bool:
         return format_id in self.formats

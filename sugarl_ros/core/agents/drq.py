@@ -565,6 +565,9 @@ class DrqFamily(AgentFamily):
         if not (isinstance(spaces.motor, Box) and isinstance(spaces.sensory, Box)):
             raise ValueError(f"agent_family drq (SUGARL-DrQ) needs continuous motor and sensory actions; backend "
                              f"{spaces.backend}'s are {spaces.motor.describe()} and {spaces.sensory.describe()}")
+        if spaces.channels != 3:
+            raise ValueError(f"agent_family drq (SUGARL-DrQ) learns on rgb8 images (3 channels); backend {spaces.backend}'s "
+                             f"have {spaces.channels}")
         if cfg.sensory_policy == "raster" and spaces.sensory.size != SENSORY_DIM:
             raise ValueError(f"sensory_policy raster sweeps a 5-DoF camera; backend {spaces.backend}'s sensory action is "
                              f"{spaces.sensory.describe()}")
