@@ -136,6 +136,10 @@ def test_a_bag_of_another_game_view_or_agent_family_is_named_and_skipped(boxing_
     assert episodes.episodes[0][1].sensory.shape == (5,), "the bag keeps the bridge's [option, row, col, 0, 0]"
     # a bag says what made it (sim/description): another game's or view's trainer names the difference; a bag
     # without one (another tool's) is caught by its actions and crops, step by step
+    # an undescribed bag is told by its steps: a short one (the graph's last) may by chance hold only actions
+    # that fit another game (1 in 3 per step for pong's 6 of 18), so those runs copy bags of 20 steps or more
+    told = [bag for bag in group_bags(boxing_run) if read_episodes(bag, geometry=False).transitions >= 20]
+    assert len(told) >= 3, "the boxing run's bags are ~190 steps each"
     for atari, reason, old_reason in (
             ({"game": "pong"}, "task boxing (given: pong)", "is not one of the game's 6 actions (a bag of another game?)"),
             ({"sensory_mode": "relative"}, "sensory Discrete(n=16) (given: Discrete(n=9))", "the agent's view (relative"),
@@ -144,7 +148,7 @@ def test_a_bag_of_another_game_view_or_agent_family_is_named_and_skipped(boxing_
             ({"grayscale": False}, "channels 1 (given: 3)", "an image of 1 channels at stamp")):
         for described in (True, False):
             run = tmp_path / ("_".join(map(str, atari.values())) + ("" if described else "_undescribed"))
-            for bag in group_bags(boxing_run):
+            for bag in group_bags(boxing_run) if described else told:
                 copy_bag(bag, run / "bags" / "actor_0" / bag.name, keep=lambda topic: described or DESCRIPTION not in topic)
             core = TrainerCore(dqn_trainer_config(run, **atari))
             assert core.scan() == 0
@@ -154,7 +158,7 @@ def test_a_bag_of_another_game_view_or_agent_family_is_named_and_skipped(boxing_
             expected = reason if described else old_reason
             assert named and all(expected in why and "bag " in why for why in named.values()), core.seen
             if not described:
-                assert all(read_episodes(Path(bag), geometry=False).transitions == 0 for bag in core.seen if bag not in named)
+                assert {Path(bag).name for bag in named} == {bag.name for bag in told}, core.seen
             core.close()
     # a trainer resuming a checkpoint of another game or view says so before it reads a bag
     copy = tmp_path / "resume"

@@ -28,12 +28,9 @@ def test_the_learner_bench_of_bench_gpu_sh_runs_on_a_bare_python_without_ros_sim
     missing = ("rclpy", "robosuite", "mujoco", "ale_py", "cv2", "matplotlib", "tensorboard", "PIL", "rosbags", "gymnasium",
                "rliable", "tqdm")
     code = f"""
-import importlib.abc, runpy, sys
-class Missing(importlib.abc.MetaPathFinder):
-    def find_spec(self, name, path=None, target=None):
-        if name.split(".")[0] in {missing!r}:
-            raise ImportError(name + " is not installed here")
-sys.meta_path.insert(0, Missing())
+import runpy, sys
+for name in {missing!r}:   # as if not installed: import raises ModuleNotFoundError, find_spec gives None
+    sys.modules[name] = None
 sys.argv = ["bench/learner.py", "--device", "cpu", "--quick"]
 runpy.run_path("bench/learner.py", run_name="__main__")
 """
