@@ -35,7 +35,7 @@ $(STAMPS)/package: $(STAMPS)/msgs setup.py package.xml
 	@touch $@
 
 test: setup
-	$(PY) -m pytest test --durations=15
+	$(PY) -m pytest test --durations=40
 
 test-fast: setup   # everything but the graph and slow tiers (pytest.ini): a few minutes
 	$(PY) -m pytest test -m "not graph and not slow" --durations=10

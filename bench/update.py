@@ -2,8 +2,8 @@
 model scoring all 3 steps of each n-step window), against what this machine can compute.
 
 Prints, side by side in one run:
-- the peak: GFLOP/s of a plain 2048^3 matmul in fp32 and in bf16 (best of 5), the ceiling every phase
-  is compared with;
+- the peak: GFLOP/s of a plain 2048^3 matmul in fp32 and, where the device computes it natively, in bf16
+  (best of 5); the faster is the ceiling every phase is compared with;
 - the median seconds per `SugarlAgent.update` of each precision mode (`AgentConfig.bf16`, `bf16_scope`),
   updates interleaved mode by mode on the same batches so that a shared machine's load swings hit all
   alike: fp32, bf16 `convs` (the default), bf16 `all_but_outputs`, and with
@@ -13,9 +13,9 @@ Prints, side by side in one run:
   the inverse models' forward, backward and step; targets: target actor and critic; critic: the critic's
   forward and backward, the encoder's backward and both steps; actor): median seconds, GFLOP
   (torch.utils.flop_counter, convolutions and matmuls with their backward), achieved GFLOP/s and its
-  share of the bf16 peak;
+  share of the peak;
 - the convolutions alone: their FLOPs over their profiled time (torch.profiler self time of the
-  convolution kernels, forward and backward), against the bf16 peak (the issue aims at >= 40%);
+  convolution kernels, forward and backward), against the peak (the issue aims at >= 40%);
 - which oneDNN kernels ran (ONEDNN_VERBOSE=1 in a child process that does 2 updates in the given mode):
   implementation names per primitive kind, e.g. brg_conv_fwd:avx512_core_amx (AMX tiles),
   ...avx512_core_bf16 (AVX512-BF16 dot products) or ...avx512_core (fp32 FMA);
@@ -271,7 +271,10 @@ def main() -> None:
         if on_cpu else None
     if on_cpu and not retain_freed_memory():
         print("(not glibc: retain_freed_memory has no effect here)")
-    peak = {"fp32": matmul_peak(torch.float32), "bf16": matmul_peak(torch.bfloat16)}
+    # the ceiling is the fastest precision the device computes natively: an emulated bf16 matmul (AVX2) is
+    # no ceiling, and 5 of them at 2048^3 take minutes there
+    peak = {"fp32": matmul_peak(torch.float32), **({"bf16": matmul_peak(torch.bfloat16)} if native else {})}
+    ceiling = max(peak, key=peak.get)
     names = list(MODES) + ([f"{n} compiled" for n in MODES] if args.compile else [])
     agents = {}
     for name in names:
@@ -289,7 +292,8 @@ def main() -> None:
         if on_cpu else {}
     chw, hwc = layout_comparison(replay, args.batch)
 
-    print(f"\npeak (2048^3 matmul, best of 5): fp32 {peak['fp32']:.0f} GFLOP/s, bf16 {peak['bf16']:.0f} GFLOP/s")
+    print("\npeak (2048^3 matmul, best of 5): " + ", ".join(f"{k} {v:.0f} GFLOP/s" for k, v in peak.items())
+          + ("" if native else " (bf16 not measured: not native here)"))
     print(f"\nSUGARL-DrQ update, batch {args.batch}, 3x84x84 stack, own_encoder inverse model; {args.updates} "
           "updates per mode, interleaved; median, freed memory retained")
     before = float(np.median(times[BEFORE])) if BEFORE in times else None
@@ -298,13 +302,13 @@ def main() -> None:
         versus = f"  {before / s:4.2f}x {BEFORE}" if before else ""
         print(f"  {name:28s}: {s:5.3f} s/update  {float(np.median(times['fp32'])) / s:4.2f}x fp32{versus}  "
               f"{'meets' if s <= TARGET_SECONDS else 'misses'} the {TARGET_SECONDS} s target")
-    print("\nper phase (own seconds, median of the updates; GFLOP of one update; achieved GFLOP/s; share of the bf16 peak)")
+    print(f"\nper phase (own seconds, median of the updates; GFLOP of one update; achieved GFLOP/s; share of the {ceiling} peak)")
     print(f"  {'phase':9s}" + "".join(f"{name:>34s}" for name in MODES))
     for phase in PHASES:
         cells = []
         for name in MODES:
             s, g = float(np.median(timers[name].seconds[phase])), flops[name][0][phase]
-            cells.append(f"{s:6.3f} s {g:6.2f} GF {g / s:6.0f} GF/s {100 * g / s / peak['bf16']:3.0f}%")
+            cells.append(f"{s:6.3f} s {g:6.2f} GF {g / s:6.0f} GF/s {100 * g / s / peak[ceiling]:3.0f}%")
         print(f"  {phase:9s}" + "".join(f"{c:>34s}" for c in cells))
     total = {name: sum(flops[name][0].values()) for name in MODES}
     print(f"  {'total':9s}" + "".join(f"{f'{total[n]:6.2f} GF, {total[n] / float(np.median(times[n])):4.0f} GF/s overall':>34s}"
@@ -313,7 +317,7 @@ def main() -> None:
     for name in MODES:
         g = flops[name][1]
         print(f"  {name:22s}: {g:6.2f} GFLOP in {convs[name]:5.3f} s = {g / convs[name]:5.0f} GFLOP/s, "
-              f"{100 * g / convs[name] / peak['bf16']:3.0f}% of the bf16 peak (aim >= 40%)")
+              f"{100 * g / convs[name] / peak[ceiling]:3.0f}% of the {ceiling} peak (aim >= 40%)")
     print("\noneDNN kernels that ran (ONEDNN_VERBOSE=1, 2 updates; executions per implementation):" if kernels else "")
     for name, kinds in kernels.items():
         for kind, impls in sorted(kinds.items()):
