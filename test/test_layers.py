@@ -185,12 +185,9 @@ def test_the_learners_import_path_needs_no_ros_simulator_image_or_plotting_libra
     """What `bench/gpu.sh` imports on a machine with a bare Python and torch: these packages are made
     unimportable, and the learner, the policy core and the registries import anyway (and load none of them)."""
     script = f"""
-import importlib, importlib.abc, sys
-class Missing(importlib.abc.MetaPathFinder):
-    def find_spec(self, name, path=None, target=None):
-        if name.split(".")[0] in {NOT_ON_THE_LEARNER_PATH!r}:
-            raise ImportError(f"{{name}} is not installed here")
-sys.meta_path.insert(0, Missing())
+import importlib, sys
+for name in {NOT_ON_THE_LEARNER_PATH!r}:   # as if not installed: import fails, find_spec gives None
+    sys.modules[name] = None
 for name in {LEARNER!r}:
     importlib.import_module(name)
 from sugarl_ros.core import agents, backends
@@ -198,11 +195,19 @@ for name in backends.BACKENDS:
     backends.backend(name)
 for name in agents.FAMILIES:
     agents.family(name)
-loaded = sorted(m for m in sys.modules if m.split(".")[0] in {NOT_ON_THE_LEARNER_PATH!r})
+loaded = sorted(m for m, module in sys.modules.items() if module and m.split(".")[0] in {NOT_ON_THE_LEARNER_PATH!r})
 assert not loaded, loaded
 """
     result = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_the_recorder_and_the_bridge_start_without_torch():
+    """Every launch, respawn and kill-matrix round starts them: torch's import is ~1.3 s of CPU each."""
+    script = ("import sys, sugarl_ros.nodes.recorder, sim_bridge.node, sim_bridge.backends.robosuite, "
+              "sim_bridge.backends.atari; print(sorted(m for m in sys.modules if m.split('.')[0] == 'torch')[:3])")
+    result = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0 and result.stdout.strip() == "[]", result.stdout + result.stderr
 
 
 def test_the_readme_layout_names_every_entry_point_launch_config_and_bench():

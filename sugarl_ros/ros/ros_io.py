@@ -16,7 +16,6 @@ from sugarl_msgs.msg import PvmObservation, StepInfo
 
 from sugarl_ros.core import checks
 from sugarl_ros.core.camera import CameraLimits, matrix_to_quat_wxyz, quat_wxyz_to_matrix, sensory_action_to_twist
-from sugarl_ros.core.pvm import from_frames, to_frames
 
 OPTICAL_FRAME = "active_camera_optical_frame"
 WORLD_FRAME = "world"
@@ -203,6 +202,8 @@ def pvm_observation(fused: np.ndarray, mode: str, valid: list[bool], poses: list
                     stamp_ns: int, frame_id: str = OPTICAL_FRAME, channels: int = 3) -> PvmObservation:
     """pvm/observation of a fused PVM observation (C,H,W) or (B,c,H,W) uint8 of frames with `channels` (3 RGB,
     1 grey: mono8 frames), with its B source slots."""
+    from sugarl_ros.core.pvm import to_frames   # core.pvm imports torch: the recorder and bridge start without it
+
     msg = PvmObservation(mode=mode, num_frames=len(valid), valid=[bool(v) for v in valid])
     msg.header.stamp = to_time(stamp_ns)
     msg.header.frame_id = frame_id
@@ -214,6 +215,8 @@ def pvm_observation(fused: np.ndarray, mode: str, valid: list[bool], poses: list
 
 def pvm_observation_to_numpy(msg: PvmObservation) -> np.ndarray:
     """The observation the agent acts on, from pvm/observation; ValueError for malformed frames."""
+    from sugarl_ros.core.pvm import from_frames
+
     if not msg.frames:
         raise ValueError("pvm/observation has no frames")
     frames = [image_to_numpy(f) for f in msg.frames]
