@@ -37,8 +37,8 @@ class MetricsLog:
         path = self.folder / f"{table}.csv"
         try:
             if table not in self._files:
-                self._headers[table] = self._header(path, fields)
                 new = not path.exists() or path.stat().st_size == 0
+                self._headers[table] = tuple(fields) if new else self._header(path, fields)
                 self._files[table] = open(path, "a", newline="")
                 if new:
                     csv.writer(self._files[table]).writerow(fields)
@@ -59,11 +59,9 @@ class MetricsLog:
 
     @staticmethod
     def _header(path: Path, fields: tuple[str, ...]) -> tuple[str, ...]:
-        """The columns rows of `path` are written in: an existing file's header (the order of a run being
+        """The columns rows of the existing `path` are written in: its header (the order of a run being
         resumed, which may come from an older version), extended by `fields` it lacks (its rows left empty
-        there, rewritten atomically); `fields` for a new file."""
-        if not path.exists() or path.stat().st_size == 0:
-            return tuple(fields)
+        there, rewritten atomically)."""
         rows = list(csv.reader(open(path, newline="")))
         header = tuple(rows[0]) if rows else ()
         missing = tuple(f for f in fields if f not in header)

@@ -41,7 +41,7 @@ from sugarl_ros.core.plots import frame_strip, gaze_panels, pyplot
 from sugarl_ros.tools import evaluate
 from sugarl_ros.tools.experiment import collect_and_train, max_updates_of
 from sugarl_ros.core.runs import RunInUse, start_or_resume
-from sugarl_ros.tools.results import TABLE_TOP_Z, iqm_cell, recorded_episodes
+from sugarl_ros.tools.results import TABLE_TOP_Z, baselines, iqm_cell, recorded_episodes
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = {"look": ROOT / "configs" / "look.yaml", "lift": ROOT / "configs" / "demo.yaml"}
@@ -168,7 +168,7 @@ def evaluation_lines(metrics: dict, keys: tuple[str, ...]) -> list[str]:
     lines += ["", "Where the learned camera does not beat a baseline (its IQM not above the baseline's, or the CIs overlap):", ""]
     worse = []
     for view, learned in metrics["results"]["learned"].items():
-        for baseline in (c for c in metrics["results"] if c != "learned"):
+        for baseline in baselines(metrics):
             other = metrics["results"][baseline][view]
             for key in (k for k in keys if k in learned["iqm"]):
                 if learned["iqm"][key] <= other["iqm"][key]:

@@ -43,11 +43,6 @@ RUNS = ROOT / "runs" / "results"
 DOC = ROOT / "docs" / "results.md"
 VIS = ("arm_visible_fraction", "gripper_in_view_rate", "object_in_view_rate")
 
-
-def baselines(metrics: dict) -> list[str]:
-    """The baseline views an evaluation ran (metrics.json `results`, in its order: every view but the
-    checkpoint's own)."""
-    return [v for v in metrics["results"] if v != "learned"]
 AGENT_NODES = ("policy_node", "trainer")   # the nodes that hold an AgentConfig
 EXPERIMENTS = {
     "look": ("configs/look.yaml", [0, 2, 4, 6, 8], {}),   # actors: 2 (group k runs seed + k): no seed shared
@@ -63,6 +58,12 @@ EXPERIMENTS = {
     "lift_information": ("configs/demo.yaml", [0, 1], {f"nodes.{n}.parameters.sugarl_reward": "information" for n in AGENT_NODES}),
     "paper_lift": ("configs/paper_lift.yaml", [0], {}),
 }
+
+
+def baselines(metrics: dict) -> list[str]:
+    """The baseline views an evaluation ran (metrics.json `results`, in its order: every view but the
+    checkpoint's own)."""
+    return [v for v in metrics["results"] if v != "learned"]
 
 
 def run(name: str, seeds: list[int] | None) -> None:
