@@ -166,12 +166,16 @@ def test_a_bag_of_another_game_view_or_agent_family_is_named_and_skipped(boxing_
     for atari in ({"game": "pong"}, {"fovea": 30}):
         with pytest.raises(ValueError, match="cannot resume: .* was trained for other spaces"):
             TrainerCore(dqn_trainer_config(copy, **atari))
-    # SUGARL-DrQ's trainer of the robosuite backend names what made the bags
-    drq = TrainerCore(trainer_config(bag_dirs=(str(boxing_run / "bags" / "*"),), checkpoint_dir=str(tmp_path / "drq"),
-                                    agent=AgentConfig(**TINY, batch_size=8)))
+    # SUGARL-DrQ's trainer of the robosuite backend names what made the bags, a bag without an observation (a
+    # graph stopped as the recorder opened it) as well
+    empty = tmp_path / "empty" / "actor_0" / "bag_0000"
+    copy_bag(group_bags(boxing_run)[0], empty, drop=lambda topic, raw: not topic.endswith(DESCRIPTION))
+    assert not read_episodes(empty, geometry=False).episodes
+    drq = TrainerCore(trainer_config(bag_dirs=(str(boxing_run / "bags" / "*"), str(empty.parent)),
+                                     checkpoint_dir=str(tmp_path / "drq"), agent=AgentConfig(**TINY, batch_size=8)))
     assert drq.scan() == 0
-    assert drq.seen and all("made by backend atari (boxing); the agent learns on robosuite" in why
-                            for why in drq.seen.values()), drq.seen
+    assert str(empty) in drq.seen and all("made by backend atari (boxing); the agent learns on robosuite" in why
+                                          for why in drq.seen.values()), drq.seen
     drq.close()
 
 

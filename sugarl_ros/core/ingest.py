@@ -239,8 +239,11 @@ def trainable(path: str | os.PathLike, fit: Fit) -> tuple[Episodes, Fit]:
     (naming the bag and the reason) when the trainer would skip it: every check of `read_episodes`, a
     bag without an observation, and, for the first bag of a new agent, images that are not square (the
     encoder's) or no transition to learn the motor action size from; then `check_fit`. The trainer
-    (`TrainerCore.scan`) and `sugarl-bag check` both call this."""
+    (`TrainerCore.scan`) and `sugarl-bag check` both call this. A bag made by another backend, task,
+    game or view says so first, whatever else it lacks."""
     episodes = read_episodes(path, geometry=fit.geometry)
+    if episodes.description is not None and fit.spaces is not None:
+        check_description(episodes, fit.spaces)
     if not episodes.episodes:
         raise BagError(f"bag {episodes.bag}: no observation")
     if fit.frame_shape is None or fit.motor_dim is None:
