@@ -199,7 +199,10 @@ def test_sugarl_eval_plays_the_trainers_checkpoint_with_its_own_view_and_the_scr
     results = report["results"]
     assert list(results) == ["learned", "random", "raster", "static_center", "static_upper_left", "static_bottom_right"]
     for view, row in results.items():
-        assert len(row["returns"]) == 1 and len(row["returns"][0]) == 1 and "ci95" in row, view
+        assert len(row["returns"]) == 1 and len(row["returns"][0]) == 1, view
+        # one checkpoint is one run: its normalised score, without a CI (its games are not runs)
+        assert row["runs"] == 1 and "ci95" not in row, view
+        assert row["human_normalised_iqm"] == pytest.approx((row["mean_return"] - 0.1) / 12.0), view
     # each scripted view's options as scripted: raster visits the 16 cells in turn, a static view stays (KL log 9)
     assert max(results["raster"]["option_frequencies"]) - min(results["raster"]["option_frequencies"]) < 0.01
     assert results["static_upper_left"]["option_frequencies"][0] == 1.0

@@ -67,7 +67,9 @@ def test_sugarl_atari_trains_evaluates_and_summarises_each_method_with_its_views
     assert (tmp_path / "docs" / "results" / "atari" / "boxing_fovea50_gaze.png").exists()
     # --resume continues the checkpoint (a kill loses at most --checkpoint-every steps); a rerun is a fresh run
     run = ["train", "--game", "boxing", "--method", "sugarl", "--eval-episodes", "1", "--out", str(out), "--quiet"]
+    capsys.readouterr()
     assert atari.main(run + ["--steps", "400", "--resume"]) == 0
+    assert "the replay refills with 24 steps first" in capsys.readouterr().out   # learning_starts, as a fresh run
     assert load_dqn(runs["sugarl"] / "agent.pt").step == 400
     assert json.loads((runs["sugarl"] / "config.json").read_text()) == config   # the run's own schedule
     rows = (runs["sugarl"] / "updates.csv").read_text().splitlines()
@@ -85,9 +87,15 @@ def test_a_single_policy_checkpoint_is_evaluated_with_its_own_view_only(tmp_path
     """Its one head picks the view with the action: the scripted views have no motor policy to pair with."""
     from sim_bridge.backends import atari_runs as atari
 
-    agent = SugarlDqnAgent(18, AtariConfig().grid, 1, DqnConfig(single_policy=True, bf16=False), "boxing", seed=0)
-    agent.save(tmp_path / "agent.pt")
-    report = atari.evaluate_checkpoints([tmp_path / "agent.pt"], tmp_path / "eval", episodes=1)
+    for seed in (0, 1):   # two runs
+        SugarlDqnAgent(18, AtariConfig().grid, 1, DqnConfig(single_policy=True, bf16=False), "boxing", seed=seed).save(
+            tmp_path / f"agent_{seed}.pt")
+    report = atari.evaluate_checkpoints([tmp_path / "agent_0.pt", tmp_path / "agent_1.pt"], tmp_path / "eval", episodes=1)
     assert report["views"] == ["learned"] and list(report["results"]) == ["learned"]
     assert "single-policy checkpoint: only its own view" in capsys.readouterr().out
+    # the IQM and its CI are over the runs (the checkpoints), each scored by its games' mean
+    row = report["results"]["learned"]
+    scores = sorted((np.mean(r) - 0.1) / 12.0 for r in row["returns"])
+    assert row["runs"] == 2 and row["human_normalised_iqm"] == pytest.approx(np.mean(scores))
+    assert scores[0] - 1e-9 <= row["ci95"][0] <= row["ci95"][1] <= scores[1] + 1e-9
     assert (tmp_path / "eval" / "metrics.json").exists() and (tmp_path / "eval" / "gaze.png").exists()

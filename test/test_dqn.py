@@ -186,3 +186,31 @@ def test_q_starts_and_the_target_is_copied_on_the_schedules_steps_also_when_a_tr
     assert agent.q_updates == 98 - 22
     assert copies == [k for k in range(1, 99) if (8 + 4 * k) // 40 > (8 + 4 * (k - 1)) // 40]
     assert len(copies) == (8 + 4 * 98) // 40
+
+
+def test_a_resumed_run_refills_its_empty_replay_before_it_learns_again_and_its_schedule_stays_on_its_steps(tmp_path):
+    """`sugarl-atari train --resume` starts from a checkpoint with an empty replay: the updates that fall due
+    before it holds `refill` steps are skipped (a few fresh transitions would be learnt over and over), the
+    ones after run on the schedule's steps, and Q's target copies stay where a run without the stop has them."""
+    from sugarl_ros.core.agents.dqn import run
+
+    cfg = DqnConfig(batch_size=8, update_every=2, learning_starts=100, target_update=40, frame_stack=2, beta=0.5,
+                    replay_size=1000, bf16=False)
+    agent = SugarlDqnAgent(3, FovealMotion().grid, 1, cfg, "toy", seed=0)
+    run(FovealMotion(seed=0), agent, 300, agent.replay(0))
+    assert agent.updates == (300 - 8) // 2
+    agent.save(tmp_path / "dqn.pt")
+    for refill, first_after in ((100, range(95, 101)), (0, range(1, 10))):
+        again, seen = load_dqn(tmp_path / "dqn.pt"), []
+        replay = again.replay(1)
+        run(FovealMotion(seed=1), again, 200, replay, on_update=lambda m: seen.append((again.step - 300, len(replay))),
+            refill=refill)
+        # the first update once the replay holds `refill` steps (without: a batch, and the owed updates one a step)
+        assert seen[0][0] in first_after and seen[0][1] >= max(refill, 9), seen[:3]
+        if refill:   # then one per update_every steps
+            assert [b - a for (a, _), (b, _) in zip(seen, seen[1:])] == [2] * (len(seen) - 1), seen
+        assert again.updates_due() == 0 and again.schedule_step == 8 + ((500 - 8) // 2 + 1) * 2
+        assert again._last_copy == (again.schedule_step - 2) // 40, "the target copies on the schedule's steps"
+        assert (again.updates, again.skipped) == (agent.updates + len(seen), (500 - 8) // 2 - agent.updates - len(seen))
+    again.save(tmp_path / "again.pt")
+    assert load_dqn(tmp_path / "again.pt").skipped == again.skipped

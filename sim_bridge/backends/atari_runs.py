@@ -14,8 +14,9 @@ the nodes use) and writes to `<out>/<game>/fovea<F>[_p<P>]/<method>/seed_<S>/`:
 
 A rerun of the same (game, method, seed) is a fresh run (the previous one is kept as `seed_<S>.1`, ...);
 `--resume` continues from its last checkpoint (`--checkpoint-every`, 25k steps by default) with an empty
-replay that refills before learning goes on (the frames are not saved), the logs cut back to the
-checkpoint's step.
+replay (the frames are not saved) that refills with `learning_starts` steps (at most the checkpoint's
+step) before learning goes on, the updates that fall due meanwhile skipped (the schedule, target copies
+included, stays on its steps), the logs cut back to the checkpoint's step.
 
 Methods: `sugarl` (the learned sensory head on r_env + beta r_sugarl), `sugarl_info` (the same with the
 information reward max(0, p(a|o,o') - f(a)) instead of the paper's -(1 - p(a|o,o')), which never pays for
@@ -31,8 +32,8 @@ The paper trains 1M agent steps with learning starting at 80k and epsilon fallin
 `eval CHECKPOINT ...` (also what `sugarl-eval` runs for a SUGARL-DQN checkpoint, e.g. the trainer's
 `runs/atari_boxing/checkpoints/agent.pt`) plays greedy whole games with each checkpoint's motor policy
 and each view: its own sensory head (`learned`) and the scripted random, raster and static views, and
-writes `metrics.json` (per view: returns, the human-normalised IQM over every checkpoint's games with a
-95% CI, the option histogram and its KL from uniform) and `gaze.png`.
+writes `metrics.json` (per view: returns, the human-normalised IQM over the checkpoints, a run each,
+with a 95% CI over them from two on, the option histogram and its KL from uniform) and `gaze.png`.
 
 `summary OUT` reads every `eval.json` under OUT and writes `summary.json` and `summary.md`: per game and
 method the per-seed mean returns, human-normalised scores ((score - random) / (human - random), the
@@ -164,11 +165,14 @@ def train(args: argparse.Namespace) -> Path:
     env = ActiveAtariEnv(env_config, seed=args.seed)
     env.reset(seed=args.seed)
     metrics = MetricsLog(out, tensorboard=False)
-    if resume:   # the agent as checkpointed; the replay starts empty and refills (learning waits for a batch)
+    refill = 0
+    if resume:   # the agent as checkpointed; the replay starts empty and refills before learning goes on
         agent = load_dqn(out / "agent.pt")   # its own config: the schedule of the run it continues
         for table in ("episodes", "updates"):   # rows written after the checkpoint are done again
             metrics.truncate(table, "step", agent.step)
-        print(f"[atari] resuming {out} at agent step {agent.step:,} (update {agent.updates:,}); the replay refills first")
+        refill = min(agent.cfg.learning_starts, agent.step)   # what a fresh run learns from at the start, at most
+        print(f"[atari] resuming {out} at agent step {agent.step:,} (update {agent.updates:,}); the replay refills "
+              f"with {refill:,} steps first, the updates that fall due meanwhile skipped")
     else:
         agent = SugarlDqnAgent(env.action_space["motor"].n, env.grid, env_config.channels, cfg, args.game, seed=args.seed)
         (out / "config.json").write_text(json.dumps({"env": dataclasses.asdict(env_config), "agent": dataclasses.asdict(cfg),
@@ -193,7 +197,7 @@ def train(args: argparse.Namespace) -> Path:
         bar.set_postfix(ret=f"{record['return']:.0f}", eps=f"{agent.epsilon:.2f}")
 
     run(env, agent, max(0, args.steps - agent.step), agent.replay(args.seed + agent.step), on_episode=on_episode,
-        on_update=updates)
+        on_update=updates, refill=refill)
     log_update.flush()
     metrics.close()
     bar.close()
@@ -311,8 +315,10 @@ def view_setup(agent: SugarlDqnAgent, view: str, periphery: int = 0) -> AtariCon
 def evaluate_checkpoints(checkpoints: list[str | Path], out: Path, episodes: int = 10, seed: int = 1000,
                          views: tuple[str, ...] = EVAL_VIEWS, periphery: int = 0) -> dict:
     """Every checkpoint x view for `episodes` greedy whole games; writes metrics.json and gaze.png in `out`.
-    A view's row: the mean return, per-checkpoint means, the human-normalised IQM over every checkpoint's
-    games with a stratified-bootstrap 95% CI (rliable), the option histogram and its KL from uniform."""
+    A view's row: the mean return, per-checkpoint means, the human-normalised IQM over the checkpoints (a
+    run each: its games' mean) with a stratified-bootstrap 95% CI over them (rliable) from two on (a
+    bootstrap over one run's games would treat its episodes as runs), the option histogram and its KL
+    from uniform."""
     out.mkdir(parents=True, exist_ok=True)
     first = load_dqn(checkpoints[0], "cpu")
     if first.cfg.single_policy and views != ("learned",):   # its one head picks the view with the action
@@ -336,8 +342,9 @@ def evaluate_checkpoints(checkpoints: list[str | Path], out: Path, episodes: int
         row = {"mean_return": float(returns.mean()), "checkpoint_means": returns.mean(axis=1).tolist(),
                "returns": returns.tolist(), "option_frequencies": freq.tolist(), "option_kl_from_uniform": kl}
         if first.game in REFERENCE_SCORES:
-            scores = np.vectorize(lambda r: normalised(first.game, r))(returns.reshape(-1, 1))
-            row["human_normalised_iqm"], row["ci95"] = iqm_ci(scores)
+            runs = normalised(first.game, returns.mean(axis=1))[:, None]    # (runs, 1 game)
+            iqm, ci = iqm_ci(runs)
+            row.update(human_normalised_iqm=iqm, runs=len(runs), **({"ci95": ci} if len(runs) > 1 else {}))
         results[view] = row
         seen = np.sum([e["seen"] for e in evals], axis=0) / max(1, sum(sum(e["lengths"]) for e in evals))
         panels.append((view, seen, freq, kl))
@@ -345,8 +352,9 @@ def evaluate_checkpoints(checkpoints: list[str | Path], out: Path, episodes: int
               "views": list(views),
               "updates": first.updates, "episodes": episodes, "seed": seed, "view": dataclasses.asdict(first.grid),
               "periphery": periphery, "results": results,
-              "statistics": "human_normalised_iqm / ci95: IQM of (score - random) / (human - random) over every "
-                            "checkpoint's games, stratified-bootstrap 95% CI (rliable, 2000 resamples)"}
+              "statistics": "human_normalised_iqm: IQM over the checkpoints (runs) of (mean score - random) / "
+                            "(human - random); ci95: its stratified-bootstrap 95% CI over the runs (rliable, 2000 "
+                            "resamples), given from 2 runs on"}
     (out / "metrics.json").write_text(json.dumps(report, indent=1))
     gaze_figure(panels, f"{first.game}: where each view looked, the checkpoint's motor policy (greedy games)",
                 out / "gaze.png")
@@ -355,8 +363,9 @@ def evaluate_checkpoints(checkpoints: list[str | Path], out: Path, episodes: int
 
 def print_report(report: dict) -> None:
     for view, row in report["results"].items():
-        iqm = f"  human-norm. IQM {cell(row['human_normalised_iqm'], row['ci95'], 3)}" \
-            if "ci95" in row else ""
+        iqm = "" if "human_normalised_iqm" not in row else \
+            f"  human-norm. IQM {cell(row['human_normalised_iqm'], row['ci95'], 3)} over {row['runs']} runs" if "ci95" in row \
+            else f"  human-norm. {row['human_normalised_iqm']:.3f} (1 run: no CI; one checkpoint per seed gives one)"
         print(f"{view:20s} return {row['mean_return']:8.2f}{iqm}  KL from uniform {row['option_kl_from_uniform']:.2f}")
 
 

@@ -12,7 +12,8 @@ and writes `metrics.json` and `gaze.png` into `--out`:
   mean over every checkpoint's episodes and a stratified-bootstrap 95% CI (rliable); where the optical
   axis met the table; TensorBoard events beside them. `--config` gives the camera limits it was trained with.
 - atari (`sim_bridge.backends.atari_runs`): greedy whole games with the checkpoint's sensory head
-  (`learned`) and the random, raster and static views: returns, human-normalised IQM with a 95% CI,
+  (`learned`) and the random, raster and static views: returns, human-normalised IQM over the
+  checkpoints (runs) with a 95% CI over them,
   the option histogram and its KL from uniform; `--config` gives the periphery it was trained with.
 
 Several checkpoints (one per training seed) are pooled into each row.

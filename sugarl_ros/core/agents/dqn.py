@@ -140,6 +140,7 @@ class SugarlDqnAgent:
         self.step = 0            # agent steps taken (explore=True acts)
         self.updates = 0         # updates of the inverse models (and of Q once learning started)
         self.q_updates = 0
+        self.skipped = 0         # updates the schedule passed over while a resumed run's empty replay refilled
         self._last_copy = 0   # schedule_step // target_update at the last target copy
         self.action_freq = torch.full((motor,), 1.0 / motor, device=self.device)   # running marginal: the blind guess
         self.heldout_error = float("nan")   # running 1 - p(a | o, o') of the scoring models on held-out samples
@@ -194,8 +195,14 @@ class SugarlDqnAgent:
     def updates_due(self) -> int:
         """Updates owed at the current step: one every `update_every` agent steps once the replay holds a
         batch (the inverse models from then on; Q from `learning_starts`). Counted, so that a trainer that
-        ingests many steps at once (a bag) owes all of them."""
-        return max(0, (self.step - self.cfg.batch_size) // self.cfg.update_every - self.updates)
+        ingests many steps at once (a bag) owes all of them. Skipped updates (`skip_due`) are not owed."""
+        return max(0, (self.step - self.cfg.batch_size) // self.cfg.update_every - self.updates - self.skipped)
+
+    def skip_due(self) -> None:
+        """Pass over the updates owed now (a resumed run whose replay refills: learning from a few fresh
+        transitions would overfit them). The schedule goes on as if they were run: Q's start and the
+        target copies stay on their agent steps."""
+        self.skipped += self.updates_due()
 
     # --- learning -------------------------------------------------------------------------------
     def inputs(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -292,7 +299,7 @@ class SugarlDqnAgent:
         """The agent step at which the next update falls due on the schedule (`updates_due`). Q's start and
         the target copies follow it, not `step`: a trainer that ingests a bag runs all of its updates at
         one `step`, and they must still copy the target every `target_update` steps of the schedule."""
-        return self.cfg.batch_size + (self.updates + 1) * self.cfg.update_every
+        return self.cfg.batch_size + (self.updates + self.skipped + 1) * self.cfg.update_every
 
     def update(self, batch: Batch) -> dict[str, float]:
         """One SUGARL-DQN update: the inverse models always; Q once its schedule step reaches
@@ -316,7 +323,8 @@ class SugarlDqnAgent:
     def state_dict(self) -> dict:
         state = {name: getattr(self, name).state_dict() for name in self.MODULES + self.OPTIMISERS}
         state.update(config=asdict(self.cfg), grid=asdict(self.grid), motor=self.motor, channels=self.channels,
-                     game=self.game, backend=self.backend, seed=self.seed, step=self.step, updates=self.updates, q_updates=self.q_updates,
+                     game=self.game, backend=self.backend, seed=self.seed, step=self.step, updates=self.updates,
+                     q_updates=self.q_updates, skipped=self.skipped,
                      last_copy=self._last_copy, action_freq=self.action_freq.cpu(), heldout_error=self.heldout_error,
                      rng=self.rng.bit_generator.state, format=DQN_FORMAT)
         return state
@@ -351,6 +359,7 @@ def load_dqn(path: str | os.PathLike, device: str | None = None, replay: ReplayB
         agent.rng.bit_generator.state = state["rng"]
         agent.action_freq = state["action_freq"].to(agent.device)
         agent.step, agent.updates, agent.q_updates = int(state["step"]), int(state["updates"]), int(state["q_updates"])
+        agent.skipped = int(state.get("skipped", 0))   # not in checkpoints written before it existed
         agent._last_copy, agent.heldout_error = int(state["last_copy"]), float(state["heldout_error"])
         if replay is not None and "replay_rng" in state:
             replay.rng.bit_generator.state = state["replay_rng"]
@@ -432,10 +441,12 @@ class DqnFamily(AgentFamily):
 
 # --- the loop without ROS ---------------------------------------------------------------------------
 def run(env, agent: SugarlDqnAgent, steps: int, replay: ReplayBuffer | None = None, explore: bool = True,
-        on_episode=None, on_update=None, stop_after: int | None = None) -> list[dict]:
+        on_episode=None, on_update=None, stop_after: int | None = None, refill: int = 0) -> list[dict]:
     """Play `steps` agent steps of an env with ActiveAtariEnv's API (reset, step, canvas); with a replay,
     store every transition and learn as the agent's schedule says (one update every `update_every` steps
-    once a batch fits). The PVM is the pvm node's (`PVMBuffer` over the canvases). Returns one dict per
+    once a batch fits). `refill`: the updates that fall due before the replay holds this many transitions
+    are skipped (`skip_due`; a resumed run's empty replay refills to `learning_starts` first, as a fresh
+    run's does). The PVM is the pvm node's (`PVMBuffer` over the canvases). Returns one dict per
     finished episode (in training a lost life ends one): steps, return (the game's score over it,
     info["raw_reward"]), the sensory options taken and `seen`, how often each pixel was inside the crop
     (frame, frame) int. `on_episode(record)` and
@@ -461,7 +472,9 @@ def run(env, agent: SugarlDqnAgent, steps: int, replay: ReplayBuffer | None = No
         record["seen"] += agent.grid.seen(obs["position"])
         if replay is not None:
             replay.add_step(np.array([motor], np.float32), np.array([sensory], np.float32), reward, canvas, terminated, truncated)
-            if agent.updates_due() and len(replay) > agent.cfg.batch_size:
+            if agent.updates_due() and len(replay) < refill:
+                agent.skip_due()
+            elif agent.updates_due() and len(replay) > agent.cfg.batch_size:
                 metrics = agent.update(replay.sample())
                 if on_update is not None:
                     on_update(metrics)
