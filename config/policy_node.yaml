@@ -56,6 +56,7 @@
     dqn_eps_start: 1.0                # epsilon at step 0 ...
     dqn_eps_end: 0.01                 # ... falling linearly to this ...
     dqn_eps_steps: 100000             # ... over this many agent steps
+    dqn_coins: per_head               # per_head: each head draws its own coin | one: one coin, both random (paper's code)
     dqn_pvm_mode: stack               # stack (channels: DQN's 4-frame input) | max (the union of the recent views)
     dqn_frame_stack: 4                # PVM memory length B
     dqn_sensory_policy: learned       # learned (Q^s) | random | raster (grid cells in turn) | static (the start view)
@@ -98,7 +99,9 @@
     atari_periphery: 0                # side of the low-resolution whole frame beside the crop (paper: 20); 0: none
     atari_sensory_mode: absolute      # absolute: one of cells x cells crop positions | relative: moves of the crop
     atari_cells: 4                    # absolute: grid cells per side (the paper: 4x4)
-    atari_move_pixels: 10             # relative: pixels per move along each axis
+    atari_move_pixels: 10             # relative, compass moves: pixels per move along each axis
+    atari_relative_moves: compass     # relative: compass (stay + 8 moves of move_pixels) | grid (stay + 4 cell moves; paper)
+    atari_frame_history: 1            # frames one observation shows, all cut at the newest crop position (paper's code: 4)
     atari_start_view: center          # crop position at each reset: center | upper_left | bottom_right
     atari_terminal_on_life_loss: true  # training: a lost life ends the agent's episode (evaluation: false)
     atari_clip_reward: true           # training: rewards clipped to -1, 0, 1 (the gym env; a bridge publishes the score)

@@ -1,17 +1,21 @@
 # sugarl-launch configs/atari_boxing.yaml: SUGARL-DQN on Boxing through ROS 2, the paper's Atari setting.
 # The bridge runs the game behind a 50x50 foveal crop (backend atari, 4x4 grid of crop positions, no
-# periphery), the pvm node stacks the last 4 canvases, the policy answers each step with a game action
-# and a grid cell (camera/cell), the recorder writes a bag per game, and the trainer learns SUGARL-DQN
-# from the finished bags on the paper's schedule (one update per 4 agent steps, target copy every
-# 1,000) and announces the acting weights, which every policy hot-reloads before its next step.
+# periphery), the pvm node fuses the canvases (ours: the last 4 side by side), the policy answers each
+# step with a game action and a grid cell (camera/cell), the recorder writes a bag per game, and the
+# trainer learns SUGARL-DQN from the finished bags on the paper's schedule (one update per 4 agent
+# steps, target copy every 1,000) and announces the acting weights, which every policy hot-reloads
+# before its next step.
 #   sugarl-launch configs/atari_boxing.yaml                   # one machine, until Ctrl-C or max_updates
 #   sugarl-launch configs/atari_boxing.yaml --set shared.atari_game=breakout   # another game, for every node
-# Values are the paper's appendix table (1M agent steps: ~8.5 h of updates a run on one CPU core; see
-# `sugarl-atari` for the same agent without ROS).
+#   sugarl-launch configs/atari_boxing.yaml --set profile=paper   # the paper's observation, start, scoring, numerics
+# The schedule is the paper's appendix table (1M agent steps: ~8.5 h of updates a run on one CPU core; see
+# `sugarl-atari` for the same agent without ROS); `profile` chooses the switches where the project differs
+# from the paper (README, "Atari profiles"): ours or paper.
 name: atari_boxing
 runs_dir: runs
 actors: 1
 seed: 0
+profile: ours                 # its switches go to the shared block (atari_frame_history, dqn_pvm_mode, ...)
 
 shared:                       # given to every node that declares them: the bridge, the policy and the trainer agree
   backend: atari
@@ -21,8 +25,6 @@ shared:                       # given to every node that declares them: the brid
   atari_sensory_mode: absolute
   atari_cells: 4
   agent_family: dqn           # SUGARL-DQN for the policies and the trainer (one source for the schedule)
-  dqn_pvm_mode: stack
-  dqn_frame_stack: 4
   dqn_learning_starts: 80000
   dqn_update_every: 4
   dqn_target_update: 1000
@@ -42,8 +44,8 @@ nodes:
     container: loop
     respawn: true
     parameters:
-      pvm_mode: stack         # as dqn_pvm_mode and dqn_frame_stack
-      frame_stack: 4
+      pvm_mode: "{shared.dqn_pvm_mode}"        # the profile's PVM, as the agent's
+      frame_stack: "{shared.dqn_frame_stack}"
   - name: policy_node
     container: loop
     respawn: true

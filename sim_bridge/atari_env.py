@@ -8,7 +8,10 @@ screen linearly, frame by frame); 1 to 30 no-op frames after a game reset; FIRE 
 that need it to start (and, when a lost life does not end the episode, after a lost life, so a greedy
 evaluation never idles with the ball unserved); a lost life ends the agent's episode in training (the
 game goes on at the next reset); rewards clipped to their sign in training (info["raw_reward"] keeps the
-score); no sticky actions; at most 108,000 emulator frames per game (30 min of play).
+score); no sticky actions; at most 108,000 emulator frames per game (30 min of play). With
+`frame_history` K > 1 an observation shows the last K preprocessed frames (zeros before a game's first),
+all cut at the newest crop position: the reference's 4-frame stack cropped where the crop is now (its
+stack, too, goes on through a lost life).
 """
 from __future__ import annotations
 
@@ -28,9 +31,9 @@ class ActiveAtariEnv(gym.Env):
     Action: {"motor": Discrete(the game's minimal action set), "sensory": Discrete(grid options)}: the
     motor action plays `frame_skip` frames, then the sensory option moves the crop (absolute: to a grid
     cell; relative: by a move; `fovea.STAY`, -1: no move), so it decides where the *next* observation looks.
-    Observation: {"fovea": (f, f, C) uint8, the crop O[r:r+f, c:c+f] of the preprocessed frame;
-    "position": (2,) int64 (row, col) of its top-left pixel; "periphery": (p, p, C) uint8, the whole
-    frame at low resolution, only when `periphery` > 0}. `canvas(obs)` is the frame-sized image a
+    Observation: {"fovea": (f, f, C x K) uint8, the crop O[r:r+f, c:c+f] of the last K = `frame_history`
+    preprocessed frames (oldest first); "position": (2,) int64 (row, col) of its top-left pixel;
+    "periphery": (p, p, C x K) uint8, those frames at low resolution, only when `periphery` > 0}. `canvas(obs)` is the frame-sized image a
     PVM fuses: the crop at its position on zeros (or on the periphery scaled up).
     Reward: the game's score change over the step (clipped to its sign with `clip_reward`).
     Episode end: terminated at game over (and at a lost life with `terminal_on_life_loss`); truncated
@@ -57,7 +60,7 @@ class ActiveAtariEnv(gym.Env):
         self.fire_reset = len(self.actions) >= 3 and self.action_names[1] == "FIRE"
         self.grid = config.grid
         h, w = self.ale.getScreenDims()
-        c, f, p = config.channels, config.fovea, config.periphery
+        c, f, p = config.image_channels, config.fovea, config.periphery
         self._screens = np.zeros((2, h, w, 3), np.uint8)   # the last two emulator frames of a step
         self.rng = np.random.default_rng(seed)
         self.action_space = gym.spaces.Dict({"motor": gym.spaces.Discrete(len(self.actions)),
@@ -67,8 +70,9 @@ class ActiveAtariEnv(gym.Env):
         if p:
             spaces["periphery"] = gym.spaces.Box(0, 255, (p, p, c), np.uint8)
         self.observation_space = gym.spaces.Dict(spaces)
-        self.position = self.grid.start(config.start_view)
-        self.frame = np.zeros((config.frame_size, config.frame_size, c), np.uint8)   # the preprocessed full frame
+        self.position = self.grid.start()
+        # the last frame_history preprocessed full frames, oldest first (channels concatenated); frame: the newest
+        self.frames = np.zeros((config.frame_size, config.frame_size, c), np.uint8)
         self.lives = 0
         self._life_lost = False   # the last episode ended at a lost life: the game goes on at reset
         self._needs_reset = True
@@ -80,10 +84,21 @@ class ActiveAtariEnv(gym.Env):
         size = self.config.frame_size
         return cv2.resize(screen, (size, size), interpolation=cv2.INTER_AREA).reshape(size, size, self.config.channels)
 
+    @property
+    def frame(self) -> np.ndarray:
+        """The newest preprocessed full frame (H, W, C)."""
+        return self.frames[..., self.frames.shape[2] - self.config.channels:]
+
+    def _push(self, frame: np.ndarray, new_game: bool) -> None:
+        """Add the newest frame to the history (a new game's history is zeros before it)."""
+        if new_game:
+            self.frames[:] = 0
+        self.frames = np.concatenate([self.frames[..., self.config.channels:], frame], axis=2)
+
     def _observation(self) -> dict[str, np.ndarray]:
-        obs = {"fovea": self.grid.crop(self.frame, self.position), "position": self.position.copy()}
+        obs = {"fovea": self.grid.crop(self.frames, self.position), "position": self.position.copy()}
         if self.config.periphery:
-            obs["periphery"] = downsample(self.frame, self.config.periphery)
+            obs["periphery"] = downsample(self.frames, self.config.periphery)
         return obs
 
     def canvas(self, obs: dict[str, np.ndarray]) -> np.ndarray:
@@ -98,7 +113,8 @@ class ActiveAtariEnv(gym.Env):
             self.ale.setInt("random_seed", int(seed) % 2**31)
             self.ale.loadROM(self._rom)   # the emulator's seed takes effect at load
             self._life_lost = False
-        if self._life_lost and not self.ale.game_over():
+        new_game = not (self._life_lost and not self.ale.game_over())
+        if not new_game:
             self._life_lost = False
             self.ale.act(self.actions[0])   # the game goes on after a lost life
         else:
@@ -112,9 +128,9 @@ class ActiveAtariEnv(gym.Env):
             if self.ale.game_over():
                 self.ale.reset_game()
         self.ale.getScreenRGB(self._screens[1])
-        self.frame = self._preprocess(self._screens[1])
+        self._push(self._preprocess(self._screens[1]), new_game)
         self.lives = self.ale.lives()
-        self.position = self.grid.start(self.config.start_view)
+        self.position = self.grid.start()
         self._needs_reset = False
         return self._observation(), {"lives": self.lives, "raw_reward": 0.0, "position": self.position.copy()}
 
@@ -135,7 +151,7 @@ class ActiveAtariEnv(gym.Env):
         if k < skip - 1 or skip == 1:   # the game ended early (or one frame per step): the last frame alone
             self.ale.getScreenRGB(self._screens[1])
             self._screens[0] = self._screens[1]
-        self.frame = self._preprocess(self._screens.max(axis=0))
+        self._push(self._preprocess(self._screens.max(axis=0)), new_game=False)
         self.position = position
         game_over = self.ale.game_over()
         lives = self.ale.lives()

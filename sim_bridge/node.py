@@ -98,7 +98,7 @@ class SimBridgeNode(Node):
             self.get_logger().info(note)
         first = self.core.reset(seed=self.config.seed if self.config.seed >= 0 else None)
         description = backends.description(self.backend, self.config.backends)
-        description["image_encoding"] = ros_io.frame_to_image(first.rgb, 0).encoding
+        description["image_encoding"] = ros_io.frame_to_image(first.rgb, 0, encoding=self.core.env.image_encoding).encoding
         self.pub_description.publish(String(data=json.dumps(description)))   # latched: recorders joining later get it
         self._publish(first, "bridge start")
 
@@ -220,9 +220,9 @@ class SimBridgeNode(Node):
         self.pub_pose.publish(ros_io.pose_stamped(obs.world_from_optical, stamp, env.pose_frame))
         if env.publishes_depth:
             self.pub_depth.publish(ros_io.depth_to_image(obs.depth, stamp))
-        self.pub_image.publish(ros_io.frame_to_image(obs.rgb, stamp))
+        self.pub_image.publish(ros_io.frame_to_image(obs.rgb, stamp, encoding=env.image_encoding))
         for topic, image in obs.extras.items():
-            self.pub_extra[topic].publish(ros_io.frame_to_image(image, stamp, env.extra_images[topic]))
+            self.pub_extra[topic].publish(ros_io.frame_to_image(image, stamp, env.extra_images[topic], env.image_encoding))
         self.pub_step.publish(ros_io.step_info(obs, self.core.counters))
 
     def _publish_diagnostics(self) -> None:

@@ -37,6 +37,43 @@ def test_each_observation_is_the_crop_of_the_preprocessed_frame_where_the_last_s
         ActiveAtariEnv(AtariConfig(game="boxen"))
 
 
+def test_the_paper_profiles_observation_is_the_last_four_frames_cut_at_the_newest_crop_and_its_pvm_the_max_of_three():
+    """The reference's input: the 4-frame stack cropped where the crop is now (zeros before the game's first
+    frame), on a blank canvas; its PVM the pixel-wise max over the last 3 such canvases. The paper profile's
+    crop starts at (0, 0) and moves to a neighbouring grid cell (or stays)."""
+    from sugarl_ros.core.backends.atari import profile
+    from sugarl_ros.core.pvm import PVMBuffer
+
+    atari, dqn = profile("paper")
+    assert (dqn["pvm_mode"], dqn["frame_stack"], atari["frame_history"]) == ("max", 3, 4)
+    env = ActiveAtariEnv(AtariConfig(game="breakout", fovea=30, sensory_mode="relative", **atari), seed=2)
+    assert env.grid.options == 5 and env.observation_space["fovea"].shape == (30, 30, 4)
+    obs, _ = env.reset(seed=2)
+    assert obs["position"].tolist() == [0, 0]
+    frames = [np.zeros((84, 84), np.uint8)] * 3 + [env.frame[:, :, 0].copy()]   # every full frame, by hand
+    pvm, canvases = PVMBuffer(dqn["frame_stack"], dqn["pvm_mode"]), []
+    # stay, down, right, right, up, left, then right past the grid's edge: it stays in the last column
+    for step, (option, position) in enumerate(((0, (0, 0)), (2, (18, 0)), (4, (18, 18)), (4, (18, 36)), (1, (0, 36)),
+                                               (3, (0, 18)), (4, (0, 36)), (4, (0, 54)), (4, (0, 54)))):
+        if step:
+            obs, _, _, _, _ = env.step({"motor": 1 if step < 3 else 2 + step % 2, "sensory": option})
+            frames.append(env.frame[:, :, 0].copy())
+        r, c = obs["position"]
+        assert (r, c) == position
+        for k in range(4):   # channel k: the frame 3 - k steps back, at today's crop position
+            assert (obs["fovea"][:, :, k] == frames[-4 + k][r:r + 30, c:c + 30]).all(), (step, k)
+        canvas = env.canvas(obs)
+        assert canvas.shape == (84, 84, 4) and (canvas[r:r + 30, c:c + 30] == obs["fovea"]).all()
+        assert canvas.sum() == obs["fovea"].sum()   # zeros around the crop
+        canvases.append(canvas)
+        pvm.push(canvas, None, np.eye(4))
+        expected = np.max(([np.zeros_like(canvas)] * 2 + canvases)[-3:], axis=0).transpose(2, 0, 1)
+        assert (pvm.observation() == expected).all(), step
+    assert len({f.tobytes() for f in frames[3:]}) > 5, "the ball and paddle move: the frames differ"
+    with pytest.raises(ValueError, match="sensory option 5 is outside 0..4"):
+        env.step({"motor": 0, "sensory": 5})
+
+
 def test_a_step_plays_four_frames_and_keeps_the_max_of_the_last_two_grey_and_resized():
     config = AtariConfig(game="breakout", noop_max=0, clip_reward=False)
     skip4 = ActiveAtariEnv(config, seed=5)

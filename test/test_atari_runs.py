@@ -9,9 +9,13 @@ import math
 import numpy as np
 import pytest
 
+from pathlib import Path
+
 from sim_bridge.atari_env import AtariConfig
 from sugarl_ros.core.agents.dqn import SugarlDqnAgent, load_dqn
 from sugarl_ros.core.config import DqnConfig
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.slow
@@ -99,3 +103,22 @@ def test_a_single_policy_checkpoint_is_evaluated_with_its_own_view_only(tmp_path
     assert row["runs"] == 2 and row["human_normalised_iqm"] == pytest.approx(np.mean(scores))
     assert scores[0] - 1e-9 <= row["ci95"][0] <= row["ci95"][1] <= scores[1] + 1e-9
     assert (tmp_path / "eval" / "metrics.json").exists() and (tmp_path / "eval" / "gaze.png").exists()
+
+
+def test_the_paper_profile_sets_each_switch_of_the_readme_table_and_its_runs_go_apart():
+    from sim_bridge.backends import atari_runs as atari
+    from sugarl_ros.core.backends.atari import PAPER, switches_table
+
+    assert switches_table() in (ROOT / "README.md").read_text(), "README's table of the switches is generated"
+    ours = atari.configs("sugarl", "boxing", 30, 0, 1000, None, None)
+    paper = atari.configs("sugarl", "boxing", 30, 0, 1000, None, None, profile="paper")
+    for switch in PAPER:
+        config = {"atari": 0, "dqn": 1}[switch.settings]
+        assert getattr(paper[config], switch.name) == switch.paper != getattr(ours[config], switch.name), switch
+    assert paper[0].grid.start().tolist() == [0, 0] and paper[0].image_channels == 4
+    env, agent = atari.configs("dqn_full", "boxing", 30, 0, 1000, None, None, profile="paper")
+    assert (env.fovea, env.frame_history, agent.frame_stack) == (84, 4, 1), "Nature DQN on the 4-frame stack"
+    assert atari.run_dir(ROOT, "boxing", 30, 0, "sugarl", 2, "paper").parts[-3:] == ("fovea30_paper", "sugarl", "seed_2")
+    with pytest.raises(ValueError, match="unknown profile 'papers'"):
+        atari.configs("sugarl", "boxing", 30, 0, 1000, None, None, profile="papers")
+

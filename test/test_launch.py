@@ -86,6 +86,32 @@ def test_shared_parameters_reach_every_node_that_declares_them_and_a_nodes_own_v
         load(str(write(tmp_path, dict(config, shared={"atari_gmae": "boxing"}))), [])
 
 
+def test_a_profile_fills_the_shared_block_under_the_configs_own_values_and_reaches_the_pvm_node(tmp_path):
+    """atari_boxing.yaml's `profile`: each switch of the atari backend's paper profile reaches every node that
+    declares it, the pvm node's PVM through {shared.NAME}; a value the config shares itself wins."""
+    from sugarl_ros.core.backends.atari import PAPER
+    from sugarl_ros.core.launch_config import parameters_of
+
+    config = str(REPO / "configs" / "atari_boxing.yaml")
+    for profile, coins in (("ours", "per_head"), ("paper", "one")):
+        _, cfg = load(config, [f"profile={profile}", f"runs_dir={tmp_path}"])
+        policy, pvm = parameters_of(cfg, "policy_node"), parameters_of(cfg, "pvm_node")
+        assert policy["dqn_coins"] == parameters_of(cfg, "trainer")["dqn_coins"] == coins
+        assert (pvm["pvm_mode"], pvm["frame_stack"]) == (policy["dqn_pvm_mode"], policy["dqn_frame_stack"])
+        if profile == "paper":
+            assert all(policy[f"{s.settings}_{s.name}"] == s.paper for s in PAPER)
+            assert parameters_of(cfg, "sim_bridge")["atari_frame_history"] == 4
+            Launcher(cfg).plan()   # the params files the nodes read: the pvm node's typed values, substituted
+            written = yaml.safe_load((tmp_path / "atari_boxing" / "params" / "actor_0.pvm_node.yaml").read_text())
+            assert written["/actor_0/pvm_node"]["ros__parameters"] == {"pvm_mode": "max", "frame_stack": 3}
+    _, cfg = load(config, ["profile=paper", "shared.dqn_coins=per_head"])
+    assert parameters_of(cfg, "policy_node")["dqn_coins"] == "per_head" and parameters_of(cfg, "policy_node")["dqn_bf16"] is False
+    with pytest.raises(ConfigError, match="backend atari has no profile 'papers' \\(its profiles: ours, paper\\)"):
+        load(config, ["profile=papers"])
+    with pytest.raises(ConfigError, match="profile paper needs shared.backend"):
+        load(str(REPO / "configs" / "collect.yaml"), ["profile=paper"])
+
+
 SEPARATE = [f"nodes.{n}.container=" for n in ("sim_bridge", "pvm_node", "policy_node")]   # one process per node
 
 

@@ -5,7 +5,8 @@ Motor command: [the game's action index], an integer, never clipped into another
 command: an absolute grid cell on camera/cell (absolute mode) or a relative move as a Twist's linear.y
 (left) and linear.z (up) on camera/cmd_vel (relative mode, `fovea.twist_to_option`); none: the crop
 stays (`fovea.STAY`). Published image: the canvas (the crop at its place on zeros, or on the scaled-up
-periphery; mono8 when grey); camera/pose: the crop's top-left pixel (x column, y row) in `atari_screen`;
+periphery; mono8 when grey; with a frame history of K frames, their crops at the newest position as
+the channels of one 8UC<K x C> image); camera/pose: the crop's top-left pixel (x column, y row) in `atari_screen`;
 no depth or camera_info; camera/periphery (with a periphery): the whole frame at low resolution.
 Reward: the game's score change, unclipped (bags keep the score; a learner clips it).
 """
@@ -44,6 +45,8 @@ class AtariBackend(Backend):
         self.motor_actions = len(env.actions)
         self.step_duration = env.config.step_duration
         self.extra_images = {PERIPHERY_TOPIC: SCREEN_FRAME} if env.config.periphery else {}
+        # a frame history is its frames' channels side by side, whatever their count (3 grey frames are not rgb8)
+        self.image_encoding = None if env.config.frame_history == 1 else f"8UC{env.config.image_channels}"
 
     @classmethod
     def make(cls, settings: AtariConfig, seed: int = 0) -> "AtariBackend":

@@ -58,7 +58,8 @@ from tqdm import tqdm
 from sim_bridge.atari_env import ActiveAtariEnv, AtariConfig
 from sugarl_ros.core.agents.dqn import DqnFamily, SugarlDqnAgent, load_dqn, run
 from sugarl_ros.core.config import DqnConfig
-from sugarl_ros.core.backends.atari import AtariSpec
+from sugarl_ros.core.backends.atari import PROFILES, AtariSpec
+from sugarl_ros.core.backends.atari import profile as atari_profile
 from sugarl_ros.core.fovea import option_histogram
 from sugarl_ros.core.metrics import MetricsLog
 from sugarl_ros.core.runs import set_aside
@@ -80,26 +81,30 @@ REFERENCE_SCORES = {"alien": (227.8, 7127.7), "amidar": (5.8, 1719.5), "assault"
 
 
 def configs(method: str, game: str, fovea: int, periphery: int, steps: int, learning_starts: int | None,
-            eps_steps: int | None) -> tuple[AtariConfig, DqnConfig]:
-    """The env and agent configs of a method (the paper's hyperparameters, the schedule scaled to `steps`)."""
+            eps_steps: int | None, profile: str = "ours") -> tuple[AtariConfig, DqnConfig]:
+    """The env and agent configs of a method in a profile (`atari.PAPER`: what the paper profile changes), the
+    schedule scaled to `steps`."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}: one of {', '.join(METHODS)}")
-    env = AtariConfig(game=game, fovea=fovea, periphery=periphery)
+    env_fields, agent_fields = atari_profile(profile, method_full_view=method == "dqn_full")
+    env = AtariConfig(game=game, fovea=fovea, periphery=periphery, **env_fields)
     if method.startswith("static_"):
         env = dataclasses.replace(env, sensory_mode="relative", start_view=method.removeprefix("static_"))
     if method == "dqn_full":
         env = dataclasses.replace(env, fovea=env.frame_size, periphery=0)
     policy = {"random": "random", "raster": "raster", "dqn_full": "random"}.get(
         method, "static" if method.startswith("static_") else "learned")
-    agent = DqnConfig(sensory_policy=policy, single_policy=method == "single", sugarl=method.startswith("sugarl"),
+    agent = DqnConfig(**agent_fields, sensory_policy=policy, single_policy=method == "single", sugarl=method.startswith("sugarl"),
                       sugarl_reward="information" if method == "sugarl_info" else "negative",
                       learning_starts=round(0.08 * steps) if learning_starts is None else learning_starts,
                       eps_steps=max(1, round(0.1 * steps)) if eps_steps is None else eps_steps)
     return env, agent
 
 
-def run_dir(out: Path, game: str, fovea: int, periphery: int, method: str, seed: int) -> Path:
-    return out / game / (f"fovea{fovea}" + (f"_p{periphery}" if periphery else "")) / method / f"seed_{seed}"
+def run_dir(out: Path, game: str, fovea: int, periphery: int, method: str, seed: int, profile: str = "ours") -> Path:
+    """<out>/<game>/<setting>/<method>/seed_<S>: the setting fovea<F>[_p<P>][_paper] (the paper profile's runs apart)."""
+    setting = f"fovea{fovea}" + (f"_p{periphery}" if periphery else "") + ("" if profile == "ours" else f"_{profile}")
+    return out / game / setting / method / f"seed_{seed}"
 
 
 def seed_dirs(method_dir: Path) -> list[Path]:
@@ -152,8 +157,8 @@ def evaluate(agent: SugarlDqnAgent, env_config: AtariConfig, episodes: int, seed
 
 def train(args: argparse.Namespace) -> Path:
     env_config, cfg = configs(args.method, args.game, args.fovea, args.periphery, args.steps, args.learning_starts,
-                              args.eps_steps)
-    out = run_dir(Path(args.out), args.game, args.fovea, args.periphery, args.method, args.seed)
+                              args.eps_steps, args.profile)
+    out = run_dir(Path(args.out), args.game, args.fovea, args.periphery, args.method, args.seed, args.profile)
     resume = args.resume and (out / "agent.pt").exists()
     if not resume:   # a rerun is a fresh run; the previous one is kept whole, as <seed dir>.N (`runs.set_aside`)
         kept = set_aside(out, holds=lambda path: (path / "config.json").exists())
@@ -174,9 +179,10 @@ def train(args: argparse.Namespace) -> Path:
         print(f"[atari] resuming {out} at agent step {agent.step:,} (update {agent.updates:,}); the replay refills "
               f"with {refill:,} steps first, the updates that fall due meanwhile skipped")
     else:
-        agent = SugarlDqnAgent(env.action_space["motor"].n, env.grid, env_config.channels, cfg, args.game, seed=args.seed)
+        agent = SugarlDqnAgent(env.action_space["motor"].n, env.grid, env_config.image_channels, cfg, args.game, seed=args.seed)
         (out / "config.json").write_text(json.dumps({"env": dataclasses.asdict(env_config), "agent": dataclasses.asdict(cfg),
-                                                     "method": args.method, "steps": args.steps, "seed": args.seed,
+                                                     "method": args.method, "profile": args.profile,
+                                                     "steps": args.steps, "seed": args.seed,
                                                      "beta": agent.beta if cfg.uses_sugarl else 0.0}, indent=1))
     log_update = UpdateMeans(metrics, agent)
     metrics.open("episodes", EPISODE_FIELDS)   # there from the start, also before a game has ended
@@ -296,8 +302,10 @@ def view_setup(agent: SugarlDqnAgent, view: str, periphery: int = 0) -> AtariCon
     relative mode's stay from its start view) and return the env config it plays in: the checkpoint's
     game and view (`periphery` is not in a checkpoint: give the one it was trained with)."""
     grid = agent.grid
-    env = AtariConfig(game=agent.game, grayscale=agent.channels == 1, frame_size=grid.frame, fovea=grid.fovea,
-                      periphery=periphery, sensory_mode=grid.mode, cells=grid.cells, move_pixels=grid.move_pixels)
+    env = AtariConfig(game=agent.game, grayscale=agent.channels // grid.history == 1, frame_size=grid.frame,
+                      fovea=grid.fovea, periphery=periphery, sensory_mode=grid.mode, cells=grid.cells,
+                      move_pixels=grid.move_pixels, relative_moves=grid.moves, frame_history=grid.history,
+                      start_view=grid.start_view)
     if view == "learned":
         return env
     if view not in EVAL_VIEWS:
@@ -306,7 +314,7 @@ def view_setup(agent: SugarlDqnAgent, view: str, periphery: int = 0) -> AtariCon
         raise ValueError("a single-policy checkpoint picks its view with its motor action in one head: only its own "
                          "view can be evaluated (learned)")
     policy, mode = ("static", "relative") if view.startswith("static_") else (view, "absolute" if view == "raster" else grid.mode)
-    env = dataclasses.replace(env, sensory_mode=mode, start_view=view.removeprefix("static_") if policy == "static" else "center")
+    env = dataclasses.replace(env, sensory_mode=mode, **({"start_view": view.removeprefix("static_")} if policy == "static" else {}))
     agent.grid = env.grid     # the canvases the Q network reads do not depend on the mode; its sensory head is not used
     agent.cfg = dataclasses.replace(agent.cfg, sensory_policy=policy, single_policy=False)
     return env
@@ -429,6 +437,9 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--periphery", type=int, default=0, help="side of the low-resolution periphery (0: none; paper: 20)")
     t.add_argument("--steps", type=int, default=1_000_000, help="agent steps of training (the paper: 1M)")
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--profile", default="ours", choices=PROFILES,
+                   help="paper: the paper's observation, start, moves, scoring and numerics (README: the switches); "
+                        "ours: the project's")
     t.add_argument("--learning-starts", type=int, default=None, help="default: 8%% of --steps (the paper's 80k of 1M)")
     t.add_argument("--eps-steps", type=int, default=None, help="default: 10%% of --steps (the paper's 100k of 1M)")
     t.add_argument("--eval-episodes", type=int, default=10)

@@ -30,6 +30,7 @@ class Backend:
     publishes_depth = False           # camera/depth is published
     pose_frame = "world"              # frame_id of camera/pose
     extra_images: dict[str, str] = {}   # extra image topics -> the frame_id they carry
+    image_encoding: str | None = None   # of camera/image_raw; None: by its channels (rgb8 3, mono8 1, 8UC<n>)
     settings = None                   # its settings (the spec's settings_type)
 
     @classmethod

@@ -9,7 +9,7 @@ publish or record anything invalid.
 
 - stamps: not zero, not more than `FUTURE_S` ahead of the node's clock (a set far in the future would
   make every real one look late);
-- images: rgb8/bgr8 colour or 32FC1 depth as expected, width and height > 0, step = width x pixel
+- images: rgb8/bgr8 colour, mono8 grey, 8UC<n> (a frame history) or 32FC1 depth as expected, width and height > 0, step = width x pixel
   size, data = height x step bytes, the same size as the first image the node took; depth finite
   and not negative;
 - camera info: K finite, with positive focal lengths (all zero is "no calibration");
@@ -28,8 +28,15 @@ import numpy as np
 NS_PER_S = 1_000_000_000
 FUTURE_S = 60.0            # how far (s of the node's clock) a stamp may be ahead: a few resets and steps of slack
 UNIT_TOLERANCE = 1e-3      # |1 - |q|| allowed for a quaternion (float32 poses are ~1e-7 off)
-COLOUR, DEPTH = ("rgb8", "bgr8", "mono8"), ("32FC1",)   # mono8: grey frames (the Atari canvas)
-PIXEL_BYTES = {"rgb8": 3, "bgr8": 3, "mono8": 1, "32FC1": 4}
+# mono8: grey frames (the Atari canvas); 8UC<n>: n 8-bit channels (a crop's frame history: 4 grey frames, 8UC4)
+STACKED = {f"8UC{n}": n for n in range(1, 17)}
+COLOUR, DEPTH = ("rgb8", "bgr8", "mono8", *STACKED), ("32FC1",)
+PIXEL_BYTES = {"rgb8": 3, "bgr8": 3, "mono8": 1, "32FC1": 4, **STACKED}
+
+
+def frame_encoding(channels: int) -> str:
+    """The encoding of a uint8 frame of `channels` channels: rgb8 (3), mono8 (1) or 8UC<channels>."""
+    return {3: "rgb8", 1: "mono8"}.get(channels, f"8UC{channels}")
 
 
 class InputRejected(ValueError):

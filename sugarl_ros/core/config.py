@@ -148,6 +148,7 @@ class AgentConfig:
 DQN_PVM_MODES = ("stack", "max")
 DQN_SENSORY_POLICIES = ("learned", "random", "raster", "static")
 DQN_SUGARL_REWARDS = ("negative", "information")
+DQN_COINS = ("per_head", "one")
 # beta of SUGARL-DQN per game: the reference code's get_sugarl_reward_scale_atari (4 x a per-game scale);
 # games not listed there take its default 4/200.
 GAME_BETA = {**dict.fromkeys(("alien", "assault", "asterix", "battle_zone", "seaquest", "qbert", "private_eye",
@@ -161,7 +162,10 @@ DEFAULT_GAME_BETA = 4 / 200
 
 @dataclass(frozen=True)
 class DqnConfig:
-    """SUGARL-DQN (the paper's Atari agent, after Nature DQN); defaults are the paper's appendix table."""
+    """SUGARL-DQN (the paper's Atari agent, after Nature DQN). The schedule and optimiser are the paper's
+    appendix table; where the project differs from the paper (held-out scoring, a coin per head, bf16,
+    the PVM), the defaults are the project's and the atari backend's `paper` profile
+    (`sugarl_ros.core.backends.atari.PAPER`) switches each back."""
 
     # optimisation
     lr: float = 1e-4                   # Adam learning rate of the Q network and the inverse models
@@ -171,10 +175,11 @@ class DqnConfig:
     learning_starts: int = 80_000      # agent steps before the Q network learns (the inverse models learn from the start)
     update_every: int = 4              # agent steps per update
     target_update: int = 1_000         # agent steps between copies of the Q network into its target
-    # exploration: epsilon-greedy, each head drawing its own coin
+    # exploration: epsilon-greedy
     eps_start: float = 1.0             # epsilon at step 0 ...
     eps_end: float = 0.01              # ... falling linearly to this ...
     eps_steps: int = 100_000           # ... over this many agent steps
+    coins: str = "per_head"            # per_head: each head draws its own coin | one: one coin, both random (paper's code)
     # PVM over the canvases (each crop at its own position on a blank frame)
     pvm_mode: str = "stack"            # stack (channels: DQN's 4-frame input) | max (the union of the recent views)
     frame_stack: int = 4               # PVM memory length B
@@ -203,7 +208,7 @@ class DqnConfig:
         if self.replay_size <= self.frame_stack + 1:
             raise ValueError(f"replay_size {self.replay_size} must exceed frame_stack + 1")
         for name, allowed in (("pvm_mode", DQN_PVM_MODES), ("sensory_policy", DQN_SENSORY_POLICIES),
-                              ("sugarl_reward", DQN_SUGARL_REWARDS)):
+                              ("sugarl_reward", DQN_SUGARL_REWARDS), ("coins", DQN_COINS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.single_policy and self.sensory_policy != "learned":

@@ -9,8 +9,13 @@ Sensory options (one discrete set either way, so a Q head has one output per opt
 - absolute: option i puts the crop at cell i of a `cells` x `cells` grid (row-major). The cells span the
   whole frame, first at 0, last at frame - fovea (the reference code's `range(0, 34, 8)[:4]` for fovea 50
   stops at 24 and never looks at the last 10 rows and columns).
-- relative: option i moves the crop by MOVES[i] x `move_pixels` (stay, then the 8 compass moves),
-  clipped to the frame.
+- relative, `moves: compass`: option i moves the crop by MOVES[i] x `move_pixels` (stay, then the 8
+  compass moves), clipped to the frame; `moves: grid` (the paper's): stay or a move to one of the 4
+  neighbouring cells of the absolute grid (MOVES[:5] in cells), staying at the grid's edge.
+
+A crop may show the last `history` frames (channels concatenated, oldest first), all cut at the newest
+crop position: the reference code's 4-frame stack cropped where the crop is now, so that motion inside
+the crop is visible in one observation.
 
 Over ROS (DESIGN.md) a relative option travels as a Twist on camera/cmd_vel (linear.y left, linear.z up,
 in moves per step: `option_to_twist` / `twist_to_option`, one function each way) and an absolute cell as
@@ -24,9 +29,11 @@ from functools import cached_property
 import numpy as np
 
 SENSORY_MODES = ("absolute", "relative")
+RELATIVE_MOVES = ("compass", "grid")
 MOVES = np.array([(0, 0), (-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1)], np.int64)
 MOVE_NAMES = ("stay", "up", "down", "left", "right", "up-left", "up-right", "down-left", "down-right")
 STATIC_VIEWS = ("center", "upper_left", "bottom_right")   # the paper's static baselines
+GRID_MOVES = 5   # relative grid moves: MOVES[:5] (stay, up, down, left, right), one cell each
 STAY = -1   # no sensory command (a bridge step without one): the crop stays where it is, in either mode
 
 
@@ -38,11 +45,19 @@ class FoveaGrid:
     fovea: int = 50                 # side of the foveal crop, pixels (the paper: 20, 30, 50; = frame: full view)
     mode: str = "absolute"          # absolute (grid cells) | relative (moves)
     cells: int = 4                  # absolute: cells per side of the grid of crop positions (the paper: 4)
-    move_pixels: int = 10           # relative: pixels per move along each axis
+    move_pixels: int = 10           # relative, compass moves: pixels per move along each axis
+    moves: str = "compass"          # relative: compass (stay + 8 moves of move_pixels) | grid (stay + 4 moves of a cell)
+    history: int = 1                # frames one crop shows, all at the newest position (the paper's code: 4)
+    start_view: str = "center"      # where the crop is at a game's start: center | upper_left | bottom_right
 
     def __post_init__(self) -> None:
         if self.mode not in SENSORY_MODES:
             raise ValueError(f"sensory mode must be one of {', '.join(SENSORY_MODES)}, got {self.mode!r}")
+        if self.moves not in RELATIVE_MOVES:
+            raise ValueError(f"relative moves must be one of {', '.join(RELATIVE_MOVES)}, got {self.moves!r}")
+        if self.history < 1:
+            raise ValueError(f"history (frames a crop shows) must be positive, got {self.history}")
+        self.start()   # raises on an unknown view
         if not 1 <= self.fovea <= self.frame:
             raise ValueError(f"fovea size must be within 1..{self.frame} (the frame), got {self.fovea}")
         if self.cells < 1 or self.move_pixels < 1:
@@ -66,7 +81,9 @@ class FoveaGrid:
     @property
     def options(self) -> int:
         """How many sensory options there are (the size of a Q^s head)."""
-        return len(self.positions) if self.mode == "absolute" else len(MOVES)
+        if self.mode == "absolute":
+            return len(self.positions)
+        return GRID_MOVES if self.moves == "grid" else len(MOVES)
 
     def clip(self, position) -> np.ndarray:
         return np.clip(np.asarray(position, np.int64), 0, self.span)
@@ -80,6 +97,10 @@ class FoveaGrid:
             raise ValueError(f"sensory option {option} is outside 0..{self.options - 1} ({self.mode} mode)")
         if self.mode == "absolute":
             return self.positions[option].copy()
+        if self.moves == "grid":   # to the neighbouring cell (from the nearest one, were it off the grid)
+            side = self.positions[:: self.cells, 0]   # the grid's rows (= its columns)
+            cell = np.abs(side[None, :] - np.asarray(position, np.int64)[:, None]).argmin(axis=1)
+            return side[np.clip(cell + MOVES[option], 0, len(side) - 1)]
         return self.clip(np.asarray(position, np.int64) + MOVES[option] * self.move_pixels)
 
     def taken(self, option: int, position) -> int:
@@ -92,8 +113,9 @@ class FoveaGrid:
         match = np.nonzero((self.positions == np.asarray(position)).all(axis=1))[0]
         return int(match[0]) if len(match) else STAY
 
-    def start(self, view: str | tuple[int, int] = "center") -> np.ndarray:
-        """A named start position (STATIC_VIEWS) or an explicit (row, col), clipped."""
+    def start(self, view: str | tuple[int, int] | None = None) -> np.ndarray:
+        """A named start position (STATIC_VIEWS) or an explicit (row, col), clipped; None: `start_view`."""
+        view = self.start_view if view is None else view
         if isinstance(view, str):
             named = {"center": (self.span // 2, self.span // 2), "upper_left": (0, 0), "bottom_right": (self.span, self.span)}
             if view not in named:

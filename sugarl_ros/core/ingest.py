@@ -27,7 +27,7 @@ import numpy as np
 
 from sugarl_ros.core.bags import DESCRIPTION, TOPICS, BagError, typestore
 from sugarl_ros.core.camera import quat_wxyz_to_matrix
-from sugarl_ros.core.checks import stamp_ns
+from sugarl_ros.core.checks import STACKED, frame_encoding, stamp_ns
 from sugarl_ros.core.fovea import FoveaGrid
 from sugarl_ros.core.spaces import Spaces
 
@@ -77,8 +77,9 @@ def _image(msg, path: Path, stamp: int) -> np.ndarray:
     if msg.encoding in ("rgb8", "bgr8") and len(data) == msg.height * msg.width * 3:
         rgb = data.reshape(msg.height, msg.width, 3)
         return rgb[..., ::-1].copy() if msg.encoding == "bgr8" else rgb
-    if msg.encoding == "mono8" and len(data) == msg.height * msg.width:   # a grey frame (the Atari canvas)
-        return data.reshape(msg.height, msg.width, 1)
+    channels = {"mono8": 1, **STACKED}.get(msg.encoding)   # a grey frame (the Atari canvas), a crop's frame history
+    if channels and len(data) == msg.height * msg.width * channels:
+        return data.reshape(msg.height, msg.width, channels)
     if msg.encoding == "32FC1" and len(data) == msg.height * msg.width * 4:
         return data.view(">f4" if msg.is_bigendian else "<f4").astype(np.float32).reshape(msg.height, msg.width)
     raise BagError(f"bag {path}: image at stamp {stamp} ns is {msg.encoding} {msg.width}x{msg.height} with {len(data)} bytes")
@@ -271,7 +272,7 @@ def check_fit(episodes: Episodes, fit: Fit) -> None:
                 _check_motor_index(episodes.bag, obs, fit)
             if fit.channels is not None and obs.rgb.shape[2] != fit.channels:
                 raise BagError(f"bag {episodes.bag}: an image of {obs.rgb.shape[2]} channels at stamp {obs.stamp} ns, the "
-                               f"agent's have {fit.channels} ({'mono8' if fit.channels == 1 else 'rgb8'})")
+                               f"agent's have {fit.channels} ({frame_encoding(fit.channels)})")
             if obs.rgb.shape[:2] != frame_shape:
                 raise BagError(f"bag {episodes.bag}: an image of {obs.rgb.shape[1]}x{obs.rgb.shape[0]} at stamp {obs.stamp} ns, "
                                f"the replay's are {frame_shape[1]}x{frame_shape[0]}")

@@ -2,9 +2,11 @@
 
 A launch config is a YAML mapping (`LaunchConfig`): the run's name and folder, the number of actor
 groups, the seed, the nodes (`NodeSpec`: executable or module, role, respawn and required settings,
-container, parameters with {group}, {seed}, {run_dir} substituted) and `shared` parameters, given to
-every node that declares them: a value the bridge, the policies and the trainer must agree on (the
-game, the view, the task) is written once, and `--set shared.atari_game=breakout` changes it for all.
+container, parameters with {group}, {seed}, {run_dir} and {shared.NAME} substituted) and `shared`
+parameters, given to every node that declares them: a value the bridge, the policies and the trainer
+must agree on (the game, the view, the task) is written once, and `--set shared.atari_game=breakout`
+changes it for all. A `profile` (the shared backend's named settings, e.g. atari's `paper`) fills the
+shared block under the values it sets itself.
 `load(path, overrides)` reads one with `--set key=value` overrides applied (`apply_override`); a bad
 file or key raises ConfigError naming both.
 """
@@ -49,7 +51,7 @@ class NodeSpec:
     respawn_max_retries: int = -1      # restarts allowed (-1: unlimited)
     sim_time: bool = True              # use_sim_time (actor nodes other than the bridge: its /clock)
     container: str = ""                # nodes naming one container share a process ('' : a process of its own)
-    parameters: dict = field(default_factory=dict)   # ROS parameters; {group}, {seed}, {run_dir} are substituted
+    parameters: dict = field(default_factory=dict)   # ROS parameters; {group}, {seed}, {run_dir}, {shared.NAME} substituted
 
 
 @dataclass
@@ -62,6 +64,7 @@ class LaunchConfig:
     seed: int = 0                      # group k's {seed} is seed + k
     nodes: list = field(default_factory=list)   # NodeSpec mappings, started in this order
     shared: dict = field(default_factory=dict)  # parameters every node that declares them gets (set once: no node sets them too)
+    profile: str = ""                  # the shared backend's named settings (atari: ours | paper), under the shared values
 
 
 def _check_keys(where: str, mapping: dict, cls: type) -> None:
@@ -129,6 +132,17 @@ def parse_config(raw: Any, source: str) -> LaunchConfig:
                               "one process runs in one place")
     cfg.nodes = specs
     cfg.shared = _typed(f"{source}: shared", {} if cfg.shared is None else cfg.shared, dict)
+    cfg.profile = _typed(f"{source}: profile", cfg.profile or "", str)
+    if cfg.profile:   # its values go to the shared block; a value the config shares itself wins (one switch changed)
+        from sugarl_ros.core import backends
+
+        if "backend" not in cfg.shared:
+            raise ConfigError(f"{source}: profile {cfg.profile} needs shared.backend (the backend whose profile it is)")
+        try:
+            chosen = backends.backend(cfg.shared["backend"]).profile_parameters(cfg.profile)
+        except ValueError as exc:
+            raise ConfigError(f"{source}: profile: {exc}") from None
+        cfg.shared = {**chosen, **cfg.shared}
     _check_shared(cfg, source)
     return cfg
 
@@ -164,9 +178,11 @@ def shared_for(cfg: LaunchConfig, spec: NodeSpec) -> dict:
 
 
 def parameters_of(cfg: LaunchConfig, name: str) -> dict | None:
-    """The parameters node `name` is given (its own, and the shared ones it declares); None: no such node."""
+    """The parameters node `name` is given (its own, {shared.NAME} substituted, and the shared ones it
+    declares); None: no such node."""
     spec = next((s for s in cfg.nodes if s.name == name), None)
-    return None if spec is None else {**shared_for(cfg, spec), **spec.parameters}
+    own = None if spec is None else _substitute(spec.parameters, {f"shared.{k}": v for k, v in cfg.shared.items()})
+    return None if spec is None else {**shared_for(cfg, spec), **own}
 
 
 def _check_shared(cfg: LaunchConfig, source: str) -> None:

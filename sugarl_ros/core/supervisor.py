@@ -108,7 +108,8 @@ class Launcher:
                      f"{', '.join(overruled)} (give a node its own process: --set nodes.NODE.container=)")
 
     def _params_file(self, spec: NodeSpec, group: str, seed: int) -> Path:
-        values = {"group": group or "learner", "seed": seed, "run_dir": str(self.run_dir.resolve()), "actors": self.cfg.actors}
+        values = {"group": group or "learner", "seed": seed, "run_dir": str(self.run_dir.resolve()), "actors": self.cfg.actors,
+                  **{f"shared.{k}": v for k, v in self.cfg.shared.items()}}
         fqn = f"/{group}/{spec.name}" if group else f"/{spec.name}"
         path = self.run_dir / "params" / (f"{group}.{spec.name}.yaml" if group else f"{spec.name}.yaml")
         given = {**shared_for(self.cfg, spec), **spec.parameters}

@@ -89,11 +89,15 @@ def rgb_to_image(rgb: np.ndarray, stamp_ns: int, frame_id: str = OPTICAL_FRAME) 
     return _image(rgb.astype(np.uint8, copy=False), "rgb8", stamp_ns, frame_id)
 
 
-def frame_to_image(frame: np.ndarray, stamp_ns: int, frame_id: str = OPTICAL_FRAME) -> Image:
-    """rgb8 Image of an HxWx3 uint8 array, mono8 of an HxWx1 or HxW one (an Atari canvas)."""
-    if frame.ndim == 3 and frame.shape[2] == 3:
-        return rgb_to_image(frame, stamp_ns, frame_id)
-    return _image(frame.reshape(frame.shape[:2]).astype(np.uint8, copy=False), "mono8", stamp_ns, frame_id)
+def frame_to_image(frame: np.ndarray, stamp_ns: int, frame_id: str = OPTICAL_FRAME, encoding: str | None = None) -> Image:
+    """Image of an HxWxC uint8 array: by its channels rgb8 (3), mono8 (1, or an HxW array: an Atari canvas)
+    or 8UC<C> (a crop's frame history), unless `encoding` (one of those with C channels) says which."""
+    channels = frame.shape[2] if frame.ndim == 3 else 1
+    encoding = encoding or checks.frame_encoding(channels)
+    if checks.PIXEL_BYTES.get(encoding) != channels or encoding == "32FC1":
+        raise ValueError(f"an image of {channels} channels cannot be {encoding}")
+    return _image(frame.reshape(frame.shape[:2] + ((channels,) if channels > 1 else ())).astype(np.uint8, copy=False),
+                  encoding, stamp_ns, frame_id)
 
 
 def depth_to_image(depth: np.ndarray, stamp_ns: int, frame_id: str = OPTICAL_FRAME) -> Image:
@@ -102,7 +106,7 @@ def depth_to_image(depth: np.ndarray, stamp_ns: int, frame_id: str = OPTICAL_FRA
 
 
 def image_to_numpy(msg: Image, topic: str = "image") -> np.ndarray:
-    """HxWx3 uint8 for rgb8/bgr8 (as RGB), HxWx1 uint8 for mono8 or HxW float32 for 32FC1;
+    """HxWx3 uint8 for rgb8/bgr8 (as RGB), HxWx1 uint8 for mono8, HxWxn for 8UC<n> or HxW float32 for 32FC1;
     `checks.InputRejected` (a ValueError) for anything else or fields that do not match the data."""
     checks.check_image(topic, msg, checks.COLOUR + checks.DEPTH)
     if msg.encoding in checks.COLOUR:

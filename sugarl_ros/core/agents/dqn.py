@@ -9,7 +9,8 @@
   paper's; `sugarl_reward: information`: max(0, p - f(a)), f the action's running frequency), from the
   model of the other fold (held out, as SUGARL-DrQ's), so a view earns what it shows, not what a model
   remembers (the reference code scores the batch it has just trained on).
-- Exploration: epsilon-greedy, each head with its own coin (1.0 -> 0.01 over 100k steps).
+- Exploration: epsilon-greedy, each head with its own coin (1.0 -> 0.01 over 100k steps); `coins: one`
+  (the reference code's) draws one coin for both.
 - Baselines: a scripted sensory policy (random, raster, static: `scripted.scripted_options`) with Q^o alone
   on the env reward; `single_policy`: one head over every (motor, sensory) pair, env reward only.
 
@@ -179,7 +180,7 @@ class SugarlDqnAgent:
         motor, sensory = (int(v[0]) for v in self.greedy(self.prep(torch.as_tensor(obs)[None])))
         if explore:
             eps = self.epsilon
-            if self.cfg.single_policy:   # one head, one coin over the joint action
+            if self.cfg.single_policy or self.cfg.coins == "one":   # one coin: the joint action at random
                 if self.rng.random() < eps:
                     motor, sensory = int(self.rng.integers(self.motor)), int(self.rng.integers(self.sensory))
             else:
@@ -379,8 +380,8 @@ def load_acting_weights(agent: SugarlDqnAgent, path: str | os.PathLike) -> int:
         differ = checkpoints.differences(state["config"], agent.cfg, OBSERVATION_FIELDS)
         differ += [f"{k} {state[k]!r} (this agent: {getattr(agent, k)!r})" for k in ("game", "motor", "channels")
                    if state[k] != getattr(agent, k)]
-        if state["grid"] != asdict(agent.grid):
-            differ.append(f"view {state['grid']} (this agent: {asdict(agent.grid)})")
+        if FoveaGrid(**state["grid"]) != agent.grid:   # a view saved before a field existed has its default
+            differ.append(f"view {FoveaGrid(**state['grid'])} (this agent: {agent.grid})")
         if differ:
             raise CheckpointError(f"checkpoint {path} was trained for other observations or actions: {', '.join(differ)}")
         checkpoints.load_all_or_none({"q": agent.q}, state)

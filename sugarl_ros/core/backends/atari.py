@@ -34,7 +34,9 @@ class AtariConfig:
     periphery: int = 0                  # side of the low-resolution whole frame beside the crop (paper: 20); 0: none
     sensory_mode: str = "absolute"      # absolute: one of cells x cells crop positions | relative: moves of the crop
     cells: int = 4                      # absolute: grid cells per side (the paper: 4x4)
-    move_pixels: int = 10               # relative: pixels per move along each axis
+    move_pixels: int = 10               # relative, compass moves: pixels per move along each axis
+    relative_moves: str = "compass"     # relative: compass (stay + 8 moves of move_pixels) | grid (stay + 4 cell moves; paper)
+    frame_history: int = 1              # frames one observation shows, all cut at the newest crop position (paper's code: 4)
     start_view: str = "center"          # crop position at each reset: center | upper_left | bottom_right
     terminal_on_life_loss: bool = True  # training: a lost life ends the agent's episode (evaluation: false)
     clip_reward: bool = True            # training: rewards clipped to -1, 0, 1 (the gym env; a bridge publishes the score)
@@ -42,27 +44,87 @@ class AtariConfig:
     noop_max: int = MAX_NOOPS           # at most this many random no-op frames (at least 1) after a game reset (0: none)
 
     def __post_init__(self) -> None:
-        for name in ("frame_size", "frame_skip", "fovea", "cells", "move_pixels", "max_frames"):
+        for name in ("frame_size", "frame_skip", "fovea", "cells", "move_pixels", "max_frames", "frame_history"):
             value = getattr(self, name)
             if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
         if self.periphery < 0 or self.periphery > self.frame_size or self.noop_max < 0:
             raise ValueError(f"periphery must be within 0..{self.frame_size} and noop_max non-negative, "
                              f"got {self.periphery} and {self.noop_max}")
-        self.grid.start(self.start_view)   # raises on an unknown view
+        self.grid   # raises on an unknown view, moves or history
 
     @property
     def grid(self) -> FoveaGrid:
-        return FoveaGrid(self.frame_size, self.fovea, self.sensory_mode, self.cells, self.move_pixels)
+        return FoveaGrid(self.frame_size, self.fovea, self.sensory_mode, self.cells, self.move_pixels, self.relative_moves,
+                         self.frame_history, self.start_view)
 
     @property
     def channels(self) -> int:
+        """Colour channels of one frame (1 grey, 3 RGB)."""
         return 1 if self.grayscale else 3
+
+    @property
+    def image_channels(self) -> int:
+        """Channels of an observation's image: each of the `frame_history` frames' colour channels."""
+        return self.channels * self.frame_history
 
     @property
     def step_duration(self) -> float:
         """Game seconds per agent step (frame_skip frames at 60 Hz)."""
         return self.frame_skip / FRAME_RATE
+
+
+@dataclass(frozen=True)
+class Switch:
+    """A setting where the `paper` profile (the paper, and its reference code where the paper defers to it)
+    differs from `ours` (the dataclasses' defaults): where it lives, the paper's value and why ours differs."""
+
+    settings: str       # atari (AtariConfig, the atari_* parameters) | dqn (DqnConfig, the dqn_* parameters)
+    name: str           # the field
+    paper: object       # the paper profile's value (ours: the field's default)
+    why: str            # why the project's default differs
+
+
+PAPER = (
+    Switch("atari", "frame_history", 4, "one frame per observation: bags and replay hold a quarter of the bytes "
+           "(ours shows no motion inside the crop, the paper's 4-frame stack does)"),
+    Switch("dqn", "pvm_mode", "max", "the last 4 steps' canvases side by side (Nature DQN's 4-frame input, each crop "
+           "at its own position)"),
+    Switch("dqn", "frame_stack", 3, "4 steps of memory (the stack's length)"),
+    Switch("atari", "start_view", "upper_left", "each game starts with the crop over the middle of the screen, where "
+           "most games' play is, not over a corner"),
+    Switch("atari", "relative_moves", "grid", "8 compass moves of 10 px reach every position, not only the 16 cells"),
+    Switch("dqn", "sugarl_heldout", False, "a view earns what it shows: each sample is scored by the inverse model that "
+           "did not train on it, not by one that has just memorised it"),
+    Switch("dqn", "coins", "one", "each head draws its own coin: the crop keeps exploring while the game action is "
+           "greedy, and the other way round"),
+    Switch("dqn", "bf16", False, "bfloat16 convolutions where the device computes them natively (1.6x faster at batch "
+           "32, learning unchanged on the toy tests); fp32 elsewhere either way"),
+)
+PROFILES = ("ours", "paper")
+
+
+def switches_table() -> str:
+    """The README's table of the profiles' switches (a test keeps the README's equal to it)."""
+    from sugarl_ros.core.config import DqnConfig
+
+    defaults = {"atari": AtariConfig(), "dqn": DqnConfig()}
+    rows = [f"| `{s.settings}_{s.name}` | `{getattr(defaults[s.settings], s.name)}` | `{s.paper}` | {s.why} |" for s in PAPER]
+    return "\n".join(["| parameter | ours | paper | why ours differs |", "|---|---|---|---|", *rows])
+
+
+def profile(name: str, method_full_view: bool = False) -> tuple[dict, dict]:
+    """The (AtariConfig, DqnConfig) field values of a profile: none for `ours` (the defaults), `PAPER`'s for
+    `paper`; `method_full_view` (the dqn_full normaliser): the paper's is Nature DQN on the 4-frame stack,
+    with no memory beyond it. ValueError names an unknown profile."""
+    if name not in PROFILES:
+        raise ValueError(f"unknown profile {name!r}: one of {', '.join(PROFILES)}")
+    chosen = {"atari": {}, "dqn": {}}
+    for switch in PAPER if name == "paper" else ():
+        chosen[switch.settings][switch.name] = switch.paper
+    if method_full_view and name == "paper":
+        chosen["dqn"]["frame_stack"] = 1
+    return chosen["atari"], chosen["dqn"]
 
 
 def games() -> list[str]:
@@ -105,7 +167,7 @@ class AtariSpec(BackendSpec):
         except ValueError as exc:
             raise ValueError(f"parameter atari_game: {exc}") from None
         grid = settings.grid
-        return Spaces(self.name, Discrete(actions), Discrete(grid.options), settings.channels, settings.frame_size,
+        return Spaces(self.name, Discrete(actions), Discrete(grid.options), settings.image_channels, settings.frame_size,
                       settings.game, settings.frame_skip, grid)
 
     def step_duration(self, settings: AtariConfig) -> float:
@@ -121,6 +183,18 @@ class AtariSpec(BackendSpec):
         if settings.sensory_mode == "absolute":
             return "camera/cell", option
         return "camera/cmd_vel", ((0.0, *option_to_twist(option)), (0.0, 0.0, 0.0))
+
+    profiles = PROFILES
+
+    def profile_parameters(self, name: str) -> dict[str, object]:
+        """Every switch of `PAPER` as its parameter (atari_*, dqn_*): the paper's values, or ours (the defaults)."""
+        if name not in PROFILES:
+            return super().profile_parameters(name)
+        from sugarl_ros.core.config import DqnConfig
+
+        defaults = {"atari": AtariConfig(), "dqn": DqnConfig()}
+        return {f"{switch.settings}_{switch.name}": switch.paper if name == "paper" else
+                getattr(defaults[switch.settings], switch.name) for switch in PAPER}
 
     def describe(self, settings: AtariConfig) -> str:
         return f"{settings.game} seen through a {settings.fovea}x{settings.fovea} crop ({settings.sensory_mode})"

@@ -60,3 +60,10 @@ class BackendSpec:
     def describe(self, settings) -> str:
         """What a node logs at start about the scene it runs or learns on."""
         return self.name
+
+    profiles: tuple[str, ...] = ()     # named sets of settings (a launch config's `profile`), e.g. ours | paper
+
+    def profile_parameters(self, name: str) -> dict[str, object]:
+        """The ROS parameters (shared-block names) of a profile; ValueError for one this backend has not."""
+        raise ValueError(f"backend {self.name} has no profile {name!r}" + (f" (its profiles: {', '.join(self.profiles)})"
+                                                                            if self.profiles else " (it has none)"))
