@@ -163,6 +163,26 @@ def test_the_information_reward_plays_on_where_quitting_ends_the_episode_and_sti
     assert np.mean([r["look"] for r in runs]) >= 0.9, runs
 
 
+@pytest.mark.slow
+def test_the_paper_pvm_shows_the_motion_inside_the_crop_that_a_pvm_of_canvases_never_shows():
+    """SpriteInCell: a raster crop visits the sprite's cell every 4th step; the action shows only in the
+    sprite's motion between two frames in a row. Through the paper profile's PVM (4 frames a crop, max over
+    3 steps) the inverse model reads the action where the crop holds the sprite; through ours (a frame a
+    crop, 4 canvases side by side: the cell last seen 4 steps before, the sprite since moved on) it does no
+    better than the blind guess. Elsewhere neither can."""
+    from toy_runs import in_processes, run_toy
+
+    runs = in_processes(run_toy, [(name, seed, {"bf16": False}) for name in ("pvm_paper", "pvm_ours") for seed in TOYS[name].seeds])
+    paper, ours = runs[:len(TOYS["pvm_paper"].seeds)], runs[len(TOYS["pvm_paper"].seeds):]
+    print(f"inverse error over blind (paper PVM, ours) per seed: {paper} {ours}")
+    # measured (bench/toys.py, fp32, AMD EPYC AVX2) per seed 0..7, 1 - error/blind with the paper's PVM:
+    # 0.991 0.977 0.857 0.938 0.987 0.991 0.973 0.971 (mean 0.961, sd 0.045); error/blind with ours:
+    # 1.002 0.992 1.007 1.010 1.000 1.014 1.004 0.994 (mean 1.003, sd 0.008): one seed each is 10 sds clear
+    assert np.mean([TOYS["pvm_paper"].value(r) for r in paper]) > TOYS["pvm_paper"].margin, paper
+    assert np.mean([TOYS["pvm_ours"].value(r) for r in ours]) > TOYS["pvm_ours"].margin, ours
+    assert all(r["elsewhere"] > 0.9 for r in paper + ours), "where the crop does not hold the sprite, nothing shows"
+
+
 def test_q_starts_and_the_target_is_copied_on_the_schedules_steps_also_when_a_trainer_runs_a_bags_updates_at_once():
     """A trainer ingests a bag and runs its updates with `step` at the bag's end: Q must still start at
     learning_starts and the target be copied every target_update steps of the schedule (one update per

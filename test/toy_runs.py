@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from toy_tasks import CORRIDOR, REACH, TOY, TRACK, Corridor, FovealMotion, Reach, Track, run_episodes, train
+from toy_tasks import CORRIDOR, REACH, TOY, TRACK, Corridor, FovealMotion, Reach, SpriteInCell, Track, run_episodes, train
 
 TRACK_STEPS = 3000   # at 2,100 one seed in six kept the object in view less than a random camera (AVX2)
 # SUGARL-DQN on FovealMotion: a short schedule, learning from step 300, epsilon 1 -> 0.3 over 666 steps
@@ -87,6 +87,54 @@ def dqn_look_run(seed: int, precision: dict, quit_action: bool = False, reward: 
     return {"look": float(freq[FovealMotion.informative]), "length": float(np.mean([g["steps"] for g in games])),
             "heldout_over_blind": float(np.mean([m["inverse_heldout_error"] for m in late]) /
                                         np.mean([m["inverse_blind_error"] for m in late]))}
+
+
+def pvm_motion_run(seed: int, precision: dict, profile: str = "paper") -> dict[str, float]:
+    """SUGARL-DQN's inverse model trained on SpriteInCell (random motor actions) through a profile's PVM (paper:
+    4 frames a crop, the max over 3 steps; ours: a frame a crop, 4 canvases side by side): its error 1 - p(a |
+    o_t, o_t+1) on fresh steps over the blind guess's (2/3), where o_t+1 holds the sprite's cell and elsewhere."""
+    from sugarl_ros.core.agents.dqn import InverseClassifier
+    from sugarl_ros.core.backends.atari import profile as atari_profile
+    from sugarl_ros.core.config import DqnConfig
+    from sugarl_ros.core.pvm import PVMBuffer
+
+    _precision(precision)
+    atari, dqn = atari_profile(profile)
+    cfg = DqnConfig(**dqn)
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+
+    def steps(env: SpriteInCell, n: int):
+        obs, _ = env.reset()
+        pvm = PVMBuffer(cfg.frame_stack, cfg.pvm_mode)
+        pvm.push(env.canvas(obs), None, np.eye(4))
+        fused, actions, sprite = [pvm.observation()], rng.integers(0, 3, n), []
+        for a in actions:
+            obs, cell = env.step(a)
+            pvm.push(env.canvas(obs), None, np.eye(4))
+            fused.append(pvm.observation())
+            sprite.append(cell == env.grid.options - 1)
+        x = torch.from_numpy(np.stack(fused)).float() / 255.0
+        return x[:-1], x[1:], torch.from_numpy(actions), torch.tensor(sprite)
+
+    history = atari.get("frame_history", 1)
+    train, fresh = steps(SpriteInCell(seed, history), 6000), steps(SpriteInCell(1000 + seed, history), 2000)
+    model = InverseClassifier(train[0].shape[1], SpriteInCell.frame, 3)
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    for _ in range(1000):
+        i = torch.from_numpy(rng.integers(0, len(train[2]), 64))
+        loss = torch.nn.functional.cross_entropy(model(train[0][i], train[1][i]), train[2][i])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        error = 1.0 - torch.softmax(model(fresh[0], fresh[1]), dim=1).gather(1, fresh[2][:, None])[:, 0]
+    blind = 2.0 / 3.0
+    return {"sprite": float(error[fresh[3]].mean()) / blind, "elsewhere": float(error[~fresh[3]].mean()) / blind}
+
+
+def pvm_motion_ours(seed: int, precision: dict) -> dict[str, float]:
+    return pvm_motion_run(seed, precision, "ours")
 
 
 def inverse_run(seed: int, precision: dict, frames: str = "pair") -> tuple[float, float]:
@@ -206,6 +254,10 @@ TOYS = {
     "quit": Toy(quit_run, lambda r: r["length"] / FovealMotion.horizon, "information reward: share of the game played",
                 0.9, (0, 1)),
     "inverse": Toy(inverse_run, lambda r: r[1], "r_sugarl seen - unseen", 0.1, (0, 1)),
+    "pvm_paper": Toy(pvm_motion_run, lambda r: 1.0 - r["sprite"], "paper PVM: share of the blind error explained where "
+                     "the crop holds the sprite", 0.5, (0,)),
+    "pvm_ours": Toy(pvm_motion_ours, lambda r: r["sprite"], "our PVM: error over blind where the crop holds the sprite",
+                    0.9, (0,)),
     "heldout": Toy(heldout_run, lambda r: r[True]["blank"] - r[True]["textured"], "held out: blank - textured r_sugarl",
                    -0.02, (0, 1)),
 }
@@ -216,3 +268,9 @@ def pooled(name: str, precision: dict, **kw) -> tuple[float, list]:
     toy = TOYS[name]
     runs = in_processes(toy.run, [(seed, precision) for seed in toy.seeds])
     return float(np.mean([toy.value(r) for r in runs])), runs
+
+
+def run_toy(name: str, seed: int, precision: dict):
+    """One seed's run of toy `name` (several toys side by side: `in_processes(run_toy, ...)`)."""
+    return TOYS[name].run(seed, precision)
+

@@ -185,6 +185,61 @@ class FovealMotion:
         return self.grid.canvas(obs["fovea"], obs["position"])
 
 
+class SpriteInCell:
+    """Motion inside the crop, in miniature: what the paper's PVM shows and a PVM of canvases does not.
+
+    A 36x36 grey frame seen through an 18x18 crop that a raster scan moves to the next of 2x2 cells every
+    step (`scripted.scripted_options`), so the crop holds cell 3 (bottom right) every 4th observation. A
+    3x3 sprite in cell 3 moves 4 px left, not at all, or 4 px right with the motor action (3 actions; round
+    the cell from one side to the other), and jumps to a random place in the cell every 4 steps, in step
+    with the raster, one step after the crop left the cell: the action shows only in the sprite's motion
+    between two frames in a row. With the
+    crop's `history` of frames (the paper profile: 4) the observation that holds cell 3 shows the sprite
+    before and after the action; with one frame a step, the sprite was last seen before it jumped.
+    """
+
+    frame, fovea, sprite, step_px, period = 36, 18, 3, 4, 4
+
+    def __init__(self, seed: int = 0, history: int = 1) -> None:
+        from sugarl_ros.core.fovea import FoveaGrid
+
+        self.grid = FoveaGrid(self.frame, self.fovea, "absolute", cells=2, history=history)
+        self.rng = np.random.default_rng(seed)
+        self.motor_actions = 3
+
+    def _spawn(self) -> None:   # the sprite's top-left anywhere in cell 3
+        self.sprite_at = 18 + self.rng.integers(0, 18 - self.sprite + 1, 2)
+
+    def _observation(self) -> dict:
+        image = np.full((self.frame, self.frame, 1), 40, np.uint8)
+        r, c = self.sprite_at
+        image[r:r + self.sprite, c:c + self.sprite] = 255
+        self.frames = np.concatenate([self.frames[..., 1:], image], axis=2)
+        return {"fovea": self.grid.crop(self.frames, self.position), "position": self.position.copy()}
+
+    def reset(self):
+        from sugarl_ros.core.scripted import scripted_options
+
+        self.t, self.frames = 0, np.zeros((self.frame, self.frame, self.grid.history), np.uint8)
+        self._raster = lambda t: int(scripted_options("raster", self.grid, t))
+        self.position = self.grid.positions[self.grid.options - 1].copy()
+        self._spawn()
+        return self._observation(), {}
+
+    def step(self, motor: int):
+        """The sensory option is the raster's (the step's own): returns (obs, the cell o_t+1 shows)."""
+        # across the cell and round again: where the sprite is tells nothing of the actions that moved it there
+        self.sprite_at[1] = 18 + (self.sprite_at[1] - 18 + self.step_px * (int(motor) - 1)) % (18 - self.sprite + 1)
+        self.position = self.grid.apply(self.position, self._raster(self.t))
+        self.t += 1
+        if self.t % self.period == 1:
+            self._spawn()
+        return self._observation(), self._raster(self.t - 1)
+
+    def canvas(self, obs: dict) -> np.ndarray:
+        return self.grid.canvas(obs["fovea"], obs["position"])
+
+
 def run_episodes(agent: SugarlAgent, env, episodes: int, replay: ReplayBuffer | None = None, explore: bool = True,
                  motor_policy=None, sensory_policy=None, rng: np.random.Generator | None = None) -> dict:
     """Run episodes; with a replay, record every step and train whenever updates are due.
