@@ -119,6 +119,42 @@ def test_the_paper_profile_sets_each_switch_of_the_readme_table_and_its_runs_go_
     env, agent = atari.configs("dqn_full", "boxing", 30, 0, 1000, None, None, profile="paper")
     assert (env.fovea, env.frame_history, agent.frame_stack) == (84, 4, 1), "Nature DQN on the 4-frame stack"
     assert atari.run_dir(ROOT, "boxing", 30, 0, "sugarl", 2, "paper").parts[-3:] == ("fovea30_paper", "sugarl", "seed_2")
+    env, agent = atari.configs("periphery", "boxing", 30, 0, 1000, None, None)   # the periphery-only baseline
+    assert (env.fovea, env.periphery, agent.uses_sugarl) == (0, 20, False)
+    from sim_bridge.atari_env import ActiveAtariEnv
+    from sugarl_ros.core.fovea import upsample
+
+    game = ActiveAtariEnv(env, seed=0)
+    obs, _ = game.reset(seed=0)
+    assert obs["fovea"].size == 0 and (game.canvas(obs) == upsample(obs["periphery"], 84)).all()
+    with pytest.raises(ValueError, match="fovea 0 \\(no crop\\) needs a periphery"):
+        AtariConfig(fovea=0)
     with pytest.raises(ValueError, match="unknown profile 'papers'"):
         atari.configs("sugarl", "boxing", 30, 0, 1000, None, None, profile="papers")
 
+
+
+def test_summary_normalises_by_the_dqn_full_runs_of_the_same_budget_and_names_a_game_it_cannot(tmp_path):
+    """The paper's normalisation: per game (score - random) / (dqn_full - random), dqn_full the IQM over its runs;
+    a game whose dqn_full is no better than random is left out and named; human-normalised beside it."""
+    from sim_bridge.backends import atari_runs as atari
+
+    returns = {("boxing", "sugarl"): (20.0, 40.0), ("boxing", "dqn_full"): (30.1, 50.1, 70.1),
+               ("pong", "sugarl"): (-20.0, -19.0), ("pong", "dqn_full"): (-21.0, -20.8, -20.9)}
+    for (game, method), values in returns.items():
+        for seed, value in enumerate(values):
+            run = atari.run_dir(tmp_path, game, 30, 0, method, seed)
+            run.mkdir(parents=True)
+            (run / "eval.json").write_text(json.dumps({"mean_return": value, "returns": [value], "lengths": [100],
+                                                       "option_frequencies": [1 / 16] * 16, "option_kl_from_uniform": 0.0}))
+    table = atari.summary(tmp_path, echo=False)["fovea30"]
+    sugarl = table["sugarl"]
+    # boxing: random 0.1, dqn_full's IQM over 3 runs 50.1; pong's dqn_full (-20.9) is below random (-20.7)
+    assert sugarl["dqn_games"] == ["boxing"] and set(sugarl["dqn_missing"]) == {"pong"}
+    assert sugarl["dqn_normalised_iqm"] == pytest.approx(np.mean([(20.0 - 0.1) / 50.0, (40.0 - 0.1) / 50.0]))
+    assert table["dqn_full"]["dqn_normalised_iqm"] == pytest.approx(1.0, abs=0.25)
+    human = sorted([(20.0 - 0.1) / 12.0, (40.0 - 0.1) / 12.0, (-20.0 + 20.7) / 35.3, (-19.0 + 20.7) / 35.3])
+    assert sugarl["human_normalised_iqm"] == pytest.approx(np.mean(human[1:3]))   # runs x games: the middle half
+    text = (tmp_path / "summary.md").read_text()
+    assert "No DQN-full normaliser for pong: dqn_full -20.9 <= random -20.7." in text
+    assert "| IQM (DQN-full-norm.) | IQM (human-norm.) |" in text

@@ -22,8 +22,8 @@ Methods: `sugarl` (the learned sensory head on r_env + beta r_sugarl), `sugarl_i
 information reward max(0, p(a|o,o') - f(a)) instead of the paper's -(1 - p(a|o,o')), which never pays for
 losing a life sooner), `random` view, `raster` scan,
 `static_center` / `static_upper_left` / `static_bottom_right` views, `single` (one head over every
-(motor, sensory) pair), `no_sugarl` (the learned head on the env reward alone) and `dqn_full` (the
-whole frame: the normaliser).
+(motor, sensory) pair), `no_sugarl` (the learned head on the env reward alone), `periphery` (no crop: the
+20x20 whole frame alone, or the run's `--periphery`) and `dqn_full` (the whole frame: the normaliser).
 
 The paper trains 1M agent steps with learning starting at 80k and epsilon falling over 100k. A shorter
 `--steps` keeps those proportions (learning starts at 8%, epsilon reaches 0.01 at 10%) unless
@@ -36,7 +36,9 @@ writes `metrics.json` (per view: returns, the human-normalised IQM over the chec
 with a 95% CI over them from two on, the option histogram and its KL from uniform) and `gaze.png`.
 
 `summary OUT` reads every `eval.json` under OUT and writes `summary.json` and `summary.md`: per game and
-method the per-seed mean returns, human-normalised scores ((score - random) / (human - random), the
+method the per-seed mean returns, the paper's DQN-normalised scores ((score - random) / (dqn_full -
+random), dqn_full the IQM of the setting's whole-frame runs; a game where dqn_full is no better than
+random is left out and named), human-normalised scores ((score - random) / (human - random), the
 standard Atari reference scores) and their interquartile mean over runs x games with a stratified-
 bootstrap 95% CI (rliable), the sensory histograms' KL from uniform; and per game `<game>/<setting>/gaze.png`:
 each method's heat map of observed pixels over its sensory-option histogram.
@@ -64,10 +66,11 @@ from sugarl_ros.core.fovea import option_histogram
 from sugarl_ros.core.metrics import MetricsLog
 from sugarl_ros.core.runs import set_aside
 from sugarl_ros.core.plots import gaze_figure
-from sugarl_ros.core.stats import cell, iqm_ci
+from sugarl_ros.core.stats import cell, iqm, iqm_ci
 
 METHODS = ("sugarl", "sugarl_info", "random", "raster", "static_center", "static_upper_left", "static_bottom_right",
-           "single", "no_sugarl", "dqn_full")
+           "single", "no_sugarl", "periphery", "dqn_full")
+PERIPHERY = 20   # the periphery-only baseline's low-resolution frame (the paper's), where a run has none
 # (random, human) reference scores of the Atari literature (Mnih et al. 2015; Badia et al. 2020)
 REFERENCE_SCORES = {"alien": (227.8, 7127.7), "amidar": (5.8, 1719.5), "assault": (222.4, 742.0),
                     "asterix": (210.0, 8503.3), "bank_heist": (14.2, 753.1), "battle_zone": (2360.0, 37187.5),
@@ -92,9 +95,12 @@ def configs(method: str, game: str, fovea: int, periphery: int, steps: int, lear
         env = dataclasses.replace(env, sensory_mode="relative", start_view=method.removeprefix("static_"))
     if method == "dqn_full":
         env = dataclasses.replace(env, fovea=env.frame_size, periphery=0)
-    policy = {"random": "random", "raster": "raster", "dqn_full": "random"}.get(
+    if method == "periphery":   # no crop: the low-resolution whole frame alone
+        env = dataclasses.replace(env, fovea=0, periphery=periphery or PERIPHERY)
+    policy = {"random": "random", "raster": "raster", "dqn_full": "random", "periphery": "random"}.get(
         method, "static" if method.startswith("static_") else "learned")
-    agent = DqnConfig(**agent_fields, sensory_policy=policy, single_policy=method == "single", sugarl=method.startswith("sugarl"),
+    agent = DqnConfig(**agent_fields, sensory_policy=policy, single_policy=method == "single",
+                      sugarl=method.startswith("sugarl"),
                       sugarl_reward="information" if method == "sugarl_info" else "negative",
                       learning_starts=round(0.08 * steps) if learning_starts is None else learning_starts,
                       eps_steps=max(1, round(0.1 * steps)) if eps_steps is None else eps_steps)
@@ -216,9 +222,10 @@ def train(args: argparse.Namespace) -> Path:
     return out
 
 
-def normalised(game: str, score: float) -> float:
-    low, high = REFERENCE_SCORES[game]
-    return (score - low) / (high - low)
+def normalised(game: str, score, high: float | None = None):
+    """(score - random) / (high - random): by the human score (the default) or another's, e.g. DQN-full's."""
+    low, human = REFERENCE_SCORES[game]
+    return (score - low) / ((human if high is None else high) - low)
 
 
 def method_cells(row: dict, games: list[str]) -> tuple[list[str], str, float]:
@@ -234,6 +241,23 @@ def method_cells(row: dict, games: list[str]) -> tuple[list[str], str, float]:
     return cells, iqm, float(np.mean(kls)) if kls else float("nan")
 
 
+def dqn_normalisers(runs: dict, setting: str, games: list[str]) -> tuple[dict[str, float], dict[str, str]]:
+    """The paper's normaliser per game of a setting: the IQM over the `dqn_full` runs' mean returns; and why
+    a game has none (no dqn_full run, or dqn_full no better than the random policy: dividing by ~0)."""
+    normaliser, missing = {}, {}
+    for game in games:
+        full = runs.get((setting, "dqn_full", game))
+        if not full:
+            missing[game] = "no dqn_full run"
+            continue
+        value, low = iqm([e["mean_return"] for e in full.values()]), REFERENCE_SCORES[game][0]
+        if value <= low:
+            missing[game] = f"dqn_full {value:.1f} <= random {low:.1f}"
+        else:
+            normaliser[game] = value
+    return normaliser, missing
+
+
 def summary(out: Path, echo: bool = True) -> dict:
     runs: dict[tuple[str, str, str], dict[int, dict]] = defaultdict(dict)
     for path in evaluated(out):
@@ -243,32 +267,43 @@ def summary(out: Path, echo: bool = True) -> dict:
     if not runs:
         raise SystemExit(f"sugarl-atari summary: no eval.json under {out} (run `sugarl-atari train` first)")
     table: dict = {}
+    unnormalised: dict[str, dict[str, str]] = {}
     for setting in sorted({s for s, _, _ in runs}):
         games = sorted({g for s, _, g in runs if s == setting})
+        known = all(g in REFERENCE_SCORES for g in games)
+        full, unnormalised[setting] = dqn_normalisers(runs, setting, games) if known else ({}, {})
         for method in sorted({m for s, m, _ in runs if s == setting}, key=METHODS.index):
             cells = {g: runs.get((setting, method, g), {}) for g in games}
             seeds = sorted(set.intersection(*(set(c) for c in cells.values())))
             row = {"games": {g: {"seeds": {s: cells[g][s]["mean_return"] for s in sorted(cells[g])},
                                  "kl_from_uniform": float(np.mean([e["option_kl_from_uniform"] for e in cells[g].values()]))
                                  if cells[g] else None} for g in games}}
-            if seeds and all(g in REFERENCE_SCORES for g in games):
+            if seeds and known:
                 matrix = np.array([[normalised(g, cells[g][s]["mean_return"]) for g in games] for s in seeds])
                 row["human_normalised_iqm"], row["ci95"] = iqm_ci(matrix)
                 row["runs"] = len(seeds)
+                row["dqn_missing"] = unnormalised[setting]   # the games without a normaliser, and why
+                if full:   # the paper's: (score - random) / (dqn_full - random), games with a normaliser only
+                    matrix = np.array([[normalised(g, cells[g][s]["mean_return"], full[g]) for g in full] for s in seeds])
+                    row["dqn_normalised_iqm"], row["dqn_ci95"] = iqm_ci(matrix)
+                    row["dqn_games"] = sorted(full)
             table.setdefault(setting, {})[method] = row
     (out / "summary.json").write_text(json.dumps(table, indent=1))
     figures(out, runs)
     lines = ["# Active-vision Atari: SUGARL-DQN and the baselines", "",
-             "Greedy whole games after training; per-seed mean returns; human-normalised IQM over runs x games "
-             "[stratified-bootstrap 95% CI] (rliable); KL of the sensory-option histogram from uniform (nats).", ""]
+             "Greedy whole games after training; per-seed mean returns; the IQM over runs x games [stratified-bootstrap "
+             "95% CI] (rliable) normalised as the paper does, (score - random) / (dqn_full - random) with dqn_full the "
+             "IQM of the whole-frame DQN runs of the same budget, and by the human reference scores; KL of the "
+             "sensory-option histogram from uniform (nats).", ""]
     for setting, methods in table.items():
         games = sorted(next(iter(methods.values()))["games"])
-        lines += [f"## {setting}", "", "| method | " + " | ".join(games) + " | IQM (human-norm.) | KL |",
-                  "|---" * (len(games) + 3) + "|"]
+        lines += [f"## {setting}", "", "| method | " + " | ".join(games) + " | IQM (DQN-full-norm.) | IQM (human-norm.) | KL |",
+                  "|---" * (len(games) + 4) + "|"]
         for method, row in methods.items():
-            cells, iqm, kl = method_cells(row, games)
-            lines.append(f"| {method} | " + " | ".join(cells) + f" | {iqm} | {kl:.3f} |")
-        lines.append("")
+            cells, human, kl = method_cells(row, games)
+            dqn = cell(row["dqn_normalised_iqm"], row["dqn_ci95"], 3) if "dqn_ci95" in row else "-"
+            lines.append(f"| {method} | " + " | ".join(cells) + f" | {dqn} | {human} | {kl:.3f} |")
+        lines += [f"No DQN-full normaliser for {game}: {why}." for game, why in unnormalised[setting].items()] + [""]
     (out / "summary.md").write_text("\n".join(lines))
     if echo:
         print("\n".join(lines))

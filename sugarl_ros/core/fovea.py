@@ -42,7 +42,7 @@ class FoveaGrid:
     """Where a `fovea` x `fovea` crop of a `frame` x `frame` image may go, and the sensory options."""
 
     frame: int = 84                 # side of the (square) full frame, pixels
-    fovea: int = 50                 # side of the foveal crop, pixels (the paper: 20, 30, 50; = frame: full view)
+    fovea: int = 50                 # side of the foveal crop, pixels (the paper: 20, 30, 50; = frame: full view; 0: none)
     mode: str = "absolute"          # absolute (grid cells) | relative (moves)
     cells: int = 4                  # absolute: cells per side of the grid of crop positions (the paper: 4)
     move_pixels: int = 10           # relative, compass moves: pixels per move along each axis
@@ -58,8 +58,8 @@ class FoveaGrid:
         if self.history < 1:
             raise ValueError(f"history (frames a crop shows) must be positive, got {self.history}")
         self.start()   # raises on an unknown view
-        if not 1 <= self.fovea <= self.frame:
-            raise ValueError(f"fovea size must be within 1..{self.frame} (the frame), got {self.fovea}")
+        if not 0 <= self.fovea <= self.frame:   # 0: no crop (the periphery alone)
+            raise ValueError(f"fovea size must be within 0..{self.frame} (the frame), got {self.fovea}")
         if self.cells < 1 or self.move_pixels < 1:
             raise ValueError(f"cells and move_pixels must be positive, got {self.cells} and {self.move_pixels}")
 

@@ -23,6 +23,13 @@ def iqm_ci(scores, reps: int = BOOTSTRAP_REPS, seed: int = 0) -> tuple[float, li
     return float(point["x"][0]), [float(ci["x"][0, 0]), float(ci["x"][1, 0])]
 
 
+def iqm(values) -> float:
+    """The interquartile mean of a set of values (rliable's: the mean of the middle 50%)."""
+    from rliable import metrics as rly_metrics
+
+    return float(rly_metrics.aggregate_iqm(np.asarray(values, float)))
+
+
 def cell(point: float, ci, digits: int = 2) -> str:
     """A table cell of a point estimate and its CI: 'IQM [low, high]'."""
     return f"{point:.{digits}f} [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]"

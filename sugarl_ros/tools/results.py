@@ -428,6 +428,14 @@ def paper_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
               f"view {iqm_cell(m['sideview'], VIS[1])} / {iqm_cell(m['look_away'], VIS[1])}.", ""]
 
 
+# what a section (d) table's observation is, by the runs' profile (sugarl-atari train --profile)
+PVM_NOTE = {"ours": "Profile ours: the PVM stacks the last 4 canvases, each crop at its own position (the reference code crops a "
+                    "4-frame stack at the newest position and takes the max of 3: `--profile paper`), so scores compare with "
+                    "the paper's only loosely.",
+            "paper": "Profile paper: the observation is the last 4 frames cut at the newest crop position, fused by the max "
+                     "over 3 steps (the reference's), the crop starts at (0, 0), r_sugarl in-sample, fp32, one coin."}
+
+
 def atari_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
     """SUGARL-DQN against the baselines on active-vision Atari: every `sugarl-atari train` run under
     `runs/atari/` (its summary: returns per seed, human-normalised IQM with CIs, KL, gaze maps), the budget
@@ -456,14 +464,13 @@ def atari_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
                   f"{', periphery ' + str(first['env']['periphery']) if first['env']['periphery'] else ', no periphery'}", "",
                   f"{'/'.join(f'{s:,}' for s in steps)} agent steps a run (the paper: 1,000,000), learning from step "
                   f"{first['agent']['learning_starts']:,}, epsilon 1 -> 0.01 over {first['agent']['eps_steps']:,} steps; "
-                  f"{'/'.join(str(n) for n in games_per_run)} greedy whole games at the end of each run (human-normalised: "
-                  "(score - random) / (human - random)). The PVM stacks the last 4 canvases, each crop at its own "
-                  "position (the reference code crops a 4-frame stack at the newest position and takes the max of 3): "
-                  "scores compare with the paper's only loosely.",
+                  f"{'/'.join(str(n) for n in games_per_run)} greedy whole games at the end of each run (DQN-full-"
+                  "normalised, the paper's: (score - random) / (dqn_full - random), dqn_full the IQM of the whole-frame "
+                  "runs of this budget; human-normalised: (score - random) / (human - random)). " + PVM_NOTE[first.get("profile", "ours")],
                   "", "| method | " + " | ".join(f"{g} mean (per seed)" for g in games) +
-                  " | human-normalised IQM [95% CI] | KL from uniform | held-out inverse error / blind (end; per game) |"
-                  " training episode length, last 20% (per game) |",
-                  "|---" * (len(games) + 5) + "|"]
+                  " | DQN-full-normalised IQM [95% CI] | human-normalised IQM [95% CI] | KL from uniform |"
+                  " held-out inverse error / blind (end; per game) | training episode length, last 20% (per game) |",
+                  "|---" * (len(games) + 6) + "|"]
         best = None
         for method, row in methods.items():
             cells, iqm, kl = suite.method_cells(row, games)
@@ -481,10 +488,13 @@ def atari_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
                                 if errors else "-")
             inverse = " ; ".join(per_game) if any(e != "-" for e in per_game) else "-"
             lengths = " / ".join(episode_length(folder / g / setting / method) for g in games)
-            lines.append(f"| {method} | " + " | ".join(cells) + f" | {iqm} | {kl:.2f} | {inverse} | {lengths} |")
+            dqn = cell(row["dqn_normalised_iqm"], row["dqn_ci95"], 3) if "dqn_ci95" in row else "-"
+            lines.append(f"| {method} | " + " | ".join(cells) + f" | {dqn} | {iqm} | {kl:.2f} | {inverse} | {lengths} |")
             if "ci95" in row and (best is None or row["human_normalised_iqm"] > methods[best]["human_normalised_iqm"]):
                 best = method
         lines.append("")
+        missing = next((row["dqn_missing"] for row in methods.values() if "dqn_missing" in row), {})
+        lines += [f"No DQN-full-normalised score for {game}: {why}." for game, why in missing.items()] + ([""] if missing else [])
         if best is not None:
             others = [m for m in methods if m != best and "ci95" in methods[m]]
             overlap = [m for m in others if methods[m]["ci95"][1] >= methods[best]["ci95"][0]]

@@ -30,7 +30,7 @@ class AtariConfig:
     grayscale: bool = True              # luminance (1 channel) or RGB (3)
     frame_size: int = 84                # side of the preprocessed full frame, pixels
     frame_skip: int = 4                 # emulator frames per agent step (max over the last two)
-    fovea: int = 50                     # side of the foveal crop (the paper: 20, 30, 50; = frame_size: full view)
+    fovea: int = 50                     # side of the foveal crop (the paper: 20, 30, 50; = frame_size: full view; 0: none, periphery only)
     periphery: int = 0                  # side of the low-resolution whole frame beside the crop (paper: 20); 0: none
     sensory_mode: str = "absolute"      # absolute: one of cells x cells crop positions | relative: moves of the crop
     cells: int = 4                      # absolute: grid cells per side (the paper: 4x4)
@@ -44,10 +44,14 @@ class AtariConfig:
     noop_max: int = MAX_NOOPS           # at most this many random no-op frames (at least 1) after a game reset (0: none)
 
     def __post_init__(self) -> None:
-        for name in ("frame_size", "frame_skip", "fovea", "cells", "move_pixels", "max_frames", "frame_history"):
+        for name in ("frame_size", "frame_skip", "cells", "move_pixels", "max_frames", "frame_history"):
             value = getattr(self, name)
             if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if not isinstance(self.fovea, (int, np.integer)) or isinstance(self.fovea, bool) or self.fovea < 0:
+            raise ValueError(f"fovea must be an integer >= 0, got {self.fovea!r}")
+        if self.fovea == 0 and self.periphery == 0:
+            raise ValueError("fovea 0 (no crop) needs a periphery: the periphery-only view; nothing would be seen")
         if self.periphery < 0 or self.periphery > self.frame_size or self.noop_max < 0:
             raise ValueError(f"periphery must be within 0..{self.frame_size} and noop_max non-negative, "
                              f"got {self.periphery} and {self.noop_max}")
