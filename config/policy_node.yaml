@@ -95,12 +95,12 @@
     atari_grayscale: true             # luminance (1 channel) or RGB (3)
     atari_frame_size: 84              # side of the preprocessed full frame, pixels
     atari_frame_skip: 4               # emulator frames per agent step (max over the last two)
-    atari_fovea: 50                   # side of the foveal crop (the paper: 20, 30, 50; = frame_size: full view)
+    atari_fovea: 50                   # side of the foveal crop (the paper: 20, 30, 50; = frame_size: full view; 0: none, periphery only)
     atari_periphery: 0                # side of the low-resolution whole frame beside the crop (paper: 20); 0: none
     atari_sensory_mode: absolute      # absolute: one of cells x cells crop positions | relative: moves of the crop
     atari_cells: 4                    # absolute: grid cells per side (the paper: 4x4)
     atari_move_pixels: 10             # relative, compass moves: pixels per move along each axis
-    atari_relative_moves: compass     # relative: compass (stay + 8 moves of move_pixels) | grid (stay + 4 cell moves; paper)
+    atari_relative_moves: compass     # relative: compass (stay + 8 moves of move_pixels) | grid (stay + 4 cell moves) | grid_no_stay
     atari_frame_history: 1            # frames one observation shows, all cut at the newest crop position (paper's code: 4)
     atari_start_view: center          # crop position at each reset: center | upper_left | bottom_right
     atari_terminal_on_life_loss: true  # training: a lost life ends the agent's episode (evaluation: false)

@@ -231,6 +231,7 @@ def atari_core(sensory_mode: str = "absolute", **kwargs):
 
 def test_atari_lockstep_steps_on_a_game_action_and_the_cell_or_move_sent_since_the_observation():
     from sim_bridge.atari_env import ActiveAtariEnv, AtariConfig
+    from sim_bridge.backends.atari import AtariBackend
     from sugarl_ros.core.fovea import MOVE_NAMES, option_to_twist
 
     bridge = atari_core()
@@ -261,6 +262,17 @@ def test_atari_lockstep_steps_on_a_game_action_and_the_cell_or_move_sent_since_t
     assert MOVE_NAMES[int(after.sensory_action[0])] == "up-left"
     (stayed,) = relative.on_motor(np.array([1.0]), after.stamp_ns, now=0.0)
     assert stayed.sensory_action[0] == 0 and stayed.world_from_optical[:2, 3].tolist() == [17.0, 17.0]   # "stay"
+    # the paper profile's view: 4 frames a crop in one 8UC4-bound canvas, the crop from (0, 0) to a neighbouring
+    # cell; a diagonal is not one of its moves: rejected, naming them
+    paper = core(AtariBackend.make(AtariConfig(game="boxing", fovea=30, sensory_mode="relative", relative_moves="grid",
+                                               frame_history=4, start_view="upper_left"), seed=2))
+    assert paper.last.rgb.shape == (84, 84, 4) and paper.env.image_encoding == "8UC4"
+    with pytest.raises(InputRejected) as err:
+        paper.on_twist((0.0, *option_to_twist(MOVE_NAMES.index("up-left"))), (0.0, 0.0, 0.0), now=0.0)
+    assert err.value.kind == "cmd_vel_not_a_crop_move" and "up-left is not one of this view's" in str(err.value)
+    paper.on_twist((0.0, *option_to_twist(MOVE_NAMES.index("down"))), (0.0, 0.0, 0.0), now=0.0)
+    (down,) = paper.on_motor(np.array([1.0]), paper.last.stamp_ns, now=0.0)
+    assert down.world_from_optical[:2, 3].tolist() == [0.0, 18.0] and down.sensory_action[0] == 2   # one cell down
 
 
 @pytest.mark.parametrize("motor, kind", [([2.5], "motor_not_an_action"), ([18.0], "motor_not_an_action"),

@@ -44,7 +44,7 @@ def test_relative_moves_are_clipped_to_the_frame_and_bad_options_and_sizes_are_n
     assert grid.start("center").tolist() == [27, 27] and grid.start("bottom_right").tolist() == [54, 54]
     with pytest.raises(ValueError, match="sensory option 9 is outside 0..8"):
         grid.apply((0, 0), 9)
-    with pytest.raises(ValueError, match="fovea size must be within 1..84"):
+    with pytest.raises(ValueError, match="fovea size must be within 0..84"):
         FoveaGrid(84, 90)
     with pytest.raises(ValueError, match="start view must be one of"):
         AtariConfig(start_view="top")
@@ -61,6 +61,32 @@ def test_a_relative_option_travels_as_a_twist_and_back_left_and_up_as_rep103_say
     assert grid.apply((20, 20), twist_to_option(1.0, 0.0)).tolist() == [20, 10]
     with pytest.raises(ValueError, match="crop velocity must be finite"):
         twist_to_option(float("nan"), 0.0)
+
+
+def test_grid_moves_go_to_a_neighbouring_cell_and_travel_as_the_twists_of_their_moves():
+    """The paper's relative control: stay or one of the 4 neighbouring cells of the 4x4 grid (clipped at its
+    edge); the reference single policy's: the 4 moves without stay. A Twist carries the move, the view maps
+    it to its option, and a move the view has not (a diagonal) is named."""
+    from sugarl_ros.core.backends.atari import AtariSpec
+
+    grid, no_stay = (FoveaGrid(84, 30, "relative", moves=moves) for moves in ("grid", "grid_no_stay"))
+    assert (grid.options, no_stay.options) == (5, 4) and grid.positions[:4, 1].tolist() == [0, 18, 36, 54]
+    position = np.array([0, 0])
+    for name, expected in (("right", [0, 18]), ("down", [18, 18]), ("down", [36, 18]), ("down", [54, 18]),
+                           ("down", [54, 18]), ("left", [54, 0]), ("up", [36, 0]), ("stay", [36, 0])):
+        position = grid.apply(position, grid.option_of(MOVE_NAMES.index(name)))
+        assert position.tolist() == expected, name
+    assert grid.apply((27, 27), grid.option_of(MOVE_NAMES.index("right"))).tolist() == [18, 36]   # off the grid: the nearest cell
+    for view in (grid, no_stay):
+        for option in range(view.options):
+            assert view.option_of(twist_to_option(*option_to_twist(view.move_of(option)))) == option
+            topic, (linear, _) = AtariSpec().sensory_command(np.array([option]), AtariConfig(
+                fovea=30, sensory_mode="relative", relative_moves=view.moves))
+            assert topic == "camera/cmd_vel" and twist_to_option(linear[1], linear[2]) == view.move_of(option)
+    assert [MOVE_NAMES[no_stay.move_of(o)] for o in range(4)] == ["up", "down", "left", "right"]
+    assert (grid.taken(-1, (0, 0)), no_stay.taken(-1, (0, 0))) == (0, -1), "no command: stay, or none without it"
+    with pytest.raises(ValueError, match="the move up-left is not one of this view's \\(stay, up, down, left, right\\)"):
+        grid.option_of(MOVE_NAMES.index("up-left"))
 
 
 # --- the baselines' views ---------------------------------------------------------------------------------

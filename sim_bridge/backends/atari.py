@@ -84,7 +84,10 @@ class AtariBackend(Backend):
         if linear[0] != 0.0 or any(v != 0.0 for v in angular):
             raise InputRejected("cmd_vel_not_a_crop_move", "camera/cmd_vel of a crop has linear.y (left) and linear.z (up) "
                                                            f"only; got linear.x={linear[0]}, angular={tuple(angular)}")
-        return np.array([twist_to_option(linear[1], linear[2])], np.float64)
+        try:
+            return np.array([self.grid.option_of(twist_to_option(linear[1], linear[2]))], np.float64)
+        except ValueError as exc:   # e.g. a diagonal for a view of the 4 neighbouring cells
+            raise InputRejected("cmd_vel_not_a_crop_move", f"camera/cmd_vel: {exc}") from None
 
     def zero_sensory(self) -> np.ndarray:
         return np.array([STAY], np.float64)

@@ -89,7 +89,7 @@ def configs(method: str, game: str, fovea: int, periphery: int, steps: int, lear
     schedule scaled to `steps`."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}: one of {', '.join(METHODS)}")
-    env_fields, agent_fields = atari_profile(profile, method_full_view=method == "dqn_full")
+    env_fields, agent_fields = atari_profile(profile, method)
     env = AtariConfig(game=game, fovea=fovea, periphery=periphery, **env_fields)
     if method.startswith("static_"):
         env = dataclasses.replace(env, sensory_mode="relative", start_view=method.removeprefix("static_"))

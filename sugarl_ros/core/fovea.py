@@ -11,7 +11,8 @@ Sensory options (one discrete set either way, so a Q head has one output per opt
   stops at 24 and never looks at the last 10 rows and columns).
 - relative, `moves: compass`: option i moves the crop by MOVES[i] x `move_pixels` (stay, then the 8
   compass moves), clipped to the frame; `moves: grid` (the paper's): stay or a move to one of the 4
-  neighbouring cells of the absolute grid (MOVES[:5] in cells), staying at the grid's edge.
+  neighbouring cells of the absolute grid (MOVES[:5] in cells), staying at the grid's edge;
+  `grid_no_stay` (the reference's single-policy baseline): the 4 moves alone (MOVES[1:5]).
 
 A crop may show the last `history` frames (channels concatenated, oldest first), all cut at the newest
 crop position: the reference code's 4-frame stack cropped where the crop is now, so that motion inside
@@ -29,11 +30,12 @@ from functools import cached_property
 import numpy as np
 
 SENSORY_MODES = ("absolute", "relative")
-RELATIVE_MOVES = ("compass", "grid")
+RELATIVE_MOVES = ("compass", "grid", "grid_no_stay")
 MOVES = np.array([(0, 0), (-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1)], np.int64)
 MOVE_NAMES = ("stay", "up", "down", "left", "right", "up-left", "up-right", "down-left", "down-right")
 STATIC_VIEWS = ("center", "upper_left", "bottom_right")   # the paper's static baselines
-GRID_MOVES = 5   # relative grid moves: MOVES[:5] (stay, up, down, left, right), one cell each
+# each relative move set's moves (indices into MOVES), option by option
+MOVE_SETS = {"compass": tuple(range(9)), "grid": (0, 1, 2, 3, 4), "grid_no_stay": (1, 2, 3, 4)}
 STAY = -1   # no sensory command (a bridge step without one): the crop stays where it is, in either mode
 
 
@@ -46,7 +48,7 @@ class FoveaGrid:
     mode: str = "absolute"          # absolute (grid cells) | relative (moves)
     cells: int = 4                  # absolute: cells per side of the grid of crop positions (the paper: 4)
     move_pixels: int = 10           # relative, compass moves: pixels per move along each axis
-    moves: str = "compass"          # relative: compass (stay + 8 moves of move_pixels) | grid (stay + 4 moves of a cell)
+    moves: str = "compass"          # relative: compass (stay + 8 moves of move_pixels) | grid (stay + 4 cell moves) | grid_no_stay
     history: int = 1                # frames one crop shows, all at the newest position (the paper's code: 4)
     start_view: str = "center"      # where the crop is at a game's start: center | upper_left | bottom_right
 
@@ -81,9 +83,18 @@ class FoveaGrid:
     @property
     def options(self) -> int:
         """How many sensory options there are (the size of a Q^s head)."""
-        if self.mode == "absolute":
-            return len(self.positions)
-        return GRID_MOVES if self.moves == "grid" else len(MOVES)
+        return len(self.positions) if self.mode == "absolute" else len(MOVE_SETS[self.moves])
+
+    def move_of(self, option: int) -> int:
+        """The move (an index into MOVES, what a Twist carries) of a relative option."""
+        return MOVE_SETS[self.moves][int(option)]
+
+    def option_of(self, move: int) -> int:
+        """The relative option of a move (`twist_to_option`'s); ValueError for one this view has not."""
+        moves = MOVE_SETS[self.moves]
+        if move not in moves:
+            raise ValueError(f"the move {MOVE_NAMES[move]} is not one of this view's ({', '.join(MOVE_NAMES[m] for m in moves)})")
+        return moves.index(move)
 
     def clip(self, position) -> np.ndarray:
         return np.clip(np.asarray(position, np.int64), 0, self.span)
@@ -97,19 +108,21 @@ class FoveaGrid:
             raise ValueError(f"sensory option {option} is outside 0..{self.options - 1} ({self.mode} mode)")
         if self.mode == "absolute":
             return self.positions[option].copy()
-        if self.moves == "grid":   # to the neighbouring cell (from the nearest one, were it off the grid)
+        move = MOVES[self.move_of(option)]
+        if self.moves != "compass":   # to the neighbouring cell (from the nearest one, were it off the grid)
             side = self.positions[:: self.cells, 0]   # the grid's rows (= its columns)
             cell = np.abs(side[None, :] - np.asarray(position, np.int64)[:, None]).argmin(axis=1)
-            return side[np.clip(cell + MOVES[option], 0, len(side) - 1)]
-        return self.clip(np.asarray(position, np.int64) + MOVES[option] * self.move_pixels)
+            return side[np.clip(cell + move, 0, len(side) - 1)]
+        return self.clip(np.asarray(position, np.int64) + move * self.move_pixels)
 
     def taken(self, option: int, position) -> int:
-        """The option a step took, as a learner reads it: STAY becomes relative mode's "stay" (0), or in
-        absolute mode the cell the crop stays at (STAY when it stays off the grid, e.g. at the center start)."""
+        """The option a step took, as a learner reads it: STAY becomes relative mode's "stay" (0; STAY where its
+        moves have none), or in absolute mode the cell the crop stays at (STAY when it stays off the grid, e.g.
+        at the center start)."""
         if int(option) != STAY:
             return int(option)
         if self.mode == "relative":
-            return 0
+            return self.option_of(0) if 0 in MOVE_SETS[self.moves] else STAY
         match = np.nonzero((self.positions == np.asarray(position)).all(axis=1))[0]
         return int(match[0]) if len(match) else STAY
 
@@ -146,9 +159,10 @@ class FoveaGrid:
 
 
 def twist_to_option(linear_y: float, linear_z: float) -> int:
-    """The relative sensory option a Twist asks for: its linear.y (left, REP-103) and linear.z (up) in
-    moves per agent step, each rounded to -1, 0 or +1 (a crop moving left lowers its column, up its row).
-    Raises ValueError on a non-finite value. `option_to_twist` is the inverse."""
+    """The move (an index into MOVES: the compass view's option; another view's is `FoveaGrid.option_of`) a
+    Twist asks for: its linear.y (left, REP-103) and linear.z (up) in moves per agent step, each rounded to
+    -1, 0 or +1 (a crop moving left lowers its column, up its row). Raises ValueError on a non-finite
+    value. `option_to_twist` is the inverse."""
     if not (np.isfinite(linear_y) and np.isfinite(linear_z)):
         raise ValueError(f"crop velocity must be finite, got linear.y={linear_y}, linear.z={linear_z}")
     move = (-int(np.clip(np.rint(linear_z), -1, 1)), -int(np.clip(np.rint(linear_y), -1, 1)))
@@ -156,7 +170,8 @@ def twist_to_option(linear_y: float, linear_z: float) -> int:
 
 
 def option_to_twist(option: int) -> tuple[float, float]:
-    """(linear.y, linear.z) of a relative sensory option: what a policy publishes on camera/cmd_vel."""
+    """(linear.y, linear.z) of a move (MOVES index; a view's option: `FoveaGrid.move_of`): what a policy
+    publishes on camera/cmd_vel."""
     drow, dcol = (int(v) for v in MOVES[int(option)])
     return float(-dcol), float(-drow)
 

@@ -488,8 +488,8 @@ def atari_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
                                 if errors else "-")
             inverse = " ; ".join(per_game) if any(e != "-" for e in per_game) else "-"
             lengths = " / ".join(episode_length(folder / g / setting / method) for g in games)
-            dqn = cell(row["dqn_normalised_iqm"], row["dqn_ci95"], 3) if "dqn_ci95" in row else "-"
-            lines.append(f"| {method} | " + " | ".join(cells) + f" | {dqn} | {iqm} | {kl:.2f} | {inverse} | {lengths} |")
+            by_full = cell(row["dqn_normalised_iqm"], row["dqn_ci95"], 3) if "dqn_ci95" in row else "-"
+            lines.append(f"| {method} | " + " | ".join(cells) + f" | {by_full} | {iqm} | {kl:.2f} | {inverse} | {lengths} |")
             if "ci95" in row and (best is None or row["human_normalised_iqm"] > methods[best]["human_normalised_iqm"]):
                 best = method
         lines.append("")

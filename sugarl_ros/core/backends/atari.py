@@ -35,7 +35,7 @@ class AtariConfig:
     sensory_mode: str = "absolute"      # absolute: one of cells x cells crop positions | relative: moves of the crop
     cells: int = 4                      # absolute: grid cells per side (the paper: 4x4)
     move_pixels: int = 10               # relative, compass moves: pixels per move along each axis
-    relative_moves: str = "compass"     # relative: compass (stay + 8 moves of move_pixels) | grid (stay + 4 cell moves; paper)
+    relative_moves: str = "compass"     # relative: compass (stay + 8 moves of move_pixels) | grid (stay + 4 cell moves) | grid_no_stay
     frame_history: int = 1              # frames one observation shows, all cut at the newest crop position (paper's code: 4)
     start_view: str = "center"          # crop position at each reset: center | upper_left | bottom_right
     terminal_on_life_loss: bool = True  # training: a lost life ends the agent's episode (evaluation: false)
@@ -117,17 +117,21 @@ def switches_table() -> str:
     return "\n".join(["| parameter | ours | paper | why ours differs |", "|---|---|---|---|", *rows])
 
 
-def profile(name: str, method_full_view: bool = False) -> tuple[dict, dict]:
-    """The (AtariConfig, DqnConfig) field values of a profile: none for `ours` (the defaults), `PAPER`'s for
-    `paper`; `method_full_view` (the dqn_full normaliser): the paper's is Nature DQN on the 4-frame stack,
-    with no memory beyond it. ValueError names an unknown profile."""
+def profile(name: str, method: str = "") -> tuple[dict, dict]:
+    """The (AtariConfig, DqnConfig) field values of a profile for a method of `sugarl-atari train`: none for
+    `ours` (the defaults), `PAPER`'s for `paper`, where two baselines are the reference code's own: the
+    dqn_full normaliser is Nature DQN on the 4-frame stack (no memory beyond it) and the single policy
+    moves the crop to one of the 4 neighbouring cells (no stay) with its one head. ValueError names an
+    unknown profile."""
     if name not in PROFILES:
         raise ValueError(f"unknown profile {name!r}: one of {', '.join(PROFILES)}")
     chosen = {"atari": {}, "dqn": {}}
     for switch in PAPER if name == "paper" else ():
         chosen[switch.settings][switch.name] = switch.paper
-    if method_full_view and name == "paper":
+    if name == "paper" and method == "dqn_full":
         chosen["dqn"]["frame_stack"] = 1
+    if name == "paper" and method == "single":
+        chosen["atari"].update(sensory_mode="relative", relative_moves="grid_no_stay")
     return chosen["atari"], chosen["dqn"]
 
 
@@ -186,7 +190,7 @@ class AtariSpec(BackendSpec):
         option = int(sensory[0])
         if settings.sensory_mode == "absolute":
             return "camera/cell", option
-        return "camera/cmd_vel", ((0.0, *option_to_twist(option)), (0.0, 0.0, 0.0))
+        return "camera/cmd_vel", ((0.0, *option_to_twist(settings.grid.move_of(option))), (0.0, 0.0, 0.0))
 
     profiles = PROFILES
 
