@@ -11,7 +11,13 @@ Prints:
 - the env: agent steps/s of `ActiveAtariEnv` (frame skip 4, max of two screens, resize, crop) on random
   actions;
 - what a run costs: the paper's 1M agent steps are 250k updates, so hours = 250k x update + 1M x
-  (act + env step), on this machine with these threads.
+  (act + env step), on this machine with these threads;
+- against what the machine can compute: the CPU; the peak GFLOP/s of a 2048^3 matmul with 1 and 2 threads
+  in fp32 and, where native, bf16 (the faster native one is the ceiling); one update's GFLOP
+  (torch.utils.flop_counter: convolutions and matmuls with their backward) per phase (inputs: gather and
+  PVM fuse; inverse: both inverse models' forward, backward and step; target: the target network; q: Q's
+  forward, backward and step; other: the rest of `update`, the target copy among it), each phase's median
+  own seconds, its GFLOP/s and share of the ceiling; and the bound it sets: 250k updates at the ceiling.
 
     .venv/bin/python bench/dqn_update.py [--updates 20] [--threads 1]
 """
@@ -25,9 +31,17 @@ import time
 import numpy as np
 import torch
 
+from torch.utils.flop_counter import FlopCounterMode
+
+import measure   # bench/measure.py: this script's folder is on sys.path
 from sim_bridge.atari_env import ActiveAtariEnv, AtariConfig
 from sugarl_ros.core.agents.dqn import SugarlDqnAgent
+from sugarl_ros.core.agents.networks import native_bf16
 from sugarl_ros.core.config import DqnConfig
+
+# SugarlDqnAgent methods timed as phases (a phase's own time excludes the phases it calls)
+PHASES = {"inputs": "inputs", "inverse": "update_inverse", "target": "target", "q": "update_q"}
+UPDATES_1M = 250_000   # the paper's 1M agent steps at one update per 4
 
 
 def filled(agent: SugarlDqnAgent, steps: int = 3000, episode: int = 500, seed: int = 0):
@@ -102,9 +116,53 @@ def main() -> None:
             env.reset()
     env_step = (time.perf_counter() - t0) / steps
     print(f"act (greedy, batch 1): {act * 1000:.2f} ms; env: {1 / env_step:.0f} agent steps/s ({env_step * 1000:.2f} ms)")
-    hours = (250_000 * default + 1_000_000 * (act + env_step)) / 3600
+    hours = (UPDATES_1M * default + 1_000_000 * (act + env_step)) / 3600
     print(f"the paper's 1M agent steps (250k updates) here: {hours:.1f} h a run "
-          f"({250_000 * default / 3600:.1f} h of updates, {1_000_000 * (act + env_step) / 3600:.1f} h acting and stepping)")
+          f"({UPDATES_1M * default / 3600:.1f} h of updates, {1_000_000 * (act + env_step) / 3600:.1f} h acting and stepping)")
+    against_the_peak(agents[next(iter(agents))], replay, args)
+
+
+def against_the_peak(agent: SugarlDqnAgent, replay, args) -> None:
+    """The default variant's update per phase against the peak this CPU computes natively."""
+    device = torch.device("cpu")
+    native = native_bf16(device)
+    peak = {}
+    for threads in sorted({1, 2, args.threads}):
+        torch.set_num_threads(threads)
+        for name, dtype in (("fp32", torch.float32),) + ((("bf16", torch.bfloat16),) if native else ()):
+            peak[(name, threads)] = measure.matmul_peak(dtype, device)
+    torch.set_num_threads(args.threads)
+    ceiling = max((k for k in peak if k[1] == args.threads), key=peak.get)
+    counter_agent = build(dataclasses.replace(agent.cfg, bf16=False), True)
+    counter_agent.update(replay.sample())
+    with FlopCounterMode(display=False) as counter:
+        flops_timer = measure.PhaseTimer(counter_agent, PHASES, counter)
+        counter_agent.update(replay.sample())
+    total_flops = counter.get_total_flops() / 1e9
+    timer = measure.PhaseTimer(agent, PHASES)
+    totals = []
+    for _ in range(args.updates):
+        batch = replay.sample()
+        totals.append(measure.seconds(lambda: agent.update(batch)))   # noqa: B023
+    print(f"\n{measure.cpu_name()}; bf16 {'native' if native else 'not native (the agent runs fp32)'}")
+    print("peak (2048^3 matmul, best of 5): " + ", ".join(f"{n} {t} thread{'s' if t > 1 else ''} {v:.0f} GFLOP/s"
+                                                           for (n, t), v in peak.items()))
+    print(f"one update: {total_flops:.2f} GFLOP; per phase, {args.threads} thread(s), median own seconds, against the "
+          f"{ceiling[0]} peak at {args.threads} thread(s) ({peak[ceiling]:.0f} GFLOP/s):")
+    own = {phase: statistics.median(timer.seconds[phase]) for phase in PHASES}
+    own["other"] = max(0.0, statistics.median(totals) - sum(own.values()))
+    gflop = {phase: flops_timer.flops[phase] / 1e9 for phase in PHASES}
+    gflop["other"] = max(0.0, total_flops - sum(gflop.values()))
+    for phase, sec in own.items():
+        rate = gflop[phase] / sec if sec > 0 else 0.0
+        print(f"  {phase:8s} {sec * 1000:7.1f} ms {gflop[phase]:6.2f} GFLOP {rate:6.1f} GFLOP/s {100 * rate / peak[ceiling]:4.0f}%")
+    update = statistics.median(totals)
+    print(f"  {'update':8s} {update * 1000:7.1f} ms {total_flops:6.2f} GFLOP {total_flops / update:6.1f} GFLOP/s "
+          f"{100 * total_flops / update / peak[ceiling]:4.0f}% of the peak")
+    for (name, threads), value in peak.items():
+        print(f"bound: 250k updates at the {name} peak on {threads} thread{'s' if threads > 1 else ''} take at least "
+              f"{UPDATES_1M * total_flops / value / 3600:.2f} h (measured here: {UPDATES_1M * update / 3600:.2f} h at "
+              f"{args.threads} thread(s))")
 
 
 if __name__ == "__main__":

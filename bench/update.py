@@ -48,6 +48,8 @@ from sugarl_ros.core.config import PRECISIONS, AgentConfig
 from sugarl_ros.core.memory import retain_freed_memory
 from sugarl_ros.core.replay import ReplayBuffer
 
+import measure   # bench/measure.py: this script's folder is on sys.path
+
 CONV_OPS = ("conv",)              # mkldnn_convolution, convolution_backward, mkldnn::_convolution_pointwise
 MODES = PRECISIONS
 BEFORE = "bf16 convs"             # the default before the all_but_outputs scope existed
@@ -79,24 +81,15 @@ DEVICE = torch.device("cpu")      # --device
 
 
 def sync() -> None:
-    if DEVICE.type == "cuda":
-        torch.cuda.synchronize()
+    measure.sync(DEVICE)
 
 
-def matmul_peak(dtype: torch.dtype, n: int = 2048, repeats: int = 5) -> float:
-    """GFLOP/s of the best of `repeats` n x n x n matmuls in `dtype` on the device."""
-    a, b = torch.randn(n, n, device=DEVICE).to(dtype), torch.randn(n, n, device=DEVICE).to(dtype)
-    a @ b
-    best = min(_seconds(lambda: a @ b) for _ in range(repeats))
-    return 2 * n ** 3 / best / 1e9
+def matmul_peak(dtype: torch.dtype) -> float:
+    return measure.matmul_peak(dtype, DEVICE)
 
 
 def _seconds(fn) -> float:
-    sync()
-    t0 = time.perf_counter()
-    fn()
-    sync()
-    return time.perf_counter() - t0
+    return measure.seconds(fn, DEVICE)
 
 
 def build(mode: dict, compiled: bool = False) -> SugarlAgent:
@@ -111,34 +104,8 @@ def build(mode: dict, compiled: bool = False) -> SugarlAgent:
     return agent
 
 
-class PhaseTimer:
-    """Wraps an agent's phase methods: per update, each phase's own seconds (minus the phases it calls)
-    and, while a FlopCounterMode is given, its own FLOPs."""
-
-    def __init__(self, agent: SugarlAgent, counter: FlopCounterMode | None = None) -> None:
-        self.seconds, self.flops = collections.defaultdict(list), collections.defaultdict(float)
-        self.counter, self._calls = counter, []   # per open call: [seconds, flops] of the phases it called
-        for phase, method in PHASES.items():
-            setattr(agent, method, self._wrap(phase, getattr(agent, method)))
-
-    def _wrap(self, phase: str, fn):
-        def timed(*args, **kwargs):
-            self._calls.append([0.0, 0.0])
-            flops0 = self.counter.get_total_flops() if self.counter else 0
-            sync()
-            t0 = time.perf_counter()
-            out = fn(*args, **kwargs)
-            sync()
-            seconds = time.perf_counter() - t0
-            flops = (self.counter.get_total_flops() - flops0) if self.counter else 0
-            inner_seconds, inner_flops = self._calls.pop()
-            self.seconds[phase].append(seconds - inner_seconds)
-            self.flops[phase] += flops - inner_flops
-            if self._calls:
-                self._calls[-1][0] += seconds
-                self._calls[-1][1] += flops
-            return out
-        return timed
+def PhaseTimer(agent: SugarlAgent, counter: FlopCounterMode | None = None) -> measure.PhaseTimer:   # noqa: N802
+    return measure.PhaseTimer(agent, PHASES, counter, DEVICE)
 
 
 def interleaved(agents: dict[str, SugarlAgent], replay: ReplayBuffer, updates: int, batch: int) -> dict[str, list[float]]:

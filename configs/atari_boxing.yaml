@@ -8,7 +8,7 @@
 #   sugarl-launch configs/atari_boxing.yaml                   # one machine, until Ctrl-C or max_updates
 #   sugarl-launch configs/atari_boxing.yaml --set shared.atari_game=breakout   # another game, for every node
 #   sugarl-launch configs/atari_boxing.yaml --set profile=paper   # the paper's observation, start, scoring, numerics
-# The schedule is the paper's appendix table (1M agent steps: ~8.5 h of updates a run on one CPU core; see
+# The schedule is the paper's appendix table (1M agent steps: 8-11 h of updates a run on one AVX2 core, README; see
 # `sugarl-atari` for the same agent without ROS); `profile` chooses the switches where the project differs
 # from the paper (README, "Atari profiles"): ours or paper.
 name: atari_boxing
