@@ -19,6 +19,7 @@ import cv2
 import gymnasium as gym
 import numpy as np
 
+from sim_bridge.atari_objects import in_view, object_boxes
 from sugarl_ros.core.backends.atari import AtariConfig, check_game, games   # noqa: F401 (imported from here by users)
 from sugarl_ros.core.fovea import downsample
 
@@ -38,6 +39,8 @@ class ActiveAtariEnv(gym.Env):
     Reward: the game's score change over the step (clipped to its sign with `clip_reward`).
     Episode end: terminated at game over (and at a lost life with `terminal_on_life_loss`); truncated
     after `max_frames` emulator frames of one game.
+    Info: "raw_reward" (the score change), "lives", "position", "frame_number"; for a game with a RAM map
+    (`atari_objects`: Boxing, Pong, Breakout) "in_view": {object: whether the crop shows it}.
     """
 
     metadata = {"render_modes": ["rgb_array"]}
@@ -132,7 +135,9 @@ class ActiveAtariEnv(gym.Env):
         self.lives = self.ale.lives()
         self.position = self.grid.start()
         self._needs_reset = False
-        return self._observation(), {"lives": self.lives, "raw_reward": 0.0, "position": self.position.copy()}
+        info = {"lives": self.lives, "raw_reward": 0.0, "position": self.position.copy()}
+        self._objects(info)
+        return self._observation(), info
 
     def step(self, action: dict):
         if self._needs_reset:
@@ -166,7 +171,14 @@ class ActiveAtariEnv(gym.Env):
         reward = float(np.sign(raw)) if self.config.clip_reward else float(raw)
         info = {"lives": lives, "raw_reward": float(raw), "position": self.position.copy(),
                 "frame_number": int(self.ale.getEpisodeFrameNumber())}
+        self._objects(info)
         return self._observation(), reward, terminated, truncated, info
+
+    def _objects(self, info: dict) -> None:
+        """info["in_view"]: which of the game's objects the crop shows now (games with a RAM map only)."""
+        boxes = object_boxes(self.config.game, self.ale.getRAM())
+        if boxes is not None:
+            info["in_view"] = {name: in_view(box, self.position, self.grid) for name, box in boxes.items()}
 
     def render(self) -> np.ndarray:
         """The emulator's RGB screen (210x160), for videos."""

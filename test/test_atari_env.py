@@ -74,6 +74,38 @@ def test_the_paper_profiles_observation_is_the_last_four_frames_cut_at_the_newes
         env.step({"motor": 0, "sensory": 5})
 
 
+@pytest.mark.parametrize("game, colours", [
+    ("boxing", {"player": (214, 214, 214), "opponent": (0, 0, 0)}),
+    ("pong", {"player": (92, 186, 92), "opponent": (213, 130, 74), "ball": (236, 236, 236)}),
+    ("breakout", {"player": (200, 72, 72), "ball": (200, 72, 72)})])
+def test_the_ram_maps_put_each_object_where_ale_py_draws_it_and_the_crop_shows_it_when_half_of_it_is_inside(game, colours):
+    """OCAtari's RAM maps checked against ale-py's screens: on every sampled frame of random play, an object's
+    box holds its own colour (the boxers are outlines: about half of their box)."""
+    from sim_bridge.atari_objects import in_view, object_boxes
+
+    env = ActiveAtariEnv(AtariConfig(game=game, fovea=30, terminal_on_life_loss=False), seed=1)
+    env.reset(seed=1)
+    rng, found = np.random.default_rng(1), {name: [] for name in colours}
+    for t in range(400):
+        _, _, terminated, truncated, info = env.step({"motor": int(rng.integers(len(env.actions))),
+                                                      "sensory": int(rng.integers(16))})
+        screen, boxes = env.render(), object_boxes(game, env.ale.getRAM())
+        assert set(info["in_view"]) == set(boxes) and set(boxes) == set(colours)
+        for name, box in boxes.items():
+            if box is not None:
+                x, y, w, h = box
+                found[name].append((screen[max(y, 0):y + h, max(x, 0):x + w] == colours[name]).all(axis=2).mean())
+                assert info["in_view"][name] == in_view(box, info["position"], env.grid)
+        if terminated or truncated:
+            env.reset()
+    for name, shares in found.items():
+        assert len(shares) > 100 and np.mean(np.array(shares) > 0.2) > 0.95, (name, len(shares), np.mean(shares))
+    # by hand: a 20x20 screen box at (x 80, y 105) is 10.5 x 8 frame pixels at (row 42, col 42)
+    grid = FoveaGrid(84, 30)
+    assert in_view((80, 105, 20, 20), (27, 27), grid) and in_view((80, 105, 20, 20), (40, 40), grid)
+    assert not in_view((80, 105, 20, 20), (0, 0), grid) and not in_view(None, (27, 27), grid)
+
+
 def test_a_step_plays_four_frames_and_keeps_the_max_of_the_last_two_grey_and_resized():
     config = AtariConfig(game="breakout", noop_max=0, clip_reward=False)
     skip4 = ActiveAtariEnv(config, seed=5)

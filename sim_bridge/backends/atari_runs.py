@@ -10,7 +10,9 @@ the nodes use) and writes to `<out>/<game>/fovea<F>[_p<P>]/<method>/seed_<S>/`:
 - `eval.json`: `--eval-episodes` greedy games at the end (a game is one episode: no life-loss terminal,
   no reward clipping, up to 30 no-op starts), their returns, the sensory options taken as a histogram
   and its KL divergence from uniform, and `seen.npy`, how often each pixel of the frame was inside the
-  crop (the heat map of observed pixels; `summary` draws it).
+  crop (the heat map of observed pixels; `summary` draws it), and for Boxing, Pong and Breakout the share
+  of steps whose crop showed the player, the ball and the opponent (`atari_objects`: OCAtari's RAM maps;
+  an object's box, mapped onto the 84x84 frame, half inside the crop).
 
 A rerun of the same (game, method, seed) is a fresh run (the previous one is kept as `seed_<S>.1`, ...);
 `--resume` continues from its last checkpoint (`--checkpoint-every`, 25k steps by default) with an empty
@@ -58,6 +60,7 @@ import torch
 from tqdm import tqdm
 
 from sim_bridge.atari_env import ActiveAtariEnv, AtariConfig
+from sim_bridge.atari_objects import OBJECTS as OBJECT_NAMES
 from sugarl_ros.core.agents.dqn import DqnFamily, SugarlDqnAgent, load_dqn, run
 from sugarl_ros.core.config import DqnConfig
 from sugarl_ros.core.backends.atari import PROFILES, AtariSpec
@@ -158,7 +161,14 @@ def evaluate(agent: SugarlDqnAgent, env_config: AtariConfig, episodes: int, seed
     freq, kl = option_histogram(options, agent.grid.options)
     return {"returns": [g["return"] for g in games], "mean_return": float(np.mean([g["return"] for g in games])),
             "lengths": [g["steps"] for g in games], "option_frequencies": freq.tolist(), "option_kl_from_uniform": kl,
-            "seen": np.sum([g["seen"] for g in games], axis=0)}
+            "object_in_view": in_view_fractions(games), "seen": np.sum([g["seen"] for g in games], axis=0)}
+
+
+def in_view_fractions(games: list[dict]) -> dict[str, float]:
+    """The share of the games' steps whose crop showed each object (`atari_objects`: player, ball, opponent;
+    none for a game without a RAM map)."""
+    steps = max(1, sum(g["steps"] for g in games))
+    return {name: sum(g["in_view"].get(name, 0) for g in games) / steps for name in sorted({k for g in games for k in g["in_view"]})}
 
 
 def train(args: argparse.Namespace) -> Path:
@@ -258,6 +268,24 @@ def dqn_normalisers(runs: dict, setting: str, games: list[str]) -> tuple[dict[st
     return normaliser, missing
 
 
+def object_shares(evals) -> dict[str, float]:
+    """Each object's in-view share, the mean over the runs that report it (runs before it was measured do not)."""
+    shares: dict[str, list[float]] = defaultdict(list)
+    for e in evals:
+        for name, value in e.get("object_in_view", {}).items():
+            shares[name].append(value)
+    return {name: float(np.mean(values)) for name, values in sorted(shares.items())}
+
+
+def in_view_cell(row: dict, games: list[str]) -> str:
+    """Per game the shares of greedy steps whose crop showed the player, the ball and the opponent ('-': the
+    game has not that object, or no RAM map)."""
+    def share(game: str, name: str) -> str:
+        value = row["games"][game]["object_in_view"].get(name)
+        return "-" if value is None else f"{value:.2f}"
+    return " ; ".join("/".join(share(g, name) for name in OBJECT_NAMES) for g in games)
+
+
 def summary(out: Path, echo: bool = True) -> dict:
     runs: dict[tuple[str, str, str], dict[int, dict]] = defaultdict(dict)
     for path in evaluated(out):
@@ -277,7 +305,8 @@ def summary(out: Path, echo: bool = True) -> dict:
             seeds = sorted(set.intersection(*(set(c) for c in cells.values())))
             row = {"games": {g: {"seeds": {s: cells[g][s]["mean_return"] for s in sorted(cells[g])},
                                  "kl_from_uniform": float(np.mean([e["option_kl_from_uniform"] for e in cells[g].values()]))
-                                 if cells[g] else None} for g in games}}
+                                 if cells[g] else None,
+                                 "object_in_view": object_shares(cells[g].values())} for g in games}}
             if seeds and known:
                 matrix = np.array([[normalised(g, cells[g][s]["mean_return"]) for g in games] for s in seeds])
                 row["human_normalised_iqm"], row["ci95"] = iqm_ci(matrix)
@@ -297,12 +326,13 @@ def summary(out: Path, echo: bool = True) -> dict:
              "sensory-option histogram from uniform (nats).", ""]
     for setting, methods in table.items():
         games = sorted(next(iter(methods.values()))["games"])
-        lines += [f"## {setting}", "", "| method | " + " | ".join(games) + " | IQM (DQN-full-norm.) | IQM (human-norm.) | KL |",
-                  "|---" * (len(games) + 4) + "|"]
+        lines += [f"## {setting}", "", "| method | " + " | ".join(games) + " | IQM (DQN-full-norm.) | IQM (human-norm.) | KL | "
+                  "in view: " + " ; ".join(f"{g} ({', '.join(OBJECT_NAMES)})" for g in games) + " |",
+                  "|---" * (len(games) + 5) + "|"]
         for method, row in methods.items():
             cells, human, kl = method_cells(row, games)
             dqn = cell(row["dqn_normalised_iqm"], row["dqn_ci95"], 3) if "dqn_ci95" in row else "-"
-            lines.append(f"| {method} | " + " | ".join(cells) + f" | {dqn} | {human} | {kl:.3f} |")
+            lines.append(f"| {method} | " + " | ".join(cells) + f" | {dqn} | {human} | {kl:.3f} | {in_view_cell(row, games)} |")
         lines += [f"No DQN-full normaliser for {game}: {why}." for game, why in unnormalised[setting].items()] + [""]
     (out / "summary.md").write_text("\n".join(lines))
     if echo:
@@ -382,8 +412,11 @@ def evaluate_checkpoints(checkpoints: list[str | Path], out: Path, episodes: int
         returns = np.array([e["returns"] for e in evals])        # (checkpoints, episodes)
         options = np.sum([np.array(e["option_frequencies"]) * sum(e["lengths"]) for e in evals], axis=0)
         freq, kl = options / options.sum(), float(np.mean([e["option_kl_from_uniform"] for e in evals]))
+        steps = [sum(e["lengths"]) for e in evals]
         row = {"mean_return": float(returns.mean()), "checkpoint_means": returns.mean(axis=1).tolist(),
-               "returns": returns.tolist(), "option_frequencies": freq.tolist(), "option_kl_from_uniform": kl}
+               "returns": returns.tolist(), "option_frequencies": freq.tolist(), "option_kl_from_uniform": kl,
+               "object_in_view": {name: float(np.average([e["object_in_view"][name] for e in evals], weights=steps))
+                                  for name in evals[0]["object_in_view"]}}
         if first.game in REFERENCE_SCORES:
             runs = normalised(first.game, returns.mean(axis=1))[:, None]    # (runs, 1 game)
             iqm, ci = iqm_ci(runs)
