@@ -8,8 +8,8 @@ holds the lockstep and free-run rules) and publish what it returns. What differs
 Subscribes: motor/command (sugarl_msgs/MotorCommand), policy/status (std_msgs/String: why the policy holds a step
     back, which turns the bridge's "is the policy running?" warning into a note); the backend's sensory command topics:
     camera/cmd_vel (geometry_msgs/Twist), or camera/cell (std_msgs/UInt16, a grid cell of a foveal crop).
-Publishes: camera/image_raw (rgb8, or mono8 for a grey canvas), camera/depth (32FC1) and camera/camera_info
-    where the backend has them, camera/pose (PoseStamped in the backend's frame: the optical frame in
+Publishes: camera/image_raw (rgb8, mono8 for a grey canvas, or 8UC<n> for a crop's frame history), camera/depth
+    (32FC1) and camera/camera_info where the backend has them, camera/pose (PoseStamped in the backend's frame: the optical frame in
     `world`, or a crop's top-left pixel in `atari_screen`), the backend's extra images (camera/periphery:
     the whole frame at low resolution), sim/step_info (sugarl_msgs/StepInfo), sim/events (std_msgs/String:
     each episode's end and start, also logged; sugarl-teleop prints them), sim/description (std_msgs/String,

@@ -72,6 +72,19 @@ def test_the_paper_profiles_observation_is_the_last_four_frames_cut_at_the_newes
     assert len({f.tobytes() for f in frames[3:]}) > 5, "the ball and paddle move: the frames differ"
     with pytest.raises(ValueError, match="sensory option 5 is outside 0..4"):
         env.step({"motor": 0, "sensory": 5})
+    # as the reference's stack: it goes on through a lost life (the game goes on), zeros after a game's reset
+    full = ActiveAtariEnv(AtariConfig(game="breakout", fovea=84, frame_history=4), seed=3)
+    obs, _ = full.reset(seed=3)
+    rng, terminated = np.random.default_rng(3), False
+    while not terminated:   # random play loses a life within a few hundred steps
+        obs, _, terminated, _, info = full.step({"motor": int(rng.integers(4)), "sensory": 0})
+    assert info["lives"] > 0, "a lost life, not the game's end"
+    after, _ = full.reset()
+    assert (after["fovea"][:, :, :3] == obs["fovea"][:, :, 1:]).all() and obs["fovea"][:, :, :3].any()
+    again, _ = full.reset(seed=4)
+    assert not again["fovea"][:, :, :3].any() and again["fovea"][:, :, 3].any()
+    with pytest.raises(ValueError, match="makes 18 channels an image; at most 16"):
+        AtariConfig(grayscale=False, frame_history=6)
 
 
 @pytest.mark.parametrize("game, colours", [

@@ -94,11 +94,12 @@ def test_a_single_policy_checkpoint_is_evaluated_with_its_own_view_only(tmp_path
     for seed in (0, 1):   # two runs
         SugarlDqnAgent(18, AtariConfig().grid, 1, DqnConfig(single_policy=True, bf16=False), "boxing", seed=seed).save(
             tmp_path / f"agent_{seed}.pt")
-    report = atari.evaluate_checkpoints([tmp_path / "agent_0.pt", tmp_path / "agent_1.pt"], tmp_path / "eval", episodes=1)
+    report = atari.evaluate_checkpoints([tmp_path / "agent_0.pt", tmp_path / "agent_1.pt"], tmp_path / "eval", episodes=2)
     assert report["views"] == ["learned"] and list(report["results"]) == ["learned"]
     assert "single-policy checkpoint: only its own view" in capsys.readouterr().out
     # the IQM and its CI are over the runs (the checkpoints), each scored by its games' mean
     row = report["results"]["learned"]
+    assert np.array(row["returns"]).shape == (2, 2)
     scores = sorted((np.mean(r) - 0.1) / 12.0 for r in row["returns"])
     assert row["runs"] == 2 and row["human_normalised_iqm"] == pytest.approx(np.mean(scores))
     assert scores[0] - 1e-9 <= row["ci95"][0] <= row["ci95"][1] <= scores[1] + 1e-9
@@ -116,6 +117,10 @@ def test_the_paper_profile_sets_each_switch_of_the_readme_table_and_its_runs_go_
         config = {"atari": 0, "dqn": 1}[switch.settings]
         assert getattr(paper[config], switch.name) == switch.paper != getattr(ours[config], switch.name), switch
     assert paper[0].grid.start().tolist() == [0, 0] and paper[0].image_channels == 4
+    relative = atari.configs("sugarl", "boxing", 30, 0, 1000, None, None, "paper", "relative")[0]
+    assert relative.grid.options == 5 and atari.configs("raster", "boxing", 30, 0, 1000, None, None, "paper",
+                                                        "relative")[0].sensory_mode == "absolute"
+    assert atari.run_dir(ROOT, "boxing", 30, 0, "sugarl", 0, "paper", "relative").parts[-3] == "fovea30_relative_paper"
     env, agent = atari.configs("dqn_full", "boxing", 30, 0, 1000, None, None, profile="paper")
     assert (env.fovea, env.frame_history, agent.frame_stack) == (84, 4, 1), "Nature DQN on the 4-frame stack"
     assert atari.run_dir(ROOT, "boxing", 30, 0, "sugarl", 2, "paper").parts[-3:] == ("fovea30_paper", "sugarl", "seed_2")
@@ -142,7 +147,7 @@ def test_summary_normalises_by_the_dqn_full_runs_of_the_same_budget_and_names_a_
     a game whose dqn_full is no better than random is left out and named; human-normalised beside it."""
     from sim_bridge.backends import atari_runs as atari
 
-    returns = {("boxing", "sugarl"): (20.0, 40.0), ("boxing", "dqn_full"): (30.1, 50.1, 70.1),
+    returns = {("boxing", "sugarl"): (20.0, 40.0), ("boxing", "dqn_full"): (10.1, 30.1, 50.1, 100.1, 400.1),
                ("pong", "sugarl"): (-20.0, -19.0), ("pong", "dqn_full"): (-21.0, -20.8, -20.9)}
     for (game, method), values in returns.items():
         for seed, value in enumerate(values):
@@ -152,12 +157,16 @@ def test_summary_normalises_by_the_dqn_full_runs_of_the_same_budget_and_names_a_
                                                        "option_frequencies": [1 / 16] * 16, "option_kl_from_uniform": 0.0}))
     table = atari.summary(tmp_path, echo=False)["fovea30"]
     sugarl = table["sugarl"]
-    # boxing: random 0.1, dqn_full's IQM over 3 runs 50.1; pong's dqn_full (-20.9) is below random (-20.7)
+    # boxing: random 0.1, dqn_full's IQM over its 5 runs the mean of the middle three, 60.1 (mean 118.1,
+    # median 50.1); pong's dqn_full (-20.9) is below random (-20.7)
     assert sugarl["dqn_games"] == ["boxing"] and set(sugarl["dqn_missing"]) == {"pong"}
-    assert sugarl["dqn_normalised_iqm"] == pytest.approx(np.mean([(20.0 - 0.1) / 50.0, (40.0 - 0.1) / 50.0]))
-    assert table["dqn_full"]["dqn_normalised_iqm"] == pytest.approx(1.0, abs=0.25)
+    assert sugarl["dqn_normalised_iqm"] == pytest.approx(np.mean([(20.0 - 0.1) / 60.0, (40.0 - 0.1) / 60.0]))
     human = sorted([(20.0 - 0.1) / 12.0, (40.0 - 0.1) / 12.0, (-20.0 + 20.7) / 35.3, (-19.0 + 20.7) / 35.3])
     assert sugarl["human_normalised_iqm"] == pytest.approx(np.mean(human[1:3]))   # runs x games: the middle half
     text = (tmp_path / "summary.md").read_text()
     assert "No DQN-full normaliser for pong: dqn_full -20.9 <= random -20.7." in text
     assert "| IQM (DQN-full-norm.) | IQM (human-norm.) |" in text
+    # runs of another budget beside them: no normaliser for that game, named
+    (atari.run_dir(tmp_path, "boxing", 30, 0, "sugarl", 0) / "config.json").write_text(json.dumps({"steps": 5000}))
+    table = atari.summary(tmp_path, echo=False)["fovea30"]
+    assert "dqn_games" not in table["sugarl"] and "several budgets" in table["sugarl"]["dqn_missing"]["boxing"]

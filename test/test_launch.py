@@ -110,6 +110,8 @@ def test_a_profile_fills_the_shared_block_under_the_configs_own_values_and_reach
         load(config, ["profile=papers"])
     with pytest.raises(ConfigError, match="profile paper needs shared.backend"):
         load(str(REPO / "configs" / "collect.yaml"), ["profile=paper"])
+    with pytest.raises(ConfigError, match=r"node pvm_node: \{shared.dqn_frame_stack\}, \{shared.dqn_pvm_mode\} names no shared"):
+        load(config, ["profile="])   # no profile: nothing gives the pvm node's PVM
 
 
 SEPARATE = [f"nodes.{n}.container=" for n in ("sim_bridge", "pvm_node", "policy_node")]   # one process per node

@@ -24,8 +24,10 @@ Methods: `sugarl` (the learned sensory head on r_env + beta r_sugarl), `sugarl_i
 information reward max(0, p(a|o,o') - f(a)) instead of the paper's -(1 - p(a|o,o')), which never pays for
 losing a life sooner), `random` view, `raster` scan,
 `static_center` / `static_upper_left` / `static_bottom_right` views, `single` (one head over every
-(motor, sensory) pair), `no_sugarl` (the learned head on the env reward alone), `periphery` (no crop: the
-20x20 whole frame alone, or the run's `--periphery`) and `dqn_full` (the whole frame: the normaliser).
+(motor, sensory) pair; in the paper profile the 4 moves to a neighbouring cell), `no_sugarl` (the
+learned head on the env reward alone), `periphery` (no crop: the 20x20 whole frame alone, or the run's
+`--periphery`) and `dqn_full` (the whole frame: the normaliser). `--sensory-mode relative` runs the
+relative mode (the paper's "rel" rows) in a setting of its own, `fovea<F>_relative`.
 
 The paper trains 1M agent steps with learning starting at 80k and epsilon falling over 100k. A shorter
 `--steps` keeps those proportions (learning starts at 8%, epsilon reaches 0.01 at 10%) unless
@@ -65,7 +67,7 @@ from sugarl_ros.core.agents.dqn import DqnFamily, SugarlDqnAgent, load_dqn, run
 from sugarl_ros.core.config import DqnConfig
 from sugarl_ros.core.backends.atari import PROFILES, AtariSpec
 from sugarl_ros.core.backends.atari import profile as atari_profile
-from sugarl_ros.core.fovea import option_histogram
+from sugarl_ros.core.fovea import SENSORY_MODES, option_histogram
 from sugarl_ros.core.metrics import MetricsLog
 from sugarl_ros.core.runs import set_aside
 from sugarl_ros.core.plots import gaze_figure
@@ -87,12 +89,13 @@ REFERENCE_SCORES = {"alien": (227.8, 7127.7), "amidar": (5.8, 1719.5), "assault"
 
 
 def configs(method: str, game: str, fovea: int, periphery: int, steps: int, learning_starts: int | None,
-            eps_steps: int | None, profile: str = "ours") -> tuple[AtariConfig, DqnConfig]:
-    """The env and agent configs of a method in a profile (`atari.PAPER`: what the paper profile changes), the
-    schedule scaled to `steps`."""
+            eps_steps: int | None, profile: str = "ours", sensory_mode: str = "absolute") -> tuple[AtariConfig, DqnConfig]:
+    """The env and agent configs of a method in a profile (`atari.PAPER`: what the paper profile changes) and
+    sensory mode (a raster scan visits the absolute cells whatever the mode), the schedule scaled to `steps`."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}: one of {', '.join(METHODS)}")
     env_fields, agent_fields = atari_profile(profile, method)
+    env_fields = {"sensory_mode": "absolute" if method == "raster" else sensory_mode, **env_fields}
     env = AtariConfig(game=game, fovea=fovea, periphery=periphery, **env_fields)
     if method.startswith("static_"):
         env = dataclasses.replace(env, sensory_mode="relative", start_view=method.removeprefix("static_"))
@@ -110,9 +113,12 @@ def configs(method: str, game: str, fovea: int, periphery: int, steps: int, lear
     return env, agent
 
 
-def run_dir(out: Path, game: str, fovea: int, periphery: int, method: str, seed: int, profile: str = "ours") -> Path:
-    """<out>/<game>/<setting>/<method>/seed_<S>: the setting fovea<F>[_p<P>][_paper] (the paper profile's runs apart)."""
-    setting = f"fovea{fovea}" + (f"_p{periphery}" if periphery else "") + ("" if profile == "ours" else f"_{profile}")
+def run_dir(out: Path, game: str, fovea: int, periphery: int, method: str, seed: int, profile: str = "ours",
+            sensory_mode: str = "absolute") -> Path:
+    """<out>/<game>/<setting>/<method>/seed_<S>: the setting fovea<F>[_p<P>][_relative][_paper] (the relative
+    mode's and the paper profile's runs apart)."""
+    setting = f"fovea{fovea}" + (f"_p{periphery}" if periphery else "") + ("_relative" if sensory_mode == "relative" else "") \
+        + ("" if profile == "ours" else f"_{profile}")
     return out / game / setting / method / f"seed_{seed}"
 
 
@@ -173,8 +179,9 @@ def in_view_fractions(games: list[dict]) -> dict[str, float]:
 
 def train(args: argparse.Namespace) -> Path:
     env_config, cfg = configs(args.method, args.game, args.fovea, args.periphery, args.steps, args.learning_starts,
-                              args.eps_steps, args.profile)
-    out = run_dir(Path(args.out), args.game, args.fovea, args.periphery, args.method, args.seed, args.profile)
+                              args.eps_steps, args.profile, args.sensory_mode)
+    out = run_dir(Path(args.out), args.game, args.fovea, args.periphery, args.method, args.seed, args.profile,
+                  args.sensory_mode)
     resume = args.resume and (out / "agent.pt").exists()
     if not resume:   # a rerun is a fresh run; the previous one is kept whole, as <seed dir>.N (`runs.set_aside`)
         kept = set_aside(out, holds=lambda path: (path / "config.json").exists())
@@ -191,7 +198,8 @@ def train(args: argparse.Namespace) -> Path:
         agent = load_dqn(out / "agent.pt")   # its own config: the schedule of the run it continues
         for table in ("episodes", "updates"):   # rows written after the checkpoint are done again
             metrics.truncate(table, "step", agent.step)
-        refill = min(agent.cfg.learning_starts, agent.step)   # what a fresh run learns from at the start, at most
+        # what a fresh run learns from at the start, at most (and no more than the replay holds)
+        refill = min(agent.cfg.learning_starts, agent.step, agent.cfg.replay_size)
         print(f"[atari] resuming {out} at agent step {agent.step:,} (update {agent.updates:,}); the replay refills "
               f"with {refill:,} steps first, the updates that fall due meanwhile skipped")
     else:
@@ -253,12 +261,17 @@ def method_cells(row: dict, games: list[str]) -> tuple[list[str], str, float]:
 
 def dqn_normalisers(runs: dict, setting: str, games: list[str]) -> tuple[dict[str, float], dict[str, str]]:
     """The paper's normaliser per game of a setting: the IQM over the `dqn_full` runs' mean returns; and why
-    a game has none (no dqn_full run, or dqn_full no better than the random policy: dividing by ~0)."""
+    a game has none (no dqn_full run, runs of several budgets, or dqn_full no better than the random
+    policy: dividing by ~0)."""
     normaliser, missing = {}, {}
     for game in games:
         full = runs.get((setting, "dqn_full", game))
         if not full:
             missing[game] = "no dqn_full run"
+            continue
+        budgets = {e.get("steps") for (s, m, g), seeds in runs.items() if (s, g) == (setting, game) for e in seeds.values()}
+        if len(budgets) > 1:   # the same budget, or the normaliser means nothing
+            missing[game] = f"runs of several budgets ({', '.join(f'{b:,}' if b else '?' for b in sorted(budgets, key=str))} steps)"
             continue
         value, low = iqm([e["mean_return"] for e in full.values()]), REFERENCE_SCORES[game][0]
         if value <= low:
@@ -291,7 +304,9 @@ def summary(out: Path, echo: bool = True) -> dict:
     for path in evaluated(out):
         seed_dir = path.parent
         method, setting, game = seed_dir.parent.name, seed_dir.parent.parent.name, seed_dir.parent.parent.parent.name
-        runs[(setting, method, game)][int(seed_dir.name.removeprefix("seed_"))] = json.loads(path.read_text())
+        config = seed_dir / "config.json"
+        steps = json.loads(config.read_text()).get("steps") if config.exists() else None   # the run's budget
+        runs[(setting, method, game)][int(seed_dir.name.removeprefix("seed_"))] = {**json.loads(path.read_text()), "steps": steps}
     if not runs:
         raise SystemExit(f"sugarl-atari summary: no eval.json under {out} (run `sugarl-atari train` first)")
     table: dict = {}
@@ -505,6 +520,8 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--periphery", type=int, default=0, help="side of the low-resolution periphery (0: none; paper: 20)")
     t.add_argument("--steps", type=int, default=1_000_000, help="agent steps of training (the paper: 1M)")
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--sensory-mode", default="absolute", choices=SENSORY_MODES,
+                   help="absolute: a cell of the grid each step | relative: a move (the paper's 'rel' rows)")
     t.add_argument("--profile", default="ours", choices=PROFILES,
                    help="paper: the paper's observation, start, moves, scoring and numerics (README: the switches); "
                         "ours: the project's")

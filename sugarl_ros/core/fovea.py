@@ -24,6 +24,7 @@ its index.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -64,6 +65,11 @@ class FoveaGrid:
             raise ValueError(f"fovea size must be within 0..{self.frame} (the frame), got {self.fovea}")
         if self.cells < 1 or self.move_pixels < 1:
             raise ValueError(f"cells and move_pixels must be positive, got {self.cells} and {self.move_pixels}")
+
+    def matches(self, other: "FoveaGrid") -> bool:
+        """The same crops and options, the start view aside: where a game starts changes nothing a network
+        reads (and a checkpoint written before the start view was kept holds none)."""
+        return isinstance(other, FoveaGrid) and dataclasses.replace(self, start_view=other.start_view) == other
 
     @property
     def span(self) -> int:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import functools
+import re
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -144,6 +145,11 @@ def parse_config(raw: Any, source: str) -> LaunchConfig:
             raise ConfigError(f"{source}: profile: {exc}") from None
         cfg.shared = {**chosen, **cfg.shared}
     _check_shared(cfg, source)
+    for spec in cfg.nodes:   # {shared.NAME} names a shared value, or the node would get the braces
+        unknown = sorted(set(re.findall(r"\{shared\.(\w+)\}", str(spec.parameters))) - set(cfg.shared))
+        if unknown:
+            raise ConfigError(f"{source}: node {spec.name}: {', '.join('{shared.' + k + '}' for k in unknown)} "
+                              "names no shared value (nor does the profile give it)")
     return cfg
 
 

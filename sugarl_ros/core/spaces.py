@@ -76,6 +76,8 @@ class Spaces:
                 continue
             if f.name == "motor" and isinstance(mine, Box) and isinstance(theirs, Box) and None in (mine.size, theirs.size):
                 continue
+            if f.name == "view" and mine is not None and theirs is not None and mine.matches(theirs):
+                continue   # another start view: the same crops and options
             if mine != theirs:
                 out.append(f"{f.name} {theirs} (given: {mine})")
         return out

@@ -490,15 +490,19 @@ def atari_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
             lengths = " / ".join(episode_length(folder / g / setting / method) for g in games)
             by_full = cell(row["dqn_normalised_iqm"], row["dqn_ci95"], 3) if "dqn_ci95" in row else "-"
             lines.append(f"| {method} | " + " | ".join(cells) + f" | {by_full} | {iqm} | {kl:.2f} | {inverse} | {lengths} |")
-            if "ci95" in row and (best is None or row["human_normalised_iqm"] > methods[best]["human_normalised_iqm"]):
+        # the paper's measure where the dqn_full runs give it, else the human-normalised one
+        point, interval, measure = ("dqn_normalised_iqm", "dqn_ci95", "DQN-full-normalised") \
+            if any("dqn_ci95" in row for row in methods.values()) else ("human_normalised_iqm", "ci95", "human-normalised")
+        for method, row in methods.items():
+            if interval in row and (best is None or row[point] > methods[best][point]):
                 best = method
         lines.append("")
         missing = next((row["dqn_missing"] for row in methods.values() if "dqn_missing" in row), {})
         lines += [f"No DQN-full-normalised score for {game}: {why}." for game, why in missing.items()] + ([""] if missing else [])
         if best is not None:
-            others = [m for m in methods if m != best and "ci95" in methods[m]]
-            overlap = [m for m in others if methods[m]["ci95"][1] >= methods[best]["ci95"][0]]
-            verdict = f"Best human-normalised IQM: **{best}**" + (
+            others = [m for m in methods if m != best and interval in methods[m]]
+            overlap = [m for m in others if methods[m][interval][1] >= methods[best][interval][0]]
+            verdict = f"Best {measure} IQM: **{best}**" + (
                 f"; its CI overlaps {', '.join(overlap)}'s: no method is shown better than another at this budget."
                 if overlap else ", its CI clear of every other method's.")
             if not best.startswith("sugarl") and any(m.startswith("sugarl") for m in methods):

@@ -380,7 +380,7 @@ def load_acting_weights(agent: SugarlDqnAgent, path: str | os.PathLike) -> int:
         differ = checkpoints.differences(state["config"], agent.cfg, OBSERVATION_FIELDS)
         differ += [f"{k} {state[k]!r} (this agent: {getattr(agent, k)!r})" for k in ("game", "motor", "channels")
                    if state[k] != getattr(agent, k)]
-        if FoveaGrid(**state["grid"]) != agent.grid:   # a view saved before a field existed has its default
+        if not agent.grid.matches(FoveaGrid(**state["grid"])):   # a view saved before a field existed has its default
             differ.append(f"view {FoveaGrid(**state['grid'])} (this agent: {agent.grid})")
         if differ:
             raise CheckpointError(f"checkpoint {path} was trained for other observations or actions: {', '.join(differ)}")

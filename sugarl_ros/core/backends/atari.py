@@ -19,6 +19,7 @@ from sugarl_ros.core.fovea import FoveaGrid, option_to_twist
 from sugarl_ros.core.spaces import Discrete, Spaces
 
 MAX_NOOPS = 30
+MAX_CHANNELS = 16   # the widest image the stack publishes and reads (checks.STACKED: 8UC1 .. 8UC16)
 FRAME_RATE = 60.0   # emulator frames per second of game time (NTSC)
 
 
@@ -52,6 +53,9 @@ class AtariConfig:
             raise ValueError(f"fovea must be an integer >= 0, got {self.fovea!r}")
         if self.fovea == 0 and self.periphery == 0:
             raise ValueError("fovea 0 (no crop) needs a periphery: the periphery-only view; nothing would be seen")
+        if self.image_channels > MAX_CHANNELS:
+            raise ValueError(f"frame_history {self.frame_history} of {self.channels}-channel frames makes "
+                             f"{self.image_channels} channels an image; at most {MAX_CHANNELS} travel (8UC<n>)")
         if self.periphery < 0 or self.periphery > self.frame_size or self.noop_max < 0:
             raise ValueError(f"periphery must be within 0..{self.frame_size} and noop_max non-negative, "
                              f"got {self.periphery} and {self.noop_max}")
@@ -97,7 +101,10 @@ PAPER = (
     Switch("dqn", "frame_stack", 3, "4 steps of memory (the stack's length)"),
     Switch("atari", "start_view", "upper_left", "each game starts with the crop over the middle of the screen, where "
            "most games' play is, not over a corner"),
-    Switch("atari", "relative_moves", "grid", "8 compass moves of 10 px reach every position, not only the 16 cells"),
+    Switch("atari", "relative_moves", "grid", "8 compass moves of 10 px: diagonals, and steps finer than a cell"),
+    Switch("atari", "clip_reward", False, "rewards clipped to their sign in training (DQN's): scores that differ by "
+           "orders of magnitude across games meet one learning rate and one beta"),
+    Switch("dqn", "clip_reward", False, "the same clip where the learner reads a bag's (unclipped) scores"),
     Switch("dqn", "sugarl_heldout", False, "a view earns what it shows: each sample is scored by the inverse model that "
            "did not train on it, not by one that has just memorised it"),
     Switch("dqn", "coins", "one", "each head draws its own coin: the crop keeps exploring while the game action is "
