@@ -61,6 +61,8 @@
     dqn_frame_stack: 4                # PVM memory length B
     dqn_sensory_policy: learned       # learned (Q^s) | random | raster (grid cells in turn) | static (the start view)
     dqn_single_policy: false          # baseline: one Q head over every (motor, sensory) pair, env reward only
+    dqn_motor_policy: learned         # learned (Q^o) | random: uniform game actions, in training and evaluation
+    dqn_env_reward_weight: 1.0        # weight of r_env in the TD target (0: r_sugarl alone)
     dqn_sugarl: true                  # r_sugarl = -(1 - p(a^o | o_t, o_t+1)) from an inverse model (softmax head)
     dqn_sugarl_reward: negative       # negative (paper) | information: max(0, p(a^o | o_t, o_t+1) - the blind guess's p(a^o)), never < 0
     dqn_sugarl_heldout: true          # r_sugarl from cross-fitted inverse models not trained on it (false: own samples, paper's code)

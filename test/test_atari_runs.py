@@ -127,6 +127,8 @@ def test_the_paper_profile_sets_each_switch_of_the_readme_table_and_its_runs_go_
     env, agent = atari.configs("single", "boxing", 30, 0, 1000, None, None, profile="paper")
     assert agent.single_policy and env.grid.options == 4 and env.grid.mode == "relative", "the reference's 4 moves"
     assert env.grid.apply([0, 0], 1).tolist() == [18, 0] and env.grid.apply([0, 0], 3).tolist() == [0, 18]
+    _, look = atari.configs("look", "boxing", 30, 0, 1000, None, None)   # learning to look: r_sugarl alone
+    assert (look.motor_policy, look.env_reward_weight, look.uses_sugarl) == ("random", 0.0, True)
     env, agent = atari.configs("periphery", "boxing", 30, 0, 1000, None, None)   # the periphery-only baseline
     assert (env.fovea, env.periphery, agent.uses_sugarl) == (0, 20, False)
     from sim_bridge.atari_env import ActiveAtariEnv

@@ -73,6 +73,13 @@ def test_the_target_is_r_env_plus_beta_held_out_r_sugarl_plus_gamma_max_q_motor_
     assert torch.allclose(r, r_by_hand, atol=1e-6)
     assert metrics["inverse_heldout_error"] == pytest.approx(float(1 - p.mean()), abs=1e-6)
     assert torch.allclose(agent.target(batch, r, nx), target_by_hand, atol=1e-5)
+    # the learning-to-look diagnostic: r_env weighted out of the target, the game action random also when greedy
+    look = small_agent(motor_policy="random", env_reward_weight=0.0)
+    look.q_target.load_state_dict(agent.q_target.state_dict())
+    assert torch.allclose(look.target(batch, r, nx), 0.5 * r_by_hand + 0.9 * boot * future, atol=1e-5)
+    observation = np.zeros((2, 36, 36), np.uint8)
+    assert len({look.act(observation, explore=False)[0] for _ in range(40)}) == 3
+    assert len({agent.act(observation, explore=False)[0] for _ in range(40)}) == 1
     # information: max(0, p - the blind guess's frequency of the action), from the same held-out models
     informed = small_agent(sugarl_reward="information")
     informed.action_freq = torch.tensor([0.6, 0.3, 0.1])   # the blind guess's frequencies, before this batch moves them

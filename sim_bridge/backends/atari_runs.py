@@ -26,8 +26,9 @@ losing a life sooner), `random` view, `raster` scan,
 `static_center` / `static_upper_left` / `static_bottom_right` views, `single` (one head over every
 (motor, sensory) pair; in the paper profile the 4 moves to a neighbouring cell), `no_sugarl` (the
 learned head on the env reward alone), `periphery` (no crop: the 20x20 whole frame alone, or the run's
-`--periphery`) and `dqn_full` (the whole frame: the normaliser). `--sensory-mode relative` runs the
-relative mode (the paper's "rel" rows) in a setting of its own, `fovea<F>_relative`.
+`--periphery`), `dqn_full` (the whole frame: the normaliser) and `look` (the learning-to-look diagnostic:
+random game actions, r_env off, the crop's head trained by r_sugarl alone; evaluated with random
+actions). `--sensory-mode relative` runs the relative mode (the paper's "rel" rows) in a setting of its own, `fovea<F>_relative`.
 
 The paper trains 1M agent steps with learning starting at 80k and epsilon falling over 100k. A shorter
 `--steps` keeps those proportions (learning starts at 8%, epsilon reaches 0.01 at 10%) unless
@@ -74,7 +75,7 @@ from sugarl_ros.core.plots import gaze_figure
 from sugarl_ros.core.stats import cell, iqm, iqm_ci
 
 METHODS = ("sugarl", "sugarl_info", "random", "raster", "static_center", "static_upper_left", "static_bottom_right",
-           "single", "no_sugarl", "periphery", "dqn_full")
+           "single", "no_sugarl", "periphery", "dqn_full", "look")
 PERIPHERY = 20   # the periphery-only baseline's low-resolution frame (the paper's), where a run has none
 # (random, human) reference scores of the Atari literature (Mnih et al. 2015; Badia et al. 2020)
 REFERENCE_SCORES = {"alien": (227.8, 7127.7), "amidar": (5.8, 1719.5), "assault": (222.4, 742.0),
@@ -105,8 +106,9 @@ def configs(method: str, game: str, fovea: int, periphery: int, steps: int, lear
         env = dataclasses.replace(env, fovea=0, periphery=periphery or PERIPHERY)
     policy = {"random": "random", "raster": "raster", "dqn_full": "random", "periphery": "random"}.get(
         method, "static" if method.startswith("static_") else "learned")
-    agent = DqnConfig(**agent_fields, sensory_policy=policy, single_policy=method == "single",
-                      sugarl=method.startswith("sugarl"),
+    look = {"motor_policy": "random", "env_reward_weight": 0.0} if method == "look" else {}   # r_sugarl alone
+    agent = DqnConfig(**agent_fields, **look, sensory_policy=policy, single_policy=method == "single",
+                      sugarl=method.startswith("sugarl") or method == "look",
                       sugarl_reward="information" if method == "sugarl_info" else "negative",
                       learning_starts=round(0.08 * steps) if learning_starts is None else learning_starts,
                       eps_steps=max(1, round(0.1 * steps)) if eps_steps is None else eps_steps)

@@ -186,6 +186,9 @@ class DqnConfig:
     # the sensory policy and the baselines
     sensory_policy: str = "learned"    # learned (Q^s) | random | raster (grid cells in turn) | static (the start view)
     single_policy: bool = False        # baseline: one Q head over every (motor, sensory) pair, env reward only
+    # the learning-to-look diagnostic (not a paper setting): can the crop learn where to look from r_sugarl alone?
+    motor_policy: str = "learned"      # learned (Q^o) | random: uniform game actions, in training and evaluation
+    env_reward_weight: float = 1.0     # weight of r_env in the TD target (0: r_sugarl alone)
     # SUGARL
     sugarl: bool = True                # r_sugarl = -(1 - p(a^o | o_t, o_t+1)) from an inverse model (softmax head)
     sugarl_reward: str = "negative"    # negative (paper) | information: max(0, p(a^o | o_t, o_t+1) - the blind guess's p(a^o)), never < 0
@@ -208,9 +211,13 @@ class DqnConfig:
         if self.replay_size <= self.frame_stack + 1:
             raise ValueError(f"replay_size {self.replay_size} must exceed frame_stack + 1")
         for name, allowed in (("pvm_mode", DQN_PVM_MODES), ("sensory_policy", DQN_SENSORY_POLICIES),
-                              ("sugarl_reward", DQN_SUGARL_REWARDS), ("coins", DQN_COINS)):
+                              ("sugarl_reward", DQN_SUGARL_REWARDS), ("coins", DQN_COINS), ("motor_policy", MOTOR_POLICIES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if not (isinstance(self.env_reward_weight, (int, float)) and 0 <= self.env_reward_weight < float("inf")):
+            raise ValueError(f"env_reward_weight must be a number >= 0, got {self.env_reward_weight!r}")
+        if self.single_policy and self.motor_policy != "learned":
+            raise ValueError("single_policy picks the game action in its one head: it needs motor_policy learned")
         if self.single_policy and self.sensory_policy != "learned":
             raise ValueError("single_policy learns the view in its one head: it needs sensory_policy learned")
         if not isinstance(self.beta, (int, float)) or isinstance(self.beta, bool) or self.beta != self.beta:

@@ -191,6 +191,8 @@ class SugarlDqnAgent:
             self.step += 1
         if self.cfg.sensory_policy != "learned":
             sensory = int(scripted_options(self.cfg.sensory_policy, self.grid, episode_step, self.rng))
+        if self.cfg.motor_policy == "random":   # the learning-to-look diagnostic: the crop's head alone is learned
+            motor = int(self.rng.integers(self.motor))
         return motor, sensory
 
     def updates_due(self) -> int:
@@ -266,6 +268,7 @@ class SugarlDqnAgent:
             reward = torch.as_tensor(batch.rewards[:, 0], device=self.device).float()
             if self.cfg.clip_reward:
                 reward = torch.sign(reward)
+            reward = self.cfg.env_reward_weight * reward
             if self.cfg.uses_sugarl:
                 reward = reward + self.beta * r_sugarl
             boot = torch.as_tensor(batch.bootstrap, device=self.device).float()
