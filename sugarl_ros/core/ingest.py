@@ -72,12 +72,15 @@ def _suffix(topic: str) -> str | None:
     return None
 
 
+_UINT8_CHANNELS = {"mono8": 1, **STACKED}   # a grey frame (the Atari canvas), a crop's frame history
+
+
 def _image(msg, path: Path, stamp: int) -> np.ndarray:
     data = np.asarray(msg.data, np.uint8)
     if msg.encoding in ("rgb8", "bgr8") and len(data) == msg.height * msg.width * 3:
         rgb = data.reshape(msg.height, msg.width, 3)
         return rgb[..., ::-1].copy() if msg.encoding == "bgr8" else rgb
-    channels = {"mono8": 1, **STACKED}.get(msg.encoding)   # a grey frame (the Atari canvas), a crop's frame history
+    channels = _UINT8_CHANNELS.get(msg.encoding)
     if channels and len(data) == msg.height * msg.width * channels:
         return data.reshape(msg.height, msg.width, channels)
     if msg.encoding == "32FC1" and len(data) == msg.height * msg.width * 4:
@@ -260,9 +263,8 @@ def trainable(path: str | os.PathLike, fit: Fit) -> tuple[Episodes, Fit]:
 
 
 def check_fit(episodes: Episodes, fit: Fit) -> None:
-    """BagError when a bag's actions, images or streams do not fit (sizes of `fit`, streams its config needs)."""
-    if episodes.description is not None and fit.spaces is not None:
-        check_description(episodes, fit.spaces)
+    """BagError when a bag's actions, images or streams do not fit (sizes of `fit`, streams its config needs).
+    What made the bag (its description) is `trainable`'s first check, not repeated here."""
     motor_dim, frame_shape, geometry, poses = fit.motor_dim, tuple(fit.frame_shape), fit.geometry, fit.poses
     for episode in episodes.episodes:
         for obs in episode:

@@ -17,7 +17,7 @@ from pathlib import Path
 import yaml
 
 from sugarl_ros.core.durable import write_text_atomically
-from sugarl_ros.core.launch_config import BAD_CONFIG, EXECUTABLES, LaunchConfig, NodeSpec, _substitute, container_spec, shared_for
+from sugarl_ros.core.launch_config import BAD_CONFIG, EXECUTABLES, LaunchConfig, NodeSpec, _substitute, container_spec, parameters_of
 
 SIGINT_GRACE = 5.0     # s after SIGINT before SIGTERM
 SIGTERM_GRACE = 5.0    # s after SIGTERM before SIGKILL
@@ -108,11 +108,10 @@ class Launcher:
                      f"{', '.join(overruled)} (give a node its own process: --set nodes.NODE.container=)")
 
     def _params_file(self, spec: NodeSpec, group: str, seed: int) -> Path:
-        values = {"group": group or "learner", "seed": seed, "run_dir": str(self.run_dir.resolve()), "actors": self.cfg.actors,
-                  **{f"shared.{k}": v for k, v in self.cfg.shared.items()}}
+        values = {"group": group or "learner", "seed": seed, "run_dir": str(self.run_dir.resolve()), "actors": self.cfg.actors}
         fqn = f"/{group}/{spec.name}" if group else f"/{spec.name}"
         path = self.run_dir / "params" / (f"{group}.{spec.name}.yaml" if group else f"{spec.name}.yaml")
-        given = {**shared_for(self.cfg, spec), **spec.parameters}
+        given = parameters_of(self.cfg, spec.name)   # its own ({shared.NAME} substituted) and the shared ones
         path.write_text(yaml.safe_dump({fqn: {"ros__parameters": _substitute(given, values)}}, sort_keys=False))
         return path
 
