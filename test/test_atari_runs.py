@@ -87,6 +87,42 @@ def test_sugarl_atari_trains_evaluates_and_summarises_each_method_with_its_views
 
 
 @pytest.mark.slow
+def test_sugarl_atari_trains_sugarl_sac_in_a_setting_of_its_own_with_its_own_schedule_and_metrics(tmp_path, capsys):
+    """--agent-family sac: SUGARL-SAC's schedule scaled from its 20k of 1M, its update metrics logged, its
+    checkpoint resumed and evaluated, its runs apart from SUGARL-DQN's; SUGARL-DQN's own options refused."""
+    from sim_bridge.backends import atari_runs as atari
+    from sugarl_ros.core.agents.sac import SugarlSacAgent
+    from sugarl_ros.core.config import SacConfig
+
+    out = tmp_path / "atari"
+    run = ["train", "--game", "boxing", "--agent-family", "sac", "--eval-episodes", "1", "--out", str(out), "--quiet"]
+    assert atari.main(run + ["--steps", "400"]) == 0
+    path = out / "boxing" / "fovea50_sac" / "sugarl" / "seed_0"
+    config = json.loads((path / "config.json").read_text())
+    assert config["agent_family"] == "sac" and config["agent"]["learning_starts"] == 8 and "eps_steps" not in config["agent"]
+    header, *rows = (path / "updates.csv").read_text().splitlines()
+    assert header.split(",")[:4] == ["step", "q_loss", "q", "target"] and "alpha_motor" in header and "epsilon" not in header
+    assert rows and float(rows[-1].split(",")[header.split(",").index("alpha_motor")]) == pytest.approx(0.2)
+    agent = SugarlSacAgent.load(path / "agent.pt")
+    assert agent.step == 400 and agent.updates > 0
+    assert json.loads((path / "eval.json").read_text())["lengths"][0] > 1000   # a whole game
+    capsys.readouterr()
+    assert atari.main(run + ["--steps", "500", "--resume"]) == 0
+    assert "the replay refills with 8 steps first" in capsys.readouterr().out
+    assert SugarlSacAgent.load(path / "agent.pt").step == 500
+    assert atari.summary(out)["fovea50_sac"]["sugarl"]["runs"] == 1
+    # the paper profile's switches where SUGARL-SAC has the field; SUGARL-DQN's options refused, by name
+    _, paper = atari.configs("sugarl", "boxing", 30, 0, 1000, None, None, profile="paper", agent_family="sac")
+    assert isinstance(paper, SacConfig) and (paper.pvm_mode, paper.frame_stack, paper.sugarl_heldout) == ("max", 3, False)
+    for method, eps, message in (("single", None, "baseline of SUGARL-DQN only"), ("sugarl", 10, "no epsilon schedule")):
+        with pytest.raises(ValueError, match=message):
+            atari.configs(method, "boxing", 30, 0, 1000, None, eps, agent_family="sac")
+    with pytest.raises(SystemExit):   # SUGARL-DrQ does not play Atari
+        atari.main(["train", "--agent-family", "drq", "--steps", "10", "--out", str(out)])
+    assert "invalid choice: 'drq'" in capsys.readouterr().err
+
+
+@pytest.mark.slow
 def test_a_single_policy_checkpoint_is_evaluated_with_its_own_view_only(tmp_path, capsys):
     """Its one head picks the view with the action: the scripted views have no motor policy to pair with."""
     from sim_bridge.backends import atari_runs as atari

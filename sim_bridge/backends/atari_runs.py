@@ -1,4 +1,4 @@
-"""`sugarl-atari train | eval | summary`: SUGARL-DQN and its baselines on active-vision Atari, without ROS (the
+"""`sugarl-atari train | eval | summary`: SUGARL-DQN, SUGARL-SAC and their baselines on active-vision Atari, without ROS (the
 atari backend's protocol: `sugarl_ros.core.backends.suite("atari")`).
 
 `train` runs one (game, method, seed) in the gymnasium env directly (the same env, agent, PVM and replay
@@ -30,9 +30,11 @@ learned head on the env reward alone), `periphery` (no crop: the 20x20 whole fra
 random game actions, r_env off, the crop's head trained by r_sugarl alone; evaluated with random
 actions). `--sensory-mode relative` runs the relative mode (the paper's "rel" rows) in a setting of its own, `fovea<F>_relative`.
 
-The paper trains 1M agent steps with learning starting at 80k and epsilon falling over 100k. A shorter
-`--steps` keeps those proportions (learning starts at 8%, epsilon reaches 0.01 at 10%) unless
-`--learning-starts` / `--eps-steps` say otherwise.
+The paper trains 1M agent steps; SUGARL-DQN's learning starts at 80k and epsilon falls over 100k, SUGARL-SAC's
+(`--agent-family sac`) learning starts at 20k. A shorter `--steps` keeps those proportions (SUGARL-DQN: learning
+starts at 8%, epsilon reaches 0.01 at 10%; SUGARL-SAC: learning starts at 2%) unless `--learning-starts` /
+`--eps-steps` say otherwise. A SUGARL-SAC run sits in a setting of its own (`fovea<F>..._sac`), where its
+`dqn_full` run (SUGARL-SAC's agent on the whole frame) normalises its scores; `single` is SUGARL-DQN's only.
 
 `eval CHECKPOINT ...` (also what `sugarl-eval` runs for a SUGARL-DQN checkpoint, e.g. the trainer's
 `runs/atari_boxing/checkpoints/agent.pt`) plays greedy whole games with each checkpoint's motor policy
@@ -64,9 +66,8 @@ from tqdm import tqdm
 
 from sim_bridge.atari_env import ActiveAtariEnv, AtariConfig
 from sim_bridge.atari_objects import OBJECTS as OBJECT_NAMES
-from sugarl_ros.core.agents import family_of_checkpoint
-from sugarl_ros.core.agents.dqn import DqnFamily, SugarlDqnAgent, load_dqn, run
-from sugarl_ros.core.config import DqnConfig
+from sugarl_ros.core.agents import FAMILIES, family, family_of, family_of_checkpoint
+from sugarl_ros.core.agents.dqn import FovealAgent, run
 from sugarl_ros.core.backends.atari import PROFILES, AtariSpec
 from sugarl_ros.core.backends.atari import profile as atari_profile
 from sugarl_ros.core.fovea import SENSORY_MODES, option_histogram
@@ -90,13 +91,36 @@ REFERENCE_SCORES = {"alien": (227.8, 7127.7), "amidar": (5.8, 1719.5), "assault"
                     "seaquest": (68.4, 42054.7), "up_n_down": (533.4, 11693.2)}
 
 
+PAPER_STEPS = 1_000_000   # the paper's budget, which a family's default schedule (learning_starts, eps_steps) is sized for
+DEFAULT_FAMILY = "dqn"    # the agent family of a run that names none (the paper's main Atari agent)
+
+
+def atari_families() -> list[str]:
+    """The registered agent families that learn on the atari backend (`--agent-family`)."""
+    return [name for name in FAMILIES if family(name).default_backend == AtariSpec.name]
+
+
 def configs(method: str, game: str, fovea: int, periphery: int, steps: int, learning_starts: int | None,
-            eps_steps: int | None, profile: str = "ours", sensory_mode: str = "absolute") -> tuple[AtariConfig, DqnConfig]:
-    """The env and agent configs of a method in a profile (`atari.PAPER`: what the paper profile changes) and
-    sensory mode (a raster scan visits the absolute cells whatever the mode), the schedule scaled to `steps`."""
+            eps_steps: int | None, profile: str = "ours", sensory_mode: str = "absolute",
+            agent_family: str = DEFAULT_FAMILY) -> tuple[AtariConfig, object]:
+    """The env and agent configs of a method in a profile (`atari.PAPER`: what the paper profile changes; the
+    agent's switches where its family has the field) and sensory mode (a raster scan visits the absolute cells
+    whatever the mode), for an agent family (`atari_families`), its schedule scaled from the paper's 1M steps
+    to `steps`. ValueError names a method or option the family has not."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}: one of {', '.join(METHODS)}")
+    if agent_family not in atari_families():
+        raise ValueError(f"unknown agent family {agent_family!r} for Atari: one of {', '.join(atari_families())}")
+    chosen = family(agent_family)
+    config_type = chosen.config_type
+    has = {f.name for f in dataclasses.fields(config_type)}
+    if method == "single" and "single_policy" not in has:
+        raise ValueError(f"method single (one head over every (motor, sensory) pair) is a baseline of SUGARL-DQN only; "
+                         f"{chosen.title} has none")
+    if eps_steps is not None and "eps_steps" not in has:
+        raise ValueError(f"--eps-steps: {chosen.title} explores by sampling its policy, it has no epsilon schedule")
     env_fields, agent_fields = atari_profile(profile, method)
+    agent_fields = {k: v for k, v in agent_fields.items() if k in has}   # the profile's switches this family has
     env_fields = {"sensory_mode": "absolute" if method == "raster" else sensory_mode, **env_fields}
     env = AtariConfig(game=game, fovea=fovea, periphery=periphery, **env_fields)
     if method.startswith("static_"):
@@ -108,20 +132,26 @@ def configs(method: str, game: str, fovea: int, periphery: int, steps: int, lear
     policy = {"random": "random", "raster": "raster", "dqn_full": "random", "periphery": "random"}.get(
         method, "static" if method.startswith("static_") else "learned")
     look = {"motor_policy": "random", "env_reward_weight": 0.0} if method == "look" else {}   # r_sugarl alone
-    agent = DqnConfig(**agent_fields, **look, sensory_policy=policy, single_policy=method == "single",
-                      sugarl=method.startswith("sugarl") or method == "look",
-                      sugarl_reward="information" if method == "sugarl_info" else "negative",
-                      learning_starts=round(0.08 * steps) if learning_starts is None else learning_starts,
-                      eps_steps=max(1, round(0.1 * steps)) if eps_steps is None else eps_steps)
+    paper = config_type()   # its schedule, sized for PAPER_STEPS
+    agent_fields["learning_starts"] = round(paper.learning_starts * steps / PAPER_STEPS) if learning_starts is None \
+        else learning_starts
+    if "eps_steps" in has:
+        agent_fields["eps_steps"] = max(1, round(paper.eps_steps * steps / PAPER_STEPS)) if eps_steps is None else eps_steps
+    if method == "single":
+        agent_fields["single_policy"] = True
+    agent = config_type(**agent_fields, **look, sensory_policy=policy,
+                        sugarl=method.startswith("sugarl") or method == "look",
+                        sugarl_reward="information" if method == "sugarl_info" else "negative")
     return env, agent
 
 
 def run_dir(out: Path, game: str, fovea: int, periphery: int, method: str, seed: int, profile: str = "ours",
-            sensory_mode: str = "absolute") -> Path:
-    """<out>/<game>/<setting>/<method>/seed_<S>: the setting fovea<F>[_p<P>][_relative][_paper] (the relative
-    mode's and the paper profile's runs apart)."""
+            sensory_mode: str = "absolute", agent_family: str = DEFAULT_FAMILY) -> Path:
+    """<out>/<game>/<setting>/<method>/seed_<S>: the setting fovea<F>[_p<P>][_relative][_paper][_<family>] (the
+    relative mode's, the paper profile's and another agent family's runs apart: a setting's dqn_full run
+    normalises its own family's scores)."""
     setting = f"fovea{fovea}" + (f"_p{periphery}" if periphery else "") + ("_relative" if sensory_mode == "relative" else "") \
-        + ("" if profile == "ours" else f"_{profile}")
+        + ("" if profile == "ours" else f"_{profile}") + ("" if agent_family == DEFAULT_FAMILY else f"_{agent_family}")
     return out / game / setting / method / f"seed_{seed}"
 
 
@@ -140,12 +170,13 @@ EPISODE_FIELDS = ("step", "return", "length")   # episodes.csv: the agent step a
 
 
 class UpdateMeans:
-    """updates.csv (`MetricsLog`): the mean of each metric over every `every` agent steps, a row per period."""
+    """updates.csv (`MetricsLog`): the mean of each metric over every `every` agent steps, a row per period (the
+    columns: the agent family's update fields)."""
 
-    FIELDS = ("step",) + tuple(f for f in DqnFamily.update_fields if f not in ("update", "agent_step", "wall_s", "updates_per_s"))
-
-    def __init__(self, metrics: MetricsLog, agent: SugarlDqnAgent, every: int = 1000) -> None:
+    def __init__(self, metrics: MetricsLog, agent: FovealAgent, every: int = 1000) -> None:
         self.metrics, self.agent, self.every = metrics, agent, every
+        self.fields = ("step",) + tuple(f for f in family_of(agent).update_fields
+                                        if f not in ("update", "agent_step", "wall_s", "updates_per_s"))
         self.sums: dict[str, list[float]] = defaultdict(list)
 
     def __call__(self, values: dict) -> None:
@@ -156,12 +187,12 @@ class UpdateMeans:
 
     def flush(self) -> None:
         if self.sums:
-            self.metrics.row("updates", self.FIELDS, {"step": self.agent.step, **{k: float(np.mean(v)) for k, v in self.sums.items()}},
+            self.metrics.row("updates", self.fields, {"step": self.agent.step, **{k: float(np.mean(v)) for k, v in self.sums.items()}},
                              self.agent.step)
             self.sums.clear()
 
 
-def evaluate(agent: SugarlDqnAgent, env_config: AtariConfig, episodes: int, seed: int) -> dict:
+def evaluate(agent: FovealAgent, env_config: AtariConfig, episodes: int, seed: int) -> dict:
     """Greedy whole games (no life-loss terminal, rewards unclipped; a SUGARL-SAC agent samples its actor, the
     reference's evaluation, unless sac_greedy_eval): returns, options, seen pixels."""
     env = ActiveAtariEnv(dataclasses.replace(env_config, terminal_on_life_loss=False, clip_reward=False), seed=seed + 10_000)
@@ -183,9 +214,10 @@ def in_view_fractions(games: list[dict]) -> dict[str, float]:
 
 def train(args: argparse.Namespace) -> Path:
     env_config, cfg = configs(args.method, args.game, args.fovea, args.periphery, args.steps, args.learning_starts,
-                              args.eps_steps, args.profile, args.sensory_mode)
+                              args.eps_steps, args.profile, args.sensory_mode, args.agent_family)
     out = run_dir(Path(args.out), args.game, args.fovea, args.periphery, args.method, args.seed, args.profile,
-                  args.sensory_mode)
+                  args.sensory_mode, args.agent_family)
+    chosen = family(args.agent_family)
     resume = args.resume and (out / "agent.pt").exists()
     if not resume:   # a rerun is a fresh run; the previous one is kept whole, as <seed dir>.N (`runs.set_aside`)
         kept = set_aside(out, holds=lambda path: (path / "config.json").exists())
@@ -199,7 +231,7 @@ def train(args: argparse.Namespace) -> Path:
     metrics = MetricsLog(out, tensorboard=False)
     refill = 0
     if resume:   # the agent as checkpointed; the replay starts empty and refills before learning goes on
-        agent = load_dqn(out / "agent.pt")   # its own config: the schedule of the run it continues
+        agent = chosen.load(out / "agent.pt", "cpu")   # its own config: the schedule of the run it continues
         for table in ("episodes", "updates"):   # rows written after the checkpoint are done again
             metrics.truncate(table, "step", agent.step)
         # what a fresh run learns from at the start, at most (and no more than the replay holds)
@@ -207,8 +239,11 @@ def train(args: argparse.Namespace) -> Path:
         print(f"[atari] resuming {out} at agent step {agent.step:,} (update {agent.updates:,}); the replay refills "
               f"with {refill:,} steps first, the updates that fall due meanwhile skipped")
     else:
-        agent = SugarlDqnAgent(env.action_space["motor"].n, env.grid, env_config.image_channels, cfg, args.game, seed=args.seed)
+        spaces = AtariSpec().spaces(env_config)
+        chosen.check(cfg, spaces)
+        agent = chosen.build(cfg, spaces, "cpu", args.seed)
         (out / "config.json").write_text(json.dumps({"env": dataclasses.asdict(env_config), "agent": dataclasses.asdict(cfg),
+                                                     "agent_family": args.agent_family,
                                                      "method": args.method, "profile": args.profile,
                                                      "steps": args.steps, "seed": args.seed,
                                                      "beta": agent.beta if cfg.uses_sugarl else 0.0}, indent=1))
@@ -228,7 +263,7 @@ def train(args: argparse.Namespace) -> Path:
         metrics.row("episodes", EPISODE_FIELDS,
                     {"step": agent.step, "return": record["return"], "length": record["steps"]}, agent.step)
         bar.update(agent.step - bar.n)
-        bar.set_postfix(ret=f"{record['return']:.0f}", eps=f"{agent.epsilon:.2f}")
+        bar.set_postfix(ret=f"{record['return']:.0f}", **{k: f"{v:.2f}" for k, v in agent.schedule_metrics(agent.step).items()})
 
     run(env, agent, max(0, args.steps - agent.step), agent.replay(args.seed + agent.step), on_episode=on_episode,
         on_update=updates, refill=refill)
@@ -338,10 +373,11 @@ def summary(out: Path, echo: bool = True) -> dict:
             table.setdefault(setting, {})[method] = row
     (out / "summary.json").write_text(json.dumps(table, indent=1))
     figures(out, runs)
-    lines = ["# Active-vision Atari: SUGARL-DQN and the baselines", "",
+    lines = ["# Active-vision Atari: the SUGARL agents and the baselines", "",
              "Greedy whole games after training; per-seed mean returns; the IQM over runs x games [stratified-bootstrap "
              "95% CI] (rliable) normalised as the paper does, (score - random) / (dqn_full - random) with dqn_full the "
-             "IQM of the whole-frame DQN runs of the same budget, and by the human reference scores; KL of the "
+             "IQM of the whole-frame runs of the same budget and agent family (a setting ending _sac: SUGARL-SAC's), and by "
+             "the human reference scores; KL of the "
              "sensory-option histogram from uniform (nats).", ""]
     for setting, methods in table.items():
         games = sorted(next(iter(methods.values()))["games"])
@@ -379,7 +415,7 @@ def figures(out: Path, runs: dict) -> None:
 EVAL_VIEWS = AtariSpec.eval_views   # the atari backend's evaluation views, by id
 
 
-def view_setup(agent: SugarlDqnAgent, view: str, periphery: int = 0) -> AtariConfig:
+def view_setup(agent: FovealAgent, view: str, periphery: int = 0) -> AtariConfig:
     """Make `agent` look the way `view` says with its own motor policy (learned: its own sensory policy, the
     Q^s head or the scripted view it was trained with; the
     scripted views in the mode they need: raster visits the absolute grid's cells, a static view is the
@@ -478,7 +514,8 @@ def print_report(report: dict) -> None:
 
 
 def add_eval_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("checkpoint", nargs="+", help="SUGARL-DQN checkpoints (agent.pt), one per training seed")
+    parser.add_argument("checkpoint", nargs="+", help="SUGARL-DQN or SUGARL-SAC checkpoints (agent.pt), one per training "
+                        "seed, all of one family")
     parser.add_argument("--out", help="folder for metrics.json and gaze.png (default: eval/ beside the first "
                         "checkpoint's folder)")
     parser.add_argument("--episodes", type=int, default=10, help="greedy whole games per checkpoint and view")
@@ -539,6 +576,9 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--sensory-mode", default="absolute", choices=SENSORY_MODES,
                    help="absolute: a cell of the grid each step | relative: a move (the paper's 'rel' rows)")
+    t.add_argument("--agent-family", default=DEFAULT_FAMILY, choices=atari_families(),
+                   help="dqn: SUGARL-DQN | sac: SUGARL-SAC (the launch configs' agent_family; its runs in a setting "
+                        "of their own, fovea<F>..._sac)")
     t.add_argument("--profile", default="ours", choices=PROFILES,
                    help="paper: the paper's observation, start, moves, scoring and numerics (README: the switches); "
                         "ours: the project's")
