@@ -14,11 +14,36 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"   # the test graph sta
 GRAPH_MODULES = {"test_launch", "test_fuzz", "test_kill_matrix", "test_setup_and_teleop"}
 
 
+# the recordings made once a run (below): with the suite on several workers (pytest-xdist, `make test`), their
+# tests go to one worker, which makes each once
+SESSION_RECORDINGS = ("recorded", "boxing_run")
+
+
 def pytest_collection_modifyitems(items) -> None:
-    """The graph tier (pytest.ini): every test that needs a ROS domain, or lives in a module that launches nodes."""
+    """The graph tier (pytest.ini): every test that needs a ROS domain, or lives in a module that launches nodes.
+    The tests of each session recording form one xdist group (`--dist loadgroup`)."""
     for item in items:
         if {"ros_domain", "ros_context"} & set(item.fixturenames) or item.module.__name__ in GRAPH_MODULES:
             item.add_marker(pytest.mark.graph)
+        for recording in SESSION_RECORDINGS:
+            if recording in item.fixturenames:
+                item.add_marker(pytest.mark.xdist_group(recording))
+                break
+    if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:   # the long tiers first: no long test is left for last
+        items.sort(key=lambda item: 0 if item.get_closest_marker("slow") else 1 if item.get_closest_marker("graph") else 2)
+
+
+def pytest_configure(config) -> None:
+    """On one of several xdist workers, this worker's tests and the node processes they start take its share
+    of the cores (OpenMP and BLAS threads), not every core each: threads that outnumber the cores spin."""
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    if workers > 1:
+        share = str(max(1, len(os.sched_getaffinity(0)) // workers))
+        for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(name, share)
+        import torch
+
+        torch.set_num_threads(int(share))
 
 
 @pytest.fixture(scope="session")

@@ -19,19 +19,22 @@ import pytest
 import torch
 
 from hardware import needs_bf16
-from sugarl_ros.core.agents.networks import InverseModel
+from sugarl_ros.core.agents.networks import InverseModel, native_bf16
 from sugarl_ros.core.config import PRECISIONS, AgentConfig
 from sugarl_ros.core.replay import fold_of
 from toy_runs import TOYS, pooled, square_pairs
 
 pytestmark = pytest.mark.slow
 SIZE = 36
-# The toy learning tests run in each precision mode the agent offers (config.PRECISIONS: AgentConfig bf16,
-# bf16_scope); the bf16 modes run where this CPU can compute bf16 at all (forced on where it only emulates it:
-# the agent alone would run them in fp32). The actor-critic toys (reach, corridor, track: minutes of CPU each)
-# run in the two modes the agent takes by itself, fp32 and bf16 convs (the default where bf16 is native);
-# the opt-in all_but_outputs scope runs the inverse-model and held-out toys.
-DEFAULT_MODES = ["fp32", pytest.param("bf16 convs", marks=needs_bf16)]
+# The inverse-model and held-out toys run in each precision mode the agent offers (config.PRECISIONS:
+# AgentConfig bf16, bf16_scope); the bf16 modes where this CPU can compute bf16 at all (forced on where it only
+# emulates it: the agent alone would run them in fp32). The actor-critic toys (reach, corridor, track: minutes
+# of CPU each) run in the mode the agent takes by itself on this CPU: bf16 convs where bf16 is native, fp32
+# elsewhere (and with SUGARL_NO_BF16 set), so that each CPU kind's suite checks what its users run. test_agent
+# checks each mode's update wherever it runs (fp32: the targets and losses by hand; bf16: Q, the targets and every
+# head's output stay fp32 in each scope, the convolutions close to fp32's), and SUGARL-DQN's look toy
+# (test_dqn.py) learns in both modes.
+OWN_MODE = ["bf16 convs" if native_bf16(torch.device("cpu")) else "fp32"]
 
 
 @pytest.fixture(params=[pytest.param(name, marks=() if name == "fp32" else needs_bf16) for name in PRECISIONS])
@@ -73,16 +76,17 @@ def test_the_difference_input_reads_the_next_frame_and_the_motion():
         torch.testing.assert_close(diff(g, g), moving)                     # no motion: the difference reads 0
 
 
-@pytest.mark.parametrize("precision", DEFAULT_MODES, indirect=True)
+@pytest.mark.parametrize("precision", OWN_MODE, indirect=True)
 def test_motor_policy_learns_to_reach_a_visible_target(precision):
     mean, runs = pooled("reach", precision)
     print(f"reach: (learned, random) return per seed {runs}; pooled learned - random {mean:.2f}")
     # measured learned - random per seed 0..7: 5.07 3.57 6.55 6.62 5.94 6.18 5.74 5.83 (mean 5.69, sd 0.99;
-    # AMD EPYC, AVX2, fp32); with the critic learning rate 0 (one seed): -5.2
+    # AMD EPYC, AVX2, fp32); bf16 convs (AVX512-BF16): 5.12 4.93 6.37 6.08 5.69 6.07 5.92 5.95 (mean 5.77,
+    # sd 0.50); with the critic learning rate 0 (one seed): -5.2
     assert mean > TOYS["reach"].margin, runs
 
 
-@pytest.mark.parametrize("precision", DEFAULT_MODES, indirect=True)
+@pytest.mark.parametrize("precision", OWN_MODE, indirect=True)
 def test_motor_policy_learns_a_far_reward_only_through_the_bootstrap_term(precision):
     """Corridor: the right end (1.0) lies 5 steps from the start, beyond the 3-step return; the left end
     (0.1) one step away. Both are true terminals. Trained off-policy on random motor actions, the greedy
@@ -90,20 +94,21 @@ def test_motor_policy_learns_a_far_reward_only_through_the_bootstrap_term(precis
     mean, runs = pooled("corridor", precision)
     print(f"corridor: far end reached (learned, random) per seed {runs}")
     # measured (fp32, AMD EPYC, AVX2) per seed 0..7: 1 1 1 1 0 1 1 1, seeds 8..12 (3,000 steps) 1 1 1 1 1, random
-    # ~0.07; with the bootstrap zeroed (batch.bootstrap all False, seeds 0, 1): 0 0. Trained on its own actions
-    # instead (the corridor unlit), seeds 0..7 gave 0 1 1 0 1 0 1 1.
+    # ~0.07; bf16 convs (AVX512-BF16) seeds 0..7: 1 1 1 1 0 1 1 1; with the bootstrap zeroed (batch.bootstrap all
+    # False, seeds 0, 1): 0 0. Trained on its own actions instead (the corridor unlit), seeds 0..7 gave 0 1 1 0 1 0 1 1.
     assert mean > TOYS["corridor"].margin and np.mean([r for _, r in runs]) < 0.3, runs
 
 
 # not in bf16 all_but_outputs: there the object stayed in view 0.51 against 0.38 for a random camera
 # (2026-12-19, AVX512-BF16, one seed at 2,100 steps), which is why that scope is not the default
-@pytest.mark.parametrize("precision", DEFAULT_MODES, indirect=True)
+@pytest.mark.parametrize("precision", OWN_MODE, indirect=True)
 def test_sensory_policy_learns_to_keep_the_moved_object_in_view_from_r_sugarl_alone(precision):
     """Track (3,000 agent steps a seed): the learned camera keeps the object in view more often than a
     random camera."""
     mean, runs = pooled("track", precision)
     print(f"track: object in view (learned, random) per seed {runs}; pooled learned - random {mean:.3f}")
     # measured learned - random per seed 0..7: 0.227 0.207 0.244 0.264 0.252 0.206 0.308 0.265 (mean 0.247, sd 0.033);
+    # bf16 convs (AVX512-BF16): 0.181 0.201 0.278 0.239 0.077 0.121 0.241 0.240 (mean 0.197, sd 0.068);
     # every learning rate 1e-9 (nothing learns; seeds 0, 1): -0.129, -0.083. At the 2,100 steps this test took
     # before, seeds 0..5 gave 0.134 0.133 0.299 0.175 0.279 -0.038.
     assert mean > TOYS["track"].margin, runs

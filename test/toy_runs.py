@@ -244,13 +244,14 @@ def heldout_run(seed: int, precision: dict) -> dict[bool, dict[str, float]]:
 
 
 def in_processes(function, argument_lists: list[tuple]) -> list:
-    """function(*args) for each tuple, side by side in spawned processes (as many as the CPU cores): the
-    seeds of a learning test pooled in the time of fewer."""
+    """function(*args) for each tuple, side by side in spawned processes (as many as the CPU cores, or this
+    pytest-xdist worker's share of them): the seeds of a learning test pooled in the time of fewer."""
     import multiprocessing
     import os
     from concurrent.futures import ProcessPoolExecutor
 
-    workers = min(len(argument_lists), len(os.sched_getaffinity(0)))
+    share = len(os.sched_getaffinity(0)) // int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    workers = max(1, min(len(argument_lists), share))
     with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         return list(pool.map(function, *zip(*argument_lists)))
 
@@ -275,7 +276,9 @@ TOYS = {
     "reach": Toy(reach_run, lambda r: r[0] - r[1], "learned - random return", 1.0, (0, 1)),
     # an actor whose tanh saturates at the near end early stays there (seed 4 of 13): 2 of 4 seeds must learn it
     "corridor": Toy(corridor_run, lambda r: r[0], "far end reached (learned)", 0.4, (0, 1, 2, 3)),
-    "track": Toy(track_run, lambda r: r[0] - r[1], "object in view, learned - random", 0.1, (0, 1)),
+    # a camera that learns nothing scores below a random one (-0.13, -0.08): 0.05 keeps 3 standard errors of the
+    # pooled pair from the bf16 convs mean (0.197, sd 0.068 over 8 seeds; fp32: 0.247, sd 0.033)
+    "track": Toy(track_run, lambda r: r[0] - r[1], "object in view, learned - random", 0.05, (0, 1)),
     "dqn_look": Toy(dqn_look_run, lambda r: r["look"], "greedy looks at the informative cell", 0.7, (0, 1)),
     "sac_look": Toy(sac_look_run, lambda r: r["look"], "SUGARL-SAC: greedy looks at the informative cell", 0.7, (0, 1)),
     "quit": Toy(quit_run, lambda r: r["length"] / FovealMotion.horizon, "information reward: share of the game played",
