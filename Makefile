@@ -37,7 +37,7 @@ $(STAMPS)/package: $(STAMPS)/msgs setup.py package.xml
 # make test runs the suite on TEST_WORKERS pytest-xdist workers, each with its share of torch's threads (test/conftest.py)
 TEST_WORKERS ?= 2
 test: setup
-	$(PY) -m pytest test -n $(TEST_WORKERS) --dist loadgroup --durations=40
+	$(PY) -m pytest test -n $(TEST_WORKERS) --durations=40
 
 test-fast: setup   # everything but the graph and slow tiers (pytest.ini): a few minutes
 	$(PY) -m pytest test -m "not graph and not slow" --durations=10

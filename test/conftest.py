@@ -1,5 +1,6 @@
 """Shared fixtures: an isolated ROS domain per test run, a private rclpy context, a ready env, and the two
-recordings of a real graph the bag, trainer and Atari tests read (made once a run)."""
+recordings of a real graph the bag, trainer and Atari tests read (made once a run: once per worker of
+`make test`'s pytest-xdist workers, each in its own ROS domain and temporary folder)."""
 from __future__ import annotations
 
 import os
@@ -14,21 +15,11 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"   # the test graph sta
 GRAPH_MODULES = {"test_launch", "test_fuzz", "test_kill_matrix", "test_setup_and_teleop"}
 
 
-# the recordings made once a run (below): with the suite on several workers (pytest-xdist, `make test`), their
-# tests go to one worker, which makes each once
-SESSION_RECORDINGS = ("recorded", "boxing_run")
-
-
 def pytest_collection_modifyitems(items) -> None:
-    """The graph tier (pytest.ini): every test that needs a ROS domain, or lives in a module that launches nodes.
-    The tests of each session recording form one xdist group (`--dist loadgroup`)."""
+    """The graph tier (pytest.ini): every test that needs a ROS domain, or lives in a module that launches nodes."""
     for item in items:
         if {"ros_domain", "ros_context"} & set(item.fixturenames) or item.module.__name__ in GRAPH_MODULES:
             item.add_marker(pytest.mark.graph)
-        for recording in SESSION_RECORDINGS:
-            if recording in item.fixturenames:
-                item.add_marker(pytest.mark.xdist_group(recording))
-                break
     if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:   # the long tiers first: no long test is left for last
         items.sort(key=lambda item: 0 if item.get_closest_marker("slow") else 1 if item.get_closest_marker("graph") else 2)
 

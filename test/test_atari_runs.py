@@ -111,6 +111,13 @@ def test_sugarl_atari_trains_sugarl_sac_in_a_setting_of_its_own_with_its_own_sch
     assert "the replay refills with 8 steps first" in capsys.readouterr().out
     assert SugarlSacAgent.load(path / "agent.pt").step == 500
     assert atari.summary(out)["fovea50_sac"]["sugarl"]["runs"] == 1
+    from sugarl_ros.tools.results import atari_section   # docs/results.md's section (d) names the family's schedule
+
+    (tmp_path / "results").mkdir()
+    lines: list[str] = []
+    atari_section(lines, tmp_path / "results", tmp_path / "docs" / "results.md")
+    assert "### boxing, fovea 50, no periphery, SUGARL-SAC" in lines, lines[:6]
+    assert any("learning from step 8 (SUGARL-SAC explores by sampling its actor)" in line for line in lines)
     # the paper profile's switches where SUGARL-SAC has the field; SUGARL-DQN's options refused, by name
     _, paper = atari.configs("sugarl", "boxing", 30, 0, 1000, None, None, profile="paper", agent_family="sac")
     assert isinstance(paper, SacConfig) and (paper.pvm_mode, paper.frame_stack, paper.sugarl_heldout) == ("max", 3, False)

@@ -145,6 +145,20 @@ def configs(method: str, game: str, fovea: int, periphery: int, steps: int, lear
     return env, agent
 
 
+def family_title(config: dict) -> str:
+    """The agent family of a run's config.json (runs written before it was recorded: SUGARL-DQN's)."""
+    return family(config.get("agent_family", DEFAULT_FAMILY)).title
+
+
+def schedule_text(config: dict) -> str:
+    """How a run's agent (its config.json) learned and explored, as results.py states it."""
+    agent = config["agent"]
+    text = f"learning from step {agent['learning_starts']:,}"
+    if "eps_steps" in agent:
+        return text + f", epsilon 1 -> 0.01 over {agent['eps_steps']:,} steps"
+    return text + f" ({family_title(config)} explores by sampling its actor)"
+
+
 def run_dir(out: Path, game: str, fovea: int, periphery: int, method: str, seed: int, profile: str = "ours",
             sensory_mode: str = "absolute", agent_family: str = DEFAULT_FAMILY) -> Path:
     """<out>/<game>/<setting>/<method>/seed_<S>: the setting fovea<F>[_p<P>][_relative][_paper][_<family>] (the
@@ -231,7 +245,7 @@ def train(args: argparse.Namespace) -> Path:
     metrics = MetricsLog(out, tensorboard=False)
     refill = 0
     if resume:   # the agent as checkpointed; the replay starts empty and refills before learning goes on
-        agent = chosen.load(out / "agent.pt", "cpu")   # its own config: the schedule of the run it continues
+        agent = chosen.load(out / "agent.pt")   # its own config: the schedule of the run it continues
         for table in ("episodes", "updates"):   # rows written after the checkpoint are done again
             metrics.truncate(table, "step", agent.step)
         # what a fresh run learns from at the start, at most (and no more than the replay holds)
@@ -241,7 +255,7 @@ def train(args: argparse.Namespace) -> Path:
     else:
         spaces = AtariSpec().spaces(env_config)
         chosen.check(cfg, spaces)
-        agent = chosen.build(cfg, spaces, "cpu", args.seed)
+        agent = chosen.build(cfg, spaces, None, args.seed)
         (out / "config.json").write_text(json.dumps({"env": dataclasses.asdict(env_config), "agent": dataclasses.asdict(cfg),
                                                      "agent_family": args.agent_family,
                                                      "method": args.method, "profile": args.profile,
@@ -582,7 +596,8 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--profile", default="ours", choices=PROFILES,
                    help="paper: the paper's observation, start, moves, scoring and numerics (README: the switches); "
                         "ours: the project's")
-    t.add_argument("--learning-starts", type=int, default=None, help="default: 8%% of --steps (the paper's 80k of 1M)")
+    t.add_argument("--learning-starts", type=int, default=None, help="default: the family's share of --steps "
+                   "(SUGARL-DQN 8%%, the paper's 80k of 1M; SUGARL-SAC 2%%, the reference's 20k)")
     t.add_argument("--eps-steps", type=int, default=None, help="default: 10%% of --steps (the paper's 100k of 1M)")
     t.add_argument("--eval-episodes", type=int, default=10)
     t.add_argument("--threads", type=int, default=1, help="torch threads (1: run one job per core)")

@@ -11,7 +11,7 @@ trains and evaluates it, `--write` (the default) regenerates the document from w
   CPU size (configs/demo.yaml) and its baselines, run the same way; `lift_information`: the same with
   the look experiment's reward (`sugarl_reward: information`) in place of the paper's -error.
 - `paper_lift`: configs/paper_lift.yaml, the paper's settings; only on a CUDA machine.
-- section (d): every `sugarl-atari train` run in `runs/atari/` (SUGARL-DQN and its baselines on Atari).
+- section (d): every `sugarl-atari train` run in `runs/atari/` (SUGARL-DQN, SUGARL-SAC and their baselines on Atari).
 
 Every number in results.md is read from `runs/results/<name>/eval/metrics.json`, `summary.json`,
 each seed's `checkpoints/metrics/updates.csv` and, for the Lift training curves, its bags (each
@@ -437,12 +437,13 @@ PVM_NOTE = {"ours": "Profile ours: the PVM stacks the last 4 canvases, each crop
 
 
 def atari_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
-    """SUGARL-DQN against the baselines on active-vision Atari: every `sugarl-atari train` run under
+    """The SUGARL agents (SUGARL-DQN, SUGARL-SAC) against the baselines on active-vision Atari: every
+    `sugarl-atari train` run under
     `runs/atari/` (its summary: returns per seed, human-normalised IQM with CIs, KL, gaze maps), the budget
     against the paper's, the held-out inverse error against the blind guess at the end of training, and
     the plain statement of which method scored best."""
     suite = backends.suite("atari")   # the atari backend's runs without ROS (sugarl-atari)
-    lines += ["## (d) Active-vision Atari: SUGARL-DQN against a random view and a raster scan (`sugarl-atari`)", ""]
+    lines += ["## (d) Active-vision Atari: the SUGARL agents against a random view and a raster scan (`sugarl-atari`)", ""]
     folder = runs.parent / "atari"
     if not suite.evaluated(folder):
         lines += ["Not run (`sugarl-atari train --game boxing --method sugarl --steps 50000 --seed 0`, the same for "
@@ -460,10 +461,10 @@ def atari_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
         first = configs[0]
         games_per_run = sorted({len(e["returns"]) for g in games for m in methods
                                 for e in atari_evals(folder, g, setting, m)})
+        agent = suite.family_title(first)
         lines += [f"### {', '.join(games)}, fovea {first['env']['fovea']}"
-                  f"{', periphery ' + str(first['env']['periphery']) if first['env']['periphery'] else ', no periphery'}", "",
-                  f"{'/'.join(f'{s:,}' for s in steps)} agent steps a run (the paper: 1,000,000), learning from step "
-                  f"{first['agent']['learning_starts']:,}, epsilon 1 -> 0.01 over {first['agent']['eps_steps']:,} steps; "
+                  f"{', periphery ' + str(first['env']['periphery']) if first['env']['periphery'] else ', no periphery'}, {agent}", "",
+                  f"{'/'.join(f'{s:,}' for s in steps)} agent steps a run (the paper: 1,000,000), {suite.schedule_text(first)}; "
                   f"{'/'.join(str(n) for n in games_per_run)} greedy whole games at the end of each run (DQN-full-"
                   "normalised, the paper's: (score - random) / (dqn_full - random), dqn_full the IQM of the whole-frame "
                   "runs of this budget; human-normalised: (score - random) / (human - random)). " + PVM_NOTE[first.get("profile", "ours")],
@@ -506,7 +507,7 @@ def atari_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
                 f"; its CI overlaps {', '.join(overlap)}'s: no method is shown better than another at this budget."
                 if overlap else ", its CI clear of every other method's.")
             if not best.startswith("sugarl") and any(m.startswith("sugarl") for m in methods):
-                verdict += f" A baseline ({best}) scored above SUGARL-DQN."
+                verdict += f" A baseline ({best}) scored above {agent}."
             fewest = min(methods[m]["runs"] for m in methods if "runs" in methods[m])
             if fewest < 3:
                 verdict += (f" With {fewest} seed{'s' if fewest != 1 else ''} a method, a bootstrap CI over runs is no "
