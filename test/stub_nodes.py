@@ -1,7 +1,7 @@
 """A process for launcher tests, run as a node module; its node name says what it does:
 `fail` exits with code 3, `stubborn` ignores SIGINT and SIGTERM (only SIGKILL stops it), `parent` starts
-a child that ignores both (and prints its pid), `slow` takes 1 s to stop on SIGINT and `recorder` none
-(each prints when it stopped), others idle. `NODE` is a real rclpy node for containers."""
+a child that ignores both (and prints its pid), `slow` takes 1 s to stop on SIGINT, `patient` 7 s and
+`recorder` none (each prints when it stopped), others idle. `NODE` is a real rclpy node for containers."""
 import os
 import signal
 import subprocess
@@ -39,9 +39,9 @@ if __name__ == "__main__":
     if name == "stubborn":
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    if name in ("slow", "recorder"):
+    if name in ("slow", "patient", "recorder"):
         def stop(*_) -> None:
-            time.sleep(1.0 if name == "slow" else 0.0)
+            time.sleep({"slow": 1.0, "patient": 7.0}.get(name, 0.0))
             print(f"{name} stopped at {time.monotonic():.3f}", flush=True)
             sys.exit(0)
         signal.signal(signal.SIGINT, stop)

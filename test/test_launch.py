@@ -216,7 +216,7 @@ def test_ctrl_c_escalates_to_sigterm_and_sigkill_and_leaves_no_process_behind(tm
     proc.send_signal(signal.SIGINT)
     out, _ = proc.communicate(timeout=30)
     took = time.monotonic() - start
-    assert 9 < took < 15, f"{took:.1f} s: SIGINT, 5 s, SIGTERM, 5 s, SIGKILL\n{out}"
+    assert 14 < took < 20, f"{took:.1f} s: SIGINT, 5 s, the recorders' SIGINT (none), 5 s, SIGTERM, 5 s, SIGKILL\n{out}"
     assert "SIGTERM" in out and "SIGKILL" in out
     assert proc.returncode == 1, "a node that had to be killed is a failure"
     assert not [p for p in pids.values() if p and alive(p)]
@@ -234,6 +234,22 @@ def test_ctrl_c_stops_the_recorders_only_after_the_nodes_whose_steps_they_record
     stopped = {line.split()[1]: float(line.split()[-1]) for line in rest.splitlines() if " stopped at " in line}
     assert set(stopped) == {"recorder", "slow"}, out + rest
     assert stopped["recorder"] >= stopped["slow"], f"the recorder stopped first: {stopped}"
+    assert proc.returncode == 0, rest
+
+
+def test_every_node_has_10_s_after_ctrl_c_before_sigterm_even_when_the_recorders_stop_at_once(tmp_path):
+    """A trainer saving its checkpoint and plotting on a loaded machine may take over 5 s: the recorders'
+    SIGINT (5 s after the first, as it still runs) does not bring its SIGTERM forward."""
+    proc = launch(tmp_path, {"name": "patient", "nodes": [stub("recorder"), stub("patient")]})
+    out, end = "", time.monotonic() + 30
+    while not ("recorder up" in out and "patient up" in out) and time.monotonic() < end:
+        out += proc.stdout.readline()
+    start = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    rest, _ = proc.communicate(timeout=30)
+    stopped = {line.split()[1]: float(line.split()[-1]) for line in rest.splitlines() if " stopped at " in line}
+    assert set(stopped) == {"recorder", "patient"} and "SIGTERM" not in rest, out + rest
+    assert 4 < stopped["recorder"] - start < 6.5 and stopped["patient"] - start > 6.5, f"{stopped} from {start}"
     assert proc.returncode == 0, rest
 
 

@@ -210,29 +210,39 @@ class Launcher:
             self.say(f"{signal.Signals(signum).name}: stopping every node")
         self.stop_requested = True
 
+    @staticmethod
+    def _signal(processes: list[Process], sig: signal.Signals) -> None:
+        for proc in processes:
+            try:
+                os.killpg(proc.popen.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    @staticmethod
+    def _wait(processes: list[Process], until: float) -> None:
+        while time.monotonic() < until and any(p.popen.poll() is None for p in processes):
+            time.sleep(0.05)
+
     def shutdown(self) -> None:
-        """SIGINT to every process but the recorders' and, once those have ended (or after SIGINT_GRACE), to
-        the recorders: a step made while a bag was closing would be lost from it. Then SIGTERM
-        SIGINT_GRACE after the recorders' SIGINT, SIGKILL after SIGTERM_GRACE to whatever still runs;
-        waits for all."""
-        waves = ((signal.SIGINT, SIGINT_GRACE, lambda p: not p.records), (signal.SIGINT, SIGINT_GRACE, lambda p: p.records),
-                 (signal.SIGTERM, SIGTERM_GRACE, None), (signal.SIGKILL, 5.0, None))
-        for sig, grace, which in waves:
+        """SIGINT to every process but the recorders' and, once those have ended (or SIGINT_GRACE after), to
+        the recorders: a step made while a bag was closing would be lost from it. SIGTERM to whatever still
+        runs SIGINT_GRACE after the recorders' SIGINT (every process has 2 × SIGINT_GRACE after the first
+        SIGINT: a trainer saving its checkpoint is not cut short because the recorders stopped quickly),
+        SIGKILL SIGTERM_GRACE after that; waits for all."""
+        first = time.monotonic()
+        others = [p for p in self._running() if not p.records]
+        self._signal(others, signal.SIGINT)
+        self._wait(others, first + SIGINT_GRACE)
+        self._signal([p for p in self._running() if p.records], signal.SIGINT)
+        self._wait(self._running(), time.monotonic() + SIGINT_GRACE)
+        for sig, grace in ((signal.SIGTERM, SIGTERM_GRACE), (signal.SIGKILL, 5.0)):
             running = self._running()
             if not running:
                 break
-            if sig != signal.SIGINT:
-                self.say(f"{', '.join(p.label for p in running)} still running: {sig.name}")
-                self.exit_code = self.exit_code or 1
-            targets = [p for p in running if which is None or which(p)]
-            for proc in targets:
-                try:
-                    os.killpg(proc.popen.pid, sig)
-                except ProcessLookupError:
-                    pass
-            end = time.monotonic() + grace
-            while time.monotonic() < end and any(p.popen.poll() is None for p in targets):
-                time.sleep(0.05)
+            self.say(f"{', '.join(p.label for p in running)} still running: {sig.name}")
+            self.exit_code = self.exit_code or 1
+            self._signal(running, sig)
+            self._wait(running, time.monotonic() + grace)
         for proc in self.processes:
             if proc.popen is not None:
                 code = proc.popen.wait()
