@@ -40,7 +40,8 @@ class ActiveAtariEnv(gym.Env):
     Episode end: terminated at game over (and at a lost life with `terminal_on_life_loss`); truncated
     after `max_frames` emulator frames of one game.
     Info: "raw_reward" (the score change), "lives", "position", "frame_number"; for a game with a RAM map
-    (`atari_objects`: Boxing, Pong, Breakout) "in_view": {object: whether the crop shows it}.
+    (`atari_objects`: Boxing, Pong, Breakout) "in_view": {object: whether the crop shows it} and
+    "in_view_best": {object: whether a cell of the grid would (the oracle's view: the best cell per frame)}.
     """
 
     metadata = {"render_modes": ["rgb_array"]}
@@ -175,10 +176,13 @@ class ActiveAtariEnv(gym.Env):
         return self._observation(), reward, terminated, truncated, info
 
     def _objects(self, info: dict) -> None:
-        """info["in_view"]: which of the game's objects the crop shows now (games with a RAM map only)."""
+        """info["in_view"]: which of the game's objects the crop shows now, and info["in_view_best"]: which the
+        best cell for each would (games with a RAM map only)."""
         boxes = object_boxes(self.config.game, self.ale.getRAM())
         if boxes is not None:
             info["in_view"] = {name: in_view(box, self.position, self.grid) for name, box in boxes.items()}
+            info["in_view_best"] = {name: any(in_view(box, cell, self.grid) for cell in self.grid.positions)
+                                    for name, box in boxes.items()}
 
     def render(self) -> np.ndarray:
         """The emulator's RGB screen (210x160), for videos."""

@@ -27,9 +27,10 @@ def pytest_collection_modifyitems(items) -> None:
 def pytest_configure(config) -> None:
     """On one of several xdist workers, this worker's tests and the node processes they start take its share
     of the cores (OpenMP and BLAS threads), not every core each: threads that outnumber the cores spin."""
-    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
-    if workers > 1:
-        share = str(max(1, len(os.sched_getaffinity(0)) // workers))
+    if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:
+        from hardware import cores_of_this_worker
+
+        share = str(cores_of_this_worker())
         for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
             os.environ.setdefault(name, share)
         import torch

@@ -2,8 +2,15 @@
 from __future__ import annotations
 
 import functools
+import os
 
 import pytest
+
+
+def cores_of_this_worker() -> int:
+    """The CPU cores one test process may use: all of them, or under `make test`'s pytest-xdist workers its
+    share (at least one)."""
+    return max(1, len(os.sched_getaffinity(0)) // int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))
 
 
 @functools.cache

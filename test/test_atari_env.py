@@ -93,7 +93,8 @@ def test_the_paper_profiles_observation_is_the_last_four_frames_cut_at_the_newes
     ("breakout", {"player": (200, 72, 72), "ball": (200, 72, 72)})])
 def test_the_ram_maps_put_each_object_where_ale_py_draws_it_and_the_crop_shows_it_when_half_of_it_is_inside(game, colours):
     """OCAtari's RAM maps checked against ale-py's screens: on every sampled frame of random play, an object's
-    box holds its own colour (the boxers are outlines: about half of their box)."""
+    box holds its own colour (the boxers are outlines: about half of their box); the oracle's best cell shows
+    every object on the screen."""
     from sim_bridge.atari_objects import in_view, object_boxes
 
     env = ActiveAtariEnv(AtariConfig(game=game, fovea=30, terminal_on_life_loss=False), seed=1)
@@ -109,6 +110,9 @@ def test_the_ram_maps_put_each_object_where_ale_py_draws_it_and_the_crop_shows_i
                 x, y, w, h = box
                 found[name].append((screen[max(y, 0):y + h, max(x, 0):x + w] == colours[name]).all(axis=2).mean())
                 assert info["in_view"][name] == in_view(box, info["position"], env.grid)
+            # the oracle's best cell: at fovea 30 the cells overlap by 12 px, so a box up to 12 frame px on one
+            # axis and 24 on the other (every object here) has half of it inside one of them
+            assert info["in_view_best"][name] == (box is not None), (name, box)
         if terminated or truncated:
             env.reset()
     for name, shares in found.items():

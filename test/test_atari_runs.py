@@ -25,7 +25,7 @@ def test_sugarl_atari_trains_evaluates_and_summarises_each_method_with_its_views
     from sim_bridge.backends import atari_runs as atari
 
     out = tmp_path / "atari"
-    for method in ("sugarl", "raster", "static_upper_left"):
+    for method in ("sugarl", "raster", "static_upper_left", "look"):
         assert atari.main(["train", "--game", "boxing", "--method", method, "--steps", "300", "--eval-episodes", "1",
                            "--out", str(out), "--quiet"]) == 0
     runs = {m: out / "boxing" / "fovea50" / m / "seed_0" for m in ("sugarl", "raster", "static_upper_left")}
@@ -36,6 +36,11 @@ def test_sugarl_atari_trains_evaluates_and_summarises_each_method_with_its_views
     updates = (runs["sugarl"] / "updates.csv").read_text().splitlines()
     assert "inverse_heldout_error" in updates[0] and "td_loss" in updates[0]
     evals = {m: json.loads((p / "eval.json").read_text()) for m, p in runs.items()}
+    look = json.loads((out / "boxing" / "fovea50" / "look" / "seed_0" / "eval.json").read_text())
+    for view in (look, look["random_view"]):   # the diagnostic's views: what they showed, and the best cell's
+        assert len(view["object_in_view_per_game"]) == 1 and view["object_in_view_best_per_game"][0]["player"] == 1.0
+        assert 0 <= view["object_in_view_per_game"][0]["player"] <= 1 and set(view["object_in_view"]) == {"player", "opponent"}
+    assert look["option_kl_from_uniform"] != look["random_view"]["option_kl_from_uniform"]
     assert evals["sugarl"]["lengths"][0] > 1000   # a whole game of Boxing (2 minutes of play)
     raster = evals["raster"]
     assert max(raster["option_frequencies"]) - min(raster["option_frequencies"]) <= 1 / raster["lengths"][0] + 1e-9
@@ -215,3 +220,58 @@ def test_summary_normalises_by_the_dqn_full_runs_of_the_same_budget_and_names_a_
     (atari.run_dir(tmp_path, "boxing", 30, 0, "sugarl", 0) / "config.json").write_text(json.dumps({"steps": 5000}))
     table = atari.summary(tmp_path, echo=False)["fovea30"]
     assert "dqn_games" not in table["sugarl"] and "several budgets" in table["sugarl"]["dqn_missing"]["boxing"]
+
+
+def test_the_look_diagnostic_compares_the_learned_crop_with_a_random_view_and_the_oracle_per_game(tmp_path):
+    """The 2D learning-to-look table: per game, the player's in-view share through the learned crop, the random
+    view and the oracle's best cell (each evaluation game a sample), and the goal: >= 2 x random and >= random
+    + (oracle - random) / 2."""
+    from sim_bridge.backends import atari_runs as atari
+    from sugarl_ros.core.stats import iqm
+
+    shares = {"boxing": ([[0.9, 0.8], [0.7, 0.6], [0.95, 0.85]], 0.2), "pong": ([[0.3, 0.3], [0.4, 0.2], [0.3, 0.35]], 0.2)}
+    for game, (learned, random) in shares.items():
+        for seed, games in enumerate(learned):
+            run = atari.run_dir(tmp_path, game, 30, 0, "look", seed, "paper")
+            run.mkdir(parents=True)
+            per_game = [{"player": v, "opponent": 0.5} for v in games]
+            (run / "eval.json").write_text(json.dumps({
+                "mean_return": 0.0, "returns": [0.0, 0.0], "lengths": [100, 100], "option_frequencies": [1 / 16] * 16,
+                "option_kl_from_uniform": 0.1, "object_in_view": {"player": float(np.mean(games)), "opponent": 0.5},
+                "object_in_view_per_game": per_game, "object_in_view_best_per_game": [{"player": 1.0, "opponent": 1.0}] * 2,
+                "random_view": {"object_in_view_per_game": [{"player": random, "opponent": 0.1}] * 2}}))
+    atari.summary(tmp_path, echo=False)
+    goals = json.loads((tmp_path / "look.json").read_text())["fovea30_paper"]
+    boxing, pong = goals["boxing"], goals["pong"]
+    assert boxing["learned"]["iqm"] == pytest.approx(iqm([0.9, 0.8, 0.7, 0.6, 0.95, 0.85]))
+    assert boxing["learned"]["per_seed"] == pytest.approx([0.85, 0.65, 0.9])
+    assert boxing["random view"]["iqm"] == pytest.approx(0.2) and boxing["oracle"]["iqm"] == pytest.approx(1.0)
+    assert boxing["needed"] == pytest.approx(0.6) and boxing["met"]   # random + (1 - 0.2) / 2 > 2 x 0.2
+    assert pong["learned"]["iqm"] == pytest.approx(0.3125) and not pong["met"]   # above 2 x random, not halfway
+    assert boxing["learned"]["others"] == {"opponent": 0.5} and boxing["random view"]["others"] == {"opponent": pytest.approx(0.1)}
+    text = (tmp_path / "summary.md").read_text()
+    assert "### Learning to look, fovea30_paper" in text
+    assert next(line for line in text.splitlines() if line.startswith("| pong |")).split(" | ")[6] == "no"
+
+
+def test_a_sweep_keeps_finished_runs_resumes_checkpointed_ones_and_starts_the_rest(tmp_path, monkeypatch, capsys):
+    """A stopped sweep goes on where it was: each (game, method, seed) with an eval.json is kept, one with only
+    a checkpoint continues from it, the others start; the summary comes last."""
+    from sim_bridge.backends import atari_runs as atari
+
+    def run(game, method, seed):
+        return atari.run_dir(tmp_path, game, 30, 0, method, seed, "paper")
+    done, stopped = run("pong", "look", 0), run("pong", "look", 1)
+    done.mkdir(parents=True)
+    (done / "eval.json").write_text("{}")
+    stopped.mkdir(parents=True)
+    (stopped / "agent.pt").write_bytes(b"")
+    calls = []
+    monkeypatch.setattr(atari, "train", lambda args: calls.append((args.game, args.method, args.seed, args.resume, args.steps)))
+    monkeypatch.setattr(atari, "summary", lambda out: calls.append(("summary", out)))
+    assert atari.main(["sweep", "--games", "pong", "boxing", "--methods", "look", "--seeds", "0", "1", "--fovea", "30",
+                       "--profile", "paper", "--steps", "1000", "--out", str(tmp_path)]) == 0
+    assert calls == [("pong", "look", 1, True, 1000), ("boxing", "look", 0, False, 1000), ("boxing", "look", 1, False, 1000),
+                     ("summary", tmp_path)]
+    out = capsys.readouterr().out
+    assert "1/4 pong look seed 0: done" in out and "2/4 pong look seed 1: resuming" in out

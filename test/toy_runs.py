@@ -247,11 +247,11 @@ def in_processes(function, argument_lists: list[tuple]) -> list:
     """function(*args) for each tuple, side by side in spawned processes (as many as the CPU cores, or this
     pytest-xdist worker's share of them): the seeds of a learning test pooled in the time of fewer."""
     import multiprocessing
-    import os
     from concurrent.futures import ProcessPoolExecutor
 
-    share = len(os.sched_getaffinity(0)) // int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
-    workers = max(1, min(len(argument_lists), share))
+    from hardware import cores_of_this_worker
+
+    workers = min(len(argument_lists), cores_of_this_worker())
     with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         return list(pool.map(function, *zip(*argument_lists)))
 

@@ -1,4 +1,4 @@
-"""`sugarl-atari train | eval | summary`: SUGARL-DQN, SUGARL-SAC and their baselines on active-vision Atari, without ROS (the
+"""`sugarl-atari train | sweep | eval | summary`: SUGARL-DQN, SUGARL-SAC and their baselines on active-vision Atari, without ROS (the
 atari backend's protocol: `sugarl_ros.core.backends.suite("atari")`).
 
 `train` runs one (game, method, seed) in the gymnasium env directly (the same env, agent, PVM and replay
@@ -36,6 +36,10 @@ starts at 8%, epsilon reaches 0.01 at 10%; SUGARL-SAC: learning starts at 2%) un
 `--eps-steps` say otherwise. A SUGARL-SAC run sits in a setting of its own (`fovea<F>..._sac`), where its
 `dqn_full` run (SUGARL-SAC's agent on the whole frame) normalises its scores; `single` is SUGARL-DQN's only.
 
+`sweep --games ... --methods ... --seeds ...` trains every (game, method, seed) of the grid with `train`'s
+options, then writes the summary: a run with its eval.json is kept, one with only a checkpoint resumed, the
+others started, so a stopped sweep (or its OUT copied to another machine) goes on where it was.
+
 `eval CHECKPOINT ...` (also what `sugarl-eval` runs for a SUGARL-DQN checkpoint, e.g. the trainer's
 `runs/atari_boxing/checkpoints/agent.pt`) plays greedy whole games with each checkpoint's motor policy
 and each view: its own sensory head (`learned`) and the scripted random, raster and static views, and
@@ -48,7 +52,9 @@ random), dqn_full the IQM of the setting's whole-frame runs; a game where dqn_fu
 random is left out and named), human-normalised scores ((score - random) / (human - random), the
 standard Atari reference scores) and their interquartile mean over runs x games with a stratified-
 bootstrap 95% CI (rliable), the sensory histograms' KL from uniform; and per game `<game>/<setting>/gaze.png`:
-each method's heat map of observed pixels over its sensory-option histogram.
+each method's heat map of observed pixels over its sensory-option histogram; and `look.json` with its
+table in summary.md, the 2D learning-to-look diagnostic of the `look` runs (`look_goals`: the player's
+in-view share through the learned crop against a random view and the oracle's best cell, and the goal).
 """
 from __future__ import annotations
 
@@ -216,14 +222,17 @@ def evaluate(agent: FovealAgent, env_config: AtariConfig, episodes: int, seed: i
     freq, kl = option_histogram(options, agent.grid.options)
     return {"returns": [g["return"] for g in games], "mean_return": float(np.mean([g["return"] for g in games])),
             "lengths": [g["steps"] for g in games], "option_frequencies": freq.tolist(), "option_kl_from_uniform": kl,
-            "object_in_view": in_view_fractions(games), "seen": np.sum([g["seen"] for g in games], axis=0)}
+            "object_in_view": in_view_fractions(games), "object_in_view_best": in_view_fractions(games, "in_view_best"),
+            "object_in_view_per_game": [in_view_fractions([g]) for g in games],
+            "object_in_view_best_per_game": [in_view_fractions([g], "in_view_best") for g in games],
+            "seen": np.sum([g["seen"] for g in games], axis=0)}
 
 
-def in_view_fractions(games: list[dict]) -> dict[str, float]:
+def in_view_fractions(games: list[dict], key: str = "in_view") -> dict[str, float]:
     """The share of the games' steps whose crop showed each object (`atari_objects`: player, ball, opponent;
-    none for a game without a RAM map)."""
+    none for a game without a RAM map); key "in_view_best": whose best cell would have (the oracle's)."""
     steps = max(1, sum(g["steps"] for g in games))
-    return {name: sum(g["in_view"].get(name, 0) for g in games) / steps for name in sorted({k for g in games for k in g["in_view"]})}
+    return {name: sum(g[key].get(name, 0) for g in games) / steps for name in sorted({k for g in games for k in g[key]})}
 
 
 def train(args: argparse.Namespace) -> Path:
@@ -287,6 +296,9 @@ def train(args: argparse.Namespace) -> Path:
     agent.save(out / "agent.pt")
     result = evaluate(agent, env_config, args.eval_episodes, args.seed)
     np.save(out / "seen.npy", result.pop("seen"))
+    if args.method == "look":   # the diagnostic's baseline: the same random game actions through a random view
+        baseline = evaluate(agent, view_setup(agent, "random", args.periphery), args.eval_episodes, args.seed)
+        result["random_view"] = {k: v for k, v in baseline.items() if k != "seen"}
     (out / "eval.json").write_text(json.dumps(result, indent=1))
     print(f"[atari] {args.game} {args.method} seed {args.seed}: eval return {result['mean_return']:.1f} over "
           f"{args.eval_episodes} games; sensory KL from uniform {result['option_kl_from_uniform']:.3f}; {out}")
@@ -352,6 +364,58 @@ def in_view_cell(row: dict, games: list[str]) -> str:
     return " ; ".join("/".join(share(g, name) for name in OBJECT_NAMES) for g in games)
 
 
+LOOK_VIEWS = {"learned": ("object_in_view_per_game", None), "random view": ("object_in_view_per_game", "random_view"),
+              "oracle": ("object_in_view_best_per_game", None)}   # a look row's views: eval.json key, and where
+
+
+def look_goals(runs: dict) -> dict:
+    """The 2D learning-to-look diagnostic (`look` runs: random game actions, the crop trained by r_sugarl
+    alone), per setting and game: the share of evaluation steps whose crop shows the player through the
+    learned crop, a random view (the same random actions) and the oracle's best cell per frame, as the IQM
+    over the seeds' evaluation games (each game a sample, the seeds' kept apart) with a stratified-bootstrap
+    95% CI, the per-seed means, the ball's and opponent's shares, and the goal: learned >= 2 x random and
+    >= random + (oracle - random) / 2."""
+    goals: dict = {}
+    for (setting, method, game), seeds in sorted(runs.items()):
+        evals = {s: e for s, e in sorted(seeds.items()) if "random_view" in e and e.get("object_in_view_per_game")}
+        if method != "look" or not evals or "player" not in next(iter(evals.values()))["object_in_view"]:
+            continue
+        row: dict = {"seeds": list(evals)}
+        for view, (key, inside) in LOOK_VIEWS.items():
+            per_game = {s: (e[inside] if inside else e)[key] for s, e in evals.items()}
+            player = [g["player"] for games in per_game.values() for g in games]
+            point, ci = iqm_ci(player)
+            row[view] = {"iqm": point, "ci95": ci, "per_seed": [float(np.mean([g["player"] for g in games]))
+                                                                 for games in per_game.values()],
+                         "others": {name: float(np.mean([g[name] for games in per_game.values() for g in games]))
+                                    for name in OBJECT_NAMES if name != "player" and name in per_game[row["seeds"][0]][0]}}
+        random, oracle = row["random view"]["iqm"], row["oracle"]["iqm"]
+        row["needed"] = max(2 * random, random + (oracle - random) / 2)
+        row["met"] = row["learned"]["iqm"] >= row["needed"]
+        goals.setdefault(setting, {})[game] = row
+    return goals
+
+
+def look_lines(goals: dict) -> list[str]:
+    """The look diagnostic's table per setting (`look_goals`)."""
+    lines = []
+    for setting, games in goals.items():
+        lines += [f"### Learning to look, {setting}: the player in view (random game actions, r_sugarl alone)", "",
+                  "| game | seeds | learned IQM [95% CI] (per seed) | random view | oracle (best cell) | needed | met | "
+                  "ball / opponent: learned vs random |", "|---" * 8 + "|"]
+        for game, row in games.items():
+            def view(name: str) -> str:
+                v = row[name]
+                return f"{cell(v['iqm'], v['ci95'], 2)} ({', '.join(f'{x:.2f}' for x in v['per_seed'])})"
+            others = " ; ".join(f"{name} {row['learned']['others'][name]:.2f} vs {row['random view']['others'][name]:.2f}"
+                                for name in row["learned"]["others"]) or "-"
+            lines.append(f"| {game} | {len(row['seeds'])} | {view('learned')} | {view('random view')} | {view('oracle')} | "
+                         f"{row['needed']:.2f} | {'yes' if row['met'] else 'no'} | {others} |")
+        lines += ["", "Needed: the larger of 2 x the random view's IQM and random + (oracle - random) / 2 (the "
+                  "issue's goal); each evaluation game is a sample.", ""]
+    return lines
+
+
 def summary(out: Path, echo: bool = True) -> dict:
     runs: dict[tuple[str, str, str], dict[int, dict]] = defaultdict(dict)
     for path in evaluated(out):
@@ -385,7 +449,9 @@ def summary(out: Path, echo: bool = True) -> dict:
                     row["dqn_normalised_iqm"], row["dqn_ci95"] = iqm_ci(matrix)
                     row["dqn_games"] = sorted(full)
             table.setdefault(setting, {})[method] = row
+    goals = look_goals(runs)
     (out / "summary.json").write_text(json.dumps(table, indent=1))
+    (out / "look.json").write_text(json.dumps(goals, indent=1))
     figures(out, runs)
     lines = ["# Active-vision Atari: the SUGARL agents and the baselines", "",
              "Greedy whole games after training; per-seed mean returns; the IQM over runs x games [stratified-bootstrap "
@@ -403,6 +469,7 @@ def summary(out: Path, echo: bool = True) -> dict:
             dqn = cell(row["dqn_normalised_iqm"], row["dqn_ci95"], 3) if "dqn_ci95" in row else "-"
             lines.append(f"| {method} | " + " | ".join(cells) + f" | {dqn} | {human} | {kl:.3f} | {in_view_cell(row, games)} |")
         lines += [f"No DQN-full normaliser for {game}: {why}." for game, why in unnormalised[setting].items()] + [""]
+    lines += look_lines(goals)
     (out / "summary.md").write_text("\n".join(lines))
     if echo:
         print("\n".join(lines))
@@ -578,34 +645,64 @@ def eval_main(args: argparse.Namespace, prog: str = "sugarl-atari eval") -> int:
     return 0
 
 
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of a run that `train` and `sweep` share (all but the game, method and seed)."""
+    parser.add_argument("--fovea", type=int, default=50, help="side of the foveal crop (the paper: 20, 30, 50)")
+    parser.add_argument("--periphery", type=int, default=0, help="side of the low-resolution periphery (0: none; paper: 20)")
+    parser.add_argument("--steps", type=int, default=1_000_000, help="agent steps of training (the paper: 1M)")
+    parser.add_argument("--sensory-mode", default="absolute", choices=SENSORY_MODES,
+                        help="absolute: a cell of the grid each step | relative: a move (the paper's 'rel' rows)")
+    parser.add_argument("--agent-family", default=DEFAULT_FAMILY, choices=atari_families(),
+                        help="dqn: SUGARL-DQN | sac: SUGARL-SAC (the launch configs' agent_family; its runs in a setting "
+                             "of their own, fovea<F>..._sac)")
+    parser.add_argument("--profile", default="ours", choices=PROFILES,
+                        help="paper: the paper's observation, start, moves, scoring and numerics (README: the switches); "
+                             "ours: the project's")
+    parser.add_argument("--learning-starts", type=int, default=None, help="default: the family's share of --steps "
+                        "(SUGARL-DQN 8%%, the paper's 80k of 1M; SUGARL-SAC 2%%, the reference's 20k)")
+    parser.add_argument("--eps-steps", type=int, default=None, help="default: 10%% of --steps (the paper's 100k of 1M)")
+    parser.add_argument("--eval-episodes", type=int, default=10)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (1: run one job per core)")
+    parser.add_argument("--checkpoint-every", type=int, default=25_000, help="agent steps between checkpoints (agent.pt)")
+    parser.add_argument("--out", default="runs/atari")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def sweep(args: argparse.Namespace) -> None:
+    """Every (game, method, seed) of the grid in turn, then `summary`: a run that has its eval.json is kept, one
+    with a checkpoint but none goes on from it (`--resume`), the others start. So a sweep that was stopped,
+    on this machine or after copying OUT to another, continues where it was."""
+    grid = [(g, m, s) for g in args.games for m in args.methods for s in args.seeds]
+    for k, (game, method, seed) in enumerate(grid, 1):
+        out = run_dir(Path(args.out), game, args.fovea, args.periphery, method, seed, args.profile, args.sensory_mode,
+                      args.agent_family)
+        if (out / "eval.json").exists():
+            steps = json.loads((out / "config.json").read_text()).get("steps") if (out / "config.json").exists() else None
+            print(f"[atari] {k}/{len(grid)} {game} {method} seed {seed}: done ({out}"
+                  + (f"; {steps:,} steps, not the {args.steps:,} asked: rerun it with train" if steps not in (None, args.steps) else "")
+                  + ")")
+            continue
+        resume = (out / "agent.pt").exists()
+        print(f"[atari] {k}/{len(grid)} {game} {method} seed {seed}: {'resuming' if resume else 'starting'} ({out})")
+        train(argparse.Namespace(**{**vars(args), "game": game, "method": method, "seed": seed, "resume": resume}))
+    summary(Path(args.out))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="sugarl-atari", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     t = sub.add_parser("train", help="train and evaluate one (game, method, seed)")
     t.add_argument("--game", default="boxing")
     t.add_argument("--method", default="sugarl", choices=METHODS)
-    t.add_argument("--fovea", type=int, default=50, help="side of the foveal crop (the paper: 20, 30, 50)")
-    t.add_argument("--periphery", type=int, default=0, help="side of the low-resolution periphery (0: none; paper: 20)")
-    t.add_argument("--steps", type=int, default=1_000_000, help="agent steps of training (the paper: 1M)")
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--sensory-mode", default="absolute", choices=SENSORY_MODES,
-                   help="absolute: a cell of the grid each step | relative: a move (the paper's 'rel' rows)")
-    t.add_argument("--agent-family", default=DEFAULT_FAMILY, choices=atari_families(),
-                   help="dqn: SUGARL-DQN | sac: SUGARL-SAC (the launch configs' agent_family; its runs in a setting "
-                        "of their own, fovea<F>..._sac)")
-    t.add_argument("--profile", default="ours", choices=PROFILES,
-                   help="paper: the paper's observation, start, moves, scoring and numerics (README: the switches); "
-                        "ours: the project's")
-    t.add_argument("--learning-starts", type=int, default=None, help="default: the family's share of --steps "
-                   "(SUGARL-DQN 8%%, the paper's 80k of 1M; SUGARL-SAC 2%%, the reference's 20k)")
-    t.add_argument("--eps-steps", type=int, default=None, help="default: 10%% of --steps (the paper's 100k of 1M)")
-    t.add_argument("--eval-episodes", type=int, default=10)
-    t.add_argument("--threads", type=int, default=1, help="torch threads (1: run one job per core)")
-    t.add_argument("--checkpoint-every", type=int, default=25_000, help="agent steps between checkpoints (agent.pt)")
+    add_run_arguments(t)
     t.add_argument("--resume", action="store_true",
                    help="continue the run's checkpoint (the replay refills); without it a rerun is a fresh run")
-    t.add_argument("--out", default="runs/atari")
-    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    w = sub.add_parser("sweep", help="every (game, method, seed) of a grid, kept, resumed or started; then the summary")
+    w.add_argument("--games", nargs="+", default=["boxing"])
+    w.add_argument("--methods", nargs="+", default=["sugarl"], choices=METHODS)
+    w.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    add_run_arguments(w)
     s = sub.add_parser("summary", help="IQM tables of every evaluated run under OUT")
     s.add_argument("out", nargs="?", default="runs/atari")
     e = sub.add_parser("eval", help="a checkpoint's greedy games with its own view and the scripted ones")
@@ -614,6 +711,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "train":
             train(args)
+        elif args.command == "sweep":
+            sweep(args)
         elif args.command == "eval":
             return eval_main(args)
         else:

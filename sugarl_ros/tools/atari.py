@@ -1,5 +1,5 @@
-"""`sugarl-atari`: the atari backend's runs without ROS (train, evaluate and summarise a grid of SUGARL-DQN
-runs; `sugarl-atari --help`). The command lives with its backend (`backends.suite("atari")`); this is its
+"""`sugarl-atari`: the atari backend's runs without ROS (train, sweep, evaluate and summarise a grid of
+SUGARL-DQN and SUGARL-SAC runs; `sugarl-atari --help`). The command lives with its backend (`backends.suite("atari")`); this is its
 entry point, as it was before the backend had a module of its own."""
 from __future__ import annotations
 

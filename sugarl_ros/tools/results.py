@@ -438,10 +438,10 @@ PVM_NOTE = {"ours": "Profile ours: the PVM stacks the last 4 canvases, each crop
 
 def atari_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
     """The SUGARL agents (SUGARL-DQN, SUGARL-SAC) against the baselines on active-vision Atari: every
-    `sugarl-atari train` run under
-    `runs/atari/` (its summary: returns per seed, human-normalised IQM with CIs, KL, gaze maps), the budget
-    against the paper's, the held-out inverse error against the blind guess at the end of training, and
-    the plain statement of which method scored best."""
+    `sugarl-atari train` run under `runs/atari/` (its summary: returns per seed, DQN-full- and
+    human-normalised IQM with CIs, KL, gaze maps), the budget against the paper's, the held-out inverse
+    error against the blind guess at the end of training, the plain statement of which method scored
+    best, and the 2D learning-to-look table of the `look` runs."""
     suite = backends.suite("atari")   # the atari backend's runs without ROS (sugarl-atari)
     lines += ["## (d) Active-vision Atari: the SUGARL agents against a random view and a raster scan (`sugarl-atari`)", ""]
     folder = runs.parent / "atari"
@@ -518,6 +518,10 @@ def atari_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
             if gaze.exists():
                 shutil.copyfile(gaze, target / f"{g}_{setting}_gaze.png")
                 lines += [f"![where each method looked in {g}](results/atari/{g}_{setting}_gaze.png)", ""]
+    looks = folder / "look.json"   # the 2D learning-to-look diagnostic, where `look` runs were made
+    if looks.exists():
+        shutil.copyfile(looks, target / "look.json")
+        lines += suite.look_lines(json.loads(looks.read_text()))
 
 
 def episode_length(method_dir: Path) -> str:

@@ -519,7 +519,8 @@ def run(env, agent: SugarlDqnAgent, steps: int, replay: ReplayBuffer | None = No
     finished episode (in training a lost life ends one): steps, return (the game's score over it,
     info["raw_reward"]), the sensory options taken, `seen`, how often each pixel was inside the crop
     (frame, frame) int, and `in_view`, on how many steps the crop showed each of the game's objects
-    (info["in_view"]; empty for a game without a RAM map). `on_episode(record)` and
+    (info["in_view"]; empty for a game without a RAM map), `in_view_best` on how many the best cell would have
+    (info["in_view_best"]: the oracle's). `on_episode(record)` and
     `on_update(metrics)` are called as they come; `stop_after` ends the loop after that many episodes."""
     pvm = PVMBuffer(agent.cfg.frame_stack, agent.cfg.pvm_mode)
     episodes: list[dict] = []
@@ -532,7 +533,7 @@ def run(env, agent: SugarlDqnAgent, steps: int, replay: ReplayBuffer | None = No
             if replay is not None:
                 replay.add_first(canvas, key=f"{agent.seed}/{len(episodes)}")
             record = {"steps": 0, "return": 0.0, "options": [], "seen": agent.grid.seen(obs["position"]).astype(np.int64),
-                      "in_view": {}}
+                      "in_view": {}, "in_view_best": {}}
         motor, sensory = agent.act(pvm.observation(), explore=explore, episode_step=record["steps"])
         obs, reward, terminated, truncated, info = env.step({"motor": motor, "sensory": sensory})
         canvas = env.canvas(obs)
@@ -541,8 +542,9 @@ def run(env, agent: SugarlDqnAgent, steps: int, replay: ReplayBuffer | None = No
         record["return"] += float(info.get("raw_reward", reward))
         record["options"].append(sensory)
         record["seen"] += agent.grid.seen(obs["position"])
-        for name, shown in info.get("in_view", {}).items():   # steps whose crop shows each object
-            record["in_view"][name] = record["in_view"].get(name, 0) + int(shown)
+        for key in ("in_view", "in_view_best"):   # steps whose crop (whose best cell) shows each object
+            for name, shown in info.get(key, {}).items():
+                record[key][name] = record[key].get(name, 0) + int(shown)
         if replay is not None:
             replay.add_step(np.array([motor], np.float32), np.array([sensory], np.float32), reward, canvas, terminated, truncated)
             if agent.updates_due() and len(replay) < refill:
