@@ -358,3 +358,23 @@ def test_checkpoints_written_before_the_registries_load_through_them_and_act_as_
     np.testing.assert_allclose(np.concatenate(family.act(fresh, obs, False, 0)), np.concatenate(want), rtol=0, atol=1e-6)
     with pytest.raises(checkpoints.CheckpointError, match="acting weights only"):
         family.load(acting, "cpu")
+
+
+def test_a_backend_with_fewer_sensory_values_than_step_infos_slots_gets_them_zero_padded_in_the_message():
+    """StepInfo's sensory_action and camera_delta have 5 slots; a backend with fewer (the line's 1, DeepMind
+    Control's 2) is zero-padded, not serialised past its array's end (rclpy takes the short array), and one
+    with more is refused by name."""
+    from types import SimpleNamespace
+
+    from rclpy.serialization import deserialize_message
+    from sugarl_msgs.msg import StepInfo
+
+    counters = SimpleNamespace(rejected_motor_commands=0, clipped_motor_commands=0, rejected_cmd_vel=0)
+    obs = SimpleNamespace(episode_id=1, step=2, reward=0.5, terminated=False, truncated=False, success=False,
+                          motor_action=np.array([0.1, 0.2]), sensory_action=np.array([-0.75]),
+                          camera_delta=np.array([0.01, 0.02]), stamp_ns=3)
+    for _ in range(20):   # the bytes past a short array are whatever the allocator left there
+        back = deserialize_message(serialize_message(ros_io.step_info(obs, counters)), StepInfo)
+        assert list(back.sensory_action) == [-0.75, 0, 0, 0, 0] and list(back.camera_delta) == [0.01, 0.02, 0, 0, 0]
+    with pytest.raises(ValueError, match="sensory_action has 5 slots, the backend gave 6"):
+        ros_io.step_info(SimpleNamespace(**{**vars(obs), "sensory_action": np.zeros(6)}), counters)

@@ -196,10 +196,25 @@ def step_info(obs, counters) -> StepInfo:
                     motor_action=[float(v) for v in obs.motor_action] if obs.step > 0 else [],
                     rejected_motor_commands=counters.rejected_motor_commands,
                     clipped_motor_commands=counters.clipped_motor_commands, rejected_cmd_vel=counters.rejected_cmd_vel)
-    info.sensory_action = np.asarray(obs.sensory_action, np.float32)
-    info.camera_delta = np.asarray(obs.camera_delta, np.float64)
+    info.sensory_action = fixed_length(obs.sensory_action, np.float32, "sensory_action")
+    info.camera_delta = fixed_length(obs.camera_delta, np.float64, "camera_delta")
     info.header.stamp = to_time(obs.stamp_ns)
     return info
+
+
+STEP_INFO_SLOTS = 5   # StepInfo's sensory_action and camera_delta: float32[5] / float64[5]
+
+
+def fixed_length(values, dtype, field: str) -> np.ndarray:
+    """A backend's sensory values in one of StepInfo's fixed-size fields: zero-padded to its 5 slots (rclpy
+    takes a shorter array and serialises memory past its end; a learner reads the first `sensory_dim`);
+    ValueError for more than 5."""
+    values = np.asarray(values, dtype).ravel()
+    if values.size > STEP_INFO_SLOTS:
+        raise ValueError(f"sim/step_info {field} has {STEP_INFO_SLOTS} slots, the backend gave {values.size} values")
+    out = np.zeros(STEP_INFO_SLOTS, dtype)
+    out[: values.size] = values
+    return out
 
 
 def pvm_observation(fused: np.ndarray, mode: str, valid: list[bool], poses: list[np.ndarray], stamps: list[int],
