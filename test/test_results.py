@@ -108,3 +108,39 @@ def test_a_section_whose_runs_are_absent_keeps_its_text_and_the_others_regenerat
     assert second[second.index("## (b)"):second.index("## (c)")] == lift
     shutil.rmtree(tmp_path / "runs" / "look")                               # nothing here: the document stays
     assert write(tmp_path / "runs", doc).read_text() == second
+
+
+def _atari_run(runs, game: str, fovea: int, method: str, seed: int, profile: str, evaluation: dict) -> None:
+    from sim_bridge.backends import atari_runs as atari
+
+    run = atari.run_dir(runs / "atari", game, fovea, 0, method, seed, profile)
+    run.mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"env": {"fovea": fovea, "periphery": 0}, "steps": 100, "profile": profile,
+                                                 "agent": {"learning_starts": 8, "eps_steps": 10}}))
+    (run / "eval.json").write_text(json.dumps({"returns": [1.0], "lengths": [50], "option_frequencies": [1 / 16] * 16,
+                                               "option_kl_from_uniform": 0.0, **evaluation}))
+
+
+def test_section_d_regenerates_the_settings_whose_runs_are_here_and_keeps_the_others_tables(tmp_path):
+    """The Atari section, per setting: a table whose runs are gone stays as generated, the settings run now
+    are regenerated beside it, and the look diagnostic's runs are in its own table, not among the scores."""
+    doc = tmp_path / "docs" / "results.md"
+    for seed in (0, 1):
+        _atari_run(tmp_path / "runs", "boxing", 50, "sugarl", seed, "ours", {"mean_return": 3.0 + seed})
+    first = write(tmp_path / "runs" / "results", doc).read_text()
+    assert "### boxing, fovea 50, no periphery, SUGARL-DQN" in first and "| sugarl | 3.5 (3.0, 4.0) |" in first
+    shutil.rmtree(tmp_path / "runs" / "atari")
+    share = [{"player": 0.5, "opponent": 0.2}]
+    for seed in (0, 1):
+        _atari_run(tmp_path / "runs", "boxing", 30, "look", seed, "paper", {
+            "mean_return": -5.0, "object_in_view": share[0], "object_in_view_per_game": share,
+            "object_in_view_best_per_game": [{"player": 1.0, "opponent": 1.0}],
+            "random_view": {"object_in_view_per_game": [{"player": 0.2, "opponent": 0.2}]}})
+    second = write(tmp_path / "runs" / "results", doc).read_text()
+    section = second[second.index("## (d)"):]
+    assert "| sugarl | 3.5 (3.0, 4.0) |" in section, "the fovea 50 table, whose runs are gone, is kept"
+    assert "### Learning to look, fovea30_paper" in section and "| boxing | 2 | 0.50 [0.50, 0.50] (0.50, 0.50) |" in section
+    assert "| look |" not in section, "a diagnostic that plays random game actions is not scored"
+    assert json.loads((tmp_path / "docs" / "results" / "atari" / "summary.json").read_text())["fovea50"]["sugarl"]["runs"] == 2
+    shutil.rmtree(tmp_path / "runs" / "atari")
+    assert write(tmp_path / "runs" / "results", doc).read_text() == second

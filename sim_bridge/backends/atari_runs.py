@@ -82,6 +82,7 @@ from sugarl_ros.core.runs import set_aside
 from sugarl_ros.core.plots import gaze_figure
 from sugarl_ros.core.stats import cell, iqm, iqm_ci
 
+DIAGNOSTICS = ("look",)   # methods that play no game (random game actions): in look.json's table, not the scores'
 METHODS = ("sugarl", "sugarl_info", "random", "raster", "static_center", "static_upper_left", "static_bottom_right",
            "single", "no_sugarl", "periphery", "dqn_full", "look")
 PERIPHERY = 20   # the periphery-only baseline's low-resolution frame (the paper's), where a run has none
@@ -432,7 +433,7 @@ def summary(out: Path, echo: bool = True) -> dict:
         games = sorted({g for s, _, g in runs if s == setting})
         known = all(g in REFERENCE_SCORES for g in games)
         full, unnormalised[setting] = dqn_normalisers(runs, setting, games) if known else ({}, {})
-        for method in sorted({m for s, m, _ in runs if s == setting}, key=METHODS.index):
+        for method in sorted({m for s, m, _ in runs if s == setting and m not in DIAGNOSTICS}, key=METHODS.index):
             cells = {g: runs.get((setting, method, g), {}) for g in games}
             seeds = sorted(set.intersection(*(set(c) for c in cells.values())))
             row = {"games": {g: {"seeds": {s: cells[g][s]["mean_return"] for s in sorted(cells[g])},
