@@ -189,8 +189,12 @@ def test_a_bags_crops_must_follow_the_views_options_and_a_short_sensory_action_i
 
     start, cell_5, cell_12 = [-1, 17, 17, 0, 0], [5, *grid.positions[5], 0, 0], [12, *grid.positions[12], 0, 0]
     check_fit(Episodes(tmp_path, [episode(start, cell_5, cell_12)]), fit)   # each crop where its option puts it
-    with pytest.raises(BagError, match=r"stamp 3000 ns option 12 took the crop to \[0, 0\]"):
+    with pytest.raises(BagError, match=r"stamp 3000 ns option 12 took the crop to \[0, 0\], where the agent's view "
+                                       r"\(absolute, fovea 50 of 84, 4x4 cells\) puts it at \[34, 0\]"):
         check_fit(Episodes(tmp_path, [episode(start, cell_5, [12, 0, 0, 0, 0])]), fit)
+    grid_moves = FoveaGrid(84, 50, "relative", moves="grid")   # named by its moves (move_pixels is not used there)
+    assert grid_moves.describe() == "relative, fovea 50 of 84, 4x4 cells, stay or a move to one of the 4 neighbouring cells"
+    assert FoveaGrid(84, 30, "relative").describe() == "relative, fovea 30 of 84, 4x4 cells, stay or 8 compass moves of 10 px"
     for short, stamp in ((2, 3000), (0, 1000)):   # the short one named, also where it is the previous step's
         sensory = [start, cell_5, cell_12]
         sensory[short] = [sensory[short][0]]

@@ -71,6 +71,15 @@ class FoveaGrid:
         reads (and a checkpoint written before the start view was kept holds none)."""
         return isinstance(other, FoveaGrid) and dataclasses.replace(self, start_view=other.start_view) == other
 
+    def describe(self) -> str:
+        """The view in words, for errors: its mode, crop, grid and (relative mode) moves."""
+        text = f"{self.mode}, fovea {self.fovea} of {self.frame}, {self.cells}x{self.cells} cells"
+        if self.mode == "absolute":
+            return text
+        if self.moves == "compass":
+            return text + f", stay or 8 compass moves of {self.move_pixels} px"
+        return text + (", stay or " if self.moves == "grid" else ", ") + "a move to one of the 4 neighbouring cells"
+
     @property
     def span(self) -> int:
         """The largest row (or column) of a crop's top-left pixel."""

@@ -353,8 +353,8 @@ def _check_view(episodes: Episodes, view: FoveaGrid) -> None:
                                f"view ({view.mode}, {view.options} options): {exc}") from None
             if not np.array_equal(expected, here):
                 raise BagError(f"bag {episodes.bag}: at stamp {obs.stamp} ns option {int(option)} took the crop to "
-                               f"{here.tolist()}, where the agent's view ({view.mode}, fovea {view.fovea}, {view.cells} "
-                               f"cells, {view.move_pixels}-pixel moves) puts it at {expected.tolist()} (a bag of another view?)")
+                               f"{here.tolist()}, where the agent's view ({view.describe()}) puts it at "
+                               f"{expected.tolist()} (a bag of another view?)")
 
 
 def fill_replay(replay, episodes: Episodes) -> int:
