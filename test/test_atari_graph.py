@@ -174,7 +174,7 @@ def test_a_bag_of_another_game_view_or_agent_family_is_named_and_skipped(boxing_
     for atari, reason, old_reason in (
             ({"game": "pong"}, "task boxing (given: pong)", "is not one of the game's 6 actions (a bag of another game?)"),
             ({"sensory_mode": "relative"}, "sensory Discrete(n=16) (given: Discrete(n=9))", "the agent's view (relative"),
-            ({"fovea": 30}, "(given: FoveaGrid(frame=84, fovea=30", "where the agent's view (absolute, fovea 30, 4 cells"),
+            ({"fovea": 30}, "(given: FoveaGrid(frame=84, fovea=30", "where the agent's view (absolute, fovea 30 of 84, 4x4 cells"),
             ({"cells": 3}, "sensory Discrete(n=16) (given: Discrete(n=9))", "the agent's view (absolute"),
             ({"grayscale": False}, "channels 1 (given: 3)", "an image of 1 channels at stamp")):
         for described in (True, False):
