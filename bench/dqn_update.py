@@ -6,7 +6,8 @@ Prints:
 - the median seconds of one `SugarlDqnAgent.update` (two held-out inverse models, Q, its target) per
   variant, and its ratio to the default (bf16 convolutions, fused Adam): fp32, bf16 convolutions with
   the for-each Adam (the loop of element-wise kernels fused Adam replaces), bf16 convolutions without
-  r_sugarl (the no_sugarl baseline: Q alone);
+  r_sugarl (the no_sugarl baseline: Q alone), and the paper profile (fp32, one inverse model scoring its
+  own samples from its training forward, 4-channel canvases);
 - acting: median ms of one greedy `act` on a PVM observation (what the policy node does each step);
 - the env: agent steps/s of `ActiveAtariEnv` (frame skip 4, max of two screens, resize, crop) on random
   actions;
@@ -36,6 +37,7 @@ from torch.utils.flop_counter import FlopCounterMode
 import measure   # bench/measure.py: this script's folder is on sys.path
 from sim_bridge.atari_env import ActiveAtariEnv, AtariConfig
 from sugarl_ros.core.agents.dqn import SugarlDqnAgent
+from sugarl_ros.core.backends.atari import profile
 from sugarl_ros.core.agents.networks import native_bf16
 from sugarl_ros.core.config import DqnConfig
 
@@ -45,10 +47,10 @@ UPDATES_1M = 250_000   # the paper's 1M agent steps at one update per 4
 
 
 def filled(agent: SugarlDqnAgent, steps: int = 3000, episode: int = 500, seed: int = 0):
-    """The agent's replay filled with random canvases, game actions and cells."""
+    """The agent's replay filled with random canvases (of the agent's channels), game actions and cells."""
     rng = np.random.default_rng(seed)
     replay = agent.replay(seed=seed)
-    frame = lambda: rng.integers(0, 256, (84, 84, 1), dtype=np.uint8)  # noqa: E731
+    frame = lambda: rng.integers(0, 256, (84, 84, agent.channels), dtype=np.uint8)  # noqa: E731
     replay.add_first(frame())
     for t in range(steps):
         end = (t + 1) % episode == 0
@@ -59,15 +61,20 @@ def filled(agent: SugarlDqnAgent, steps: int = 3000, episode: int = 500, seed: i
     return replay
 
 
-def variants() -> dict[str, tuple[DqnConfig, bool]]:
-    """name -> (config, fused Adam)."""
+def variants() -> dict[str, tuple[DqnConfig, bool, int]]:
+    """name -> (config, fused Adam, canvas channels). The paper profile: fp32, one in-sample inverse model,
+    and canvases of the last 4 frames (4 channels) max-fused over 3 steps."""
     base = DqnConfig(learning_starts=0)
-    return {"default (bf16 convs, fused Adam)": (base, True), "fp32": (dataclasses.replace(base, bf16=False), True),
-            "bf16 convs, for-each Adam": (base, False), "bf16, no r_sugarl (Q alone)": (dataclasses.replace(base, sugarl=False), True)}
+    atari, dqn = profile("paper")
+    paper = dataclasses.replace(base, **dqn)
+    return {"default (bf16 convs, fused Adam)": (base, True, 1), "fp32": (dataclasses.replace(base, bf16=False), True, 1),
+            "bf16 convs, for-each Adam": (base, False, 1),
+            "bf16, no r_sugarl (Q alone)": (dataclasses.replace(base, sugarl=False), True, 1),
+            "paper profile (fp32, one inverse model)": (paper, True, atari["frame_history"])}
 
 
-def build(cfg: DqnConfig, fused: bool) -> SugarlDqnAgent:
-    agent = SugarlDqnAgent(18, AtariConfig().grid, 1, cfg, "boxing", "cpu", seed=0)
+def build(cfg: DqnConfig, fused: bool, channels: int = 1) -> SugarlDqnAgent:
+    agent = SugarlDqnAgent(18, AtariConfig().grid, channels, cfg, "boxing", "cpu", seed=0)
     agent.step = 10_000   # past learning_starts: every update trains Q too
     if not fused:
         agent.q_opt = torch.optim.Adam(agent.q.parameters(), lr=cfg.lr, foreach=True)
@@ -81,14 +88,15 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1: one run per core, as sugarl-atari)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    agents = {name: build(cfg, fused) for name, (cfg, fused) in variants().items()}
-    replay = filled(next(iter(agents.values())))
+    agents = {name: build(cfg, fused, channels) for name, (cfg, fused, channels) in variants().items()}
+    replays = {agent.channels: filled(agent) for agent in agents.values()}   # one replay per canvas shape
+    replay = replays[1]
     seconds = {name: [] for name in agents}
     for i in range(args.updates + 3):
-        batch = replay.sample()
+        batches = {channels: r.sample() for channels, r in replays.items()}
         for name, agent in agents.items():
             t0 = time.perf_counter()
-            agent.update(batch)
+            agent.update(batches[agent.channels])
             if i >= 3:
                 seconds[name].append(time.perf_counter() - t0)
     default = statistics.median(seconds[next(iter(agents))])

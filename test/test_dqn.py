@@ -66,6 +66,16 @@ def test_the_target_is_r_env_plus_beta_held_out_r_sugarl_plus_gamma_max_q_motor_
     freq = informed.action_freq[motor].clone()
     r_info, _ = informed.update_inverse(batch, x, nx, m)
     assert torch.allclose(r_info, (p - freq).clamp(min=0), atol=1e-6) and (r_info >= 0).all() and (r_info > 0).any()
+    # in-sample (the paper's): one model scores every sample with its own logits from before its step
+    single = small_agent(sugarl_heldout=False)
+    assert len(single.inverse) == 1
+    with torch.no_grad():
+        p_own = F.softmax(single.inverse[0](x, nx), dim=1).gather(1, m[:, None])[:, 0]
+    before = [w.clone() for w in single.inverse.parameters()]
+    r_own, own_metrics = single.update_inverse(batch, x, nx, m)
+    assert torch.allclose(r_own, -(1 - p_own), atol=1e-6)
+    assert own_metrics["inverse_own_error"] == pytest.approx(float(1 - p_own.mean()), abs=1e-6)
+    assert any(not torch.equal(w, b) for w, b in zip(single.inverse.parameters(), before))   # and it stepped
     # the loss fits Q^o(a^o) + Q^s(a^s) to it
     sensory = torch.as_tensor(batch.sensory[:, 0]).long()
     qo, qs = agent.q(x)

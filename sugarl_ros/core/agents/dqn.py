@@ -180,8 +180,9 @@ class FovealAgent:
     def update_inverse(self, batch: Batch, obs: torch.Tensor, next_obs: torch.Tensor,
                        motor: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
         """Train the inverse models (model k on fold k) and score every sample with the model that did not
-        train on it: returns r_sugarl (N,) and the training loss, the held-out error 1 - p(a) and the
-        blind guess's (the running action frequencies, which see no image) on the same samples.
+        train on it (one model without held-out scoring: the logits of its training forward, before its
+        step, as the reference's): returns r_sugarl (N,) and the training loss, the held-out error 1 - p(a)
+        and the blind guess's (the running action frequencies, which see no image) on the same samples.
 
         r_sugarl is -(1 - p(a | o, o')) (the paper's; never positive: with a lost life ending the episode, a
         short episode collects less of it), or with `sugarl_reward: information` max(0, p(a | o, o') -
@@ -196,9 +197,12 @@ class FovealAgent:
         r = torch.zeros(n, device=self.device)
         for k, mine, scored in fold_pairs(fold, crossfit):
             model = self.inverse[k]
-            if len(mine):
-                loss = loss + F.cross_entropy(model(obs[mine], next_obs[mine]), motor[mine], reduction="sum") / n
-            if len(scored):
+            logits = model(obs[mine], next_obs[mine]) if len(mine) else None
+            if logits is not None:
+                loss = loss + F.cross_entropy(logits, motor[mine], reduction="sum") / n
+            if not crossfit:   # one model trains on and scores every sample: its training forward's logits score them
+                r = sugarl_reward_discrete(logits.detach(), motor)
+            elif len(scored):
                 with torch.no_grad():
                     r[scored] = sugarl_reward_discrete(model(obs[scored], next_obs[scored]), motor[scored])
         self.inverse_opt.zero_grad(set_to_none=True)
