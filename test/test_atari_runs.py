@@ -41,6 +41,10 @@ def test_sugarl_atari_trains_evaluates_and_summarises_each_method_with_its_views
         assert len(view["object_in_view_per_game"]) == 1 and view["object_in_view_best_per_game"][0]["player"] == 1.0
         assert 0 <= view["object_in_view_per_game"][0]["player"] <= 1 and set(view["object_in_view"]) == {"player", "opponent"}
     assert look["option_kl_from_uniform"] != look["random_view"]["option_kl_from_uniform"]
+    # the random view plays the same random game actions: the same game, frame for frame (the best cell's shares)
+    assert look["random_view"]["lengths"] == look["lengths"] and look["random_view"]["returns"] == look["returns"]
+    assert look["random_view"]["object_in_view_best_per_game"] == look["object_in_view_best_per_game"]
+    assert look["train_wall_s"] > 0 and look["resumed"] is False
     assert evals["sugarl"]["lengths"][0] > 1000   # a whole game of Boxing (2 minutes of play)
     raster = evals["raster"]
     assert max(raster["option_frequencies"]) - min(raster["option_frequencies"]) <= 1 / raster["lengths"][0] + 1e-9
@@ -78,9 +82,12 @@ def test_sugarl_atari_trains_evaluates_and_summarises_each_method_with_its_views
     run = ["train", "--game", "boxing", "--method", "sugarl", "--eval-episodes", "1", "--out", str(out), "--quiet"]
     capsys.readouterr()
     assert atari.main(run + ["--steps", "400", "--resume"]) == 0
-    assert "the replay refills with 24 steps first" in capsys.readouterr().out   # learning_starts, as a fresh run
+    said = capsys.readouterr().out
+    assert "the replay refills with 24 steps first" in said   # learning_starts, as a fresh run
+    assert "its budget changes from 300 to 400 agent steps" in said
     assert load_dqn(runs["sugarl"] / "agent.pt").step == 400
-    assert json.loads((runs["sugarl"] / "config.json").read_text()) == config   # the run's own schedule
+    assert json.loads((runs["sugarl"] / "config.json").read_text()) == {**config, "steps": 400}   # its own schedule
+    assert load_dqn(runs["sugarl"] / "agent.pt").cfg.learning_starts == 24
     rows = (runs["sugarl"] / "updates.csv").read_text().splitlines()
     assert rows[0] == updates[0] and [int(r.split(",")[0]) for r in rows[1:]] == [300, 400]   # logged on, once each
     assert atari.main(run + ["--steps", "100"]) == 0
@@ -216,6 +223,15 @@ def test_summary_normalises_by_the_dqn_full_runs_of_the_same_budget_and_names_a_
     text = (tmp_path / "summary.md").read_text()
     assert "No DQN-full normaliser for pong: dqn_full -20.9 <= random -20.7." in text
     assert "| IQM (DQN-full-norm.) | IQM (human-norm.) |" in text
+    # the look diagnostic's runs in the same setting (another budget, and a game of their own) change no score
+    for game in ("boxing", "breakout"):
+        run = atari.run_dir(tmp_path, game, 30, 0, "look", 0)
+        run.mkdir(parents=True)
+        (run / "config.json").write_text(json.dumps({"steps": 777}))
+        (run / "eval.json").write_text(json.dumps({"mean_return": -3.0, "returns": [-3.0], "lengths": [100],
+                                                   "option_frequencies": [1 / 16] * 16, "option_kl_from_uniform": 0.0}))
+    again = atari.summary(tmp_path, echo=False)["fovea30"]
+    assert again == table and set(again["sugarl"]["games"]) == {"boxing", "pong"} and "look" not in again
     # runs of another budget beside them: no normaliser for that game, named
     (atari.run_dir(tmp_path, "boxing", 30, 0, "sugarl", 0) / "config.json").write_text(json.dumps({"steps": 5000}))
     table = atari.summary(tmp_path, echo=False)["fovea30"]
@@ -224,34 +240,52 @@ def test_summary_normalises_by_the_dqn_full_runs_of_the_same_budget_and_names_a_
 
 def test_the_look_diagnostic_compares_the_learned_crop_with_a_random_view_and_the_oracle_per_game(tmp_path):
     """The 2D learning-to-look table: per game, the player's in-view share through the learned crop, the random
-    view and the oracle's best cell (each evaluation game a sample), and the goal: >= 2 x random and >= random
-    + (oracle - random) / 2."""
+    view and the oracle's best cell (each evaluation game a sample, the CI stratified by seed), and the goal:
+    >= 2 x random and >= random + (oracle - random) / 2; a seed evaluated before the random view is named."""
     from sim_bridge.backends import atari_runs as atari
-    from sugarl_ros.core.stats import iqm
+    from sugarl_ros.core.stats import iqm, iqm_ci
 
-    shares = {"boxing": ([[0.9, 0.8], [0.7, 0.6], [0.95, 0.85]], 0.2), "pong": ([[0.3, 0.3], [0.4, 0.2], [0.3, 0.35]], 0.2)}
-    for game, (learned, random) in shares.items():
+    shares = {"boxing": ([[0.9, 0.8], [0.7, 0.6], [0.95, 0.85]], 0.2, 1.0),
+              "pong": ([[0.3, 0.3], [0.4, 0.2], [0.3, 0.35]], 0.2, 1.0),       # below 2 x random (0.4) and halfway (0.6)
+              "breakout": ([[0.5, 0.5], [0.45, 0.55], [0.5, 0.5]], 0.2, 1.0),  # above 2 x random, below halfway
+              "seaquest": ([[0.7, 0.7], [0.75, 0.65], [0.7, 0.7]], 0.4, 0.6)}  # above halfway (0.5), below 2 x random
+    for game, (learned, random, oracle) in shares.items():
         for seed, games in enumerate(learned):
             run = atari.run_dir(tmp_path, game, 30, 0, "look", seed, "paper")
             run.mkdir(parents=True)
+            (run / "config.json").write_text(json.dumps({"steps": 30000}))
             per_game = [{"player": v, "opponent": 0.5} for v in games]
             (run / "eval.json").write_text(json.dumps({
                 "mean_return": 0.0, "returns": [0.0, 0.0], "lengths": [100, 100], "option_frequencies": [1 / 16] * 16,
                 "option_kl_from_uniform": 0.1, "object_in_view": {"player": float(np.mean(games)), "opponent": 0.5},
-                "object_in_view_per_game": per_game, "object_in_view_best_per_game": [{"player": 1.0, "opponent": 1.0}] * 2,
-                "random_view": {"object_in_view_per_game": [{"player": random, "opponent": 0.1}] * 2}}))
+                "object_in_view_per_game": per_game, "object_in_view_best_per_game": [{"player": oracle, "opponent": 1.0}] * 2,
+                "random_view": {"object_in_view_per_game": [{"player": random, "opponent": 0.1}] * 2}, "train_wall_s": 600.0}))
+    old = atari.run_dir(tmp_path, "boxing", 30, 0, "look", 3, "paper")   # evaluated before the random view existed
+    old.mkdir(parents=True)
+    (old / "eval.json").write_text(json.dumps({"mean_return": 0.0, "returns": [0.0], "lengths": [100],
+                                               "option_frequencies": [1 / 16] * 16, "option_kl_from_uniform": 0.1}))
     atari.summary(tmp_path, echo=False)
     goals = json.loads((tmp_path / "look.json").read_text())["fovea30_paper"]
-    boxing, pong = goals["boxing"], goals["pong"]
+    boxing, pong, breakout, seaquest = (goals[g] for g in ("boxing", "pong", "breakout", "seaquest"))
     assert boxing["learned"]["iqm"] == pytest.approx(iqm([0.9, 0.8, 0.7, 0.6, 0.95, 0.85]))
     assert boxing["learned"]["per_seed"] == pytest.approx([0.85, 0.65, 0.9])
+    # the bootstrap resamples each seed's games apart (games x seeds), not the pooled games
+    assert boxing["stratified"] and boxing["learned"]["ci95"] == pytest.approx(iqm_ci(np.array(shares["boxing"][0]).T)[1])
+    assert boxing["learned"]["ci95"] != pytest.approx(iqm_ci([v for g in shares["boxing"][0] for v in g])[1])
     assert boxing["random view"]["iqm"] == pytest.approx(0.2) and boxing["oracle"]["iqm"] == pytest.approx(1.0)
     assert boxing["needed"] == pytest.approx(0.6) and boxing["met"]   # random + (1 - 0.2) / 2 > 2 x 0.2
-    assert pong["learned"]["iqm"] == pytest.approx(0.3125) and not pong["met"]   # above 2 x random, not halfway
+    assert pong["learned"]["iqm"] == pytest.approx(0.3125) and not pong["met"]
+    assert breakout["needed"] == pytest.approx(0.6) and breakout["learned"]["iqm"] > 0.4 and not breakout["met"]
+    assert seaquest["needed"] == pytest.approx(0.8) and seaquest["learned"]["iqm"] > 0.5 and not seaquest["met"]
     assert boxing["learned"]["others"] == {"opponent": 0.5} and boxing["random view"]["others"] == {"opponent": pytest.approx(0.1)}
+    assert boxing["seeds"] == [0, 1, 2] and boxing["skipped"] == [3] and boxing["steps"] == [30000]
+    assert boxing["train_minutes"] == [10.0, 10.0, 10.0]
     text = (tmp_path / "summary.md").read_text()
     assert "### Learning to look, fovea30_paper" in text
-    assert next(line for line in text.splitlines() if line.startswith("| pong |")).split(" | ")[6] == "no"
+    row = next(line for line in text.splitlines() if line.startswith("| pong |")).split(" | ")
+    assert row[2] == "30,000" and row[7] == "no" and row[9] == "10, 10, 10 |"
+    assert "boxing: seeds 3 left out (their eval.json has no random view" in text
+    assert "fovea30_paper" not in json.loads((tmp_path / "summary.json").read_text()), "look plays no scored game"
 
 
 def test_a_sweep_keeps_finished_runs_resumes_checkpointed_ones_and_starts_the_rest(tmp_path, monkeypatch, capsys):
@@ -263,7 +297,7 @@ def test_a_sweep_keeps_finished_runs_resumes_checkpointed_ones_and_starts_the_re
         return atari.run_dir(tmp_path, game, 30, 0, method, seed, "paper")
     done, stopped = run("pong", "look", 0), run("pong", "look", 1)
     done.mkdir(parents=True)
-    (done / "eval.json").write_text("{}")
+    (done / "eval.json").write_text(json.dumps({"random_view": {}}))
     stopped.mkdir(parents=True)
     (stopped / "agent.pt").write_bytes(b"")
     calls = []
@@ -275,3 +309,16 @@ def test_a_sweep_keeps_finished_runs_resumes_checkpointed_ones_and_starts_the_re
                      ("summary", tmp_path)]
     out = capsys.readouterr().out
     assert "1/4 pong look seed 0: done" in out and "2/4 pong look seed 1: resuming" in out
+    # a look run evaluated before its random view existed is evaluated again from its checkpoint
+    (done / "eval.json").write_text(json.dumps({"mean_return": 0.0}))
+    (done / "agent.pt").write_bytes(b"")
+    calls.clear()
+    atari.main(["sweep", "--games", "pong", "--methods", "look", "--seeds", "0", "--fovea", "30", "--profile", "paper",
+                "--steps", "1000", "--out", str(tmp_path)])
+    assert calls == [("pong", "look", 0, True, 1000), ("summary", tmp_path)]
+    # every point of the grid is checked before the first run: a bad one trains nothing
+    calls.clear()
+    capsys.readouterr()
+    assert atari.main(["sweep", "--games", "pong", "--methods", "sugarl", "single", "--agent-family", "sac", "--seeds", "0",
+                       "--out", str(tmp_path / "bad")]) == 2
+    assert calls == [] and "method single" in capsys.readouterr().err

@@ -128,7 +128,7 @@ def test_section_d_regenerates_the_settings_whose_runs_are_here_and_keeps_the_ot
     for seed in (0, 1):
         _atari_run(tmp_path / "runs", "boxing", 50, "sugarl", seed, "ours", {"mean_return": 3.0 + seed})
     first = write(tmp_path / "runs" / "results", doc).read_text()
-    assert "### boxing, fovea 50, no periphery, SUGARL-DQN" in first and "| sugarl | 3.5 (3.0, 4.0) |" in first
+    assert "### fovea50: boxing, fovea 50, no periphery, SUGARL-DQN" in first and "| sugarl | 3.5 (3.0, 4.0) |" in first
     shutil.rmtree(tmp_path / "runs" / "atari")
     share = [{"player": 0.5, "opponent": 0.2}]
     for seed in (0, 1):
@@ -139,8 +139,28 @@ def test_section_d_regenerates_the_settings_whose_runs_are_here_and_keeps_the_ot
     second = write(tmp_path / "runs" / "results", doc).read_text()
     section = second[second.index("## (d)"):]
     assert "| sugarl | 3.5 (3.0, 4.0) |" in section, "the fovea 50 table, whose runs are gone, is kept"
-    assert "### Learning to look, fovea30_paper" in section and "| boxing | 2 | 0.50 [0.50, 0.50] (0.50, 0.50) |" in section
+    assert "### Learning to look, fovea30_paper" in section and "| boxing | 2 | 100 | 0.50 [0.50, 0.50] (0.50, 0.50) |" in section
     assert "| look |" not in section, "a diagnostic that plays random game actions is not scored"
     assert json.loads((tmp_path / "docs" / "results" / "atari" / "summary.json").read_text())["fovea50"]["sugarl"]["runs"] == 2
     shutil.rmtree(tmp_path / "runs" / "atari")
     assert write(tmp_path / "runs" / "results", doc).read_text() == second
+
+
+def test_section_d_knows_each_table_by_its_setting_not_its_games(tmp_path):
+    """Two settings of the same games and fovea (the two profiles) keep a table each; a setting that gains a
+    game replaces its own table; a table generated before headings named the setting is replaced by its own."""
+    doc = tmp_path / "docs" / "results.md"
+    for profile, score in (("ours", 3.0), ("paper", 5.0)):
+        _atari_run(tmp_path / "runs", "boxing", 30, "sugarl", 0, profile, {"mean_return": score})
+    text = write(tmp_path / "runs" / "results", doc).read_text()
+    assert "### fovea30: boxing" in text and "### fovea30_paper: boxing" in text
+    shutil.rmtree(tmp_path / "runs" / "atari" / "boxing" / "fovea30_paper")
+    _atari_run(tmp_path / "runs", "pong", 30, "sugarl", 0, "ours", {"mean_return": -20.0})
+    text = write(tmp_path / "runs" / "results", doc).read_text()
+    section = text[text.index("## (d)"):]
+    assert section.count("### fovea30: ") == 1 and "### fovea30: boxing, pong" in section, "its own table, replaced"
+    assert "| sugarl | 5.0 (5.0) |" in section, "the paper profile's, whose runs are gone, kept"
+    # a heading of an older generation (no setting id): the same setting regenerated replaces it
+    doc.write_text(text.replace("### fovea30: boxing, pong, fovea 30", "### boxing, pong, fovea 30"))
+    again = write(tmp_path / "runs" / "results", doc).read_text()
+    assert again == text

@@ -2,7 +2,8 @@
 atari backend's protocol: `sugarl_ros.core.backends.suite("atari")`).
 
 `train` runs one (game, method, seed) in the gymnasium env directly (the same env, agent, PVM and replay
-the nodes use) and writes to `<out>/<game>/fovea<F>[_p<P>]/<method>/seed_<S>/`:
+the nodes use) and writes to `<out>/<game>/<setting>/<method>/seed_<S>/`, the setting
+`fovea<F>[_p<P>][_relative][_paper][_sac]` (`run_dir`):
 
 - `config.json` (the env and agent configs as run), `episodes.csv` (training episodes, a lost life ending
   one: step, the game's score over it, length), `updates.csv` (the mean of each update metric over every 1,000 steps),
@@ -12,7 +13,10 @@ the nodes use) and writes to `<out>/<game>/fovea<F>[_p<P>]/<method>/seed_<S>/`:
   and its KL divergence from uniform, and `seen.npy`, how often each pixel of the frame was inside the
   crop (the heat map of observed pixels; `summary` draws it), and for Boxing, Pong and Breakout the share
   of steps whose crop showed the player, the ball and the opponent (`atari_objects`: OCAtari's RAM maps;
-  an object's box, mapped onto the 84x84 frame, half inside the crop).
+  an object's box, mapped onto the 84x84 frame, half inside the crop), per game (`*_per_game`) and through
+  the oracle's best grid cell per frame (`object_in_view_best*`); a `look` run also the same random game
+  actions (so the same games) through a random view (`random_view`); the training's wall seconds in this
+  process (`train_wall_s`; `resumed`: since a resume).
 
 A rerun of the same (game, method, seed) is a fresh run (the previous one is kept as `seed_<S>.1`, ...);
 `--resume` continues from its last checkpoint (`--checkpoint-every`, 25k steps by default) with an empty
@@ -38,7 +42,9 @@ starts at 8%, epsilon reaches 0.01 at 10%; SUGARL-SAC: learning starts at 2%) un
 
 `sweep --games ... --methods ... --seeds ...` trains every (game, method, seed) of the grid with `train`'s
 options, then writes the summary: a run with its eval.json is kept, one with only a checkpoint resumed, the
-others started, so a stopped sweep (or its OUT copied to another machine) goes on where it was.
+others started, so a stopped sweep (or its OUT copied to another machine) goes on where it was (a `look`
+run evaluated before it had a random view is evaluated again from its checkpoint); every point of the grid
+is checked before the first starts. A resumed run trains to the `--steps` given, its config.json saying so.
 
 `eval CHECKPOINT ...` (also what `sugarl-eval` runs for a SUGARL-DQN checkpoint, e.g. the trainer's
 `runs/atari_boxing/checkpoints/agent.pt`) plays greedy whole games with each checkpoint's motor policy
@@ -59,10 +65,11 @@ in-view share through the learned crop against a random view and the oracle's be
 from __future__ import annotations
 
 import argparse
-import re
 import dataclasses
 import json
+import re
 import sys
+import time
 from collections import defaultdict
 from pathlib import Path
 
@@ -215,7 +222,10 @@ class UpdateMeans:
 
 def evaluate(agent: FovealAgent, env_config: AtariConfig, episodes: int, seed: int) -> dict:
     """Greedy whole games (no life-loss terminal, rewards unclipped; a SUGARL-SAC agent samples its actor, the
-    reference's evaluation, unless sac_greedy_eval): returns, options, seen pixels."""
+    reference's evaluation, unless sac_greedy_eval): returns, options, seen pixels. Random game actions
+    (motor_policy random) are drawn afresh from one seed, so two evaluations of an agent through different
+    views play the same games on the same frames (the emulator's, as the crop changes nothing in them)."""
+    agent.motor_rng = np.random.default_rng(seed + 20_000)
     env = ActiveAtariEnv(dataclasses.replace(env_config, terminal_on_life_loss=False, clip_reward=False), seed=seed + 10_000)
     env.reset(seed=seed + 10_000)
     games = run(env, agent, 10**9, explore=False, stop_after=episodes)
@@ -237,6 +247,7 @@ def in_view_fractions(games: list[dict], key: str = "in_view") -> dict[str, floa
 
 
 def train(args: argparse.Namespace) -> Path:
+    started = time.monotonic()
     env_config, cfg = configs(args.method, args.game, args.fovea, args.periphery, args.steps, args.learning_starts,
                               args.eps_steps, args.profile, args.sensory_mode, args.agent_family)
     out = run_dir(Path(args.out), args.game, args.fovea, args.periphery, args.method, args.seed, args.profile,
@@ -256,6 +267,11 @@ def train(args: argparse.Namespace) -> Path:
     refill = 0
     if resume:   # the agent as checkpointed; the replay starts empty and refills before learning goes on
         agent = chosen.load(out / "agent.pt")   # its own config: the schedule of the run it continues
+        config = json.loads((out / "config.json").read_text()) if (out / "config.json").exists() else {}
+        if config.get("steps", args.steps) != args.steps:   # the run's budget is what it trains to now
+            print(f"[atari] {out}: its budget changes from {config['steps']:,} to {args.steps:,} agent steps "
+                  "(the schedule stays the run's own)")
+            (out / "config.json").write_text(json.dumps({**config, "steps": args.steps}, indent=1))
         for table in ("episodes", "updates"):   # rows written after the checkpoint are done again
             metrics.truncate(table, "step", agent.step)
         # what a fresh run learns from at the start, at most (and no more than the replay holds)
@@ -295,7 +311,9 @@ def train(args: argparse.Namespace) -> Path:
     metrics.close()
     bar.close()
     agent.save(out / "agent.pt")
+    trained_s = time.monotonic() - started   # this process's training (a resumed run: since the resume)
     result = evaluate(agent, env_config, args.eval_episodes, args.seed)
+    result.update(train_wall_s=trained_s, resumed=bool(resume))
     np.save(out / "seen.npy", result.pop("seen"))
     if args.method == "look":   # the diagnostic's baseline: the same random game actions through a random view
         baseline = evaluate(agent, view_setup(agent, "random", args.periphery), args.eval_episodes, args.seed)
@@ -335,7 +353,8 @@ def dqn_normalisers(runs: dict, setting: str, games: list[str]) -> tuple[dict[st
         if not full:
             missing[game] = "no dqn_full run"
             continue
-        budgets = {e.get("steps") for (s, m, g), seeds in runs.items() if (s, g) == (setting, game) for e in seeds.values()}
+        budgets = {e.get("steps") for (s, m, g), seeds in runs.items()
+                   if (s, g) == (setting, game) and m not in DIAGNOSTICS for e in seeds.values()}
         if len(budgets) > 1:   # the same budget, or the normaliser means nothing
             missing[game] = f"runs of several budgets ({', '.join(f'{b:,}' if b else '?' for b in sorted(budgets, key=str))} steps)"
             continue
@@ -372,24 +391,33 @@ LOOK_VIEWS = {"learned": ("object_in_view_per_game", None), "random view": ("obj
 def look_goals(runs: dict) -> dict:
     """The 2D learning-to-look diagnostic (`look` runs: random game actions, the crop trained by r_sugarl
     alone), per setting and game: the share of evaluation steps whose crop shows the player through the
-    learned crop, a random view (the same random actions) and the oracle's best cell per frame, as the IQM
-    over the seeds' evaluation games (each game a sample, the seeds' kept apart) with a stratified-bootstrap
-    95% CI, the per-seed means, the ball's and opponent's shares, and the goal: learned >= 2 x random and
-    >= random + (oracle - random) / 2."""
+    learned crop, a random view (the same random game actions, so the same games and frames) and the
+    oracle's best cell per frame, as the IQM over the seeds' evaluation games with a 95% CI stratified by
+    seed (the bootstrap resamples each seed's games apart; pooled where the seeds played different numbers
+    of games), the per-seed means, the ball's and opponent's shares, the runs' budgets and training times,
+    and the goal: learned >= 2 x random and >= random + (oracle - random) / 2. Runs whose eval.json predates
+    the random view are listed under "skipped"."""
     goals: dict = {}
     for (setting, method, game), seeds in sorted(runs.items()):
-        evals = {s: e for s, e in sorted(seeds.items()) if "random_view" in e and e.get("object_in_view_per_game")}
-        if method != "look" or not evals or "player" not in next(iter(evals.values()))["object_in_view"]:
+        if method not in DIAGNOSTICS:
             continue
-        row: dict = {"seeds": list(evals)}
+        evals = {s: e for s, e in sorted(seeds.items()) if "random_view" in e and e.get("object_in_view_per_game")}
+        skipped = sorted(set(seeds) - set(evals))
+        if not evals or "player" not in next(iter(evals.values()))["object_in_view"]:
+            if skipped:
+                goals.setdefault(setting, {})[game] = {"skipped": skipped}
+            continue
+        row: dict = {"seeds": list(evals), "skipped": skipped, "steps": sorted({e.get("steps") or 0 for e in evals.values()}),
+                     "train_minutes": [round(e["train_wall_s"] / 60, 1) for e in evals.values() if "train_wall_s" in e]}
         for view, (key, inside) in LOOK_VIEWS.items():
             per_game = {s: (e[inside] if inside else e)[key] for s, e in evals.items()}
-            player = [g["player"] for games in per_game.values() for g in games]
-            point, ci = iqm_ci(player)
-            row[view] = {"iqm": point, "ci95": ci, "per_seed": [float(np.mean([g["player"] for g in games]))
-                                                                 for games in per_game.values()],
+            player = [[g["player"] for g in games] for games in per_game.values()]
+            same = len({len(p) for p in player}) == 1
+            point, ci = iqm_ci(np.array(player).T if same else [v for p in player for v in p])
+            row[view] = {"iqm": point, "ci95": ci, "per_seed": [float(np.mean(p)) for p in player],
                          "others": {name: float(np.mean([g[name] for games in per_game.values() for g in games]))
                                     for name in OBJECT_NAMES if name != "player" and name in per_game[row["seeds"][0]][0]}}
+        row["stratified"] = len({len(e["object_in_view_per_game"]) for e in evals.values()}) == 1
         random, oracle = row["random view"]["iqm"], row["oracle"]["iqm"]
         row["needed"] = max(2 * random, random + (oracle - random) / 2)
         row["met"] = row["learned"]["iqm"] >= row["needed"]
@@ -402,18 +430,29 @@ def look_lines(goals: dict) -> list[str]:
     lines = []
     for setting, games in goals.items():
         lines += [f"### Learning to look, {setting}: the player in view (random game actions, r_sugarl alone)", "",
-                  "| game | seeds | learned IQM [95% CI] (per seed) | random view | oracle (best cell) | needed | met | "
-                  "ball / opponent: learned vs random |", "|---" * 8 + "|"]
+                  "| game | seeds | steps | learned IQM [95% CI] (per seed) | random view | oracle (best cell) | needed | met | "
+                  "ball / opponent: learned vs random | training (min a seed) |", "|---" * 10 + "|"]
+        notes = []
         for game, row in games.items():
+            if row["skipped"]:
+                notes.append(f"{game}: seeds {', '.join(map(str, row['skipped']))} left out (their eval.json has no random "
+                             "view: rerun `sugarl-atari sweep` to evaluate them again)")
+            if "seeds" not in row:
+                continue
+            if not row["stratified"]:
+                notes.append(f"{game}: the seeds played different numbers of evaluation games; its CIs pool them")
             def view(name: str) -> str:
                 v = row[name]
                 return f"{cell(v['iqm'], v['ci95'], 2)} ({', '.join(f'{x:.2f}' for x in v['per_seed'])})"
             others = " ; ".join(f"{name} {row['learned']['others'][name]:.2f} vs {row['random view']['others'][name]:.2f}"
                                 for name in row["learned"]["others"]) or "-"
-            lines.append(f"| {game} | {len(row['seeds'])} | {view('learned')} | {view('random view')} | {view('oracle')} | "
-                         f"{row['needed']:.2f} | {'yes' if row['met'] else 'no'} | {others} |")
+            budget = " / ".join(f"{b:,}" if b else "?" for b in row["steps"]) + (" (mixed)" if len(row["steps"]) > 1 else "")
+            minutes = ", ".join(f"{m:g}" for m in row["train_minutes"]) or "-"
+            lines.append(f"| {game} | {len(row['seeds'])} | {budget} | {view('learned')} | {view('random view')} | "
+                         f"{view('oracle')} | {row['needed']:.2f} | {'yes' if row['met'] else 'no'} | {others} | {minutes} |")
         lines += ["", "Needed: the larger of 2 x the random view's IQM and random + (oracle - random) / 2 (the "
-                  "issue's goal); each evaluation game is a sample.", ""]
+                  "issue's goal); each evaluation game is a sample, the CI's bootstrap resamples each seed's games apart; "
+                  "the random view plays the same random game actions, so the same games.", *notes, ""]
     return lines
 
 
@@ -430,7 +469,7 @@ def summary(out: Path, echo: bool = True) -> dict:
     table: dict = {}
     unnormalised: dict[str, dict[str, str]] = {}
     for setting in sorted({s for s, _, _ in runs}):
-        games = sorted({g for s, _, g in runs if s == setting})
+        games = sorted({g for s, m, g in runs if s == setting and m not in DIAGNOSTICS})   # the scored methods' games
         known = all(g in REFERENCE_SCORES for g in games)
         full, unnormalised[setting] = dqn_normalisers(runs, setting, games) if known else ({}, {})
         for method in sorted({m for s, m, _ in runs if s == setting and m not in DIAGNOSTICS}, key=METHODS.index):
@@ -671,13 +710,18 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
 
 def sweep(args: argparse.Namespace) -> None:
     """Every (game, method, seed) of the grid in turn, then `summary`: a run that has its eval.json is kept, one
-    with a checkpoint but none goes on from it (`--resume`), the others start. So a sweep that was stopped,
-    on this machine or after copying OUT to another, continues where it was."""
+    with a checkpoint but none goes on from it (`--resume`; a diagnostic's eval.json from before its random
+    view is evaluated again the same way), the others start. So a sweep that was stopped, on this machine or
+    after copying OUT to another, continues where it was. Every point of the grid is checked before the
+    first run starts (a bad one is a ValueError naming it)."""
     grid = [(g, m, s) for g in args.games for m in args.methods for s in args.seeds]
+    for game, method, _ in grid:
+        configs(method, game, args.fovea, args.periphery, args.steps, args.learning_starts, args.eps_steps, args.profile,
+                args.sensory_mode, args.agent_family)
     for k, (game, method, seed) in enumerate(grid, 1):
         out = run_dir(Path(args.out), game, args.fovea, args.periphery, method, seed, args.profile, args.sensory_mode,
                       args.agent_family)
-        if (out / "eval.json").exists():
+        if (out / "eval.json").exists() and (method not in DIAGNOSTICS or "random_view" in json.loads((out / "eval.json").read_text())):
             steps = json.loads((out / "config.json").read_text()).get("steps") if (out / "config.json").exists() else None
             print(f"[atari] {k}/{len(grid)} {game} {method} seed {seed}: done ({out}"
                   + (f"; {steps:,} steps, not the {args.steps:,} asked: rerun it with train" if steps not in (None, args.steps) else "")

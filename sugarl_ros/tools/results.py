@@ -29,6 +29,7 @@ import dataclasses
 import json
 import os
 import platform
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -464,7 +465,7 @@ def atari_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
         games_per_run = sorted({len(e["returns"]) for g in games for m in methods
                                 for e in atari_evals(folder, g, setting, m)})
         agent = suite.family_title(first)
-        lines += [f"### {', '.join(games)}, fovea {first['env']['fovea']}"
+        lines += [f"### {setting}: {', '.join(games)}, fovea {first['env']['fovea']}"
                   f"{', periphery ' + str(first['env']['periphery']) if first['env']['periphery'] else ', no periphery'}, {agent}", "",
                   f"{'/'.join(f'{s:,}' for s in steps)} agent steps a run (the paper: 1,000,000), {suite.schedule_text(first)}; "
                   f"{'/'.join(str(n) for n in games_per_run)} greedy whole games at the end of each run (DQN-full-"
@@ -485,8 +486,11 @@ def atari_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
                         continue
                     shutil.copyfile(updates, target / f"{g}_{setting}_{method}_{updates.parent.name}_updates.csv")
                     rows = list(csv.DictReader(updates.open()))
-                    if rows and rows[-1].get("inverse_heldout_error") not in ("", None):   # '': no inverse model
-                        errors.append((float(rows[-1]["inverse_heldout_error"]), float(rows[-1]["inverse_blind_error"])))
+                    # held out, or (the paper profile's one model) on its own samples; '': no inverse model
+                    error = next((rows[-1][k] for k in ("inverse_heldout_error", "inverse_own_error")
+                                  if rows and rows[-1].get(k) not in ("", None)), None)
+                    if error is not None:
+                        errors.append((float(error), float(rows[-1]["inverse_blind_error"])))
                 per_game.append(f"{np.mean([e for e, _ in errors]):.3f} / {np.mean([b for _, b in errors]):.3f}"
                                 if errors else "-")
             inverse = " ; ".join(per_game) if any(e != "-" for e in per_game) else "-"
@@ -521,8 +525,8 @@ def atari_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
                 shutil.copyfile(gaze, target / f"{g}_{setting}_gaze.png")
                 lines += [f"![where each method looked in {g}](results/atari/{g}_{setting}_gaze.png)", ""]
     looks = json.loads((folder / "look.json").read_text())   # the 2D learning-to-look diagnostic
-    lines += suite.look_lines(looks)
-    for setting, games in looks.items():
+    for setting, games in looks.items():   # each setting's table, then its gaze maps (one subsection)
+        lines += suite.look_lines({setting: games})
         for g in games:
             if (folder / g / setting / "gaze.png").exists() and setting not in table:   # (else drawn with its table)
                 shutil.copyfile(folder / g / setting / "gaze.png", target / f"{g}_{setting}_gaze.png")
@@ -580,13 +584,26 @@ def sections_of(text: str) -> dict[str, list[str]]:
     return found
 
 
-def subsections_of(section: list[str]) -> dict[str, list[str]]:
-    """A section's `### ` subsections by their heading line, each as its lines (heading first)."""
-    found: dict[str, list[str]] = {}
+def subsection_key(heading: str) -> tuple[str, str]:
+    """What a `### ` subsection of section (d) shows: ("look" or "table", the setting id it names), so a setting's
+    table replaces its own whatever its games; a heading from before setting ids were named (`### boxing,
+    breakout, fovea 50, no periphery`: the project's profile, absolute cells, SUGARL-DQN) by the id it had."""
+    named = re.match(r"### (Learning to look, )?(\w+): ", heading)
+    if named:
+        return ("look" if named.group(1) else "table", named.group(2))
+    old = re.match(r"### [^:]*?, fovea (\d+)(?:, periphery (\d+))?", heading)
+    if old:
+        return "table", f"fovea{old.group(1)}" + (f"_p{old.group(2)}" if old.group(2) else "")
+    return "other", heading
+
+
+def subsections_of(section: list[str]) -> dict[tuple[str, str], list[str]]:
+    """A section's `### ` subsections by `subsection_key`, each as its lines (heading first)."""
+    found: dict[tuple[str, str], list[str]] = {}
     current: list[str] | None = None
     for line in section:
         if line.startswith("### "):
-            current = found.setdefault(line, [])
+            current = found.setdefault(subsection_key(line), [])
         if current is not None:
             current.append(line)
     return found
@@ -613,8 +630,8 @@ def write(runs: Path = RUNS, doc: Path = DOC) -> Path:
     atari_section(part, runs, doc)
     before = next((v for k, v in previous.items() if k.startswith("## (d)")), None)
     if before is not None:   # each setting whose runs are not in runs/atari keeps its table
-        made = {line for line in part if line.startswith("### ")}
-        kept = [lines_ for heading, lines_ in subsections_of(before).items() if heading not in made]
+        made = set(subsections_of(part))
+        kept = [lines_ for key, lines_ in subsections_of(before).items() if key not in made]
         if not backends.suite("atari").evaluated(runs.parent / "atari"):
             part = part[:2]
         part += [line for block in kept for line in block]

@@ -122,6 +122,7 @@ class FovealAgent:
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
         self.bf16 = cfg.bf16 and native_bf16(self.device)
         self.rng = np.random.default_rng(seed + 2)
+        self.motor_rng = np.random.default_rng(seed + 3)   # motor_policy random's own draws: an evaluation re-seeds it
         self.step = 0            # agent steps taken (explore=True acts)
         self.updates = 0         # updates of the inverse models (and of the learner once learning started)
         self.q_updates = 0
@@ -137,7 +138,7 @@ class FovealAgent:
         if self.cfg.sensory_policy != "learned":
             sensory = int(scripted_options(self.cfg.sensory_policy, self.grid, episode_step, self.rng))
         if self.cfg.motor_policy == "random":
-            motor = int(self.rng.integers(self.motor))
+            motor = int(self.motor_rng.integers(self.motor))
         return motor, sensory
 
     def replay(self, seed: int | None = None) -> ReplayBuffer:
@@ -282,7 +283,8 @@ class FovealAgent:
         state = {name: getattr(self, name).state_dict() for name in self.MODULES + self.OPTIMISERS}
         state.update(self.header(), seed=self.seed, q_updates=self.q_updates, skipped=self.skipped,
                      last_copy=self._last_copy, action_freq=self.action_freq.cpu(), heldout_error=self.heldout_error,
-                     rng=self.rng.bit_generator.state, format=self.FORMAT, **self.extra_state())
+                     rng=self.rng.bit_generator.state, motor_rng=self.motor_rng.bit_generator.state, format=self.FORMAT,
+                     **self.extra_state())
         return state
 
     def save(self, path: str | os.PathLike, replay: ReplayBuffer | None = None) -> None:
@@ -311,6 +313,8 @@ class FovealAgent:
             for name in cls.MODULES + cls.OPTIMISERS:
                 getattr(agent, name).load_state_dict(state[name])
             agent.rng.bit_generator.state = state["rng"]
+            if "motor_rng" in state:   # not in checkpoints written before it existed
+                agent.motor_rng.bit_generator.state = state["motor_rng"]
             agent.action_freq = state["action_freq"].to(agent.device)
             agent.step, agent.updates, agent.q_updates = int(state["step"]), int(state["updates"]), int(state["q_updates"])
             agent.skipped = int(state.get("skipped", 0))   # not in checkpoints written before it existed
