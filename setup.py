@@ -28,6 +28,8 @@ setup(
             "policy_node = sugarl_ros.nodes.policy_node:main",
             "recorder = sugarl_ros.nodes.recorder:main",
             "trainer = sugarl_ros.nodes.trainer:main",
+            "camera_adapter = sugarl_ros.nodes.camera_adapter:main",
+            "command_output = sugarl_ros.nodes.command_output:main",
             "sugarl-teleop = sugarl_ros.tools.teleop:main",
             "sugarl-launch = sugarl_ros.tools.launch:main",
             "sugarl-eval = sugarl_ros.tools.evaluate:main",

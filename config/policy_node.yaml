@@ -134,7 +134,10 @@
     atari_clip_reward: true           # training: rewards clipped to -1, 0, 1 (the gym env; a bridge publishes the score)
     atari_max_frames: 108000          # emulator frames per game before truncation
     atari_noop_max: 30                # at most this many random no-op frames (at least 1) after a game reset (0: none)
-    mode: train                       # train: DrQ-v2 exploration, counts agent steps | eval: mean actions
+    mode: train                       # train: DrQ-v2 exploration, counts agent steps | eval: mean actions | deploy: a real camera
+    deploy_noise: 0.0                 # deploy: std of Gaussian noise on the (normalised, continuous) mean actions (0: greedy)
+    rate_hz: 0.0                      # deploy: the camera adapter's rate; rates are scaled for a step of 1/rate_hz (0: the backend's step)
+    motor_topic: motor/command        # where the motor action goes ('' : not published: a camera-only rig)
     checkpoint: ''                    # checkpoint to act with ('' : fresh weights); one not written yet is waited for
     watch_checkpoint: true            # reload `checkpoint` when its file changes (besides the announcements)
     checkpoint_topic: /trainer/checkpoint  # where the trainer announces new checkpoints

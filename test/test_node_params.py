@@ -1,5 +1,5 @@
-"""The pvm, policy, recorder and trainer nodes: parameters from their config dataclasses, shipped params files
-generated from them, and a misspelt or bad parameter ends the node with exit code 2 and its name."""
+"""The pvm, policy, recorder, trainer, camera adapter and command output nodes: parameters from their config
+dataclasses, shipped params files generated from them, and a misspelt or bad parameter ends the node with exit code 2 and its name."""
 from __future__ import annotations
 
 import importlib
@@ -17,6 +17,8 @@ NODES = [  # (node module, config module, config class, params file)
     ("sugarl_ros.nodes.policy_node", "sugarl_ros.core.policy", "PolicyConfig", "policy_node.yaml"),
     ("sugarl_ros.nodes.recorder", "sugarl_ros.core.recording", "RecorderConfig", "recorder.yaml"),
     ("sugarl_ros.nodes.trainer", "sugarl_ros.core.trainer", "TrainerConfig", "trainer.yaml"),
+    ("sugarl_ros.nodes.camera_adapter", "sugarl_ros.core.camera_input", "AdapterConfig", "camera_adapter.yaml"),
+    ("sugarl_ros.nodes.command_output", "sugarl_ros.core.pan_tilt", "OutputConfig", "command_output.yaml"),
 ]
 
 
@@ -35,6 +37,7 @@ def test_a_misspelt_or_bad_parameter_exits_with_2_naming_it(tmp_path, ros_domain
     proc = subprocess.run([sys.executable, "-m", node, "--params-file", str(typo)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "frame_stak" in proc.stderr + proc.stdout, proc.stderr[-2000:]
     bad = {"sugarl_ros.nodes.pvm_node": "pvm_mode:=mean", "sugarl_ros.nodes.policy_node": "mode:=play",
-           "sugarl_ros.nodes.recorder": "storage:=tape", "sugarl_ros.nodes.trainer": "device:=tpu"}[node]
+           "sugarl_ros.nodes.recorder": "storage:=tape", "sugarl_ros.nodes.trainer": "device:=tpu",
+           "sugarl_ros.nodes.camera_adapter": "pose_source:=gps", "sugarl_ros.nodes.command_output": "output:=serial"}[node]
     proc = subprocess.run([sys.executable, "-m", node, "--ros-args", "-p", bad], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and bad.split(":=")[0] in proc.stderr + proc.stdout, proc.stderr[-2000:]

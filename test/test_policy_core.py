@@ -104,3 +104,44 @@ def test_an_announced_checkpoint_outside_the_runs_folder_is_refused(tmp_path):
             policy.announce(str(elsewhere))
         assert err.value.kind == "checkpoint_outside_run"
     assert core(tmp_path / "anywhere").announce_dir == ""   # no checkpoint and no announce_from: any
+
+
+def test_deploy_mode_loads_and_checks_its_checkpoint_at_start_and_scales_the_twist_to_its_rate(tmp_path):
+    """A deployed policy acts greedily (or with deploy_noise) with a checkpoint loaded before the first image;
+    one of another family, image size or PVM is refused with the reason; rates are per step of 1/rate_hz."""
+    import math
+
+    from sugarl_ros.core.agents.dqn import SugarlDqnAgent
+    from sugarl_ros.core.backends.robosuite import EnvConfig
+    from sugarl_ros.core.checkpoints import CheckpointError
+    from sugarl_ros.core.config import DqnConfig
+    from sugarl_ros.core.fovea import FoveaGrid
+
+    trained = SugarlAgent(7, 32, SMALL, seed=9)
+    trained.step = 500
+    trained.save(tmp_path / "look.pt")
+    env = EnvConfig(image_width=32, image_height=32)
+    policy = core(tmp_path, mode="deploy", checkpoint=str(tmp_path / "look.pt"), rate_hz=5.0, env=env)
+    assert "32x32" in policy.deploy() and policy.checkpoint_step == 500
+    first, again = policy.act(1, obs(1), 0), policy.act(2, obs(1), 0)
+    assert np.array_equal(first[0], again[0]) and np.array_equal(first[1], again[1]) and policy.step == 0
+    assert not first[2], "loaded at start: nothing left to load at the first action"
+    topic, (linear, angular) = policy.cfg.sensory_command(np.array([0.0, 0.0, 0.0, 1.0, -1.0]))
+    assert topic == "camera/cmd_vel" and angular[2] == pytest.approx(math.radians(5) / 0.2)   # 5 deg a step of 1/5 s
+    assert angular[1] == pytest.approx(-math.radians(5) / 0.2) and linear == (0.0, 0.0, 0.0)
+    noisy = core(tmp_path, mode="deploy", checkpoint=str(tmp_path / "look.pt"), rate_hz=5.0, env=env, deploy_noise=0.3)
+    noisy.deploy()
+    a, b = noisy.act(1, obs(1), 0), noisy.act(2, obs(1), 0)
+    assert not np.array_equal(a[1], b[1]) and np.all(np.abs(a[1]) <= 1)
+    SugarlDqnAgent(3, FoveaGrid(36, 18, "absolute", cells=2), 1, DqnConfig(learning_starts=0, frame_stack=2, replay_size=100),
+                   "toy", seed=0).save(tmp_path / "atari.pt")
+    for why, checkpoint, kw in (
+            ("is a SUGARL-DQN agent", "atari.pt", {}),
+            ("image 32x32, the camera adapter sends 84x84", "look.pt", {"env": EnvConfig()}),
+            ("pvm_mode 'stack', the pvm node runs 'max'", "look.pt", {"agent": replace(SMALL, pvm_mode="max")}),
+            ("needs an existing checkpoint", "missing.pt", {})):
+        refused = PolicyCore(policy_config(**{"agent": SMALL, "mode": "deploy", "checkpoint": str(tmp_path / checkpoint),
+                                              "env": env, **kw}))
+        with pytest.raises(CheckpointError, match=why):
+            refused.deploy()
+        assert refused.agent is None

@@ -143,7 +143,7 @@ class LineSpec(BackendSpec):
     def step_duration(self, settings: LineSettings) -> float:
         return 0.1
 
-    def sensory_command(self, sensory: np.ndarray, settings: LineSettings):
+    def sensory_command(self, sensory: np.ndarray, settings: LineSettings, step_s: float | None = None):
         return "camera/cmd_vel", ((0.0, float(sensory[0]), 0.0), (0.0, 0.0, 0.0))
 
 

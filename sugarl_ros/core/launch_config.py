@@ -30,6 +30,8 @@ EXECUTABLES = {   # node executable -> the module its process runs
     "policy_node": "sugarl_ros.nodes.policy_node",
     "recorder": "sugarl_ros.nodes.recorder",
     "trainer": "sugarl_ros.nodes.trainer",
+    "camera_adapter": "sugarl_ros.nodes.camera_adapter",
+    "command_output": "sugarl_ros.nodes.command_output",
 }
 ROLES = ("actor", "learner")
 

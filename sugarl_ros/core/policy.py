@@ -5,7 +5,10 @@ step of the agent family's exploration (SUGARL-DrQ: uniform before `learning_sta
 N(0, std^2) noise on the std schedule; SUGARL-DQN: epsilon-greedy, a coin per head) and the step
 counter, which drives it, is kept in `state_file` so a restarted (respawned) policy goes on where it
 stopped. In `eval` mode it acts greedily (the means; the best Q values; SUGARL-SAC samples its actor, as the
-reference does, unless sac_greedy_eval) and counts nothing.
+reference does, unless sac_greedy_eval) and counts nothing. `deploy` mode (a real camera, DESIGN.md "On a
+real camera") acts as `eval` does, with N(0, deploy_noise^2) added to continuous actions, from a
+checkpoint loaded and checked at start (`PolicyCore.deploy`: its family, image size and PVM must be what
+the camera adapter and the pvm node send); the camera's rates are scaled for a step of 1/rate_hz.
 
 The agent is built at the first observation, by its family (`sugarl_ros.core.agents`), from the
 spaces its backend declares (`sugarl_ros.core.backends`) with the sizes they leave open taken from
@@ -25,8 +28,9 @@ from sugarl_ros.core.agent_side import AgentSide
 from sugarl_ros.core.checkpoints import CheckpointError
 from sugarl_ros.core.checks import InputRejected, Rejections
 from sugarl_ros.core.durable import CounterFile
+from sugarl_ros.core.spaces import Box
 
-MODES = ("train", "eval")
+MODES = ("train", "eval", "deploy")
 DEVICES = ("auto", "cpu", "cuda")
 
 
@@ -40,7 +44,10 @@ class PolicyConfig(AgentSide):
     families: agents.FamilyConfigs = field(default_factory=agents.FamilyConfigs, metadata={"prefix": ""})  # every family's config
     backend: str = ""                  # the bridge's backend (sugarl_ros.core.backends); '': the family's own
     backends: backends.BackendSettings = field(default_factory=backends.BackendSettings, metadata={"prefix": ""})  # as the bridge
-    mode: str = "train"                # train: DrQ-v2 exploration, counts agent steps | eval: mean actions
+    mode: str = "train"                # train: DrQ-v2 exploration, counts agent steps | eval: mean actions | deploy: a real camera
+    deploy_noise: float = 0.0          # deploy: std of Gaussian noise on the (normalised, continuous) mean actions (0: greedy)
+    rate_hz: float = 0.0               # deploy: the camera adapter's rate; rates are scaled for a step of 1/rate_hz (0: the backend's step)
+    motor_topic: str = "motor/command"  # where the motor action goes ('' : not published: a camera-only rig)
     checkpoint: str = ""               # checkpoint to act with ('' : fresh weights); one not written yet is waited for
     watch_checkpoint: bool = True      # reload `checkpoint` when its file changes (besides the announcements)
     checkpoint_topic: str = "/trainer/checkpoint"  # where the trainer announces new checkpoints
@@ -64,6 +71,11 @@ class PolicyConfig(AgentSide):
         if self.motor_dim < 1 or self.min_command_subscribers < 0 or self.torch_threads < 0 or self.max_due_updates < -1:
             raise ValueError("parameters motor_dim must be >= 1, min_command_subscribers and torch_threads >= 0, "
                              "max_due_updates >= -1")
+        if not (self.deploy_noise >= 0 and self.rate_hz >= 0):
+            raise ValueError(f"parameters deploy_noise and rate_hz must be >= 0, got {self.deploy_noise}, {self.rate_hz}")
+        if self.min_command_subscribers and not self.motor_topic:
+            raise ValueError("parameter min_command_subscribers counts motor/command's subscribers: give 0 where "
+                             "motor_topic is '' (nothing is published there)")
 
     @property
     def first_update(self) -> int:
@@ -71,8 +83,10 @@ class PolicyConfig(AgentSide):
         return self.family.first_update(self.agent)
 
     def sensory_command(self, sensory: np.ndarray) -> tuple[str, object]:
-        """(topic, payload) of a sensory action on the backend's wire (`BackendSpec.sensory_command`)."""
-        return backends.backend(self.backend_name).sensory_command(sensory, self.backend_settings)
+        """(topic, payload) of a sensory action on the backend's wire (`BackendSpec.sensory_command`; deployed at
+        `rate_hz`, rates for one step of 1/rate_hz)."""
+        step_s = 1.0 / self.rate_hz if self.mode == "deploy" and self.rate_hz else None
+        return backends.backend(self.backend_name).sensory_command(sensory, self.backend_settings, step_s)
 
     @property
     def sensory_topics(self) -> dict[str, str]:
@@ -179,6 +193,40 @@ class PolicyCore:
         self.checkpoint, self._mtime = path, mtime
         return f"loaded checkpoint {path} (trained to agent step {self.checkpoint_step}); used from agent step {self.step} on"
 
+    # --- deploying ----------------------------------------------------------------------------------
+    def deploy(self) -> str:
+        """Deploy mode: build the agent from `checkpoint` now, not at the first observation, and check it
+        against what the camera adapter and the pvm node send: the agent family, the image size the backend's
+        settings give and the PVM (mode, frames). Returns the line to log; CheckpointError or ValueError names
+        the reason a checkpoint is refused."""
+        cfg = self.cfg
+        path = cfg.checkpoint
+        if not path or not os.path.exists(path):
+            raise CheckpointError(f"deploy mode needs an existing checkpoint: parameter checkpoint is {path!r}")
+        found = agents.family_of_checkpoint(path)
+        if found is not self.family:
+            raise CheckpointError(f"checkpoint {path} is a {found.title} agent (agent_family {found.name}); this policy "
+                                  f"runs {self.family.title} (agent_family {self.family.name})")
+        agent = found.load(path, self.device)
+        spaces = found.spaces_of(agent)
+        size = backends.backend(cfg.backend_name).image_size(cfg.backend_settings)
+        problems = [f"image {spaces.size}x{spaces.size}, the camera adapter sends {size[0]}x{size[1]} (image_width, "
+                    "image_height)"] if size is not None and (spaces.size, spaces.size) != tuple(size) else []
+        problems += [f"{name} {getattr(agent.cfg, name)!r}, the pvm node runs {getattr(cfg.agent, name)!r}"
+                     for name in ("pvm_mode", "frame_stack") if getattr(agent.cfg, name) != getattr(cfg.agent, name)]
+        if problems:
+            raise CheckpointError(f"checkpoint {path} does not fit this deployment: {'; '.join(problems)}")
+        if cfg.deploy_noise and not (isinstance(spaces.motor, Box) and isinstance(spaces.sensory, Box)):
+            raise ValueError(f"parameter deploy_noise ({cfg.deploy_noise}) needs continuous actions; {found.title} has "
+                             "discrete ones")
+        self.agent, self.checkpoint = agent, path
+        self.checkpoint_step = int(agent.step)
+        self._mtime = os.stat(path).st_mtime_ns
+        self.pending_checkpoint = ""
+        self._rng = np.random.default_rng(cfg.seed)
+        return (f"deploying checkpoint {path} ({found.title}, {spaces.size}x{spaces.size}, {agent.cfg.pvm_mode} PVM of "
+                f"{agent.cfg.frame_stack}, trained to agent step {self.checkpoint_step})")
+
     # --- acting -----------------------------------------------------------------------------------
     def _build(self, obs: np.ndarray) -> None:
         cfg = self.cfg
@@ -214,6 +262,9 @@ class PolicyCore:
         # the schedule follows the further of this policy's steps and the steps the checkpoint was trained on
         self.agent.step = max(self.step, self.checkpoint_step) if train else self.step
         motor, sensory = self.family.act(self.agent, obs, train, episode_step)
+        if self.cfg.mode == "deploy" and self.cfg.deploy_noise:
+            motor = np.clip(motor + self._rng.normal(0.0, self.cfg.deploy_noise, motor.shape), -1, 1).astype(np.float32)
+            sensory = np.clip(sensory + self._rng.normal(0.0, self.cfg.deploy_noise, sensory.shape), -1, 1).astype(np.float32)
         if train:
             self.step += 1
             self._save_state()

@@ -12,6 +12,11 @@ observation it already answered, or anything while motor/command has fewer than
 alternate on the paper's schedule of one update per `update_every` agent steps; past `learning_starts`
 also until the trainer has been heard, `trainer_hold`).
 
+In `deploy` mode (a real camera behind the camera adapter) the checkpoint is loaded and checked at start
+(`PolicyCore.deploy`); one that does not fit (another agent family, image size or PVM) is named on the log
+and /diagnostics, and the node stays up answering nothing, so the command output holds its safe command.
+Without `motor_topic` the motor action is not published (a camera-only rig).
+
 Checkpoints: `checkpoint` is loaded before the first action; a path announced on `checkpoint_topic`
 (or, with `watch_checkpoint`, a rewrite of the file in use) is loaded before the next action, so no
 step is lost; a bad checkpoint is reported and the previous weights go on acting. Announcements of a
@@ -27,7 +32,7 @@ Subscribes: pvm/observation (sugarl_msgs/PvmObservation), sim/step_info, /traine
     answered only once the recorder has taken it (a dead recorder holds the graph instead of losing steps).
 Publishes: policy/status (std_msgs/String, latched: why it holds an observation back on purpose, '' while it
     acts), the backend's sensory command topics (camera/cmd_vel: geometry_msgs/Twist; camera/cell:
-    std_msgs/UInt16), motor/command (sugarl_msgs/MotorCommand), /diagnostics.
+    std_msgs/UInt16), `motor_topic` (sugarl_msgs/MotorCommand; motor/command, '' : none), /diagnostics.
 Parameters: the fields of sugarl_ros.core.policy.PolicyConfig (config/policy_node.yaml).
 """
 from __future__ import annotations
@@ -42,6 +47,7 @@ from std_msgs.msg import Header, String, UInt32
 from sugarl_msgs.msg import MotorCommand, PvmObservation, StepInfo
 
 from sugarl_ros.core import checks
+from sugarl_ros.core.checkpoints import CheckpointError
 from sugarl_ros.core.checks import InputRejected, StepOrder
 from sugarl_ros.core.policy import PolicyConfig, PolicyCore, trainer_hold
 from sugarl_ros.core.stepsync import DROPPED, NEW, StampMatcher
@@ -69,7 +75,8 @@ class PolicyNode(Node):
         self.sensory_topics = self.config.sensory_topics
         self.pub_sensory = {topic: self.create_publisher(ros_io.SENSORY_MESSAGES[kind], topic, ros_io.RECORDED)
                             for topic, kind in self.sensory_topics.items()}
-        self.pub_motor = self.create_publisher(MotorCommand, "motor/command", ros_io.RECORDED)
+        self.pub_motor = self.create_publisher(MotorCommand, self.config.motor_topic, ros_io.RECORDED) \
+            if self.config.motor_topic else None
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos)
         self.pub_status = self.create_publisher(String, "policy/status", ros_io.LATCHED)   # why it holds back ('' : acting)
         self._status: str | None = None
@@ -85,6 +92,13 @@ class PolicyNode(Node):
         start = f", checkpoint {self.config.checkpoint}" if self.config.checkpoint else ", fresh weights"
         self.get_logger().info(f"{self.config.mode} mode, {self.config.family.title} on {self.config.backend_name}, "
                                f"sensory policy {self.config.agent.sensory_policy}, agent step {self.core.step}{start}")
+        self.refused = ""   # deploy mode: why the checkpoint does not fit ('' : it does)
+        if self.config.mode == "deploy":
+            try:
+                self.get_logger().info(self.core.deploy())
+            except (CheckpointError, OSError, ValueError) as exc:
+                self.refused = str(exc)
+                self.get_logger().error(f"refused: {exc}; no observation is answered")
 
     # --- inputs -----------------------------------------------------------------------------------
     def _on_checkpoint(self, msg: String) -> None:
@@ -102,7 +116,9 @@ class PolicyNode(Node):
 
     def _held_back(self) -> str:
         """Why the next observation must wait ('' : it need not)."""
-        subscribers = self.pub_motor.get_subscription_count()
+        subscribers = self.pub_motor.get_subscription_count() if self.pub_motor is not None else 0
+        if self.refused:
+            return f"the checkpoint is refused: {self.refused}"
         if subscribers < self.config.min_command_subscribers:
             return f"motor/command has {subscribers} of {self.config.min_command_subscribers} subscribers (bridge, recorder)"
         return trainer_hold(self.config, self.core.step, self.trainer_due, self._due_at, time.monotonic())
@@ -176,9 +192,10 @@ class PolicyNode(Node):
         for line in log:
             self.get_logger().info(line)
         self._publish_sensory(sensory)
-        command = MotorCommand(action=[float(v) for v in motor])
-        command.header.stamp = obs_msg.header.stamp
-        self.pub_motor.publish(command)
+        if self.pub_motor is not None:
+            command = MotorCommand(action=[float(v) for v in motor])
+            command.header.stamp = obs_msg.header.stamp
+            self.pub_motor.publish(command)
         self.actions += 1
 
     def _say_status(self, reason: str) -> None:
@@ -201,9 +218,9 @@ class PolicyNode(Node):
         values = {"mode": self.config.mode, "agent_step": self.core.step, "actions": self.actions,
                   "checkpoint": self.core.checkpoint or "(fresh weights)", "skipped_last_observations": self.skipped_last,
                   "errors": self.errors, "incomplete": self.matcher.counters.incomplete,
-                  "waiting_for_subscribers": self.waiting is not None, **self.core.rejections.values()}
-        ros_io.publish_diagnostics(self, self.pub_diag, f"{self.config.mode} policy", values,
-                                   warn=bool(self.errors or self.core.rejections.total))
+                  "waiting_for_subscribers": self.waiting is not None, "refused": self.refused, **self.core.rejections.values()}
+        ros_io.publish_diagnostics(self, self.pub_diag, f"{self.config.mode} policy" + (" (checkpoint refused)" if self.refused else ""),
+                                   values, warn=bool(self.errors or self.core.rejections.total), error=bool(self.refused))
 
 
 NODE = PolicyNode   # what `sugarl_ros.ros.container` composes

@@ -30,6 +30,9 @@ RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=
 # fastest lockstep rate measured (~50 steps/s at 32x32); the histories fill only while a reader lags
 # (at 84x84 ~50 kB a step, ~25 MB at the depth).
 RECORDED = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+# a live camera's streams (camera adapter, command output): best effort matches a driver of any reliability,
+# and a depth of 1 keeps only the newest (a fixed rate never queues frames)
+SENSOR = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
 # a value published once and kept for whoever subscribes later (sim/description: what made the bags)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)

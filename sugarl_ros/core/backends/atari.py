@@ -193,8 +193,8 @@ class AtariSpec(BackendSpec):
         rejects one, naming camera/cell), and camera/cell in the absolute mode."""
         return {"camera/cmd_vel": "twist", **({"camera/cell": "cell"} if settings.sensory_mode == "absolute" else {})}
 
-    def sensory_command(self, sensory: np.ndarray, settings: AtariConfig) -> tuple[str, object]:
-        option = int(sensory[0])
+    def sensory_command(self, sensory: np.ndarray, settings: AtariConfig, step_s: float | None = None) -> tuple[str, object]:
+        option = int(sensory[0])   # a grid cell or a move of one cell: no rate to scale
         if settings.sensory_mode == "absolute":
             return "camera/cell", option
         return "camera/cmd_vel", ((0.0, *option_to_twist(settings.grid.move_of(option))), (0.0, 0.0, 0.0))

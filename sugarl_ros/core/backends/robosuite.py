@@ -80,9 +80,13 @@ class RobosuiteSpec(BackendSpec):
     def step_duration(self, settings: EnvConfig) -> float:
         return settings.step_duration
 
-    def sensory_command(self, sensory: np.ndarray, settings: EnvConfig) -> tuple[str, object]:
-        linear, yaw_rate, pitch_rate = sensory_action_to_twist(sensory, settings.step_duration, settings.camera)
+    def sensory_command(self, sensory: np.ndarray, settings: EnvConfig, step_s: float | None = None) -> tuple[str, object]:
+        dt = settings.step_duration if step_s is None else step_s
+        linear, yaw_rate, pitch_rate = sensory_action_to_twist(sensory, dt, settings.camera)
         return "camera/cmd_vel", (tuple(float(v) for v in linear), (0.0, pitch_rate, yaw_rate))
+
+    def image_size(self, settings: EnvConfig) -> tuple[int, int]:
+        return settings.image_width, settings.image_height
 
     def describe(self, settings: EnvConfig) -> str:
         return f"{settings.task} with {settings.robot} ({settings.image_width}x{settings.image_height})"

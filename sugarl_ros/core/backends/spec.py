@@ -53,9 +53,15 @@ class BackendSpec:
         on the one `sensory_command` names."""
         return {"camera/cmd_vel": "twist"}
 
-    def sensory_command(self, sensory: np.ndarray, settings) -> tuple[str, object]:
-        """(topic, payload) that asks the bridge for this sensory action of an agent."""
+    def sensory_command(self, sensory: np.ndarray, settings, step_s: float | None = None) -> tuple[str, object]:
+        """(topic, payload) that asks the bridge for this sensory action of an agent; a rate is scaled for
+        one step of `step_s` seconds (None: the backend's own step; a deployed policy's 1/rate_hz)."""
         raise NotImplementedError
+
+    def image_size(self, settings) -> tuple[int, int] | None:
+        """(width, height) of the images its settings say are published (by the bridge, or a camera adapter
+        given the same settings); None where they leave it open."""
+        return None
 
     def describe(self, settings) -> str:
         """What a node logs at start about the scene it runs or learns on."""

@@ -1,0 +1,181 @@
+"""The camera adapter and the command output through a real ROS graph, fed by a camera the stack did not make:
+640x480 bgr8 at 30 Hz and a pan-tilt JointState; at 10 Hz, observation sets of one stamp come out, bad input is
+named and counted while the nodes go on, and commands go out only armed and while images come."""
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped, Twist
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Image, JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool
+from sugarl_msgs.msg import StepInfo
+
+from sugarl_ros.core import camera_input
+from sugarl_ros.nodes.camera_adapter import CameraAdapter
+from sugarl_ros.nodes.command_output import CommandOutput
+from sugarl_ros.ros import ros_io
+from sugarl_ros.ros.sim_client import wait_until
+
+pytestmark = pytest.mark.graph
+
+
+class FakeCamera(Node):
+    """A driver-like camera: 640x480 bgr8 frames (the centre 480x480 one colour, the sides another) and a
+    pan-tilt JointState, at `rate` Hz on a timer; `encoding`, `size` and `joints` can be spoilt mid-stream."""
+
+    def __init__(self, context, rate: float = 30.0) -> None:
+        super().__init__("fake_camera", context=context)
+        self.pub_image = self.create_publisher(Image, "/cam/image_raw", 10)
+        self.pub_joints = self.create_publisher(JointState, "/cam/joint_states", 10)
+        self.on, self.encoding, self.size, self.joints = True, "bgr8", (640, 480), (0.3, -0.2)
+        self.create_timer(1.0 / rate, self._tick)
+
+    def _tick(self) -> None:
+        if not self.on:
+            return
+        w, h = self.size
+        frame = np.zeros((h, w, 3), np.uint8)
+        frame[:] = (0, 255, 0)
+        frame[:, (w - h) // 2:(w + h) // 2] = (10, 20, 200)   # BGR: red-ish in RGB, what the square crop keeps
+        msg = Image(height=h, width=w, encoding=self.encoding, step=w * 3, data=frame.tobytes())
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.pub_image.publish(msg)
+        joints = JointState(name=["pan", "tilt"], position=list(self.joints))
+        joints.header.stamp = msg.header.stamp
+        self.pub_joints.publish(joints)
+
+
+class Listener(Node):
+    """What the adapter and the command output publish."""
+
+    def __init__(self, context) -> None:
+        super().__init__("listener", context=context)
+        self.lock = threading.Lock()
+        self.images: dict[int, Image] = {}
+        self.poses: dict[int, PoseStamped] = {}
+        self.infos: dict[int, StepInfo] = {}
+        self.arrivals: list[float] = []
+        self.commands: list[tuple[float, list[float]]] = []
+        self.diagnostics: dict[str, dict[str, str]] = {}
+        self.create_subscription(Image, "camera/image_raw", lambda m: self._keep(self.images, m), 10)
+        self.create_subscription(PoseStamped, "camera/pose", lambda m: self._keep(self.poses, m), 10)
+        self.create_subscription(StepInfo, "sim/step_info", self._on_info, 10)
+        self.create_subscription(Float64MultiArray, "forward_position_controller/commands",
+                                 lambda m: self.commands.append((time.monotonic(), list(m.data))), 10)
+        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+        self.pub_twist = self.create_publisher(Twist, "camera/cmd_vel", 10)
+        self.enable = self.create_client(SetBool, "enable")
+
+    def _keep(self, store: dict, msg) -> None:
+        with self.lock:
+            store[ros_io.from_time(msg.header.stamp)] = msg
+
+    def _on_info(self, msg: StepInfo) -> None:
+        self._keep(self.infos, msg)
+        self.arrivals.append(time.monotonic())
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            self.diagnostics[status.name.rsplit("/", 1)[-1]] = {kv.key: kv.value for kv in status.values}
+
+
+def adapter(ros_context, **params) -> CameraAdapter:
+    params = {"image_topic": "/cam/image_raw", "pose_source": "joints", "joint_state_topic": "/cam/joint_states",
+              "mount_xyz": [0.1, 0.0, 1.3], **params}
+    return ros_context.add(CameraAdapter(context=ros_context.context,
+                                         parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]))
+
+
+def test_the_adapter_publishes_one_stamped_set_at_its_rate_from_the_newest_frame_and_names_bad_input(ros_context):
+    camera = ros_context.add(FakeCamera(ros_context.context))
+    listener = ros_context.add(Listener(ros_context.context))
+    node = adapter(ros_context)
+    wait_until(lambda: len(listener.infos) >= 3, 20, "the first observation sets")
+    start, count = time.monotonic(), len(listener.arrivals)
+    time.sleep(2.0)
+    rate = (len(listener.arrivals) - count) / (time.monotonic() - start)
+    assert 7.0 <= rate <= 12.0, f"{rate:.1f} sets/s at rate_hz 10"
+    with listener.lock:
+        stamp = max(s for s in listener.infos if s in listener.images and s in listener.poses)
+        image, pose, info = listener.images[stamp], listener.poses[stamp], listener.infos[stamp]
+        steps = [listener.infos[s].step for s in sorted(listener.infos)]
+    assert (image.width, image.height, image.encoding) == (84, 84, "rgb8")
+    rgb = ros_io.image_to_numpy(image)
+    assert np.all(np.abs(rgb.astype(int) - (200, 20, 10)) <= 1), "bgr8 decoded, the sides cropped away"
+    expected = camera_input.pan_tilt_pose(0.3, -0.2, [0.1, 0.0, 1.3], [0.0, 0.0, 0.0])
+    np.testing.assert_allclose(ros_io.pose_to_matrix(pose.pose), expected, atol=1e-6)
+    assert info.reward == 0.0 and not info.terminated and not info.truncated and info.episode_id == 0
+    assert steps == list(range(steps[0], steps[0] + len(steps))), "one set per step, none skipped"
+    assert abs(ros_io.from_time(node.get_clock().now().to_msg()) - stamp) < 2e9, "stamped by the adapter's clock"
+    # spoilt input: named and counted, the node goes on with what is good
+    camera.encoding = "nv12"
+    time.sleep(0.5)
+    camera.encoding, camera.size = "bgr8", (320, 240)
+    time.sleep(0.5)
+    camera.size, camera.joints = (640, 480), (float("nan"), 0.0)
+    time.sleep(0.5)
+    camera.joints = (0.3, -0.2)
+    wait_until(lambda: {"rejected.image_encoding", "rejected.image_size_changed", "rejected.joint_state_values"}
+               <= set(listener.diagnostics.get("camera_adapter", {})), 10, "the three rejections on /diagnostics")
+    count = len(listener.arrivals)
+    wait_until(lambda: len(listener.arrivals) >= count + 5, 10, "sets again once the frames are good")
+    assert node.frames.dropped > 0 and node.frames.used < node.frames.received, "a 30 Hz camera at 10 Hz: frames dropped"
+    # no frames: no sets (and said once)
+    camera.on = False
+    time.sleep(1.0)
+    count = len(listener.arrivals)
+    time.sleep(1.0)
+    assert len(listener.arrivals) == count, "stale images make no observation set"
+
+
+def test_commands_go_out_armed_and_live_and_turn_safe_within_stale_after_s_when_images_stop(ros_context):
+    camera = ros_context.add(FakeCamera(ros_context.context))
+    listener = ros_context.add(Listener(ros_context.context))
+    params = {"image_topic": "/cam/image_raw", "joint_state_topic": "/cam/joint_states", "rate_hz": 10.0,
+              "stale_after_s": 0.4, "smoothing": 1.0}
+    output = ros_context.add(CommandOutput(context=ros_context.context,
+                                           parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]))
+    stop = threading.Event()
+
+    def policy() -> None:   # a policy answering at 10 Hz: pan left at 0.5 rad/s
+        while not stop.is_set():
+            msg = Twist()
+            msg.angular.z, msg.linear.x = 0.5, 0.2
+            listener.pub_twist.publish(msg)
+            time.sleep(0.1)
+    threading.Thread(target=policy, daemon=True).start()
+    try:
+        wait_until(lambda: len(listener.commands) >= 5, 10, "safe commands while disarmed: the measured position held")
+        assert all(c == pytest.approx([0.3, -0.2]) for _, c in listener.commands), "disarmed means only safe commands"
+        assert listener.enable.wait_for_service(timeout_sec=10)
+        future = listener.enable.call_async(SetBool.Request(data=True))
+        wait_until(future.done, 10, "the enable service")
+        assert future.result().success
+        armed_at = time.monotonic()
+        time.sleep(1.5)
+        live = [c for t, c in listener.commands if t > armed_at + 0.3]
+        # the measured pan (0.3) goes on: each command is 0.5 rad/s x its ~0.1 s on from it
+        assert live and all(c[0] == pytest.approx(0.35, abs=0.02) and c[1] == pytest.approx(-0.2) for c in live)
+        assert output.head.linear_dropped > 0
+        camera.on = False
+        stopped = time.monotonic()
+        time.sleep(1.2)
+        late = [c for t, c in listener.commands if t > stopped + 0.4 + 0.1 + 0.05]
+        assert late and all(c == late[0] for c in late), "stale images: the held position, not the policy's"
+        assert output.watchdog.reason.startswith("the newest image is")
+        camera.on = True
+        wait_until(lambda: output.watchdog.reason == "", 5, "commands resuming with the frames")
+        stop.set()
+        time.sleep(0.6)
+        assert "has not answered" in output.watchdog.reason
+        assert not math.isnan(listener.commands[-1][1][0])
+    finally:
+        stop.set()
