@@ -179,3 +179,49 @@ def test_commands_go_out_armed_and_live_and_turn_safe_within_stale_after_s_when_
         assert not math.isnan(listener.commands[-1][1][0])
     finally:
         stop.set()
+
+
+def test_the_deploy_launch_answers_a_foreign_camera_at_its_rate_and_refuses_a_checkpoint_that_does_not_fit(
+        ros_context, tmp_path):
+    """configs/deploy.yaml against the test's own camera (no bridge, no /clock, no step_info): once armed, the
+    policy's commands reach the head at rate_hz (+-10% over 10 s) inside the soft limits; a checkpoint of another
+    input size is named and no live command goes out, the nodes running on."""
+    from launch_run import REPO, Launch
+    from sugarl_ros.core.agents.drq import SugarlAgent
+    from sugarl_ros.core.config import AgentConfig
+
+    cfg = AgentConfig(hidden_dim=32, feature_dim=16, bf16=False)
+    SugarlAgent(7, 84, cfg, seed=1).save(tmp_path / "look.pt")
+    SugarlAgent(7, 64, cfg, seed=1).save(tmp_path / "small.pt")
+    ros_context.add(FakeCamera(ros_context.context))
+    commands: list[tuple[float, list[float]]] = []
+    node = ros_context.add(Node("head", context=ros_context.context))
+    node.create_subscription(Float64MultiArray, "/forward_position_controller/commands",
+                             lambda m: commands.append((time.monotonic(), list(m.data))), 10)
+    enable = node.create_client(SetBool, "/actor_0/enable")
+    sets = ("image_topic=/cam/image_raw", "nodes.command_output.parameters.joint_state_topic=/cam/joint_states")
+    with Launch(tmp_path / "runs", f"checkpoint={tmp_path / 'look.pt'}", *sets, config=REPO / "configs" / "deploy.yaml",
+                name="deploy") as run:
+        assert enable.wait_for_service(timeout_sec=120), run.output()[-3000:]
+        wait_until(lambda: "deploying checkpoint" in run.output(), 60, "the policy's checkpoint")
+        future = enable.call_async(SetBool.Request(data=True))
+        wait_until(future.done, 10, "the enable service")
+        time.sleep(1.0)
+        start = time.monotonic()
+        time.sleep(10.0)
+        window = [c for t, c in commands if start <= t <= start + 10.0]
+        assert 90 <= len(window) <= 110, f"{len(window)} commands in 10 s at rate_hz 10:\n{run.output()[-3000:]}"
+        positions = np.array(window)
+        assert np.all(positions >= [-1.57, -0.5]) and np.all(positions <= [1.57, 0.8])
+        assert np.ptp(positions, axis=0).max() > 0, "live commands follow the policy (a measured head, random weights)"
+        assert "Traceback" not in run.output()
+    commands.clear()
+    with Launch(tmp_path / "runs", f"checkpoint={tmp_path / 'small.pt'}", *sets, "nodes.command_output.parameters."
+                "armed_at_start=true", config=REPO / "configs" / "deploy.yaml", name="refused") as run:
+        wait_until(lambda: "refused: checkpoint" in run.output(), 120, "the refusal")
+        assert "image 64x64, the camera adapter sends 84x84" in run.output()
+        time.sleep(2.0)
+        assert commands and all(c == pytest.approx([0.3, -0.2]) for _, c in commands), \
+            "armed, but the policy is silent: only the held (measured) position"
+        assert "has not answered" in run.output() or "no policy command yet" in run.output()
+        assert run.proc.poll() is None, "the nodes run on"

@@ -57,8 +57,26 @@ def test_a_bad_config_names_the_key(config, words):
 def test_every_shipped_config_is_one_the_launcher_accepts(config):
     """paper_lift.yaml named its trainer `paper_lifter` (no such executable) and nothing noticed."""
     _, cfg = load(str(config), [])
-    assert "sim_bridge" in {n.executable for n in cfg.nodes}
+    assert {"sim_bridge", "camera_adapter"} & {n.executable for n in cfg.nodes}, "no source of observations"
     assert all(n.executable == "trainer" for n in cfg.nodes if n.role == "learner")
+
+
+def test_a_plain_name_sets_a_shared_value_and_a_shared_switch_leaves_a_node_out():
+    """configs/deploy.yaml's `--set checkpoint=... --set record=true`: a name of the shared block alone sets it for
+    every node; `enabled: "{shared.record}"` adds the recorder only when asked; a name the config has not is named."""
+    from sugarl_ros.core.launch_config import parameters_of
+
+    deploy = str(REPO / "configs" / "deploy.yaml")
+    _, cfg = load(deploy, ["checkpoint=/x/agent.pt", "image_topic=/cam/image_raw"])
+    assert parameters_of(cfg, "policy_node")["checkpoint"] == "/x/agent.pt" and "recorder" not in {n.name for n in cfg.nodes}
+    assert parameters_of(cfg, "camera_adapter")["image_topic"] == parameters_of(cfg, "command_output")["image_topic"] \
+        == "/cam/image_raw"
+    _, cfg = load(deploy, ["record=true"])
+    assert "recorder" in {n.name for n in cfg.nodes} and "record" not in parameters_of(cfg, "recorder")
+    with pytest.raises(ConfigError, match="--set recrd: neither a key of the launch config"):
+        load(deploy, ["recrd=true"])
+    with pytest.raises(ConfigError, match="enabled must be bool"):
+        load(deploy, ["record=maybe"])
 
 
 def test_overrides_reach_top_level_values_and_node_parameters_by_node_name():

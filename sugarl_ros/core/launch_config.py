@@ -54,6 +54,7 @@ class NodeSpec:
     respawn_max_retries: int = -1      # restarts allowed (-1: unlimited)
     sim_time: bool = True              # use_sim_time (actor nodes other than the bridge: its /clock)
     container: str = ""                # nodes naming one container share a process ('' : a process of its own)
+    enabled: bool = True               # false: the run leaves it out (e.g. "{shared.record}": a switch set once)
     parameters: dict = field(default_factory=dict)   # ROS parameters; {group}, {seed}, {run_dir}, {shared.NAME} substituted
 
 
@@ -148,10 +149,15 @@ def parse_config(raw: Any, source: str) -> LaunchConfig:
         cfg.shared = {**chosen, **cfg.shared}
     _check_shared(cfg, source)
     for spec in cfg.nodes:   # {shared.NAME} names a shared value, or the node would get the braces
-        unknown = sorted(set(re.findall(r"\{shared\.(\w+)\}", str(spec.parameters))) - set(cfg.shared))
+        unknown = sorted(set(re.findall(r"\{shared\.(\w+)\}", str((spec.parameters, spec.enabled)))) - set(cfg.shared))
         if unknown:
             raise ConfigError(f"{source}: node {spec.name}: {', '.join('{shared.' + k + '}' for k in unknown)} "
                               "names no shared value (nor does the profile give it)")
+        enabled = _substitute(spec.enabled, {f"shared.{k}": v for k, v in cfg.shared.items()})
+        spec.enabled = _typed(f"{source}: node {spec.name}: enabled", True if enabled is None else enabled, bool)
+    cfg.nodes = [spec for spec in cfg.nodes if spec.enabled]
+    if not cfg.nodes:
+        raise ConfigError(f"{source}: every node is disabled (enabled: false)")
     return cfg
 
 
@@ -199,16 +205,24 @@ def _check_shared(cfg: LaunchConfig, source: str) -> None:
     if not cfg.shared:
         return
     declared = set().union(*(node_parameters(spec) for spec in cfg.nodes))
-    unused = sorted(set(cfg.shared) - declared)
+    placed = set(re.findall(r"\{shared\.(\w+)\}", str([(s.parameters, s.enabled) for s in cfg.nodes])))
+    unused = sorted(set(cfg.shared) - declared - placed)
     if unused:
         raise ConfigError(f"{source}: shared parameters {unused} are declared by no node of the config")
 
 
 def apply_override(raw: dict, assignment: str) -> None:
-    """Apply `key=value` to a loaded config: dotted keys, list items of `nodes` by their name."""
+    """Apply `key=value` to a loaded config: dotted keys, list items of `nodes` by their name; a plain NAME that
+    is not a key of the config itself but one of its shared values means shared.NAME (`--set checkpoint=...`)."""
     if "=" not in assignment:
         raise ConfigError(f"--set {assignment!r}: expected key=value")
     key, text = assignment.split("=", 1)
+    known = {f.name for f in dataclasses.fields(LaunchConfig)}
+    if "." not in key and key not in known:
+        if not isinstance(raw.get("shared"), dict) or key not in raw["shared"]:
+            raise ConfigError(f"--set {key}: neither a key of the launch config ({sorted(known)}) nor one of its shared "
+                              f"values ({sorted(raw.get('shared') or {})})")
+        key = f"shared.{key}"
     try:
         value = yaml.safe_load(text)
     except yaml.YAMLError as exc:

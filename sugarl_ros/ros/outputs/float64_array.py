@@ -5,7 +5,7 @@ from __future__ import annotations
 from std_msgs.msg import Float64MultiArray
 
 MESSAGE = Float64MultiArray
-TOPIC = "forward_position_controller/commands"
+TOPIC = "/forward_position_controller/commands"
 
 
 def velocity(cfg) -> bool:

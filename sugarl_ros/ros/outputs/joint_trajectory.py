@@ -6,7 +6,7 @@ from builtin_interfaces.msg import Duration
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 MESSAGE = JointTrajectory
-TOPIC = "joint_trajectory_controller/joint_trajectory"
+TOPIC = "/joint_trajectory_controller/joint_trajectory"
 
 
 def velocity(cfg) -> bool:

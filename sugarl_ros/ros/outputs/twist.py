@@ -5,7 +5,7 @@ from __future__ import annotations
 from geometry_msgs.msg import Twist
 
 MESSAGE = Twist
-TOPIC = "head/cmd_vel"
+TOPIC = "/head/cmd_vel"
 
 
 def velocity(cfg) -> bool:
