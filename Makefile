@@ -58,6 +58,7 @@ bench: setup
 	$(PY) bench/ingest.py
 	$(PY) bench/learner.py
 	$(PY) bench/toys.py
+	$(PY) bench/deploy.py
 
 bench-gpu:   # on the GPU machine as it is: its own python3 and CUDA torch, the tree on PYTHONPATH, no set-up
 	bash bench/gpu.sh

@@ -226,3 +226,19 @@ def test_each_output_writes_its_message_and_knows_its_safe_command():
     assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (3, 5) and not trajectory.velocity(OutputConfig())
     with pytest.raises(ValueError, match="output must be one of"):
         outputs.output("serial")
+
+
+def test_the_rate_takes_the_first_frame_of_each_slot_at_once_and_makes_up_no_missed_slot():
+    slots, made = ci.RateSlots(0.1), []
+    for k in range(90):                       # 3 s of a 30 Hz camera with a 1 s gap in the middle
+        now = k / 30 + 0.001
+        if 1.0 <= now < 2.0:
+            continue
+        if slots.due(now):
+            slots.taken(now)
+            made.append(now)
+    assert len(made) == 20, "10 a second while frames come, none for the gap"
+    gaps = np.diff(made)
+    steady = gaps[gaps < 0.5]   # within a frame interval of the period, and on average the period
+    assert np.all(np.abs(steady - 0.1) <= 1 / 30 + 1e-9) and abs(steady.mean() - 0.1) < 0.005
+    assert sum(gaps > 0.5) == 1 and np.all(np.diff(made[made.index(min(t for t in made if t >= 2.0)):]) > 0.09), "no burst"

@@ -246,6 +246,24 @@ class NewestFrame:
 
 
 @dataclass
+class RateSlots:
+    """A fixed rate that waits for no tick: time is cut into slots of `period` s and the first frame of each slot
+    makes that slot's set at once (latency: the processing alone); the frames after it in the slot are dropped.
+    A slot with no frame is skipped, never made up with a burst."""
+
+    period: float
+    next_due: float | None = None
+
+    def due(self, now: float) -> bool:
+        return self.next_due is None or now >= self.next_due
+
+    def taken(self, now: float) -> None:
+        """A set was made at `now`: the next is due at the next slot's start."""
+        following = (now if self.next_due is None else self.next_due) + self.period
+        self.next_due = following if following > now else now + self.period
+
+
+@dataclass
 class EpisodeClock:
     """The adapter's episodes: step 0, 1, ... of episode 0, and with `episode_s` > 0 a new episode (step 0)
     after each `episode_s`, its last set truncated."""

@@ -1,13 +1,14 @@
 """camera_adapter: a live camera as the stack's observation contract, in place of the sim bridge.
 
-At `rate_hz` it takes the newest image of the camera driver (any of `core.camera_input.ENCODINGS`),
-centre-crops it to the agent's aspect ratio, resizes it to `image_width` x `image_height` and publishes an
-observation set with one stamp: the image (rgb8), the camera's pose, K scaled to the new size (where the
-driver publishes camera_info), depth (where a depth topic is given) and a sim/step_info with reward 0 (an
-episode that never ends unless `episode_s` is set). The stamp is this node's clock at publication (wall
-time, or /clock with use_sim_time where the source is a simulator); the driver's own stamp is kept on
-/diagnostics as the latency. Images that a tick did not use (a faster camera, or frames replaced
-before the tick) are dropped and counted, never queued; an image older than `stale_after_s` makes no set.
+At `rate_hz` (the first image of each 1/rate_hz slot, at once: `core.camera_input.RateSlots`) it takes an
+image of the camera driver (any of `core.camera_input.ENCODINGS`), centre-crops it to the agent's aspect
+ratio, resizes it to `image_width` x `image_height` and publishes an observation set with one stamp: the
+image (rgb8), the camera's pose, K scaled to the new size (where the driver publishes camera_info), depth
+(where a depth topic is given) and a sim/step_info with reward 0 (an episode that never ends unless
+`episode_s` is set). The stamp is this node's clock at publication (wall time, or /clock with use_sim_time
+where the source is a simulator); the driver's own stamp is kept on /diagnostics as the latency. Images
+after the first of their slot (a faster camera) are dropped and counted, never queued; when images stop
+for `stale_after_s`, that is said once, and sets resume with them.
 
 The pose: `fixed` (parameters), the newest PoseStamped (`pose`), or a pan-tilt unit's JointState angles on
 a fixed mount (`joints`). Bad input (an encoding it does not read, an image whose size changes
@@ -23,7 +24,6 @@ Parameters: the fields of sugarl_ros.core.camera_input.AdapterConfig (config/cam
 from __future__ import annotations
 
 import sys
-import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -33,7 +33,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 from sugarl_msgs.msg import StepInfo
 
 from sugarl_ros.core import camera_input, checks
-from sugarl_ros.core.camera_input import AdapterConfig, EpisodeClock, NewestFrame
+from sugarl_ros.core.camera_input import AdapterConfig, EpisodeClock, NewestFrame, RateSlots
 from sugarl_ros.core.checks import InputRejected, Rejections
 from sugarl_ros.ros import ros_io
 from sugarl_ros.ros.node_main import run_node
@@ -46,6 +46,7 @@ class CameraAdapter(Node):
         self.config: AdapterConfig = declare_config(self, AdapterConfig)
         cfg = self.config
         self.frames = NewestFrame()
+        self.slots = RateSlots(cfg.period)
         self.depth: Image | None = None
         self.k_source: np.ndarray | None = None
         self.source_size: tuple[int, int] | None = None   # (w, h) of the first image taken: later ones must match
@@ -53,6 +54,7 @@ class CameraAdapter(Node):
         self.clock = EpisodeClock(cfg.episode_s)
         self.rejections = Rejections()
         self.published = 0
+        self.last_stamp = 0   # of the last set published
         self.latency_ms = float("nan")   # this node's clock at publication minus the driver's stamp of the image
         self.stale_said = False
 
@@ -73,14 +75,22 @@ class CameraAdapter(Node):
             self.create_subscription(PoseStamped, cfg.pose_topic, self._on_pose, sensor)
         elif cfg.pose_source == "joints":
             self.create_subscription(JointState, cfg.joint_state_topic, self._on_joints, sensor)
-        self.create_timer(cfg.period, self._on_tick)
+        ros_io.wall_timer(self, min(cfg.stale_after_s, 1.0), self._check_stale)
         ros_io.wall_timer(self, 1.0, self._publish_diagnostics)
         self.get_logger().info(f"{cfg.image_topic} -> camera/image_raw {cfg.image_width}x{cfg.image_height} at "
                                f"{cfg.rate_hz:g} Hz, pose from {cfg.pose_source}")
 
     # --- inputs: kept as they come (the newest), converted at the tick ------------------------------
     def _on_image(self, msg: Image) -> None:
-        self.frames.put(msg, time.monotonic())
+        now = self._now()
+        self.frames.put(msg, now)
+        if self.slots.due(now):
+            self.slots.taken(now)
+            self._make_set(now)
+
+    def _now(self) -> float:
+        """This node's clock in s (wall time, or /clock with use_sim_time)."""
+        return self.get_clock().now().nanoseconds / 1e9
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
         self._guard(lambda: setattr(self, "k_source", checks.check_camera_info(self.config.camera_info_topic, msg)))
@@ -111,10 +121,9 @@ class CameraAdapter(Node):
             return False
 
     # --- the fixed-rate output ----------------------------------------------------------------------
-    def _on_tick(self) -> None:
-        msg = self.frames.take(time.monotonic(), self.config.stale_after_s)
+    def _make_set(self, now: float) -> None:
+        msg = self.frames.take(now, self.config.stale_after_s)
         if msg is None:
-            self._say_stale()
             return
         if self.pose is None:
             ros_io.log_rejection(self, self.rejections, InputRejected(
@@ -146,7 +155,7 @@ class CameraAdapter(Node):
     def _publish(self, rgb: np.ndarray, source: Image) -> None:
         cfg = self.config
         stamp = self.get_clock().now().nanoseconds
-        episode, step, truncated = self.clock.next(time.monotonic())
+        episode, step, truncated = self.clock.next(stamp / 1e9)
         if self.pub_info is not None and self.k_source is not None:
             k = camera_input.scale_intrinsics(self.k_source, source.width, source.height, cfg.size)
             self.pub_info.publish(ros_io.camera_info(k, cfg.image_width, cfg.image_height, stamp))
@@ -163,13 +172,14 @@ class CameraAdapter(Node):
         info.header.stamp = ros_io.to_time(stamp)
         self.pub_step.publish(info)
         self.published += 1
+        self.last_stamp = stamp
         self.latency_ms = (stamp - checks.stamp_ns(source.header.stamp)) / 1e6
         if self.stale_said:
             self.stale_said = False
             self.get_logger().info(f"images again from {cfg.image_topic}: observation sets resume")
 
-    def _say_stale(self) -> None:
-        age = self.frames.age(time.monotonic())
+    def _check_stale(self) -> None:
+        age = self.frames.age(self._now())
         if age > self.config.stale_after_s and not self.stale_said:
             self.stale_said = True
             what = "no image yet" if age == float("inf") else f"the newest image is {age:.2f} s old"
@@ -179,7 +189,7 @@ class CameraAdapter(Node):
     def _publish_diagnostics(self) -> None:
         f = self.frames
         values = {"published": self.published, "received": f.received, "used": f.used, "dropped": f.dropped,
-                  "image_age_s": f"{f.age(time.monotonic()):.3f}", "latency_ms": f"{self.latency_ms:.1f}",
+                  "image_age_s": f"{f.age(self._now()):.3f}", "latency_ms": f"{self.latency_ms:.1f}",
                   "episode_id": self.clock.episode_id, **self.rejections.values()}
         ros_io.publish_diagnostics(self, self.pub_diag, "stale images" if self.stale_said else "publishing", values,
                                    warn=self.stale_said or bool(self.rejections.total))
