@@ -394,7 +394,8 @@ def look_goals(runs: dict) -> dict:
     learned crop, a random view (the same random game actions, so the same games and frames) and the
     oracle's best cell per frame, as the IQM over the seeds' evaluation games with a 95% CI stratified by
     seed (the bootstrap resamples each seed's games apart; pooled where the seeds played different numbers
-    of games), the per-seed means, the ball's and opponent's shares, the runs' budgets and training times,
+    of games), the per-seed means, the ball's and opponent's shares, the runs' budgets and training times
+    (of the runs trained in one go),
     and the goal: learned >= 2 x random and >= random + (oracle - random) / 2. Runs whose eval.json predates
     the random view are listed under "skipped"."""
     goals: dict = {}
@@ -408,7 +409,8 @@ def look_goals(runs: dict) -> dict:
                 goals.setdefault(setting, {})[game] = {"skipped": skipped}
             continue
         row: dict = {"seeds": list(evals), "skipped": skipped, "steps": sorted({e.get("steps") or 0 for e in evals.values()}),
-                     "train_minutes": [round(e["train_wall_s"] / 60, 1) for e in evals.values() if "train_wall_s" in e]}
+                     "train_minutes": [round(e["train_wall_s"] / 60, 1) for e in evals.values()
+                                       if "train_wall_s" in e and not e.get("resumed")]}   # a resumed run's is a part
         for view, (key, inside) in LOOK_VIEWS.items():
             per_game = {s: (e[inside] if inside else e)[key] for s, e in evals.items()}
             player = [[g["player"] for g in games] for games in per_game.values()]
