@@ -4,6 +4,7 @@
 /**:
   ros__parameters:
     image_topic: image                # the camera driver's sensor_msgs/Image (e.g. /my_camera/image_raw)
+    image_qos: reliable               # the driver's QoS: reliable (REP 2003's default) | best_effort (sensor data)
     camera_info_topic: ''             # its sensor_msgs/CameraInfo ('' : none; then no camera/camera_info is published)
     depth_topic: ''                   # a depth image (32FC1 m or 16UC1 mm) registered to the image ('' : none)
     pose_source: fixed                # fixed: fixed_xyz/fixed_rpy_deg | pose: a PoseStamped topic | joints: JointState + mount

@@ -7,7 +7,7 @@
     command_topic: ''                 # where the commands go ('' : the output's usual topic, see README)
     command_mode: position            # float64_array: position (integrated) | velocity
     twist_topic: camera/cmd_vel       # the policy's camera Twist
-    image_topic: image                # the camera driver's images (their arrival keeps the commands live)
+    frames_topic: camera/image_raw    # the camera adapter's images: each one a fresh camera image (they keep commands live)
     joint_state_topic: ''             # the unit's sensor_msgs/JointState ('' : positions are the commands' own)
     joint_names: [pan, tilt]          # pan joint, tilt joint
     position_min: [-1.57, -0.5]       # soft limits (rad)

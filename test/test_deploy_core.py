@@ -181,16 +181,17 @@ def test_pan_comes_from_angular_z_tilt_from_angular_y_and_linear_motion_is_flagg
 
 def test_the_watchdog_says_why_commands_are_safe_and_when_that_changes():
     dog = Watchdog(period=0.1, stale_after=0.5)
-    assert dog.check(1.0).startswith("disarmed")
+    assert dog.check(1.0)[1].startswith("disarmed")
     dog.armed = True
-    assert dog.check(1.0) == "no image yet"
+    assert dog.check(1.0) == ("stale", "no image yet")
     dog.last_image = 1.0
-    assert dog.check(1.1) == "no policy command yet"
+    assert dog.check(1.1) == ("silent", "no policy command yet")
     dog.last_command = 1.1
-    assert dog.check(1.25) == ""
-    assert "has not answered for 0.21 s" in dog.check(1.31), "silent for 2 periods"
+    assert dog.check(1.25) == ("", "")
+    assert "has not answered for 0.21 s" in dog.check(1.31)[1], "silent for 2 periods"
     dog.last_command = 1.6
-    assert "the newest image is 0.61 s old" in dog.check(1.61)
+    assert "the newest image is 0.61 s old" in dog.check(1.61)[1]
+    assert dog.update(1.61)[1] and not dog.update(1.65)[1], "said once, though its words change with the age"
     dog.last_image = 1.6
     assert dog.update(1.65) == ("", True) and dog.update(1.66) == ("", False)
 

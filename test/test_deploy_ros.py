@@ -139,7 +139,7 @@ def test_the_adapter_publishes_one_stamped_set_at_its_rate_from_the_newest_frame
 def test_commands_go_out_armed_and_live_and_turn_safe_within_stale_after_s_when_images_stop(ros_context):
     camera = ros_context.add(FakeCamera(ros_context.context))
     listener = ros_context.add(Listener(ros_context.context))
-    params = {"image_topic": "/cam/image_raw", "joint_state_topic": "/cam/joint_states", "rate_hz": 10.0,
+    params = {"frames_topic": "/cam/image_raw", "joint_state_topic": "/cam/joint_states", "rate_hz": 10.0,
               "stale_after_s": 0.4, "smoothing": 1.0}
     output = ros_context.add(CommandOutput(context=ros_context.context,
                                            parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]))
@@ -181,47 +181,84 @@ def test_commands_go_out_armed_and_live_and_turn_safe_within_stale_after_s_when_
         stop.set()
 
 
-def test_the_deploy_launch_answers_a_foreign_camera_at_its_rate_and_refuses_a_checkpoint_that_does_not_fit(
+def test_the_deploy_launch_drives_a_pan_tilt_rig_at_its_rate_safely_and_refuses_a_checkpoint_that_does_not_fit(
         ros_context, tmp_path):
-    """configs/deploy.yaml against the test's own camera (no bridge, no /clock, no step_info): once armed, the
-    policy's commands reach the head at rate_hz (+-10% over 10 s) inside the soft limits; a checkpoint of another
-    input size is named and no live command goes out, the nodes running on."""
+    """configs/deploy.yaml against a pan-tilt rig of the test's own (test/pan_tilt_rig.py: 640x480 bgr8 at 30 Hz with
+    jitter and drops, JointState, no step_info or /clock, driven only by Float64MultiArray): disarmed it gets only
+    the held position; armed, commands at rate_hz (+-10% over 10 s) and joints inside the soft limits; stopped
+    images bring the safe command within stale_after_s + a period, and commands resume with them; a bad
+    encoding, a size change and NaN joints are named with the nodes running on; a checkpoint of another input
+    size is refused by name."""
     from launch_run import REPO, Launch
+    from pan_tilt_rig import PanTiltRig
     from sugarl_ros.core.agents.drq import SugarlAgent
     from sugarl_ros.core.config import AgentConfig
 
     cfg = AgentConfig(hidden_dim=32, feature_dim=16, bf16=False)
     SugarlAgent(7, 84, cfg, seed=1).save(tmp_path / "look.pt")
     SugarlAgent(7, 64, cfg, seed=1).save(tmp_path / "small.pt")
-    ros_context.add(FakeCamera(ros_context.context))
-    commands: list[tuple[float, list[float]]] = []
-    node = ros_context.add(Node("head", context=ros_context.context))
-    node.create_subscription(Float64MultiArray, "/forward_position_controller/commands",
-                             lambda m: commands.append((time.monotonic(), list(m.data))), 10)
+    rig = PanTiltRig(ros_context.context)
+    ros_context.add(rig)
+    node = ros_context.add(Node("operator", context=ros_context.context))
     enable = node.create_client(SetBool, "/actor_0/enable")
-    sets = ("image_topic=/cam/image_raw", "nodes.command_output.parameters.joint_state_topic=/cam/joint_states")
+    targets: list[tuple[float, np.ndarray]] = []
+    node.create_subscription(Float64MultiArray, "/forward_position_controller/commands",
+                             lambda m: targets.append((time.monotonic(), np.asarray(m.data, float))), 10)
+    sets = ("image_topic=/rig/image_raw", "nodes.camera_adapter.parameters.pose_source=joints",
+            "nodes.camera_adapter.parameters.joint_state_topic=/rig/joint_states",
+            "nodes.command_output.parameters.joint_state_topic=/rig/joint_states")
     with Launch(tmp_path / "runs", f"checkpoint={tmp_path / 'look.pt'}", *sets, config=REPO / "configs" / "deploy.yaml",
                 name="deploy") as run:
         assert enable.wait_for_service(timeout_sec=120), run.output()[-3000:]
-        wait_until(lambda: "deploying checkpoint" in run.output(), 60, "the policy's checkpoint")
+        wait_until(lambda: "deploying checkpoint" in run.output() and len(targets) >= 5, 60, "the policy and safe commands")
+        time.sleep(1.0)
+        assert np.allclose(rig.joints, 0.0) and all(np.allclose(t, 0.0) for _, t in targets), "disarmed: the held position"
         future = enable.call_async(SetBool.Request(data=True))
         wait_until(future.done, 10, "the enable service")
         time.sleep(1.0)
-        start = time.monotonic()
-        time.sleep(10.0)
-        window = [c for t, c in commands if start <= t <= start + 10.0]
-        assert 90 <= len(window) <= 110, f"{len(window)} commands in 10 s at rate_hz 10:\n{run.output()[-3000:]}"
-        positions = np.array(window)
-        assert np.all(positions >= [-1.57, -0.5]) and np.all(positions <= [1.57, 0.8])
-        assert np.ptp(positions, axis=0).max() > 0, "live commands follow the policy (a measured head, random weights)"
-        assert "Traceback" not in run.output()
-    commands.clear()
+        count, start = rig.commands, time.monotonic()
+        joints = []
+        while time.monotonic() < start + 10.0:
+            joints.append(rig.joints.copy())
+            time.sleep(0.05)
+        rate = (rig.commands - count) / (time.monotonic() - start)
+        assert 9.0 <= rate <= 11.0, f"{rate:.2f} commands/s at rate_hz 10:\n{run.output()[-3000:]}"
+        joints = np.array(joints)
+        assert np.all(joints >= [-1.57 - 1e-6, -0.5 - 1e-6]) and np.all(joints <= [1.57 + 1e-6, 0.8 + 1e-6])
+        assert np.ptp(joints, axis=0).max() > 0.01, "the head moved as commanded"
+        # the images stop: the safe command (the held position) within stale_after_s + a period, then again live
+        rig.on = False
+        stopped = time.monotonic()
+        time.sleep(1.5)
+        late = [t for at, t in targets if at > stopped + 0.5 + 0.1]
+        assert late and all(np.allclose(t, late[0]) for t in late), "stale images: one held position"
+        assert run.output().count("safe command: the newest image is") == 1, "said once"
+        rig.on = True
+        resumed = time.monotonic()
+        time.sleep(1.5)
+        live = [t for at, t in targets if at > resumed + 0.5]
+        assert len({tuple(np.round(t, 6)) for t in live}) > 1, f"commands resume with the frames:\n{run.output()[-2000:]}"
+        # spoilt input, named; the launch runs on
+        for spoil, undo, said in ((lambda: setattr(rig, "encoding", "bgr16"), lambda: setattr(rig, "encoding", "bgr8"),
+                                   "encoding 'bgr16'"),
+                                  (lambda: setattr(rig, "size", (320, 240)), lambda: setattr(rig, "size", (640, 480)),
+                                   "320x240, the first image was 640x480"),
+                                  (lambda: setattr(rig, "spoil_joints", True), lambda: setattr(rig, "spoil_joints", False),
+                                   "position of 'pan' is nan")):
+            spoil()
+            wait_until(lambda: said in run.output(), 10, said)
+            undo()
+        count = rig.commands
+        wait_until(lambda: rig.commands > count + 10, 10, "commands after the spoilt input")
+        assert run.proc.poll() is None and "Traceback" not in run.output()
+        print(f"untrained policy: the ball {np.median(rig.centre_distance):.0f} px from the image centre (median)")
+    targets.clear()
     with Launch(tmp_path / "runs", f"checkpoint={tmp_path / 'small.pt'}", *sets, "nodes.command_output.parameters."
                 "armed_at_start=true", config=REPO / "configs" / "deploy.yaml", name="refused") as run:
         wait_until(lambda: "refused: checkpoint" in run.output(), 120, "the refusal")
         assert "image 64x64, the camera adapter sends 84x84" in run.output()
         time.sleep(2.0)
-        assert commands and all(c == pytest.approx([0.3, -0.2]) for _, c in commands), \
+        held = rig.joints.copy()
+        assert targets and all(np.allclose(t, targets[0][1]) for _, t in targets), \
             "armed, but the policy is silent: only the held (measured) position"
-        assert "has not answered" in run.output() or "no policy command yet" in run.output()
-        assert run.proc.poll() is None, "the nodes run on"
+        assert np.allclose(rig.joints, held, atol=1e-3) and run.proc.poll() is None, "the nodes run on"

@@ -26,6 +26,7 @@ from sugarl_ros.core.checks import InputRejected
 # encoding -> bytes per pixel
 ENCODINGS = {"rgb8": 3, "bgr8": 3, "mono8": 1, "rgba8": 4, "bgra8": 4, "yuv422": 2, "yuv422_yuy2": 2}
 POSE_SOURCES = ("fixed", "pose", "joints")
+IMAGE_QOS = ("reliable", "best_effort")
 
 
 @dataclass(frozen=True)
@@ -33,6 +34,7 @@ class AdapterConfig:
     """The camera adapter's parameters (config/camera_adapter.yaml)."""
 
     image_topic: str = "image"              # the camera driver's sensor_msgs/Image (e.g. /my_camera/image_raw)
+    image_qos: str = "reliable"             # the driver's QoS: reliable (REP 2003's default) | best_effort (sensor data)
     camera_info_topic: str = ""             # its sensor_msgs/CameraInfo ('' : none; then no camera/camera_info is published)
     depth_topic: str = ""                   # a depth image (32FC1 m or 16UC1 mm) registered to the image ('' : none)
     pose_source: str = "fixed"              # fixed: fixed_xyz/fixed_rpy_deg | pose: a PoseStamped topic | joints: JointState + mount
@@ -52,6 +54,8 @@ class AdapterConfig:
     pvm_mode: str = "stack"                 # the PVM the pvm node runs (reproject needs depth, K and a pose source)
 
     def __post_init__(self) -> None:
+        if self.image_qos not in IMAGE_QOS:
+            raise ValueError(f"parameter image_qos must be one of {IMAGE_QOS}, got {self.image_qos!r}")
         if self.pose_source not in POSE_SOURCES:
             raise ValueError(f"parameter pose_source must be one of {POSE_SOURCES}, got {self.pose_source!r}")
         for name in ("mount_xyz", "mount_rpy_deg", "fixed_xyz", "fixed_rpy_deg"):

@@ -14,7 +14,9 @@ linear components are dropped and counted. `PanTilt` turns each into a joint com
 The safe command (disarmed, stale images, a silent policy): velocity outputs command 0; position outputs
 hold the last commanded position (or, before any, the measured one) and never command 0 rad on their own.
 `Watchdog` says when it applies: while disarmed, once the newest image is older than `stale_after_s`
-(by its arrival: a camera's own clock may be anything), or once the policy has not answered for 2 periods.
+(by the arrival of the camera adapter's images, `frames_topic`: it makes one from each fresh camera image,
+and none from stale ones; a camera's own clock may be anything), or once the policy has not answered for 2
+periods.
 """
 from __future__ import annotations
 
@@ -36,7 +38,7 @@ class OutputConfig:
     command_topic: str = ""              # where the commands go ('' : the output's usual topic, see README)
     command_mode: str = "position"       # float64_array: position (integrated) | velocity
     twist_topic: str = "camera/cmd_vel"  # the policy's camera Twist
-    image_topic: str = "image"           # the camera driver's images (their arrival keeps the commands live)
+    frames_topic: str = "camera/image_raw"  # the camera adapter's images: each one a fresh camera image (they keep commands live)
     joint_state_topic: str = ""          # the unit's sensor_msgs/JointState ('' : positions are the commands' own)
     joint_names: list[str] = field(default_factory=lambda: ["pan", "tilt"])             # pan joint, tilt joint
     position_min: list[float] = field(default_factory=lambda: [-1.57, -0.5])           # soft limits (rad)
@@ -160,24 +162,25 @@ class Watchdog:
     last_image: float = -math.inf      # arrival (monotonic s) of the newest image
     last_command: float = -math.inf    # arrival of the policy's newest Twist
     reason: str = "no image yet"       # why commands are safe now ('' : they are live)
+    cause: str = "start"               # its kind: disarmed | stale | silent | '' (what a change of is said once)
 
-    def check(self, now: float) -> str:
-        """Why the command must be the safe one now ('' : it need not)."""
+    def check(self, now: float) -> tuple[str, str]:
+        """(the kind, the words) of why the command must be the safe one now (('', '') : it need not)."""
         if not self.armed:
-            return "disarmed (call the enable service with true to arm)"
+            return "disarmed", "disarmed (call the enable service with true to arm)"
         if now - self.last_image > self.stale_after:
-            return ("no image yet" if self.last_image == -math.inf
-                    else f"the newest image is {now - self.last_image:.2f} s old (stale_after_s {self.stale_after})")
+            return "stale", ("no image yet" if self.last_image == -math.inf
+                             else f"the newest image is {now - self.last_image:.2f} s old (stale_after_s {self.stale_after})")
         if now - self.last_command > 2 * self.period:
-            return ("no policy command yet" if self.last_command == -math.inf
-                    else f"the policy has not answered for {now - self.last_command:.2f} s (2 periods: {2 * self.period:.2f} s)")
-        return ""
+            return "silent", ("no policy command yet" if self.last_command == -math.inf else
+                              f"the policy has not answered for {now - self.last_command:.2f} s (2 periods: {2 * self.period:.2f} s)")
+        return "", ""
 
     def update(self, now: float) -> tuple[str, bool]:
-        """(the reason now, whether it changed since the last call: the moment to say so once)."""
-        reason = self.check(now)
-        changed, self.reason = reason != self.reason, reason
-        return reason, changed
+        """(the reason now, whether its kind changed since the last call: the moment to say so once)."""
+        cause, self.reason = self.check(now)
+        changed, self.cause = cause != self.cause, cause
+        return self.reason, changed
 
 
 def params_yaml() -> str:

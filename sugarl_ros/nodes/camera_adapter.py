@@ -66,7 +66,9 @@ class CameraAdapter(Node):
         self.pub_depth = self.create_publisher(Image, "camera/depth", out) if cfg.depth_topic else None
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", out)
         sensor = ros_io.SENSOR   # best effort, newest only: matches any driver's QoS and never queues
-        self.create_subscription(Image, cfg.image_topic, self._on_image, sensor)
+        # the images: newest only, reliable unless the driver sends best effort (a best-effort reader loses every
+        # image one of whose many fragments is lost: large frames on a busy machine)
+        self.create_subscription(Image, cfg.image_topic, self._on_image, ros_io.NEWEST if cfg.image_qos == "reliable" else sensor)
         if cfg.camera_info_topic:
             self.create_subscription(CameraInfo, cfg.camera_info_topic, self._on_camera_info, sensor)
         if cfg.depth_topic:

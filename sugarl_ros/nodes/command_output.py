@@ -8,13 +8,15 @@ acceleration and soft position limits and the exponential smoothing of `core.pan
 linear components are dropped and counted.
 
 It starts disarmed unless `armed_at_start`; the `enable` service (std_srvs/SetBool) arms and disarms it.
-While disarmed, once the newest camera image is older than `stale_after_s` (by its arrival here), or once
+While disarmed, once the newest camera image is older than `stale_after_s` (the adapter makes no image from a
+stale one: its images' arrival here is the clock), or once
 the policy has not answered for 2 periods, it sends the safe command at `rate_hz` instead (velocity
 outputs 0; position outputs the held position, never 0 rad of their own), says why once on the log and
 on /diagnostics, and resumes when the cause ends. A JointState (where `joint_state_topic` is set) is what
 the positions integrate from; a bad one (NaN, a missing joint) is rejected and counted.
 
-Subscribes: `twist_topic` (geometry_msgs/Twist), `image_topic` (sensor_msgs/Image, raw: its arrival only),
+Subscribes: `twist_topic` (geometry_msgs/Twist), `frames_topic` (the camera adapter's sensor_msgs/Image, raw: its
+    arrival only),
     `joint_state_topic` (sensor_msgs/JointState) where set.
 Publishes: `command_topic` (the output's message; '' : its usual topic), /diagnostics.
 Services: enable (std_srvs/SetBool).
@@ -56,7 +58,7 @@ class CommandOutput(Node):
         self.pub = self.create_publisher(self.output.MESSAGE, self.topic, ros_io.RELIABLE)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", ros_io.RELIABLE)
         self.create_subscription(Twist, cfg.twist_topic, self._on_twist, ros_io.RELIABLE)
-        self.create_subscription(Image, cfg.image_topic, self._on_image, ros_io.SENSOR, raw=True)
+        self.create_subscription(Image, cfg.frames_topic, self._on_image, ros_io.RELIABLE, raw=True)
         if cfg.joint_state_topic:
             self.create_subscription(JointState, cfg.joint_state_topic, self._on_joints, ros_io.SENSOR)
         self.create_service(SetBool, "enable", self._on_enable)

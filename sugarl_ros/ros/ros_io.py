@@ -33,6 +33,7 @@ RECORDED = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE, history
 # a live camera's streams (camera adapter, command output): best effort matches a driver of any reliability,
 # and a depth of 1 keeps only the newest (a fixed rate never queues frames)
 SENSOR = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
+NEWEST = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)   # a reliable driver's
 # a value published once and kept for whoever subscribes later (sim/description: what made the bags)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
