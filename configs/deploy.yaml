@@ -64,3 +64,4 @@ nodes:
     parameters:
       bag_dir: "{run_dir}/bags/{group}"
       episodes_per_bag: 1
+      exclude: camera/depth,camera/camera_info,motor/command   # what the adapter sends without a depth or info source

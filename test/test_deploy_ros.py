@@ -188,7 +188,7 @@ def test_the_deploy_launch_drives_a_pan_tilt_rig_at_its_rate_safely_and_refuses_
     the held position; armed, commands at rate_hz (+-10% over 10 s) and joints inside the soft limits; stopped
     images bring the safe command within stale_after_s + a period, and commands resume with them; a bad
     encoding, a size change and NaN joints are named with the nodes running on; a checkpoint of another input
-    size is refused by name."""
+    size is refused by name; with record=true its bags are ones sugarl-bag reads."""
     from launch_run import REPO, Launch
     from pan_tilt_rig import PanTiltRig
     from sugarl_ros.core.agents.drq import SugarlAgent
@@ -207,8 +207,8 @@ def test_the_deploy_launch_drives_a_pan_tilt_rig_at_its_rate_safely_and_refuses_
     sets = ("image_topic=/rig/image_raw", "nodes.camera_adapter.parameters.pose_source=joints",
             "nodes.camera_adapter.parameters.joint_state_topic=/rig/joint_states",
             "nodes.command_output.parameters.joint_state_topic=/rig/joint_states")
-    with Launch(tmp_path / "runs", f"checkpoint={tmp_path / 'look.pt'}", *sets, config=REPO / "configs" / "deploy.yaml",
-                name="deploy") as run:
+    with Launch(tmp_path / "runs", f"checkpoint={tmp_path / 'look.pt'}", *sets, "record=true",
+                "nodes.camera_adapter.parameters.episode_s=3.0", config=REPO / "configs" / "deploy.yaml", name="deploy") as run:
         assert enable.wait_for_service(timeout_sec=120), run.output()[-3000:]
         wait_until(lambda: "deploying checkpoint" in run.output() and len(targets) >= 5, 60, "the policy and safe commands")
         time.sleep(1.0)
@@ -252,6 +252,11 @@ def test_the_deploy_launch_drives_a_pan_tilt_rig_at_its_rate_safely_and_refuses_
         wait_until(lambda: rig.commands > count + 10, 10, "commands after the spoilt input")
         assert run.proc.poll() is None and "Traceback" not in run.output()
         print(f"untrained policy: the ball {np.median(rig.centre_distance):.0f} px from the image centre (median)")
+    # record=true: real bags, 3-s episodes, that sugarl-bag reads (and the trainer's checks pass)
+    from sugarl_ros.tools import bag
+
+    bags = tmp_path / "runs" / "deploy" / "bags"
+    assert len([d for d in (bags / "actor_0").glob("bag_*")]) >= 4 and bag.main(["check", str(bags)]) == 0
     targets.clear()
     with Launch(tmp_path / "runs", f"checkpoint={tmp_path / 'small.pt'}", *sets, "nodes.command_output.parameters."
                 "armed_at_start=true", config=REPO / "configs" / "deploy.yaml", name="refused") as run:
