@@ -45,6 +45,9 @@ def test_sugarl_atari_trains_evaluates_and_summarises_each_method_with_its_views
     assert look["random_view"]["lengths"] == look["lengths"] and look["random_view"]["returns"] == look["returns"]
     assert look["random_view"]["object_in_view_best_per_game"] == look["object_in_view_best_per_game"]
     assert look["train_wall_s"] > 0 and look["resumed"] is False
+    probe = look["inverse_p_action"]   # what the inverse model reads on the evaluation's (unseen) steps
+    assert probe["steps_in_view"] + probe["steps_not_in_view"] == look["lengths"][0] - 1 and probe["chance"] == pytest.approx(1 / 18)
+    assert 0 < probe["player_in_view"] < 1 and 0 < probe["player_not_in_view"] < 1 and "inverse_p_action" not in look["random_view"]
     assert evals["sugarl"]["lengths"][0] > 1000   # a whole game of Boxing (2 minutes of play)
     raster = evals["raster"]
     assert max(raster["option_frequencies"]) - min(raster["option_frequencies"]) <= 1 / raster["lengths"][0] + 1e-9
@@ -259,7 +262,8 @@ def test_the_look_diagnostic_compares_the_learned_crop_with_a_random_view_and_th
                 "mean_return": 0.0, "returns": [0.0, 0.0], "lengths": [100, 100], "option_frequencies": [1 / 16] * 16,
                 "option_kl_from_uniform": 0.1, "object_in_view": {"player": float(np.mean(games)), "opponent": 0.5},
                 "object_in_view_per_game": per_game, "object_in_view_best_per_game": [{"player": oracle, "opponent": 1.0}] * 2,
-                "random_view": {"object_in_view_per_game": [{"player": random, "opponent": 0.1}] * 2}, "train_wall_s": 600.0}))
+                "random_view": {"object_in_view_per_game": [{"player": random, "opponent": 0.1}] * 2}, "train_wall_s": 600.0,
+                "inverse_p_action": {"player_in_view": 0.3 + seed / 10, "player_not_in_view": 0.05, "chance": 0.05}}))
     old = atari.run_dir(tmp_path, "boxing", 30, 0, "look", 3, "paper")   # evaluated before the random view existed
     old.mkdir(parents=True)
     (old / "eval.json").write_text(json.dumps({"mean_return": 0.0, "returns": [0.0], "lengths": [100],
@@ -283,7 +287,7 @@ def test_the_look_diagnostic_compares_the_learned_crop_with_a_random_view_and_th
     text = (tmp_path / "summary.md").read_text()
     assert "### Learning to look, fovea30_paper" in text
     row = next(line for line in text.splitlines() if line.startswith("| pong |")).split(" | ")
-    assert row[2] == "30,000" and row[7] == "no" and row[9] == "10, 10, 10 |"
+    assert row[2] == "30,000" and row[7] == "no" and row[9] == "0.400 / 0.050 (0.050)" and row[10] == "10, 10, 10 |"
     assert "boxing: seeds 3 left out (their eval.json has no random view" in text
     assert "fovea30_paper" not in json.loads((tmp_path / "summary.json").read_text()), "look plays no scored game"
 

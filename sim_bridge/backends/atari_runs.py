@@ -228,7 +228,8 @@ def evaluate(agent: FovealAgent, env_config: AtariConfig, episodes: int, seed: i
     agent.motor_rng = np.random.default_rng(seed + 20_000)
     env = ActiveAtariEnv(dataclasses.replace(env_config, terminal_on_life_loss=False, clip_reward=False), seed=seed + 10_000)
     env.reset(seed=seed + 10_000)
-    games = run(env, agent, 10**9, explore=False, stop_after=episodes)
+    probe = InverseProbe(agent) if agent.cfg.motor_policy == "random" and agent.cfg.uses_sugarl else None
+    games = run(env, agent, 10**9, explore=False, stop_after=episodes, on_step=probe)
     options = np.concatenate([g["options"] for g in games])
     freq, kl = option_histogram(options, agent.grid.options)
     return {"returns": [g["return"] for g in games], "mean_return": float(np.mean([g["return"] for g in games])),
@@ -236,7 +237,30 @@ def evaluate(agent: FovealAgent, env_config: AtariConfig, episodes: int, seed: i
             "object_in_view": in_view_fractions(games), "object_in_view_best": in_view_fractions(games, "in_view_best"),
             "object_in_view_per_game": [in_view_fractions([g]) for g in games],
             "object_in_view_best_per_game": [in_view_fractions([g], "in_view_best") for g in games],
-            "seen": np.sum([g["seen"] for g in games], axis=0)}
+            "seen": np.sum([g["seen"] for g in games], axis=0), **({"inverse_p_action": probe.result()} if probe else {})}
+
+
+class InverseProbe:
+    """What the inverse models read on steps they never trained on (an evaluation's, random game actions): the mean
+    p(a_t | o_t, o_t+1) of the action taken, over the steps whose new crop shows the player and over the others,
+    beside chance (1 / actions). r_sugarl can teach the crop where to look only where the two differ."""
+
+    def __init__(self, agent: FovealAgent) -> None:
+        self.agent, self.p = agent, {True: [], False: []}
+
+    def __call__(self, before: np.ndarray, motor: int, after: np.ndarray, info: dict) -> None:
+        if "player" not in info.get("in_view", {}):
+            return
+        agent = self.agent
+        with torch.no_grad():
+            x, y = agent.prep(torch.from_numpy(before[None])), agent.prep(torch.from_numpy(after[None]))
+            p = np.mean([float(torch.softmax(model(x, y).float(), 1)[0, motor]) for model in agent.inverse])
+        self.p[bool(info["in_view"]["player"])].append(p)
+
+    def result(self) -> dict:
+        return {"player_in_view": float(np.mean(self.p[True])) if self.p[True] else None,
+                "player_not_in_view": float(np.mean(self.p[False])) if self.p[False] else None,
+                "steps_in_view": len(self.p[True]), "steps_not_in_view": len(self.p[False]), "chance": 1.0 / self.agent.motor}
 
 
 def in_view_fractions(games: list[dict], key: str = "in_view") -> dict[str, float]:
@@ -420,6 +444,10 @@ def look_goals(runs: dict) -> dict:
                          "others": {name: float(np.mean([g[name] for games in per_game.values() for g in games]))
                                     for name in OBJECT_NAMES if name != "player" and name in per_game[row["seeds"][0]][0]}}
         row["stratified"] = len({len(e["object_in_view_per_game"]) for e in evals.values()}) == 1
+        probes = [e["inverse_p_action"] for e in evals.values() if e.get("inverse_p_action", {}).get("player_in_view") is not None]
+        if probes:   # what the inverse models read on the evaluation's steps, by the player in view or not
+            row["inverse_p_action"] = {k: float(np.mean([q[k] for q in probes]))
+                                       for k in ("player_in_view", "player_not_in_view", "chance")}
         random, oracle = row["random view"]["iqm"], row["oracle"]["iqm"]
         row["needed"] = max(2 * random, random + (oracle - random) / 2)
         row["met"] = row["learned"]["iqm"] >= row["needed"]
@@ -433,7 +461,8 @@ def look_lines(goals: dict) -> list[str]:
     for setting, games in goals.items():
         lines += [f"### Learning to look, {setting}: the player in view (random game actions, r_sugarl alone)", "",
                   "| game | seeds | steps | learned IQM [95% CI] (per seed) | random view | oracle (best cell) | needed | met | "
-                  "ball / opponent: learned vs random | training (min a seed) |", "|---" * 10 + "|"]
+                  "ball / opponent: learned vs random | inverse p(a): player in view / not (chance) | training (min a seed) |",
+                  "|---" * 11 + "|"]
         notes = []
         for game, row in games.items():
             if row["skipped"]:
@@ -450,11 +479,16 @@ def look_lines(goals: dict) -> list[str]:
                                 for name in row["learned"]["others"]) or "-"
             budget = " / ".join(f"{b:,}" if b else "?" for b in row["steps"]) + (" (mixed)" if len(row["steps"]) > 1 else "")
             minutes = ", ".join(f"{m:g}" for m in row["train_minutes"]) or "-"
+            probe = row.get("inverse_p_action")
+            read = f"{probe['player_in_view']:.3f} / {probe['player_not_in_view']:.3f} ({probe['chance']:.3f})" if probe else "-"
             lines.append(f"| {game} | {len(row['seeds'])} | {budget} | {view('learned')} | {view('random view')} | "
-                         f"{view('oracle')} | {row['needed']:.2f} | {'yes' if row['met'] else 'no'} | {others} | {minutes} |")
+                         f"{view('oracle')} | {row['needed']:.2f} | {'yes' if row['met'] else 'no'} | {others} | {read} | {minutes} |")
         lines += ["", "Needed: the larger of 2 x the random view's IQM and random + (oracle - random) / 2 (the "
                   "issue's goal); each evaluation game is a sample, the CI's bootstrap resamples each seed's games apart; "
-                  "the random view plays the same random game actions, so the same games.", *notes, ""]
+                  "the random view plays the same random game actions, so the same games. Inverse p(a): the inverse models' "
+                  "mean probability of the game action taken, on the learned crop's evaluation steps (never trained on), "
+                  "where the new crop shows the player and where not: r_sugarl can teach the crop only where they differ.",
+                  *notes, ""]
     return lines
 
 

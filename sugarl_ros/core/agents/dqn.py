@@ -518,7 +518,7 @@ class DqnFamily(AgentFamily):
 
 # --- the loop without ROS ---------------------------------------------------------------------------
 def run(env, agent: SugarlDqnAgent, steps: int, replay: ReplayBuffer | None = None, explore: bool = True,
-        on_episode=None, on_update=None, stop_after: int | None = None, refill: int = 0) -> list[dict]:
+        on_episode=None, on_update=None, stop_after: int | None = None, refill: int = 0, on_step=None) -> list[dict]:
     """Play `steps` agent steps of an env with ActiveAtariEnv's API (reset, step, canvas); with a replay,
     store every transition and learn as the agent's schedule says (one update every `update_every` steps
     once a batch fits). `refill`: the updates that fall due before the replay holds this many transitions
@@ -529,7 +529,8 @@ def run(env, agent: SugarlDqnAgent, steps: int, replay: ReplayBuffer | None = No
     (frame, frame) int, and `in_view`, on how many steps the crop showed each of the game's objects
     (info["in_view"]; empty for a game without a RAM map), `in_view_best` on how many the best cell would have
     (info["in_view_best"]: the oracle's). `on_episode(record)` and
-    `on_update(metrics)` are called as they come; `stop_after` ends the loop after that many episodes."""
+    `on_update(metrics)` are called as they come, and `on_step(o_t, motor, o_t+1, info)` after each step within an
+    episode (the PVM observations); `stop_after` ends the loop after that many episodes."""
     pvm = PVMBuffer(agent.cfg.frame_stack, agent.cfg.pvm_mode)
     episodes: list[dict] = []
     episode, done = 0, True
@@ -542,7 +543,8 @@ def run(env, agent: SugarlDqnAgent, steps: int, replay: ReplayBuffer | None = No
                 replay.add_first(canvas, key=f"{agent.seed}/{len(episodes)}")
             record = {"steps": 0, "return": 0.0, "options": [], "seen": agent.grid.seen(obs["position"]).astype(np.int64),
                       "in_view": {}, "in_view_best": {}}
-        motor, sensory = agent.act(pvm.observation(), explore=explore, episode_step=record["steps"])
+        before = pvm.observation()
+        motor, sensory = agent.act(before, explore=explore, episode_step=record["steps"])
         obs, reward, terminated, truncated, info = env.step({"motor": motor, "sensory": sensory})
         canvas = env.canvas(obs)
         done = terminated or truncated
@@ -570,6 +572,8 @@ def run(env, agent: SugarlDqnAgent, steps: int, replay: ReplayBuffer | None = No
                 break
         else:
             pvm.add(episode, canvas, None, _IDENTITY)
+            if on_step is not None:
+                on_step(before, motor, pvm.observation(), info)
     return episodes
 
 
