@@ -131,7 +131,7 @@ def test_sugarl_atari_trains_sugarl_sac_in_a_setting_of_its_own_with_its_own_sch
     (tmp_path / "results").mkdir()
     lines: list[str] = []
     atari_section(lines, tmp_path / "results", tmp_path / "docs" / "results.md")
-    assert "### boxing, fovea 50, no periphery, SUGARL-SAC" in lines, lines[:6]
+    assert "### fovea50_sac: boxing, fovea 50, no periphery, SUGARL-SAC" in lines, lines[:6]
     assert any("learning from step 8 (SUGARL-SAC explores by sampling its actor)" in line for line in lines)
     # the paper profile's switches where SUGARL-SAC has the field; SUGARL-DQN's options refused, by name
     _, paper = atari.configs("sugarl", "boxing", 30, 0, 1000, None, None, profile="paper", agent_family="sac")

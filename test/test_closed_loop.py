@@ -233,8 +233,14 @@ def test_a_stalled_recorder_pauses_the_graph_or_with_no_gate_still_records_every
 
 
 def test_two_actor_groups_record_their_own_streams_and_group_k_equals_a_single_group_with_its_seed(tmp_path, ros_domain):
-    with Launch(tmp_path, *SHORT, "actors=2", "nodes.recorder.parameters.max_episodes=1", name="two") as two:
-        assert two.wait(240) == 0, two.output()[-3000:]
+    # each group's recorder ends after its own first episode; neither ends the launch (the groups start seconds
+    # apart on a busy machine: group 0's required recorder stopped group 1 one step into its episode)
+    solo = ("nodes.recorder.parameters.max_episodes=1", "nodes.recorder.required=false", "nodes.recorder.respawn=false")
+    with Launch(tmp_path, *SHORT, "actors=2", *solo, name="two") as two:
+        end = time.monotonic() + 240
+        while not all(group_bags(two.run_dir, g) for g in ("actor_0", "actor_1")) and time.monotonic() < end:
+            time.sleep(0.5)
+        assert all(group_bags(two.run_dir, g) for g in ("actor_0", "actor_1")), two.output()[-3000:]
     with Launch(tmp_path, *SHORT, "seed=1", "nodes.recorder.parameters.max_episodes=1", name="one") as one:
         assert one.wait(180) == 0, one.output()[-3000:]
     groups = {g: read_bag(group_bags(two.run_dir, g)[0]) for g in ("actor_0", "actor_1")}

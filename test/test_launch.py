@@ -69,8 +69,8 @@ def test_a_plain_name_sets_a_shared_value_and_a_shared_switch_leaves_a_node_out(
     deploy = str(REPO / "configs" / "deploy.yaml")
     _, cfg = load(deploy, ["checkpoint=/x/agent.pt", "image_topic=/cam/image_raw"])
     assert parameters_of(cfg, "policy_node")["checkpoint"] == "/x/agent.pt" and "recorder" not in {n.name for n in cfg.nodes}
-    assert parameters_of(cfg, "camera_adapter")["image_topic"] == parameters_of(cfg, "command_output")["image_topic"] \
-        == "/cam/image_raw"
+    assert parameters_of(cfg, "camera_adapter")["image_topic"] == "/cam/image_raw"
+    assert "image_topic" not in parameters_of(cfg, "command_output"), "it times the adapter's own images (frames_topic)"
     _, cfg = load(deploy, ["record=true"])
     assert "recorder" in {n.name for n in cfg.nodes} and "record" not in parameters_of(cfg, "recorder")
     with pytest.raises(ConfigError, match="--set recrd: neither a key of the launch config"):
