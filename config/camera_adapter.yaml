@@ -19,6 +19,6 @@
     image_width: 84                   # the agent's input width (the shared value the policy is built with)
     image_height: 84                  # the agent's input height
     rate_hz: 10.0                     # observation sets a second (each from the newest image)
-    stale_after_s: 0.5                # an image older than this makes no set (s since it arrived)
+    stale_after_s: 0.5                # no image for this long is said once (sets resume with the images)
     episode_s: 0.0                    # an episode's length (s); 0: one episode that never ends
     pvm_mode: stack                   # the PVM the pvm node runs (reproject needs depth, K and a pose source)

@@ -1,5 +1,5 @@
-"""A real camera's pure halves (no ROS): the camera adapter's decoding, crop, intrinsics, pan-tilt pose, newest
-frame and episodes (`core.camera_input`), and the command output's limits, smoothing, safe command and
+"""A real camera's pure halves (no ROS): the camera adapter's decoding, crop, intrinsics, pan-tilt pose, the
+rate's slots and episodes (`core.camera_input`), and the command output's limits, smoothing, safe command and
 watchdog (`core.pan_tilt`), with the outputs' messages (`ros.outputs`)."""
 from __future__ import annotations
 
@@ -103,17 +103,6 @@ def test_a_pan_tilt_pose_turns_the_optical_axis_as_rep_103_says():
     with pytest.raises(InputRejected, match="position of 'tilt' is nan") as exc:
         ci.joint_angles(["pan", "tilt"], [0.0, float("nan")], "pan", "tilt")
     assert exc.value.kind == "joint_state_values"
-
-
-def test_the_newest_frame_is_taken_once_a_tick_and_the_rest_are_dropped_and_counted():
-    frames = ci.NewestFrame()
-    assert frames.take(0.0, 0.5) is None and frames.age(0.0) == math.inf
-    for t, name in ((0.00, "a"), (0.03, "b"), (0.06, "c")):
-        frames.put(name, t)
-    assert frames.take(0.1, 0.5) == "c" and frames.take(0.1, 0.5) is None   # taken once
-    frames.put("d", 0.2)
-    assert frames.take(0.9, 0.5) is None, "older than stale_after_s: no set from it"
-    assert (frames.received, frames.used, frames.dropped) == (4, 1, 3)
 
 
 def test_episodes_never_end_unless_episode_s_is_set():
@@ -231,14 +220,16 @@ def test_each_output_writes_its_message_and_knows_its_safe_command():
 
 def test_the_rate_takes_the_first_frame_of_each_slot_at_once_and_makes_up_no_missed_slot():
     slots, made = ci.RateSlots(0.1), []
+    assert slots.age(0.0) == math.inf
     for k in range(90):                       # 3 s of a 30 Hz camera with a 1 s gap in the middle
         now = k / 30 + 0.001
         if 1.0 <= now < 2.0:
             continue
-        if slots.due(now):
-            slots.taken(now)
+        if slots.offer(now):
             made.append(now)
     assert len(made) == 20, "10 a second while frames come, none for the gap"
+    assert (slots.received, slots.used, slots.dropped) == (60, 20, 40), "the rest dropped and counted"
+    assert slots.age(3.5) == pytest.approx(3.5 - (89 / 30 + 0.001))
     gaps = np.diff(made)
     steady = gaps[gaps < 0.5]   # within a frame interval of the period, and on average the period
     assert np.all(np.abs(steady - 0.1) <= 1 / 30 + 1e-9) and abs(steady.mean() - 0.1) < 0.005

@@ -127,7 +127,7 @@ def test_the_adapter_publishes_one_stamped_set_at_its_rate_from_the_newest_frame
                <= set(listener.diagnostics.get("camera_adapter", {})), 10, "the three rejections on /diagnostics")
     count = len(listener.arrivals)
     wait_until(lambda: len(listener.arrivals) >= count + 5, 10, "sets again once the frames are good")
-    assert node.frames.dropped > 0 and node.frames.used < node.frames.received, "a 30 Hz camera at 10 Hz: frames dropped"
+    assert node.slots.dropped > 0 and node.slots.used < node.slots.received, "a 30 Hz camera at 10 Hz: frames dropped"
     # no frames: no sets (and said once)
     camera.on = False
     time.sleep(1.0)

@@ -435,15 +435,14 @@ def look_goals(runs: dict) -> dict:
         row: dict = {"seeds": list(evals), "skipped": skipped, "steps": sorted({e.get("steps") or 0 for e in evals.values()}),
                      "train_minutes": [round(e["train_wall_s"] / 60, 1) for e in evals.values()
                                        if "train_wall_s" in e and not e.get("resumed")]}   # a resumed run's is a part
+        row["stratified"] = len({len(e["object_in_view_per_game"]) for e in evals.values()}) == 1   # as many games a seed
         for view, (key, inside) in LOOK_VIEWS.items():
             per_game = {s: (e[inside] if inside else e)[key] for s, e in evals.items()}
             player = [[g["player"] for g in games] for games in per_game.values()]
-            same = len({len(p) for p in player}) == 1
-            point, ci = iqm_ci(np.array(player).T if same else [v for p in player for v in p])
+            point, ci = iqm_ci(np.array(player).T if row["stratified"] else [v for p in player for v in p])
             row[view] = {"iqm": point, "ci95": ci, "per_seed": [float(np.mean(p)) for p in player],
                          "others": {name: float(np.mean([g[name] for games in per_game.values() for g in games]))
                                     for name in OBJECT_NAMES if name != "player" and name in per_game[row["seeds"][0]][0]}}
-        row["stratified"] = len({len(e["object_in_view_per_game"]) for e in evals.values()}) == 1
         probes = [e["inverse_p_action"] for e in evals.values() if e.get("inverse_p_action", {}).get("player_in_view") is not None]
         if probes:   # what the inverse models read on the evaluation's steps, by the player in view or not
             row["inverse_p_action"] = {k: float(np.mean([q[k] for q in probes]))

@@ -49,7 +49,7 @@ class AdapterConfig:
     image_width: int = 84                   # the agent's input width (the shared value the policy is built with)
     image_height: int = 84                  # the agent's input height
     rate_hz: float = 10.0                   # observation sets a second (each from the newest image)
-    stale_after_s: float = 0.5              # an image older than this makes no set (s since it arrived)
+    stale_after_s: float = 0.5              # no image for this long is said once (sets resume with the images)
     episode_s: float = 0.0                  # an episode's length (s); 0: one episode that never ends
     pvm_mode: str = "stack"                 # the PVM the pvm node runs (reproject needs depth, K and a pose source)
 
@@ -216,55 +216,34 @@ def joint_angles(names, positions, pan_joint: str, tilt_joint: str) -> tuple[flo
 
 
 @dataclass
-class NewestFrame:
-    """The newest image in, taken at most once at each tick: a frame replaced before a tick took it is dropped
-    and counted (a fixed rate never queues frames)."""
-
-    item: object = None
-    arrived: float = -math.inf   # when it arrived (s of a monotonic clock)
-    received: int = 0
-    used: int = 0
-    dropped: int = 0
-    _taken: bool = True
-
-    def put(self, item, now: float) -> None:
-        if not self._taken:
-            self.dropped += 1
-        self.item, self.arrived, self._taken = item, now, False
-        self.received += 1
-
-    def take(self, now: float, stale_after: float):
-        """The newest frame not taken yet and no older than `stale_after` s, else None (a stale one is dropped)."""
-        if self._taken:
-            return None
-        self._taken = True
-        if now - self.arrived > stale_after:
-            self.dropped += 1
-            return None
-        self.used += 1
-        return self.item
-
-    def age(self, now: float) -> float:
-        """Seconds since the newest frame arrived (inf before the first)."""
-        return now - self.arrived
-
-
-@dataclass
 class RateSlots:
-    """A fixed rate that waits for no tick: time is cut into slots of `period` s and the first frame of each slot
-    makes that slot's set at once (latency: the processing alone); the frames after it in the slot are dropped.
-    A slot with no frame is skipped, never made up with a burst."""
+    """Which camera frames make sets at a fixed rate that waits for no tick: time is cut into slots of `period` s
+    and the first frame of each slot makes that slot's set at once (latency: the processing alone); the frames
+    after it in the slot are dropped and counted, never queued. A slot with no frame is skipped, never made up
+    with a burst."""
 
     period: float
     next_due: float | None = None
+    arrived: float = -math.inf   # when the newest frame came (s of the node's clock)
+    received: int = 0
+    used: int = 0
+    dropped: int = 0
 
-    def due(self, now: float) -> bool:
-        return self.next_due is None or now >= self.next_due
-
-    def taken(self, now: float) -> None:
-        """A set was made at `now`: the next is due at the next slot's start."""
+    def offer(self, now: float) -> bool:
+        """A frame came at `now`: whether it makes a set (the first of its slot; the next is then due at the next
+        slot's start)."""
+        self.arrived, self.received = now, self.received + 1
+        if self.next_due is not None and now < self.next_due:
+            self.dropped += 1
+            return False
         following = (now if self.next_due is None else self.next_due) + self.period
         self.next_due = following if following > now else now + self.period
+        self.used += 1
+        return True
+
+    def age(self, now: float) -> float:
+        """Seconds since the newest frame came (inf before the first)."""
+        return now - self.arrived
 
 
 @dataclass

@@ -149,7 +149,7 @@ def parse_config(raw: Any, source: str) -> LaunchConfig:
         cfg.shared = {**chosen, **cfg.shared}
     _check_shared(cfg, source)
     for spec in cfg.nodes:   # {shared.NAME} names a shared value, or the node would get the braces
-        unknown = sorted(set(re.findall(r"\{shared\.(\w+)\}", str((spec.parameters, spec.enabled)))) - set(cfg.shared))
+        unknown = sorted(shared_placeholders(spec) - set(cfg.shared))
         if unknown:
             raise ConfigError(f"{source}: node {spec.name}: {', '.join('{shared.' + k + '}' for k in unknown)} "
                               "names no shared value (nor does the profile give it)")
@@ -199,13 +199,18 @@ def parameters_of(cfg: LaunchConfig, name: str) -> dict | None:
     return None if spec is None else {**shared_for(cfg, spec), **own}
 
 
+def shared_placeholders(spec: NodeSpec) -> set[str]:
+    """The shared values a node names as {shared.NAME} (in its parameters or its enabled switch)."""
+    return set(re.findall(r"\{shared\.(\w+)\}", str((spec.parameters, spec.enabled))))
+
+
 def _check_shared(cfg: LaunchConfig, source: str) -> None:
     """ConfigError for a shared parameter no node declares (a misspelt name). A node that sets a shared
     parameter itself keeps its own value (`parameters_of`)."""
     if not cfg.shared:
         return
     declared = set().union(*(node_parameters(spec) for spec in cfg.nodes))
-    placed = set(re.findall(r"\{shared\.(\w+)\}", str([(s.parameters, s.enabled) for s in cfg.nodes])))
+    placed = set().union(*(shared_placeholders(spec) for spec in cfg.nodes))
     unused = sorted(set(cfg.shared) - declared - placed)
     if unused:
         raise ConfigError(f"{source}: shared parameters {unused} are declared by no node of the config")

@@ -33,7 +33,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 from sugarl_msgs.msg import StepInfo
 
 from sugarl_ros.core import camera_input, checks
-from sugarl_ros.core.camera_input import AdapterConfig, EpisodeClock, NewestFrame, RateSlots
+from sugarl_ros.core.camera_input import AdapterConfig, EpisodeClock, RateSlots
 from sugarl_ros.core.checks import InputRejected, Rejections
 from sugarl_ros.ros import ros_io
 from sugarl_ros.ros.node_main import run_node
@@ -45,7 +45,6 @@ class CameraAdapter(Node):
         super().__init__("camera_adapter", **kwargs)
         self.config: AdapterConfig = declare_config(self, AdapterConfig)
         cfg = self.config
-        self.frames = NewestFrame()
         self.slots = RateSlots(cfg.period)
         self.depth: Image | None = None
         self.k_source: np.ndarray | None = None
@@ -82,13 +81,10 @@ class CameraAdapter(Node):
         self.get_logger().info(f"{cfg.image_topic} -> camera/image_raw {cfg.image_width}x{cfg.image_height} at "
                                f"{cfg.rate_hz:g} Hz, pose from {cfg.pose_source}")
 
-    # --- inputs: kept as they come (the newest), converted at the tick ------------------------------
+    # --- inputs: an image makes a set when it is the first of its slot; the rest are kept as they come -----
     def _on_image(self, msg: Image) -> None:
-        now = self._now()
-        self.frames.put(msg, now)
-        if self.slots.due(now):
-            self.slots.taken(now)
-            self._make_set(now)
+        if self.slots.offer(self._now()):
+            self._make_set(msg)
 
     def _now(self) -> float:
         """This node's clock in s (wall time, or /clock with use_sim_time)."""
@@ -123,10 +119,7 @@ class CameraAdapter(Node):
             return False
 
     # --- the fixed-rate output ----------------------------------------------------------------------
-    def _make_set(self, now: float) -> None:
-        msg = self.frames.take(now, self.config.stale_after_s)
-        if msg is None:
-            return
+    def _make_set(self, msg: Image) -> None:
         if self.pose is None:
             ros_io.log_rejection(self, self.rejections, InputRejected(
                 "pose_missing", f"no pose yet from {self.config.pose_source} ({self._pose_topic}): no observation set"))
@@ -181,7 +174,7 @@ class CameraAdapter(Node):
             self.get_logger().info(f"images again from {cfg.image_topic}: observation sets resume")
 
     def _check_stale(self) -> None:
-        age = self.frames.age(self._now())
+        age = self.slots.age(self._now())
         if age > self.config.stale_after_s and not self.stale_said:
             self.stale_said = True
             what = "no image yet" if age == float("inf") else f"the newest image is {age:.2f} s old"
@@ -189,7 +182,7 @@ class CameraAdapter(Node):
                                       "no observation sets until images come")
 
     def _publish_diagnostics(self) -> None:
-        f = self.frames
+        f = self.slots
         values = {"published": self.published, "received": f.received, "used": f.used, "dropped": f.dropped,
                   "image_age_s": f"{f.age(self._now()):.3f}", "latency_ms": f"{self.latency_ms:.1f}",
                   "episode_id": self.clock.episode_id, **self.rejections.values()}

@@ -543,8 +543,8 @@ def run(env, agent: SugarlDqnAgent, steps: int, replay: ReplayBuffer | None = No
                 replay.add_first(canvas, key=f"{agent.seed}/{len(episodes)}")
             record = {"steps": 0, "return": 0.0, "options": [], "seen": agent.grid.seen(obs["position"]).astype(np.int64),
                       "in_view": {}, "in_view_best": {}}
-        before = pvm.observation()
-        motor, sensory = agent.act(before, explore=explore, episode_step=record["steps"])
+            observation = pvm.observation()
+        motor, sensory = agent.act(observation, explore=explore, episode_step=record["steps"])
         obs, reward, terminated, truncated, info = env.step({"motor": motor, "sensory": sensory})
         canvas = env.canvas(obs)
         done = terminated or truncated
@@ -572,8 +572,9 @@ def run(env, agent: SugarlDqnAgent, steps: int, replay: ReplayBuffer | None = No
                 break
         else:
             pvm.add(episode, canvas, None, _IDENTITY)
+            before, observation = observation, pvm.observation()
             if on_step is not None:
-                on_step(before, motor, pvm.observation(), info)
+                on_step(before, motor, observation, info)
     return episodes
 
 
