@@ -66,6 +66,7 @@
     dqn_sugarl: true                  # r_sugarl = -(1 - p(a^o | o_t, o_t+1)) from an inverse model (softmax head)
     dqn_sugarl_reward: negative       # negative (paper) | information: max(0, p(a^o | o_t, o_t+1) - the blind guess's p(a^o)), never < 0
     dqn_sugarl_heldout: true          # r_sugarl from cross-fitted inverse models not trained on it (false: own samples, paper's code)
+    dqn_inverse_frames: difference    # the inverse models read (o_t+1 - o_t, o_t+1) | pair: (o_t, o_t+1) (the paper's)
     dqn_beta: -1.0                    # weight of r_sugarl; negative: the game's value (GAME_BETA, the reference code's)
     dqn_clip_reward: true             # r_env clipped to its sign when learning (DQN's; bags keep the game's score)
     dqn_bf16: true                    # bfloat16 convolutions where the device computes it natively (1.6x at batch 32)
@@ -91,6 +92,7 @@
     sac_sugarl: true                  # r_sugarl = -(1 - p(a^o | o_t, o_t+1)) in the soft target (false: the baseline without it)
     sac_sugarl_reward: negative       # negative (paper) | information: max(0, p(a^o | o_t, o_t+1) - the blind guess's p(a^o))
     sac_sugarl_heldout: true          # r_sugarl from cross-fitted inverse models not trained on it (false: own samples, paper's code)
+    sac_inverse_frames: difference    # the inverse models read (o_t+1 - o_t, o_t+1) | pair: (o_t, o_t+1) (the paper's)
     sac_beta: -1.0                    # weight of r_sugarl; negative: the game's value (GAME_BETA, the reference code's)
     sac_clip_reward: true             # r_env clipped to its sign when learning (bags keep the game's score)
     sac_bf16: true                    # bfloat16 convolutions where the device computes it natively

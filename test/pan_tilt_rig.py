@@ -8,7 +8,8 @@ commands, looking at a ball that moves like an arm's gripper in front of it.
   checker of azimuth and elevation (so the scene moves when the head turns) and the red ball;
 - `/rig/joint_states`: the joints' positions with every frame (dropped ones too); no step_info, no /clock.
 
-`centre_distance` keeps the ball's pixel distance from the image centre at each frame (inf: behind the camera).
+`centre_distance` keeps the ball's pixel distance from the image centre at each frame (inf: behind the camera), and
+`on_screen` whether the ball's centre fell inside the image.
 """
 from __future__ import annotations
 
@@ -36,6 +37,7 @@ class PanTiltRig(Node):
         self.frames = 0
         self.commands = 0
         self.centre_distance: list[float] = []
+        self.on_screen: list[bool] = []
         self.started = time.monotonic()
         self.last = self.started
         self.pub_image = self.create_publisher(Image, "/rig/image_raw", 10)
@@ -78,8 +80,10 @@ class PanTiltRig(Node):
             ys, xs = np.ogrid[:h, :w]
             image[(xs - cx) ** 2 + (ys - cy) ** 2 <= radius ** 2] = (0, 0, 220)   # BGR: red
             self.centre_distance.append(math.hypot(cx - (w - 1) / 2, cy - (h - 1) / 2))
+            self.on_screen.append(0 <= cx < w and 0 <= cy < h)
         else:
             self.centre_distance.append(math.inf)
+            self.on_screen.append(False)
         return image
 
     def _tick(self) -> None:

@@ -33,6 +33,19 @@ def test_colour_encodings_decode_to_the_same_rgb_with_row_padding(encoding):
     np.testing.assert_array_equal(ci.decode(data, encoding, 10, 6, step), rgb)
 
 
+@pytest.mark.parametrize("encoding", ["rgb8", "bgr8", "rgba8", "bgra8", "mono8"])
+def test_the_agents_image_is_the_decoded_frame_cut_and_resized_byte_for_byte_in_whichever_order_it_is_made(encoding):
+    """The adapter cuts and resizes a frame before it orders the channels (`agent_image`): the same bytes as
+    decoding the whole frame first, for a 4:3 frame with row padding to a square and to a smaller 4:3 size."""
+    rgb = np.random.default_rng(1).integers(0, 256, (48, 64, 3), dtype=np.uint8)
+    if encoding == "mono8":
+        rgb[..., 1:] = rgb[..., :1]
+    data, step = encoded(rgb, encoding, pad=4)
+    for size in ((21, 21), (32, 24)):
+        np.testing.assert_array_equal(ci.agent_image(data, encoding, 64, 48, step, size),
+                                      ci.crop_resize(ci.decode(data, encoding, 64, 48, step), size))
+
+
 def test_mono8_is_grey_in_three_channels_and_yuv422_decodes_both_byte_orders():
     grey = np.arange(24, dtype=np.uint8).reshape(4, 6, 1).repeat(3, axis=2)
     data, step = encoded(grey, "mono8")

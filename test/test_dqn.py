@@ -139,8 +139,8 @@ def test_sugarl_dqn_learns_to_look_where_the_motor_action_shows_from_r_sugarl_al
     precision = {"bf16": bf16, "bf16_scope": "convs"} if bf16 else {"bf16": False}
     mean, runs = pooled("dqn_look", precision)
     print(f"dqn toy per seed: {runs}")
-    # measured (fp32) per seed 0..7, share of greedy steps at cell 3: 1.0 1.0 0.9 1.0 1.0 1.0 1.0 1.0;
-    # held-out error over the blind guess's on seeds 0..4: 0.49 0.45 0.44 0.40 0.51
+    # measured (fp32, bench/toys.py, the difference input) per seed 0..7, share of greedy steps at cell 3: 1.0 on
+    # each (the pair input: 1.0 1.0 0.9 1.0 1.0 1.0 1.0 1.0; its held-out error over blind on seeds 0..4: 0.40-0.51)
     assert mean > TOYS["dqn_look"].margin, runs
     assert np.mean([r["heldout_over_blind"] for r in runs]) < 0.7, runs
 
@@ -155,7 +155,7 @@ def test_the_information_reward_plays_on_where_quitting_ends_the_episode_and_sti
     bench/toys.py, not asserted.)"""
     _, runs = pooled("quit", {"bf16": False})
     print(f"quit toy, information reward, per seed: {runs}")
-    # measured: length 25.0 on every seed 0..7 (bench/toys.py), look 1.0 on every seed 0..4
+    # measured: length 25.0 on every seed 0..7 (bench/toys.py, with the pair input and the difference), look 1.0 on every seed 0..4
     assert np.mean([r["length"] for r in runs]) >= TOYS["quit"].margin * FovealMotion.horizon, runs
     assert np.mean([r["look"] for r in runs]) >= 0.9, runs
 
@@ -178,6 +178,20 @@ def test_the_paper_pvm_shows_the_motion_inside_the_crop_that_a_pvm_of_canvases_n
     assert np.mean([TOYS["pvm_paper"].value(r) for r in paper]) > TOYS["pvm_paper"].margin, paper
     assert np.mean([TOYS["pvm_ours"].value(r) for r in ours]) > TOYS["pvm_ours"].margin, ours
     assert all(r["elsewhere"] > 0.9 for r in paper + ours), "where the crop does not hold the sprite, nothing shows"
+
+
+def test_the_inverse_models_read_the_motion_beside_the_new_view_or_the_pair_as_the_profile_says():
+    """`inverse_frames: difference` (ours) feeds the inverse models' stem (o_t+1 - o_t, o_t+1); pair (the paper
+    profile's) feeds it (o_t, o_t+1): with the same weights, each gives the other's logits on those inputs."""
+    from sugarl_ros.core.backends.atari import profile
+
+    assert DqnConfig().inverse_frames == "difference" and profile("paper")[1]["inverse_frames"] == "pair"
+    ours, paper = small_agent(), small_agent(inverse_frames="pair")
+    paper.inverse.load_state_dict(ours.inverse.state_dict())
+    o, o2 = torch.rand(2, 4, 2, 36, 36)   # (N, frame_stack, 36, 36): 2 stacked canvases an observation
+    with torch.no_grad():
+        torch.testing.assert_close(ours.inverse[0](o, o2), paper.inverse[0](o2 - o, o2))
+        assert not torch.allclose(ours.inverse[0](o, o2), paper.inverse[0](o, o2), atol=1e-4)
 
 
 def test_q_starts_and_the_target_is_copied_on_the_schedules_steps_also_when_a_trainer_runs_a_bags_updates_at_once():

@@ -349,6 +349,8 @@ def test_checkpoints_written_before_the_registries_load_through_them_and_act_as_
     assert family.name == name and agents.family_of_checkpoint(acting).name == name
     agent = family.load(full, "cpu")
     assert agent.step == expected["step"]
+    if name == "dqn":   # its inverse models were trained on the frame pair, before the difference was the default
+        assert agent.cfg.inverse_frames == "pair" and not agent.inverse[0].difference
     motor, sensory = family.act(agent, obs, False, 0)
     want = (expected["motor"], expected["sensory"]) if name == "drq" else ([expected["action"][0]], [expected["action"][1]])
     np.testing.assert_allclose(motor, want[0], rtol=0, atol=1e-6)

@@ -127,6 +127,20 @@ def decode(data, encoding: str, width: int, height: int, step: int) -> np.ndarra
     return np.ascontiguousarray(pixels[..., :3])
 
 
+def agent_image(data, encoding: str, width: int, height: int, step: int, size: tuple[int, int]) -> np.ndarray:
+    """`crop_resize(decode(...), size)`, byte for byte, made in the cheap order: the source's pixels are cut and
+    resized where they lie, and only the small image gets its channels put in RGB order (area averaging
+    treats each channel alike, so the order changes no value): no full-size copy is made. yuv422, whose
+    colours come from pixel pairs, is converted first."""
+    if encoding not in ENCODINGS or encoding.startswith("yuv422"):
+        return crop_resize(decode(data, encoding, width, height, step), size)
+    pixels = _rows(data, width, height, step, ENCODINGS[encoding], encoding).reshape(height, width, ENCODINGS[encoding])
+    small = crop_resize(pixels, size).reshape(size[1], size[0], ENCODINGS[encoding])
+    if encoding == "mono8":
+        return np.repeat(small, 3, axis=2)
+    return np.ascontiguousarray(small[..., 2::-1] if encoding.startswith("bgr") else small[..., :3])
+
+
 def decode_depth(data, encoding: str, width: int, height: int, step: int) -> np.ndarray:
     """A depth image as (height, width) float32 metres: 32FC1 (m) or 16UC1 (mm; 0, no reading, stays 0)."""
     kinds = {"32FC1": (4, np.float32, 1.0), "16UC1": (2, np.uint16, 1e-3)}

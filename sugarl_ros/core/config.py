@@ -167,7 +167,8 @@ def _check_atari_agent(cfg, choices: tuple[tuple[str, tuple], ...]) -> None:
     if cfg.replay_size <= cfg.frame_stack + 1:
         raise ValueError(f"replay_size {cfg.replay_size} must exceed frame_stack + 1")
     for name, allowed in (("pvm_mode", DQN_PVM_MODES), ("sensory_policy", DQN_SENSORY_POLICIES),
-                          ("sugarl_reward", DQN_SUGARL_REWARDS), ("motor_policy", MOTOR_POLICIES), *choices):
+                          ("sugarl_reward", DQN_SUGARL_REWARDS), ("motor_policy", MOTOR_POLICIES),
+                          ("inverse_frames", INVERSE_FRAMES), *choices):
         if getattr(cfg, name) not in allowed:
             raise ValueError(f"{name} must be one of {allowed}, got {getattr(cfg, name)!r}")
     if not (isinstance(cfg.env_reward_weight, (int, float)) and 0 <= cfg.env_reward_weight < float("inf")):
@@ -214,6 +215,7 @@ class DqnConfig:
     sugarl: bool = True                # r_sugarl = -(1 - p(a^o | o_t, o_t+1)) from an inverse model (softmax head)
     sugarl_reward: str = "negative"    # negative (paper) | information: max(0, p(a^o | o_t, o_t+1) - the blind guess's p(a^o)), never < 0
     sugarl_heldout: bool = True        # r_sugarl from cross-fitted inverse models not trained on it (false: own samples, paper's code)
+    inverse_frames: str = "difference"  # the inverse models read (o_t+1 - o_t, o_t+1) | pair: (o_t, o_t+1) (the paper's)
     beta: float = -1.0                 # weight of r_sugarl; negative: the game's value (GAME_BETA, the reference code's)
     clip_reward: bool = True           # r_env clipped to its sign when learning (DQN's; bags keep the game's score)
     # speed
@@ -284,6 +286,7 @@ class SacConfig:
     sugarl: bool = True                # r_sugarl = -(1 - p(a^o | o_t, o_t+1)) in the soft target (false: the baseline without it)
     sugarl_reward: str = "negative"    # negative (paper) | information: max(0, p(a^o | o_t, o_t+1) - the blind guess's p(a^o))
     sugarl_heldout: bool = True        # r_sugarl from cross-fitted inverse models not trained on it (false: own samples, paper's code)
+    inverse_frames: str = "difference"  # the inverse models read (o_t+1 - o_t, o_t+1) | pair: (o_t, o_t+1) (the paper's)
     beta: float = -1.0                 # weight of r_sugarl; negative: the game's value (GAME_BETA, the reference code's)
     clip_reward: bool = True           # r_env clipped to its sign when learning (bags keep the game's score)
     # speed

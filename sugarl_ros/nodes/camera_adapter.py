@@ -141,11 +141,11 @@ class CameraAdapter(Node):
             raise InputRejected("image_size_changed", f"{self.config.image_topic}: {size[0]}x{size[1]}, the first image was "
                                                       f"{self.source_size[0]}x{self.source_size[1]}")
         try:
-            rgb = camera_input.decode(msg.data, msg.encoding, msg.width, msg.height, msg.step)
+            rgb = camera_input.agent_image(msg.data, msg.encoding, msg.width, msg.height, msg.step, self.config.size)
         except InputRejected as exc:
             raise InputRejected(exc.kind, f"{self.config.image_topic}: {exc}") from None
         self.source_size = size
-        return camera_input.crop_resize(rgb, self.config.size)
+        return rgb
 
     def _publish(self, rgb: np.ndarray, source: Image) -> None:
         cfg = self.config

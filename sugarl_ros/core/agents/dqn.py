@@ -93,15 +93,18 @@ class QNetwork(nn.Module):
 
 
 class InverseClassifier(nn.Module):
-    """u(o_t, o_t+1) -> logits over the game's actions (the stem on both observations' channels)."""
+    """u(o_t, o_t+1) -> logits over the game's actions: the stem on (o_t+1 - o_t, o_t+1) with `difference`
+    (the motion as channels of its own), else on the pair (o_t, o_t+1) (the paper's)."""
 
-    def __init__(self, channels: int, size: int, motor: int, bf16: bool = False) -> None:
+    def __init__(self, channels: int, size: int, motor: int, bf16: bool = False, difference: bool = False) -> None:
         super().__init__()
+        self.difference = difference
         self.stem = NatureStem(2 * channels, size, bf16)
         self.head = nn.Linear(NatureStem.width, motor)
 
     def forward(self, obs: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
-        return self.head(self.stem(torch.cat([obs, next_obs], dim=1)))
+        first = next_obs - obs if self.difference else obs
+        return self.head(self.stem(torch.cat([first, next_obs], dim=1)))
 
 
 class FovealAgent:
@@ -130,6 +133,12 @@ class FovealAgent:
         self._last_copy = 0      # schedule_step // target_update at the last target copy
         self.action_freq = torch.full((motor,), 1.0 / motor, device=self.device)   # running marginal: the blind guess
         self.heldout_error = float("nan")   # running 1 - p(a | o, o') of the scoring models on held-out samples
+
+    def inverse_models(self, inputs: int) -> nn.ModuleList:
+        """The inverse models over `inputs` PVM channels: two cross-fitted ones with held-out scoring, else one."""
+        return nn.ModuleList([InverseClassifier(inputs, self.grid.frame, self.motor, self.bf16,
+                                                self.cfg.inverse_frames == "difference")
+                              for _ in range(2 if self.cfg.sugarl_heldout else 1)]).to(self.device)
 
     def scripted(self, motor: int, sensory: int, episode_step: int) -> tuple[int, int]:
         """The action a step takes after its learned heads chose (motor, sensory): a scripted sensory policy's
@@ -308,7 +317,8 @@ class FovealAgent:
         path = os.fspath(path)
         state = checkpoints.read(path, cls.FORMAT, cls.ACTING_FORMAT, what=cls.ACTING_WHAT)
         try:
-            agent = cls(state["motor"], FoveaGrid(**state["grid"]), state["channels"], cls.config_type(**state["config"]),
+            config = {"inverse_frames": "pair", **state["config"]}   # written before the field: the pair was all there was
+            agent = cls(state["motor"], FoveaGrid(**state["grid"]), state["channels"], cls.config_type(**config),
                         state["game"], device, state["seed"], state.get("backend", "atari"))
             for name in cls.MODULES + cls.OPTIMISERS:
                 getattr(agent, name).load_state_dict(state[name])
@@ -370,8 +380,7 @@ class SugarlDqnAgent(FovealAgent):
             torch.manual_seed(seed)
             self.q = QNetwork(inputs, grid.frame, motor, self.sensory, cfg.single_policy, self.bf16).to(self.device)
             self.q_target = QNetwork(inputs, grid.frame, motor, self.sensory, cfg.single_policy, self.bf16).to(self.device)
-            self.inverse = nn.ModuleList([InverseClassifier(inputs, grid.frame, motor, self.bf16)
-                                          for _ in range(2 if cfg.sugarl_heldout else 1)]).to(self.device)
+            self.inverse = self.inverse_models(inputs)
         self.q_target.load_state_dict(self.q.state_dict())
         self.q_target.requires_grad_(False)
         self.q_opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr, fused=True)   # one kernel, not a loop

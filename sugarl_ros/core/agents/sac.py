@@ -31,7 +31,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from sugarl_ros.core.agents.dqn import DqnFamily, FovealAgent, InverseClassifier, QNetwork, pvm_channels
+from sugarl_ros.core.agents.dqn import DqnFamily, FovealAgent, QNetwork, pvm_channels
 from sugarl_ros.core.config import SacConfig
 from sugarl_ros.core.fovea import STAY, FoveaGrid
 
@@ -79,8 +79,7 @@ class SugarlSacAgent(FovealAgent):
             torch.manual_seed(seed)
             self.q1, self.q2, self.actor = net().to(self.device), net().to(self.device), net().to(self.device)
             self.q1_target, self.q2_target = net().to(self.device), net().to(self.device)
-            self.inverse = torch.nn.ModuleList([InverseClassifier(inputs, grid.frame, motor, self.bf16)
-                                                for _ in range(2 if cfg.sugarl_heldout else 1)]).to(self.device)
+            self.inverse = self.inverse_models(inputs)
         for online, target in ((self.q1, self.q1_target), (self.q2, self.q2_target)):
             target.load_state_dict(online.state_dict())
             target.requires_grad_(False)

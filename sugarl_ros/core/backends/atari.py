@@ -107,6 +107,9 @@ PAPER = (
     Switch("dqn", "clip_reward", False, "the same clip where the learner reads a bag's (unclipped) scores"),
     Switch("dqn", "sugarl_heldout", False, "a view earns what it shows: each sample is scored by the inverse model that "
            "did not train on it, not by one that has just memorised it"),
+    Switch("dqn", "inverse_frames", "pair", "the inverse models read the motion (o_t+1 - o_t) beside o_t+1: with the crop "
+           "held on Boxing's player, 7,500 updates on 30k steps of random actions reach a held-out p(a) of 0.096 from it, "
+           "0.055 from the pair (chance 0.056; bench/atari_inverse.py)"),
     Switch("dqn", "coins", "one", "each head draws its own coin: the crop keeps exploring while the game action is "
            "greedy, and the other way round"),
     Switch("dqn", "bf16", False, "bfloat16 convolutions where the device computes them natively (1.6x faster at batch "
