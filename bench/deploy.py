@@ -4,10 +4,11 @@ in one process (one executor, as configs/deploy.yaml's container), fed by a repl
 process of its own (a driver; no rendering competes for the cores).
 
 Prints, for a 640x480 bgr8 stream at 30 Hz and an 84x84 rgb8 one (rate_hz 10): the sets made a second, and
-p50 / p99 / max of image arrival -> command (the command's publication - the adapter's callback taking the image),
-and of the whole hop from the driver (- the image's stamp, the feeder's wall clock at its publication: DDS's
-transport of the frame between two processes included), beside the policy's bare `PolicyCore.act` (the median
-ms, measured in the same sitting); and the CPU. Target (issue 33): arrival -> command p99 <= 20 ms.
+p50 / p99 / max of image arrival -> command (the command's publication - the image's `received_timestamp`, when
+this process's DDS reader received it: its wait for the executor and its take included), and of the whole hop
+from the driver (- the image's stamp, the feeder's wall clock at its publication: DDS's transport of the frame
+between two processes included), beside the policy's bare `PolicyCore.act` (the median ms, measured in the same
+sitting); and the CPU. Target (issue 33): arrival -> command p99 <= 20 ms.
 
     .venv/bin/python bench/deploy.py [--seconds 30]
 """
@@ -80,8 +81,8 @@ def measure_stream(checkpoint: Path, width: int, height: int, encoding: str, sec
     class TimedAdapter(CameraAdapter):
         arrival = 0
 
-        def _on_image(self, msg) -> None:
-            self.arrival = time.time_ns()
+        def _on_image(self, msg, info) -> None:   # two parameters: rclpy passes the message info
+            self.arrival = info["received_timestamp"]   # the reader's reception, on the system (wall) clock
             super()._on_image(msg)
 
         def _publish(self, rgb, source) -> None:

@@ -22,3 +22,5 @@
     stale_after_s: 0.5                # no image for this long is said once (sets resume with the images)
     episode_s: 0.0                    # an episode's length (s); 0: one episode that never ends
     pvm_mode: stack                   # the PVM the pvm node runs (reproject needs depth, K and a pose source)
+    camera_max_translation: 0.01      # the checkpoint's per-step limits (the policy's): a step_info's sensory_action
+    camera_max_rotation_deg: 5.0      # is the camera's measured motion over the step, normalised by them

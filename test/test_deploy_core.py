@@ -99,6 +99,25 @@ def test_a_wide_frame_is_centre_cropped_to_the_agents_aspect_then_resized_and_k_
     assert set(np.unique(ci.crop_resize(depth, (84, 84), nearest=True))) == {0.0, 2.0}   # no averaged edge
 
 
+def test_a_steps_camera_action_is_the_pan_and_tilt_the_pose_source_measured_normalised_by_the_step_limits():
+    """step_info's sensory_action of a deployed step: [x, y, z, yaw, pitch] of the camera's measured motion over
+    it, each over its per-step limit and clamped: panning left is +yaw, tilting down +pitch, a head that
+    only turns moves nothing along x, y, z."""
+    from sugarl_ros.core.camera import CameraLimits
+
+    limits = CameraLimits(max_translation=0.01, max_rotation_deg=5.0)
+    before = ci.pan_tilt_pose(0.2, 0.1, [0.5, 0.0, 1.2], (0, 0, 0))
+    action, delta = ci.measured_motion(before, ci.pan_tilt_pose(0.2 + math.radians(2.5), 0.1 - math.radians(1.0),
+                                                                 [0.5, 0.0, 1.2], (0, 0, 0)), limits)
+    np.testing.assert_allclose(action, [0, 0, 0, 0.5, -0.2], atol=1e-9)
+    np.testing.assert_allclose(delta, [0, 0, 0, math.radians(2.5), -math.radians(1.0)], atol=1e-9)
+    action, _ = ci.measured_motion(before, ci.pan_tilt_pose(-0.4, 0.1, [0.5, 0.0, 1.2], (0, 0, 0)), limits)
+    np.testing.assert_allclose(action, [0, 0, 0, -1.0, 0], atol=1e-9)   # beyond the limit: clamped
+    moved = ci.fixed_pose([0.52, 0.0, 1.2], (0, 0, 0))
+    np.testing.assert_allclose(ci.measured_motion(ci.fixed_pose([0.5, 0.0, 1.2], (0, 0, 0)), moved, limits)[0],
+                               [1.0, 0, 0, 0, 0], atol=1e-9)   # 2 cm forward: x, clamped at its 1 cm limit
+
+
 def test_a_pan_tilt_pose_turns_the_optical_axis_as_rep_103_says():
     def axis(pan, tilt, rpy=(0.0, 0.0, 0.0)):
         return ci.pan_tilt_pose(pan, tilt, [0.5, 0.0, 1.2], rpy)[:3, 2]

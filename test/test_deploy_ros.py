@@ -257,6 +257,13 @@ def test_the_deploy_launch_drives_a_pan_tilt_rig_at_its_rate_safely_and_refuses_
 
     bags = tmp_path / "runs" / "deploy" / "bags"
     assert len([d for d in (bags / "actor_0").glob("bag_*")]) >= 4 and bag.main(["check", str(bags)]) == 0
+    # their steps' camera actions are the head's measured motion (pan: yaw, tilt: pitch), not zeros
+    from sugarl_ros.core.ingest import read_episodes
+
+    steps = np.array([o.sensory for d in sorted((bags / "actor_0").glob("bag_*"))
+                      for e in read_episodes(d).episodes for o in e[1:]])
+    assert np.all(np.abs(steps) <= 1.0) and np.all(steps[:, :3] == 0.0), "a pan-tilt head only turns"
+    assert np.mean(np.abs(steps[:, 3:]).max(axis=1) > 0.01) > 0.2, "the armed head's turns are in the bags"
     targets.clear()
     with Launch(tmp_path / "runs", f"checkpoint={tmp_path / 'small.pt'}", *sets, "nodes.command_output.parameters."
                 "armed_at_start=true", config=REPO / "configs" / "deploy.yaml", name="refused") as run:

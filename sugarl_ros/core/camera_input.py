@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sugarl_ros.core import params
-from sugarl_ros.core.camera import BODY_FROM_OPTICAL, rot_y, rot_z
+from sugarl_ros.core.camera import BODY_FROM_OPTICAL, CameraLimits, CameraPose, rot_y, rot_z, wrap_angle
 from sugarl_ros.core.checks import InputRejected
 
 # encoding -> bytes per pixel
@@ -52,6 +52,8 @@ class AdapterConfig:
     stale_after_s: float = 0.5              # no image for this long is said once (sets resume with the images)
     episode_s: float = 0.0                  # an episode's length (s); 0: one episode that never ends
     pvm_mode: str = "stack"                 # the PVM the pvm node runs (reproject needs depth, K and a pose source)
+    camera_max_translation: float = 0.01    # the checkpoint's per-step limits (the policy's): a step_info's sensory_action
+    camera_max_rotation_deg: float = 5.0    # is the camera's measured motion over the step, normalised by them
 
     def __post_init__(self) -> None:
         if self.image_qos not in IMAGE_QOS:
@@ -68,6 +70,10 @@ class AdapterConfig:
             raise ValueError(f"parameter rate_hz must be a positive number, got {self.rate_hz}")
         if not (self.stale_after_s > 0 and self.episode_s >= 0):
             raise ValueError(f"parameters stale_after_s must be > 0 and episode_s >= 0, got {self.stale_after_s}, {self.episode_s}")
+        try:
+            self.limits
+        except ValueError as exc:
+            raise ValueError(f"parameters camera_max_translation and camera_max_rotation_deg: {exc}") from None
         if self.pvm_mode == "reproject" and (self.pose_source == "fixed" or not self.depth_topic or not self.camera_info_topic):
             raise ValueError("pvm_mode reproject needs a pose source (pose_source pose or joints), depth_topic and "
                              f"camera_info_topic; got pose_source {self.pose_source!r}, depth_topic {self.depth_topic!r}, "
@@ -79,8 +85,22 @@ class AdapterConfig:
         return self.image_width, self.image_height
 
     @property
+    def limits(self) -> CameraLimits:
+        """The checkpoint's per-step camera limits (the policy's `camera_max_*`)."""
+        return CameraLimits(max_translation=self.camera_max_translation, max_rotation_deg=self.camera_max_rotation_deg)
+
+    @property
     def period(self) -> float:
         return 1.0 / self.rate_hz
+
+
+def measured_motion(before: np.ndarray, after: np.ndarray, limits: CameraLimits) -> tuple[np.ndarray, np.ndarray]:
+    """The camera's motion between two world_from_optical poses as a step_info reports it (the bridge's
+    "as actually applied", here as measured by the pose source): (the normalised sensory action (5,) in [-1,
+    1], the motion (5,): metres along the earlier body frame's x, y, z, then radians of yaw and pitch)."""
+    a, b = CameraPose.from_optical(before), CameraPose.from_optical(after)
+    delta = np.concatenate([a.world_from_body.T @ (b.position - a.position), [wrap_angle(b.yaw - a.yaw), b.pitch - a.pitch]])
+    return np.clip(delta / limits.step_limits, -1.0, 1.0), delta
 
 
 def _rows(data, width: int, height: int, step: int, pixel_bytes: int, encoding: str) -> np.ndarray:

@@ -5,8 +5,10 @@ image of the camera driver (any of `core.camera_input.ENCODINGS`), centre-crops 
 ratio, resizes it to `image_width` x `image_height` and publishes an observation set with one stamp: the
 image (rgb8), the camera's pose, K scaled to the new size (where the driver publishes camera_info), depth
 (where a depth topic is given) and a sim/step_info with reward 0 (an episode that never ends unless
-`episode_s` is set). The stamp is this node's clock at publication (wall time, or /clock with use_sim_time
-where the source is a simulator); the driver's own stamp is kept on /diagnostics as the latency. Images
+`episode_s` is set) whose sensory_action and camera_delta are the camera's motion since the last set as the
+pose source measured it (`camera_input.measured_motion`: zeros with a fixed pose, which sees none). The
+stamp is this node's clock at publication (wall time, or /clock with use_sim_time where the source is a
+simulator); the driver's own stamp is kept on /diagnostics as the latency. Images
 after the first of their slot (a faster camera) are dropped and counted, never queued; when images stop
 for `stale_after_s`, that is said once, and sets resume with them.
 
@@ -54,6 +56,7 @@ class CameraAdapter(Node):
         self.rejections = Rejections()
         self.published = 0
         self.last_stamp = 0   # of the last set published
+        self.last_pose: np.ndarray | None = None   # the pose of the last set published (its step's motion starts there)
         self.latency_ms = float("nan")   # this node's clock at publication minus the driver's stamp of the image
         self.stale_said = False
 
@@ -164,6 +167,10 @@ class CameraAdapter(Node):
         self.pub_pose.publish(ros_io.pose_stamped(self.pose, stamp))
         self.pub_image.publish(ros_io.rgb_to_image(rgb, stamp))
         info = StepInfo(episode_id=episode, step=step, reward=0.0, terminated=False, truncated=truncated, success=False)
+        if step > 0 and self.last_pose is not None:   # an episode's first observation took no step
+            action, delta = camera_input.measured_motion(self.last_pose, self.pose, cfg.limits)
+            info.sensory_action, info.camera_delta = action.astype(np.float32), delta
+        self.last_pose = self.pose.copy()
         info.header.stamp = ros_io.to_time(stamp)
         self.pub_step.publish(info)
         self.published += 1
