@@ -110,7 +110,7 @@ def measure_stream(checkpoint: Path, width: int, height: int, encoding: str, sec
              PvmNode(parameter_overrides=params(pvm_mode="stack", frame_stack=3)),
              TimedPolicy(parameter_overrides=params(mode="deploy", checkpoint=str(checkpoint), min_command_subscribers=0,
                                                    motor_topic="", watch_checkpoint=False, rate_hz=10.0, torch_threads=1)),
-             TimedOutput(parameter_overrides=params(armed_at_start=True, **shared))]
+             TimedOutput(parameter_overrides=params(armed_at_start=True, initial_position=[0.0, 0.0], **shared))]   # no head
     adapter = nodes[0]
     executor = SingleThreadedExecutor()
     for node in nodes:

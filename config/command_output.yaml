@@ -14,7 +14,7 @@
     position_max: [1.57, 0.8]         # soft limits' upper ends (rad)
     max_velocity: [1.0, 1.0]          # rad/s
     max_acceleration: [4.0, 4.0]      # rad/s^2
-    initial_position: [0.0, 0.0]      # where integration starts without a JointState
+    initial_position: []              # where integration starts without a JointState ([]: unknown)
     smoothing: 0.5                    # alpha of the exponential smoothing of velocities (1: none)
     rate_hz: 10.0                     # the adapter's rate: a trajectory point is 1/rate_hz ahead; the watchdog's period
     stale_after_s: 0.5                # images older than this (s since arrival) make the command safe

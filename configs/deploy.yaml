@@ -58,6 +58,8 @@ nodes:
     sim_time: false
     parameters:
       armed_at_start: false
+      # joint_state_topic: /joint_states   # a position output sends nothing until it knows where the head is:
+      #                                    # from this JointState, or initial_position [pan, tilt] (rad)
   - name: recorder
     enabled: "{shared.record}"
     sim_time: false

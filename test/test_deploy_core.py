@@ -215,6 +215,8 @@ def test_the_watchdog_says_why_commands_are_safe_and_when_that_changes():
     assert dog.update(1.61)[1] and not dog.update(1.65)[1], "said once, though its words change with the age"
     dog.last_image = 1.6
     assert dog.update(1.65) == ("", True) and dog.update(1.66) == ("", False)
+    dog.position_known = False   # a position output that has neither a JointState nor an initial_position
+    assert dog.check(1.66)[0] == "unknown" and "position is unknown" in dog.check(1.66)[1]
 
 
 def test_output_settings_that_cannot_work_are_refused_by_name():

@@ -181,6 +181,39 @@ def test_commands_go_out_armed_and_live_and_turn_safe_within_stale_after_s_when_
         stop.set()
 
 
+def test_a_position_output_commands_nothing_until_it_knows_where_the_head_is(ros_context):
+    """Armed, fresh images and a policy answering: a position output with no JointState yet and no
+    initial_position sends nothing (integrating from 0 rad would swing the head there); the first JointState
+    makes it live, from the measured position. With initial_position given, or a velocity output, it is live
+    from the start."""
+    for given in (Parameter("initial_position", value=[0.3, 0.0]), Parameter("command_mode", value="velocity")):
+        other = CommandOutput(context=ros_context.context, parameter_overrides=[given])
+        assert other.watchdog.position_known, given.name
+        other.destroy_node()
+    out = ros_context.add(CommandOutput(context=ros_context.context, parameter_overrides=[
+        Parameter("armed_at_start", value=True), Parameter("joint_state_topic", value="/head/joint_states")]))
+    assert not out.watchdog.position_known
+    node = ros_context.add(Node("head_driver", context=ros_context.context))
+    got: list = []
+    node.create_subscription(Float64MultiArray, "/forward_position_controller/commands", lambda m: got.append(list(m.data)), 10)
+    frames, twists = node.create_publisher(Image, "camera/image_raw", 10), node.create_publisher(Twist, "camera/cmd_vel", 10)
+    joints = node.create_publisher(JointState, "/head/joint_states", 10)
+    turn = Twist()
+    turn.angular.z = 0.5
+
+    def feed(seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            frames.publish(Image(height=1, width=1, encoding="rgb8", step=3, data=b"\0\0\0"))
+            twists.publish(turn)
+            time.sleep(0.05)
+    feed(1.0)
+    assert got == [] and out.watchdog.cause == "unknown", got
+    joints.publish(JointState(name=["pan", "tilt"], position=[0.7, 0.2]))
+    feed(1.0)
+    assert got and abs(got[0][0] - 0.7) < 0.1 and abs(got[0][1] - 0.2) < 1e-6, got[:3]
+
+
 def test_the_deploy_launch_drives_a_pan_tilt_rig_at_its_rate_safely_and_refuses_a_checkpoint_that_does_not_fit(
         ros_context, tmp_path):
     """configs/deploy.yaml against a pan-tilt rig of the test's own (test/pan_tilt_rig.py: 640x480 bgr8 at 30 Hz with

@@ -13,10 +13,12 @@ linear components are dropped and counted. `PanTilt` turns each into a joint com
 
 The safe command (disarmed, stale images, a silent policy): velocity outputs command 0; position outputs
 hold the last commanded position (or, before any, the measured one) and never command 0 rad on their own.
-`Watchdog` says when it applies: while disarmed, once the newest image is older than `stale_after_s`
-(by the arrival of the camera adapter's images, `frames_topic`: it makes one from each fresh camera image,
-and none from stale ones; a camera's own clock may be anything), or once the policy has not answered for 2
-periods.
+`Watchdog` says when it applies, whenever any of these holds: it is disarmed; a position output does not know
+where the head is (no JointState yet and no `initial_position`: it would integrate from a guess); the
+newest image is older than `stale_after_s` (by the arrival of the camera adapter's images, `frames_topic`:
+it makes one from each fresh camera image, and none from stale ones; a camera's own clock may be anything);
+or the policy has not answered for 2 periods. A velocity output without either integrates its soft limits'
+position estimate from 0.
 """
 from __future__ import annotations
 
@@ -45,7 +47,7 @@ class OutputConfig:
     position_max: list[float] = field(default_factory=lambda: [1.57, 0.8])             # soft limits' upper ends (rad)
     max_velocity: list[float] = field(default_factory=lambda: [1.0, 1.0])              # rad/s
     max_acceleration: list[float] = field(default_factory=lambda: [4.0, 4.0])          # rad/s^2
-    initial_position: list[float] = field(default_factory=lambda: [0.0, 0.0])          # where integration starts without a JointState
+    initial_position: list[float] = field(default_factory=list)   # where integration starts without a JointState ([]: unknown)
     smoothing: float = 0.5               # alpha of the exponential smoothing of velocities (1: none)
     rate_hz: float = 10.0                # the adapter's rate: a trajectory point is 1/rate_hz ahead; the watchdog's period
     stale_after_s: float = 0.5           # images older than this (s since arrival) make the command safe
@@ -53,7 +55,7 @@ class OutputConfig:
 
     def __post_init__(self) -> None:
         for name in ("joint_names", "position_min", "position_max", "max_velocity", "max_acceleration", "initial_position"):
-            if len(getattr(self, name)) != JOINTS:
+            if len(getattr(self, name)) != JOINTS and not (name == "initial_position" and not self.initial_position):
                 raise ValueError(f"parameter {name} must have {JOINTS} values (pan, tilt), got {list(getattr(self, name))}")
         lo, hi = np.asarray(self.position_min, float), np.asarray(self.position_max, float)
         if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo < hi)):
@@ -61,7 +63,7 @@ class OutputConfig:
         for name in ("max_velocity", "max_acceleration"):
             if not all(math.isfinite(v) and v > 0 for v in getattr(self, name)):
                 raise ValueError(f"parameter {name} must be positive numbers, got {list(getattr(self, name))}")
-        if not np.all((lo <= np.asarray(self.initial_position)) & (np.asarray(self.initial_position) <= hi)):
+        if self.initial_position and not np.all((lo <= np.asarray(self.initial_position)) & (np.asarray(self.initial_position) <= hi)):
             raise ValueError(f"parameter initial_position {list(self.initial_position)} is outside the soft limits")
         if not 0 < self.smoothing <= 1:
             raise ValueError(f"parameter smoothing (alpha) must be in (0, 1], got {self.smoothing}")
@@ -112,7 +114,7 @@ class PanTilt:
     def __init__(self, cfg: OutputConfig) -> None:
         self.cfg = cfg
         self.lo, self.hi = np.asarray(cfg.position_min, float), np.asarray(cfg.position_max, float)
-        self.position = np.asarray(cfg.initial_position, float).copy()   # the last command's (or measured) position
+        self.position = np.asarray(cfg.initial_position or [0.0] * JOINTS, float)   # the last command's (or measured) position
         self.velocity = np.zeros(JOINTS)
         self.measured: np.ndarray | None = None
         self.commanded = False   # a position was commanded (so the safe command holds it)
@@ -159,15 +161,19 @@ class Watchdog:
     period: float
     stale_after: float
     armed: bool = False
+    position_known: bool = True        # a position output knows where the head is (a JointState or initial_position)
     last_image: float = -math.inf      # arrival (monotonic s) of the newest image
     last_command: float = -math.inf    # arrival of the policy's newest Twist
     reason: str = "no image yet"       # why commands are safe now ('' : they are live)
-    cause: str = "start"               # its kind: disarmed | stale | silent | '' (what a change of is said once)
+    cause: str = "start"               # its kind: disarmed | unknown | stale | silent | '' (what a change of is said once)
 
     def check(self, now: float) -> tuple[str, str]:
         """(the kind, the words) of why the command must be the safe one now (('', '') : it need not)."""
         if not self.armed:
             return "disarmed", "disarmed (call the enable service with true to arm)"
+        if not self.position_known:
+            return "unknown", ("the head's position is unknown: no JointState on joint_state_topic yet and no "
+                               "initial_position (a position output would integrate from a guess)")
         if now - self.last_image > self.stale_after:
             return "stale", ("no image yet" if self.last_image == -math.inf
                              else f"the newest image is {now - self.last_image:.2f} s old (stale_after_s {self.stale_after})")

@@ -8,9 +8,10 @@ acceleration and soft position limits and the exponential smoothing of `core.pan
 linear components are dropped and counted.
 
 It starts disarmed unless `armed_at_start`; the `enable` service (std_srvs/SetBool) arms and disarms it.
-While disarmed, once the newest camera image is older than `stale_after_s` (the adapter makes no image from a
-stale one: its images' arrival here is the clock), or once
-the policy has not answered for 2 periods, it sends the safe command at `rate_hz` instead (velocity
+Whenever it is disarmed, a position output does not know where the head is (no JointState yet and no
+`initial_position`), the newest camera image is older than `stale_after_s` (the adapter makes no image
+from a stale one: its images' arrival here is the clock), or the policy has not answered for 2 periods
+(any one of these), it sends the safe command at `rate_hz` instead (velocity
 outputs 0; position outputs the held position, never 0 rad of their own), says why once on the log and
 on /diagnostics, and resumes when the cause ends. A JointState (where `joint_state_topic` is set) is what
 the positions integrate from; a bad one (NaN, a missing joint) is rejected and counted.
@@ -48,7 +49,8 @@ class CommandOutput(Node):
         cfg = self.config
         self.output = outputs.output(cfg.output)
         self.head = PanTilt(cfg)
-        self.watchdog = Watchdog(cfg.period, cfg.stale_after_s, armed=cfg.armed_at_start)
+        self.watchdog = Watchdog(cfg.period, cfg.stale_after_s, armed=cfg.armed_at_start,
+                                 position_known=self.output.velocity(cfg) or bool(cfg.initial_position))
         self.rejections = Rejections()
         self.commands = 0
         self.safe_commands = 0
@@ -75,6 +77,7 @@ class CommandOutput(Node):
         pan, tilt = self.config.joint_names
         try:
             self.head.measure(camera_input.joint_angles(msg.name, msg.position, pan, tilt))
+            self.watchdog.position_known = True
         except InputRejected as exc:
             ros_io.log_rejection(self, self.rejections, InputRejected(exc.kind, f"{self.config.joint_state_topic}: {exc}"))
 
