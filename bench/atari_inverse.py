@@ -35,7 +35,7 @@ import torch
 import torch.nn.functional as F
 
 from sim_bridge.atari_env import ActiveAtariEnv
-from sim_bridge.atari_objects import SCREEN, object_boxes
+from sim_bridge.atari_objects import frame_box, object_boxes, overlap
 from sim_bridge.backends.atari_runs import configs
 from sugarl_ros.core.agents.dqn import InverseClassifier
 from sugarl_ros.core.pvm import PVMBuffer
@@ -84,14 +84,10 @@ def player_cell(env: ActiveAtariEnv) -> int:
     grid = env.grid
     if box is None:
         return int(env.rng.integers(grid.options))
-    x, y, w, h = box
-    sy, sx = grid.frame / SCREEN[0], grid.frame / SCREEN[1]
-    top, left, bottom, right = y * sy, x * sx, (y + h) * sy, (x + w) * sx
-    r, c = grid.positions[:, 0].astype(float), grid.positions[:, 1].astype(float)
-    rows = np.clip(np.minimum(bottom, r + grid.fovea) - np.maximum(top, r), 0, None)
-    cols = np.clip(np.minimum(right, c + grid.fovea) - np.maximum(left, c), 0, None)
-    centre = np.abs(r + grid.fovea / 2 - (top + bottom) / 2) + np.abs(c + grid.fovea / 2 - (left + right) / 2)
-    return int(np.lexsort((centre, -(rows * cols)))[0])   # most overlap, then the most central
+    top, left, bottom, right = frame_box(box, grid)
+    r, c = grid.positions[:, 0] + grid.fovea / 2, grid.positions[:, 1] + grid.fovea / 2
+    centre = np.abs(r - (top + bottom) / 2) + np.abs(c - (left + right) / 2)
+    return int(np.lexsort((centre, -overlap(box, grid.positions, grid)))[0])   # most overlap, then the most central
 
 
 def collect(game: str, fovea: int, steps: int, seed: int, variant: Variant) -> dict:

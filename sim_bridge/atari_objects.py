@@ -57,15 +57,27 @@ def object_boxes(game: str, ram: np.ndarray) -> dict[str, Box | None] | None:
     return None if reader is None else reader(np.asarray(ram, np.uint8))
 
 
+def frame_box(box: Box, grid: FoveaGrid) -> tuple[float, float, float, float]:
+    """(top, left, bottom, right) of a screen box mapped onto the `frame` x `frame` frame (each axis scaled on
+    its own)."""
+    x, y, w, h = box
+    sy, sx = grid.frame / SCREEN[0], grid.frame / SCREEN[1]
+    return y * sy, x * sx, (y + h) * sy, (x + w) * sx
+
+
+def overlap(box: Box, positions, grid: FoveaGrid) -> np.ndarray:
+    """The area of the box (on the frame) inside the crop at each of `positions` ((N, 2) rows, cols), (N,)."""
+    top, left, bottom, right = frame_box(box, grid)
+    r, c = (np.asarray(positions, float).reshape(-1, 2)[:, i] for i in (0, 1))
+    rows = np.clip(np.minimum(bottom, r + grid.fovea) - np.maximum(top, r), 0.0, None)
+    cols = np.clip(np.minimum(right, c + grid.fovea) - np.maximum(left, c), 0.0, None)
+    return rows * cols
+
+
 def in_view(box: Box | None, position, grid: FoveaGrid) -> bool:
     """Whether at least half of the box (mapped from the screen onto the frame) lies inside the crop at
     `position` (row, col)."""
     if box is None or grid.fovea == 0:
         return False
-    x, y, w, h = box
-    sy, sx = grid.frame / SCREEN[0], grid.frame / SCREEN[1]
-    top, left, bottom, right = y * sy, x * sx, (y + h) * sy, (x + w) * sx
-    r, c = (float(v) for v in position)
-    rows = max(0.0, min(bottom, r + grid.fovea) - max(top, r))
-    cols = max(0.0, min(right, c + grid.fovea) - max(left, c))
-    return rows * cols >= 0.5 * (bottom - top) * (right - left) > 0
+    top, left, bottom, right = frame_box(box, grid)
+    return float(overlap(box, position, grid)[0]) >= 0.5 * (bottom - top) * (right - left) > 0
