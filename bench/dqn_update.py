@@ -18,7 +18,9 @@ Prints:
   (torch.utils.flop_counter: convolutions and matmuls with their backward) per phase (inputs: gather and
   PVM fuse; inverse: both inverse models' forward, backward and step; target: the target network; q: Q's
   forward, backward and step; other: the rest of `update`, the target copy among it), each phase's median
-  own seconds, its GFLOP/s and share of the ceiling; and the bound it sets: 250k updates at the ceiling.
+  own seconds, its GFLOP/s and share of the ceiling; the update's network passes alone (the same modules
+  at the same batch sizes, nothing around them: the kernels' own bound, as GFLOP/s and share of the
+  ceiling); and the bound the ceiling sets: 250k updates at the peak.
 
     .venv/bin/python bench/dqn_update.py [--updates 20] [--threads 1]
 """
@@ -167,10 +169,44 @@ def against_the_peak(agent: SugarlDqnAgent, replay, args) -> None:
     update = statistics.median(totals)
     print(f"  {'update':8s} {update * 1000:7.1f} ms {total_flops:6.2f} GFLOP {total_flops / update:6.1f} GFLOP/s "
           f"{100 * total_flops / update / peak[ceiling]:4.0f}% of the peak")
+    bound = kernel_bound(agent, replay, args.updates)
+    print(f"  {'layers alone':8s} {bound * 1000:7.1f} ms {total_flops:6.2f} GFLOP {total_flops / bound:6.1f} GFLOP/s "
+          f"{100 * total_flops / bound / peak[ceiling]:4.0f}% of the peak: the update's network passes with nothing "
+          f"around them, the most an update of these layers reaches with torch's kernels (250k: {UPDATES_1M * bound / 3600:.2f} h)")
     for (name, threads), value in peak.items():
         print(f"bound: 250k updates at the {name} peak on {threads} thread{'s' if threads > 1 else ''} take at least "
               f"{UPDATES_1M * total_flops / value / 3600:.2f} h (measured here: {UPDATES_1M * update / 3600:.2f} h at "
               f"{args.threads} thread(s))")
+
+
+def network_passes(agent: SugarlDqnAgent, batch):
+    """The update's network work alone, on the agent's own modules at the update's batch sizes: each
+    inverse model's forward and backward on half the batch and its forward on the other half, Q's forward
+    and backward on the batch, the target network's forward. No optimiser step, indexing, rewards or
+    Python around them."""
+    obs, next_obs, _, _ = agent.inputs(batch)
+    inputs = agent.inverse[0].inputs(obs, next_obs)
+    half, n = len(obs) // 2, len(obs)
+    shares = ((slice(0, half), slice(half, n)), (slice(half, n), slice(0, half)))
+
+    def passes() -> None:
+        for model, (mine, scored) in zip(agent.inverse, shares):
+            model.classify(inputs[mine]).sum().backward()
+            with torch.no_grad():
+                model.classify(inputs[scored])
+        q_motor, q_sensory = agent.q(obs)
+        (q_motor.sum() + q_sensory.sum()).backward()
+        with torch.no_grad():
+            agent.q_target(next_obs)
+    return passes
+
+
+def kernel_bound(agent: SugarlDqnAgent, replay, updates: int) -> float:
+    """Median seconds of `network_passes`: an update of these layers can be no faster with torch's kernels."""
+    passes = network_passes(agent, replay.sample())
+    for _ in range(3):
+        passes()
+    return statistics.median(measure.seconds(passes) for _ in range(updates))
 
 
 if __name__ == "__main__":

@@ -69,7 +69,7 @@
     dqn_inverse_frames: difference    # the inverse models read (o_t+1 - o_t, o_t+1) | pair: (o_t, o_t+1) (the paper's)
     dqn_beta: -1.0                    # weight of r_sugarl; negative: the game's value (GAME_BETA, the reference code's)
     dqn_clip_reward: true             # r_env clipped to its sign when learning (DQN's; bags keep the game's score)
-    dqn_bf16: true                    # bfloat16 convolutions where the device computes it natively (1.6x at batch 32)
+    dqn_bf16: true                    # bfloat16 convolutions and Linear where the device computes them natively (1.5x at batch 32)
     sac_q_lr: 0.0003                  # Adam learning rate of the twin soft-Q networks (and of the temperature)
     sac_policy_lr: 0.0003             # Adam learning rate of the actor and of the inverse models
     sac_adam_eps: 0.0001              # Adam epsilon of the Q, actor and temperature optimisers (the reference's)
@@ -95,7 +95,7 @@
     sac_inverse_frames: difference    # the inverse models read (o_t+1 - o_t, o_t+1) | pair: (o_t, o_t+1) (the paper's)
     sac_beta: -1.0                    # weight of r_sugarl; negative: the game's value (GAME_BETA, the reference code's)
     sac_clip_reward: true             # r_env clipped to its sign when learning (bags keep the game's score)
-    sac_bf16: true                    # bfloat16 convolutions where the device computes it natively
+    sac_bf16: true                    # bfloat16 convolutions and Linear where the device computes them natively
     backend: ''                       # the bridge's backend (sugarl_ros.core.backends); '': the family's own
     task: Lift                        # any single-arm robosuite task
     robot: Panda                      # robosuite robot

@@ -219,7 +219,7 @@ class DqnConfig:
     beta: float = -1.0                 # weight of r_sugarl; negative: the game's value (GAME_BETA, the reference code's)
     clip_reward: bool = True           # r_env clipped to its sign when learning (DQN's; bags keep the game's score)
     # speed
-    bf16: bool = True                  # bfloat16 convolutions where the device computes it natively (1.6x at batch 32)
+    bf16: bool = True                  # bfloat16 convolutions and Linear where the device computes them natively (1.5x at batch 32)
 
     def __post_init__(self) -> None:
         for name in ("lr", "batch_size", "replay_size", "update_every", "target_update", "eps_steps", "frame_stack"):
@@ -290,7 +290,7 @@ class SacConfig:
     beta: float = -1.0                 # weight of r_sugarl; negative: the game's value (GAME_BETA, the reference code's)
     clip_reward: bool = True           # r_env clipped to its sign when learning (bags keep the game's score)
     # speed
-    bf16: bool = True                  # bfloat16 convolutions where the device computes it natively
+    bf16: bool = True                  # bfloat16 convolutions and Linear where the device computes them natively
 
     def __post_init__(self) -> None:
         for name in ("q_lr", "policy_lr", "adam_eps", "batch_size", "replay_size", "update_every", "target_update",

@@ -30,7 +30,7 @@ import torch.nn.functional as F
 from sugarl_ros.core import checkpoints
 from sugarl_ros.core.agents.base import AgentFamily
 from sugarl_ros.core.agents.networks import native_bf16
-from sugarl_ros.core.agents.sugarl import fold_pairs, sugarl_reward_discrete
+from sugarl_ros.core.agents.sugarl import fold_order, sugarl_reward_discrete
 from sugarl_ros.core.checkpoints import CheckpointError
 from sugarl_ros.core.config import DqnConfig
 from sugarl_ros.core.fovea import STAY, FoveaGrid
@@ -58,8 +58,9 @@ def pvm_channels(channels: int, cfg: DqnConfig) -> int:
 
 class NatureStem(nn.Module):
     """Nature DQN's conv stack (32 8x8/4, 64 4x4/2, 64 3x3/1) and Linear 512, ReLU after each, for a square
-    input. With `bf16` the convolutions run in bfloat16 (1.6x faster at batch 32 on an AVX512-BF16 CPU);
-    the Linear and everything after it stay float32."""
+    input. With `bf16` the convolutions and the Linear run in bfloat16 (autocast: float32 weights, float32
+    accumulation; 1.6x faster at batch 32 on an AVX512-BF16 CPU); the features and everything after them
+    are float32."""
 
     width = 512
 
@@ -74,8 +75,8 @@ class NatureStem(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         with torch.autocast(x.device.type, dtype=torch.bfloat16, enabled=self.bf16):
-            features = self.convs(x)
-        return self.fc(features.float())
+            features = self.fc(self.convs(x))
+        return features.float()
 
 
 class QNetwork(nn.Module):
@@ -102,9 +103,15 @@ class InverseClassifier(nn.Module):
         self.stem = NatureStem(2 * channels, size, bf16)
         self.head = nn.Linear(NatureStem.width, motor)
 
+    def inputs(self, obs: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
+        """The stem's input (N, 2C, H, W) of a transition batch."""
+        return torch.cat([next_obs - obs if self.difference else obs, next_obs], dim=1)
+
+    def classify(self, inputs: torch.Tensor) -> torch.Tensor:
+        return self.head(self.stem(inputs))
+
     def forward(self, obs: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
-        first = next_obs - obs if self.difference else obs
-        return self.head(self.stem(torch.cat([first, next_obs], dim=1)))
+        return self.classify(self.inputs(obs, next_obs))
 
 
 class FovealAgent:
@@ -203,18 +210,25 @@ class FovealAgent:
         n = len(motor)
         crossfit = len(self.inverse) == 2 and batch.fold is not None
         fold = torch.as_tensor(batch.fold if crossfit else np.zeros(n, np.int64), device=self.device).long()
+        order, shares = fold_order(fold, crossfit)
+        inputs = self.inverse[0].inputs(obs, next_obs)   # every model reads the same input: built once
+        actions = motor
+        if order is not None:   # in fold order, each model's share is a view
+            inputs, actions = inputs[order], motor[order]
         loss = torch.zeros((), device=self.device)
-        r = torch.zeros(n, device=self.device)
-        for k, mine, scored in fold_pairs(fold, crossfit):
+        r = torch.zeros(n, device=self.device)   # in fold order
+        for k, mine, scored in shares:
             model = self.inverse[k]
-            logits = model(obs[mine], next_obs[mine]) if len(mine) else None
+            logits = model.classify(inputs[mine]) if mine.stop > mine.start else None
             if logits is not None:
-                loss = loss + F.cross_entropy(logits, motor[mine], reduction="sum") / n
+                loss = loss + F.cross_entropy(logits, actions[mine], reduction="sum") / n
             if not crossfit:   # one model trains on and scores every sample: its training forward's logits score them
-                r = sugarl_reward_discrete(logits.detach(), motor)
-            elif len(scored):
+                r = sugarl_reward_discrete(logits.detach(), actions)
+            elif scored.stop > scored.start:
                 with torch.no_grad():
-                    r[scored] = sugarl_reward_discrete(model(obs[scored], next_obs[scored]), motor[scored])
+                    r[scored] = sugarl_reward_discrete(model.classify(inputs[scored]), actions[scored])
+        if order is not None:   # back to the batch's order
+            r = torch.empty_like(r).index_copy_(0, order, r)
         self.inverse_opt.zero_grad(set_to_none=True)
         loss.backward()
         self.inverse_opt.step()

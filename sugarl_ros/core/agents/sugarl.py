@@ -3,7 +3,7 @@
 r_sugarl is the inverse model's error at predicting the motor action a^o_t from (o_t, o_t+1): continuous
 actions score -mean squared error (`sugarl_reward`), discrete ones -(1 - p(a | o, o')) (`sugarl_reward_discrete`).
 Held out (DESIGN.md): two cross-fitted models, each training on one fold of the episodes and scoring the
-other (`fold_pairs`), so a transition's reward never comes from a model that trained on it.
+other (`fold_order`, `fold_pairs`), so a transition's reward never comes from a model that trained on it.
 """
 from __future__ import annotations
 
@@ -36,11 +36,24 @@ def sugarl_reward_discrete(logits: torch.Tensor, actions: torch.Tensor) -> torch
     return -(1.0 - torch.softmax(logits.float(), dim=-1).gather(-1, actions.long().unsqueeze(-1)).squeeze(-1))
 
 
-def fold_pairs(fold: torch.Tensor, crossfit: bool) -> list[tuple[int, torch.Tensor, torch.Tensor]]:
-    """(model k, the samples it trains on, the samples it scores) for cross-fitted inverse models: model k
-    trains on fold k and scores the other fold, so no sample's reward comes from a model that trained on
-    it. Without cross-fitting there is one model, training on and scoring every sample."""
+def fold_order(fold: torch.Tensor, crossfit: bool) -> tuple[torch.Tensor | None, list[tuple[int, slice, slice]]]:
+    """The cross-fitted split as slices: (the samples ordered by fold, a permutation (N,), or None without
+    cross-fitting; (model k, the slice of that order it trains on, the slice it scores)). Model k trains on
+    fold k and scores the other fold, so no sample's reward comes from a model that trained on it; without
+    cross-fitting one model trains on and scores every sample. A batch put in this order once gives each
+    model its share as a view, not a copy."""
+    n = len(fold)
     if not crossfit:
-        every = torch.arange(len(fold), device=fold.device)
-        return [(0, every, every)]
-    return [(k, torch.nonzero(fold == k).squeeze(1), torch.nonzero(fold == 1 - k).squeeze(1)) for k in (0, 1)]
+        return None, [(0, slice(0, n), slice(0, n))]
+    order = torch.argsort(fold, stable=True)
+    split = int((fold == 0).sum())
+    return order, [(0, slice(0, split), slice(split, n)), (1, slice(split, n), slice(0, split))]
+
+
+def fold_pairs(fold: torch.Tensor, crossfit: bool) -> list[tuple[int, torch.Tensor, torch.Tensor]]:
+    """`fold_order`'s split as index tensors into the batch: (model k, the samples it trains on, the samples
+    it scores)."""
+    order, shares = fold_order(fold, crossfit)
+    if order is None:
+        order = torch.arange(len(fold), device=fold.device)
+    return [(k, order[mine], order[scored]) for k, mine, scored in shares]

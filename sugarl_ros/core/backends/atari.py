@@ -112,8 +112,8 @@ PAPER = (
            "0.055 from the pair (chance 0.056; bench/atari_inverse.py)"),
     Switch("dqn", "coins", "one", "each head draws its own coin: the crop keeps exploring while the game action is "
            "greedy, and the other way round"),
-    Switch("dqn", "bf16", False, "bfloat16 convolutions where the device computes them natively (1.6x faster at batch "
-           "32, learning unchanged on the toy tests); fp32 elsewhere either way"),
+    Switch("dqn", "bf16", False, "bfloat16 convolutions and Linear where the device computes them natively (1.5x "
+           "faster at batch 32, learning unchanged on the toy tests); fp32 elsewhere either way"),
 )
 PROFILES = ("ours", "paper")
 
