@@ -83,7 +83,7 @@ def measure_stream(checkpoint: Path, width: int, height: int, encoding: str, sec
 
         def _on_image(self, msg, info) -> None:   # two parameters: rclpy passes the message info
             self.arrival = info["received_timestamp"]   # the reader's reception, on the system (wall) clock
-            super()._on_image(msg)
+            super()._on_image(msg, info)
 
         def _publish(self, rgb, source) -> None:
             super()._publish(rgb, source)

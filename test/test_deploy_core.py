@@ -268,3 +268,12 @@ def test_the_rate_takes_the_first_frame_of_each_slot_at_once_and_makes_up_no_mis
     steady = gaps[gaps < 0.5]   # within a frame interval of the period, and on average the period
     assert np.all(np.abs(steady - 0.1) <= 1 / 30 + 1e-9) and abs(steady.mean() - 0.1) < 0.005
     assert sum(gaps > 0.5) == 1 and np.all(np.diff(made[made.index(min(t for t in made if t >= 2.0)):]) > 0.09), "no burst"
+
+
+def test_frames_the_driver_published_that_never_came_are_counted_from_its_sequence_numbers():
+    slots = ci.RateSlots(0.1)
+    for now, sequence in ((0.0, 1), (0.03, 2), (0.2, 6), (0.23, 7), (0.3, 3), (0.33, 5)):   # 3 to 5 lost; a restart at 3
+        slots.offer(now, sequence)
+    assert (slots.received, slots.missed) == (6, 4), "6 - 2 - 1 never came, then 5 - 3 - 1 after the restart"
+    slots.offer(0.4)   # a middleware without sequence numbers: nothing counted
+    assert slots.missed == 4 and slots.sequence == 5

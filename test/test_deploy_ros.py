@@ -97,24 +97,34 @@ def adapter(ros_context, **params) -> CameraAdapter:
 def test_the_adapter_publishes_one_stamped_set_at_its_rate_from_the_newest_frame_and_names_bad_input(ros_context):
     camera = ros_context.add(FakeCamera(ros_context.context))
     listener = ros_context.add(Listener(ros_context.context))
-    node = adapter(ros_context)
+    node = adapter(ros_context, episode_s=1.0)
     wait_until(lambda: len(listener.infos) >= 3, 20, "the first observation sets")
     start, count = time.monotonic(), len(listener.arrivals)
-    time.sleep(2.0)
-    rate = (len(listener.arrivals) - count) / (time.monotonic() - start)
-    assert 7.0 <= rate <= 12.0, f"{rate:.1f} sets/s at rate_hz 10"
+    time.sleep(2.5)
     with listener.lock:
+        infos = [listener.infos[s] for s in sorted(listener.infos)]
         stamp = max(s for s in listener.infos if s in listener.images and s in listener.poses)
         image, pose, info = listener.images[stamp], listener.poses[stamp], listener.infos[stamp]
-        steps = [listener.infos[s].step for s in sorted(listener.infos)]
+    first = [i for i in infos if i.step == 0 and i.episode_id > 0]
+    rate = (len(listener.arrivals) - count - len(first)) / (time.monotonic() - start)
+    assert 7.0 <= rate <= 12.0, f"{rate:.1f} sets/s at rate_hz 10 (besides the episodes' first)"
     assert (image.width, image.height, image.encoding) == (84, 84, "rgb8")
     rgb = ros_io.image_to_numpy(image)
     assert np.all(np.abs(rgb.astype(int) - (200, 20, 10)) <= 1), "bgr8 decoded, the sides cropped away"
     expected = camera_input.pan_tilt_pose(0.3, -0.2, [0.1, 0.0, 1.3], [0.0, 0.0, 0.0])
     np.testing.assert_allclose(ros_io.pose_to_matrix(pose.pose), expected, atol=1e-6)
-    assert info.reward == 0.0 and not info.terminated and not info.truncated and info.episode_id == 0
-    assert steps == list(range(steps[0], steps[0] + len(steps))), "one set per step, none skipped"
+    assert info.reward == 0.0 and not info.terminated
     assert abs(ros_io.from_time(node.get_clock().now().to_msg()) - stamp) < 2e9, "stamped by the adapter's clock"
+    # one set per step, none skipped; each 1-s episode's truncated last set is followed at once (not a period
+    # later, which would leave the policy a period without an answer) by the next episode's first
+    for before, after in zip(infos, infos[1:]):
+        stamps = ros_io.from_time(before.header.stamp), ros_io.from_time(after.header.stamp)
+        if before.truncated:
+            assert (after.episode_id, after.step) == (before.episode_id + 1, 0)
+            assert 0 < stamps[1] - stamps[0] < 20e6, f"the next episode {(stamps[1] - stamps[0]) / 1e6:.1f} ms later"
+        else:
+            assert (after.episode_id, after.step) == (before.episode_id, before.step + 1)
+    assert len(first) >= 2, [(i.episode_id, i.step, i.truncated) for i in infos]
     # spoilt input: named and counted, the node goes on with what is good
     camera.encoding = "nv12"
     time.sleep(0.5)
@@ -128,6 +138,8 @@ def test_the_adapter_publishes_one_stamped_set_at_its_rate_from_the_newest_frame
     count = len(listener.arrivals)
     wait_until(lambda: len(listener.arrivals) >= count + 5, 10, "sets again once the frames are good")
     assert node.slots.dropped > 0 and node.slots.used < node.slots.received, "a 30 Hz camera at 10 Hz: frames dropped"
+    assert node.slots.sequence >= node.slots.received and "missed" in listener.diagnostics["camera_adapter"], \
+        "the driver's sequence numbers read, frames that never came counted"
     # no frames: no sets (and said once)
     camera.on = False
     time.sleep(1.0)
@@ -170,6 +182,7 @@ def test_commands_go_out_armed_and_live_and_turn_safe_within_stale_after_s_when_
         time.sleep(1.2)
         late = [c for t, c in listener.commands if t > stopped + 0.4 + 0.1 + 0.05]
         assert late and all(c == late[0] for c in late), "stale images: the held position, not the policy's"
+        assert late[0] == pytest.approx(live[-1], abs=0.005), "what is held is the last live command, not the measured 0.3"
         assert output.watchdog.reason.startswith("the newest image is")
         camera.on = True
         wait_until(lambda: output.watchdog.reason == "", 5, "commands resuming with the frames")
@@ -215,13 +228,14 @@ def test_a_position_output_commands_nothing_until_it_knows_where_the_head_is(ros
 
 
 def test_the_deploy_launch_drives_a_pan_tilt_rig_at_its_rate_safely_and_refuses_a_checkpoint_that_does_not_fit(
-        ros_context, tmp_path):
+        ros_context, tmp_path, monkeypatch):
     """configs/deploy.yaml against a pan-tilt rig of the test's own (test/pan_tilt_rig.py: 640x480 bgr8 at 30 Hz with
     jitter and drops, JointState, no step_info or /clock, driven only by Float64MultiArray): disarmed it gets only
-    the held position; armed, commands at rate_hz (+-10% over 10 s) and joints inside the soft limits; stopped
+    the held position; armed, the policy's answers and the commands at rate_hz (+-10% over 10 s, across 3-s
+    episodes' boundaries), no motor action, and joints inside the soft limits; stopped
     images bring the safe command within stale_after_s + a period, and commands resume with them; a bad
     encoding, a size change and NaN joints are named with the nodes running on; a checkpoint of another input
-    size is refused by name; with record=true its bags are ones sugarl-bag reads."""
+    size is refused by name; with record=true its bags are ones sugarl-bag reads and sugarl-export exports."""
     from launch_run import REPO, Launch
     from pan_tilt_rig import PanTiltRig
     from sugarl_ros.core.agents.drq import SugarlAgent
@@ -237,6 +251,8 @@ def test_the_deploy_launch_drives_a_pan_tilt_rig_at_its_rate_safely_and_refuses_
     targets: list[tuple[float, np.ndarray]] = []
     node.create_subscription(Float64MultiArray, "/forward_position_controller/commands",
                              lambda m: targets.append((time.monotonic(), np.asarray(m.data, float))), 10)
+    answers: list[float] = []   # the policy's own commands: a rate of the output's alone would count safe ones too
+    node.create_subscription(Twist, "/actor_0/camera/cmd_vel", lambda m: answers.append(time.monotonic()), 10)
     sets = ("image_topic=/rig/image_raw", "nodes.camera_adapter.parameters.pose_source=joints",
             "nodes.camera_adapter.parameters.joint_state_topic=/rig/joint_states",
             "nodes.command_output.parameters.joint_state_topic=/rig/joint_states")
@@ -256,6 +272,10 @@ def test_the_deploy_launch_drives_a_pan_tilt_rig_at_its_rate_safely_and_refuses_
             time.sleep(0.05)
         rate = (rig.commands - count) / (time.monotonic() - start)
         assert 9.0 <= rate <= 11.0, f"{rate:.2f} commands/s at rate_hz 10:\n{run.output()[-3000:]}"
+        policy_rate = sum(start <= t < start + 10.0 for t in answers) / 10.0   # 3-s episodes: 3 boundaries in it
+        assert 9.0 <= policy_rate <= 11.0, f"the policy answered {policy_rate:.2f} sets/s at rate_hz 10"
+        assert "has not answered" not in run.output(), "no watchdog trip at the episodes' boundaries"
+        assert node.count_publishers("/actor_0/motor/command") == 0, "motor_topic '': no motor action published"
         joints = np.array(joints)
         assert np.all(joints >= [-1.57 - 1e-6, -0.5 - 1e-6]) and np.all(joints <= [1.57 + 1e-6, 0.8 + 1e-6])
         assert np.ptp(joints, axis=0).max() > 0.01, "the head moved as commanded"
@@ -297,6 +317,15 @@ def test_the_deploy_launch_drives_a_pan_tilt_rig_at_its_rate_safely_and_refuses_
                       for e in read_episodes(d).episodes for o in e[1:]])
     assert np.all(np.abs(steps) <= 1.0) and np.all(steps[:, :3] == 0.0), "a pan-tilt head only turns"
     assert np.mean(np.abs(steps[:, 3:]).max(axis=1) > 0.01) > 0.2, "the armed head's turns are in the bags"
+    # and they export as a Minari dataset: the camera's actions, no motor ones
+    import minari
+
+    from sugarl_ros.tools import export
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    assert export.main(["minari", str(bags / "actor_0"), "--name", "sugarl/rig-deploy-v0"]) == 0
+    dataset = minari.load_dataset("sugarl/rig-deploy-v0")
+    assert dataset.total_steps == len(steps) and dataset.action_space.shape == (steps.shape[1],)
     targets.clear()
     with Launch(tmp_path / "runs", f"checkpoint={tmp_path / 'small.pt'}", *sets, "nodes.command_output.parameters."
                 "armed_at_start=true", config=REPO / "configs" / "deploy.yaml", name="refused") as run:

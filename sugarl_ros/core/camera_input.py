@@ -253,8 +253,9 @@ def joint_angles(names, positions, pan_joint: str, tilt_joint: str) -> tuple[flo
 class RateSlots:
     """Which camera frames make sets at a fixed rate that waits for no tick: time is cut into slots of `period` s
     and the first frame of each slot makes that slot's set at once (latency: the processing alone); the frames
-    after it in the slot are dropped and counted, never queued. A slot with no frame is skipped, never made up
-    with a burst."""
+    after it in the slot are dropped and counted, never queued (and those that never reached the node, by the
+    driver's sequence numbers, counted as missed). A slot with no frame is skipped, never made up with a
+    burst."""
 
     period: float
     next_due: float | None = None
@@ -262,10 +263,19 @@ class RateSlots:
     received: int = 0
     used: int = 0
     dropped: int = 0
+    missed: int = 0                # frames the driver published that never came: gaps in its sequence numbers
+    sequence: int | None = None    # the driver's publication sequence number of the newest frame
 
-    def offer(self, now: float) -> bool:
+    def offer(self, now: float, sequence: int | None = None) -> bool:
         """A frame came at `now`: whether it makes a set (the first of its slot; the next is then due at the next
-        slot's start)."""
+        slot's start). `sequence`, the driver's publication sequence number where the middleware gives it,
+        counts the frames in between that never came as missed: a newest-only reader overwrites the frames
+        that arrive while the node works (they were dropped unseen), and transport loses some. A number that
+        does not rise (a restarted driver) starts the count afresh."""
+        if sequence is not None:
+            if self.sequence is not None and sequence > self.sequence + 1:
+                self.missed += sequence - self.sequence - 1
+            self.sequence = sequence
         self.arrived, self.received = now, self.received + 1
         if self.next_due is not None and now < self.next_due:
             self.dropped += 1

@@ -6,10 +6,13 @@ ratio, resizes it to `image_width` x `image_height` and publishes an observation
 image (rgb8), the camera's pose, K scaled to the new size (where the driver publishes camera_info), depth
 (where a depth topic is given) and a sim/step_info with reward 0 (an episode that never ends unless
 `episode_s` is set) whose sensory_action and camera_delta are the camera's motion since the last set as the
-pose source measured it (`camera_input.measured_motion`: zeros with a fixed pose, which sees none). The
+pose source measured it (`camera_input.measured_motion`: zeros with a fixed pose, which sees none); the
+set that ends an episode (truncated) is followed at once by the next episode's first, of the same image. The
 stamp is this node's clock at publication (wall time, or /clock with use_sim_time where the source is a
 simulator); the driver's own stamp is kept on /diagnostics as the latency. Images
-after the first of their slot (a faster camera) are dropped and counted, never queued; when images stop
+after the first of their slot (a faster camera) are dropped and counted, never queued; those the driver
+published that never came (overwritten in the newest-only reader while the node worked, or lost on the way)
+are counted as missed, by the driver's publication sequence numbers; when images stop
 for `stale_after_s`, that is said once, and sets resume with them.
 
 The pose: `fixed` (parameters), the newest PoseStamped (`pose`), or a pan-tilt unit's JointState angles on
@@ -85,8 +88,8 @@ class CameraAdapter(Node):
                                f"{cfg.rate_hz:g} Hz, pose from {cfg.pose_source}")
 
     # --- inputs: an image makes a set when it is the first of its slot; the rest are kept as they come -----
-    def _on_image(self, msg: Image) -> None:
-        if self.slots.offer(self._now()):
+    def _on_image(self, msg: Image, info) -> None:   # two parameters: rclpy passes the message info
+        if self.slots.offer(self._now(), info.get("publication_sequence_number")):
             self._make_set(msg)
 
     def _now(self) -> float:
@@ -151,8 +154,16 @@ class CameraAdapter(Node):
         return rgb
 
     def _publish(self, rgb: np.ndarray, source: Image) -> None:
+        """One observation set of this image; where it ends an episode (truncated), the next episode's first
+        set of the same image at once, as a simulator's reset follows its last observation: the policy skips
+        the truncated set, and answers the new one without a period's gap."""
+        if self._publish_set(rgb, source):
+            self._publish_set(rgb, source)
+
+    def _publish_set(self, rgb: np.ndarray, source: Image) -> bool:
+        """Publish one set; whether it was truncated."""
         cfg = self.config
-        stamp = self.get_clock().now().nanoseconds
+        stamp = max(self.get_clock().now().nanoseconds, self.last_stamp + 1)
         episode, step, truncated = self.clock.next(stamp / 1e9)
         if self.pub_info is not None and self.k_source is not None:
             k = camera_input.scale_intrinsics(self.k_source, source.width, source.height, cfg.size)
@@ -179,6 +190,7 @@ class CameraAdapter(Node):
         if self.stale_said:
             self.stale_said = False
             self.get_logger().info(f"images again from {cfg.image_topic}: observation sets resume")
+        return truncated
 
     def _check_stale(self) -> None:
         age = self.slots.age(self._now())
@@ -191,6 +203,7 @@ class CameraAdapter(Node):
     def _publish_diagnostics(self) -> None:
         f = self.slots
         values = {"published": self.published, "received": f.received, "used": f.used, "dropped": f.dropped,
+                  "missed": f.missed,
                   "image_age_s": f"{f.age(self._now()):.3f}", "latency_ms": f"{self.latency_ms:.1f}",
                   "episode_id": self.clock.episode_id, **self.rejections.values()}
         ros_io.publish_diagnostics(self, self.pub_diag, "stale images" if self.stale_said else "publishing", values,
