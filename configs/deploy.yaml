@@ -1,6 +1,6 @@
 # sugarl-launch configs/deploy.yaml: a trained SUGARL-DrQ policy on a real (or another simulator's) camera.
 #   sugarl-launch configs/deploy.yaml --set checkpoint=runs/look/checkpoints/agent.pt \
-#       --set image_topic=/my_camera/image_raw --set output=float64_array
+#       --set image_topic=/my_camera/image_raw --set output=float64_array --set joint_state_topic=/my_head/joint_states
 #   ... then arm it: a std_srvs/SetBool call of true on /actor_0/enable (README, "On a real camera")
 # The bridge's place is taken by the camera adapter: at rate_hz it publishes the newest camera image,
 # cropped and resized to the checkpoint's input, with a pose and a step_info (reward 0), under /actor_0;
@@ -25,6 +25,10 @@ shared:                     # given to every node that declares them (--set NAME
   checkpoint: ""            # the SUGARL-DrQ checkpoint to act with (sugarl-eval's kind): required
   image_topic: /image_raw   # the camera driver's sensor_msgs/Image
   output: float64_array     # twist | float64_array | joint_trajectory (the head's controller)
+  joint_state_topic: /joint_states   # the head's sensor_msgs/JointState (ros2_control's joint_state_broadcaster):
+                                     # a position output sends nothing until the first one tells it where the
+                                     # head is (or nodes.command_output.parameters.initial_position is given);
+                                     # pose_source joints reads the camera's pose from it
   rate_hz: 10.0
   stale_after_s: 0.5
   image_width: 84
@@ -58,8 +62,6 @@ nodes:
     sim_time: false
     parameters:
       armed_at_start: false
-      # joint_state_topic: /joint_states   # a position output sends nothing until it knows where the head is:
-      #                                    # from this JointState, or initial_position [pan, tilt] (rad)
   - name: recorder
     enabled: "{shared.record}"
     sim_time: false

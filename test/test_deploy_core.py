@@ -171,6 +171,26 @@ def test_commands_keep_to_the_velocity_acceleration_and_soft_position_limits():
     np.testing.assert_allclose(np.diff(p[:6, 0]), v[1:6, 0] * 0.1)   # positions integrate the velocities
 
 
+def test_a_head_found_outside_its_soft_limits_comes_back_within_its_limits_and_the_safe_command_leaves_it_there():
+    head = PanTilt(OutputConfig(max_velocity=[1.0, 0.5], max_acceleration=[4.0, 4.0], position_max=[0.3, 0.8], smoothing=1.0))
+    head.measure([1.0, -0.7])   # pan 0.7 rad past its soft limit, tilt 0.2 rad below -0.5
+    np.testing.assert_allclose(head.safe().positions, [1.0, -0.7], err_msg="a safe command never moves the head")
+    positions, velocities = [], []
+    for _ in range(12):
+        c = head.command(np.array([0.0, 0.0]), 0.1)
+        head.measure(c.positions)   # a head that follows its commands
+        positions.append(c.positions)
+        velocities.append(c.velocities)
+    p, v = np.array(positions), np.array(velocities)
+    np.testing.assert_allclose(p[0], [1.0 - 0.04, -0.7 + 0.04], err_msg="from rest: 4 rad/s^2 x 0.1 s, not a jump")
+    assert np.abs(v[:, 0]).max() == pytest.approx(1.0) and np.abs(v[:, 1]).max() == pytest.approx(0.5), "up to max_velocity"
+    assert np.all(np.abs(np.diff(v, axis=0)) <= 0.4 + 1e-9), "its acceleration limit holds on the way back"
+    lo, hi = np.array(head.cfg.position_min), np.array(head.cfg.position_max)
+    inside = np.all((p >= lo - 1e-9) & (p <= hi + 1e-9), axis=1)
+    assert inside[-1] and np.all(inside[np.argmax(inside):]), "back inside the soft limits, and it stays there"
+    np.testing.assert_allclose(v[-1], 0.0, atol=1e-9, err_msg="at rest: the policy asked for nothing")
+
+
 def test_smoothing_is_exponential_and_a_measured_position_is_where_integration_starts():
     head = PanTilt(OutputConfig(smoothing=0.25, max_acceleration=[100.0, 100.0]))
     first = head.command(np.array([0.8, 0.0]), 0.1)

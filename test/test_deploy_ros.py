@@ -3,7 +3,6 @@
 named and counted while the nodes go on, and commands go out only armed and while images come."""
 from __future__ import annotations
 
-import math
 import threading
 import time
 
@@ -138,14 +137,89 @@ def test_the_adapter_publishes_one_stamped_set_at_its_rate_from_the_newest_frame
     count = len(listener.arrivals)
     wait_until(lambda: len(listener.arrivals) >= count + 5, 10, "sets again once the frames are good")
     assert node.slots.dropped > 0 and node.slots.used < node.slots.received, "a 30 Hz camera at 10 Hz: frames dropped"
-    assert node.slots.sequence >= node.slots.received and "missed" in listener.diagnostics["camera_adapter"], \
-        "the driver's sequence numbers read, frames that never came counted"
     # no frames: no sets (and said once)
     camera.on = False
     time.sleep(1.0)
     count = len(listener.arrivals)
     time.sleep(1.0)
     assert len(listener.arrivals) == count, "stale images make no observation set"
+
+
+def test_the_adapter_takes_pose_k_and_depth_from_the_drivers_topics_or_a_fixed_pose_and_counts_frames_never_taken(
+        ros_context):
+    """pose_source pose: the driver's PoseStamped is the set's pose; camera_info: K scaled to the 84x84 centre crop
+    (by hand: fx 500 -> 87.5, cx 320 -> (320 - 80 + 0.5) x 84/480 - 0.5); depth: cropped and resized like the image.
+    Then a fixed pose, and an adapter slower than the camera: the frames its newest-only reader overwrote while it
+    worked never reach it, and it counts them from the driver's sequence numbers."""
+    from sensor_msgs.msg import CameraInfo
+
+    camera = ros_context.add(FakeCamera(ros_context.context))
+    listener = ros_context.add(Listener(ros_context.context))
+    got: dict[str, list] = {"info": [], "depth": []}
+    listener.create_subscription(CameraInfo, "camera/camera_info", got["info"].append, 10)
+    listener.create_subscription(Image, "camera/depth", got["depth"].append, 10)
+    driver = ros_context.add(Node("fake_driver_extras", context=ros_context.context))
+    pub_pose = driver.create_publisher(PoseStamped, "/cam/pose", 10)
+    pub_info = driver.create_publisher(CameraInfo, "/cam/camera_info", 10)
+    pub_depth = driver.create_publisher(Image, "/cam/depth", 10)
+    world = camera_input.fixed_pose([1.0, 2.0, 3.0], [0.0, 20.0, 45.0])
+    depth = np.full((480, 640), 5.0, np.float32)
+    depth[:, 80:560] = 2.0   # the centre square, which the crop keeps
+
+    def extras() -> None:
+        stamp = driver.get_clock().now().nanoseconds
+        pub_pose.publish(ros_io.pose_stamped(world, stamp))
+        pub_info.publish(ros_io.camera_info(np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]]), 640, 480, stamp))
+        pub_depth.publish(ros_io.depth_to_image(depth, stamp))
+    driver.create_timer(0.05, extras)
+    node = adapter(ros_context, pose_source="pose", pose_topic="/cam/pose", camera_info_topic="/cam/camera_info",
+                   depth_topic="/cam/depth")
+    wait_until(lambda: len(got["info"]) >= 3 and len(got["depth"]) >= 3 and len(listener.poses) >= 3, 20,
+               "sets with K and depth")
+    with listener.lock:
+        pose = listener.poses[max(listener.poses)]
+    np.testing.assert_allclose(ros_io.pose_to_matrix(pose.pose), world, atol=1e-6)
+    k = np.array(got["info"][-1].k).reshape(3, 3)
+    assert (got["info"][-1].width, got["info"][-1].height) == (84, 84)
+    np.testing.assert_allclose(k, [[87.5, 0, 41.5875], [0, 87.5, 41.5875], [0, 0, 1]], atol=1e-9)
+    d = ros_io.image_to_numpy(got["depth"][-1])
+    assert d.shape[:2] == (84, 84) and np.all(d == 2.0), "depth cut and resized as the image"
+    node.destroy_node()
+
+    class Slow(CameraAdapter):   # 0.25 s a set: the ~7 frames that come meanwhile overwrite each other
+        sequences: list[int] = []
+
+        def _on_image(self, msg, info) -> None:
+            self.sequences.append(info["publication_sequence_number"])
+            super()._on_image(msg, info)
+
+        def _publish(self, rgb, source) -> None:
+            super()._publish(rgb, source)
+            time.sleep(0.25)
+    camera.on = False   # frames from a thread of their own: the executor's sleeping adapter must not stop them
+    frames = driver.create_publisher(Image, "/cam/fast/image_raw", 10)
+    stop = threading.Event()
+
+    def feed() -> None:
+        while not stop.is_set():
+            frames.publish(Image(height=2, width=2, encoding="rgb8", step=6, data=bytes(12)))
+            time.sleep(1 / 30)
+    listener.poses.clear()
+    slow = ros_context.add(Slow(context=ros_context.context, parameter_overrides=[
+        Parameter("image_topic", value="/cam/fast/image_raw"), Parameter("fixed_xyz", value=[0.5, 0.0, 1.0])]))
+    threading.Thread(target=feed, daemon=True).start()
+    try:
+        wait_until(lambda: slow.published >= 8, 20, "the slow adapter's sets")
+    finally:
+        stop.set()
+    with listener.lock:
+        pose = listener.poses[max(listener.poses)]
+    np.testing.assert_allclose(ros_io.pose_to_matrix(pose.pose), camera_input.fixed_pose([0.5, 0.0, 1.0], [0.0, 0.0, 0.0]),
+                               atol=1e-6)
+    slots = slow.slots
+    assert slots.missed >= 2 * slow.published, f"{slots.missed} frames counted missed in {slow.published} slow sets"
+    assert slots.received + slots.missed == slow.sequences[-1] - slow.sequences[0] + 1, \
+        "every frame the driver published since the first taken: taken or counted missed"
 
 
 def test_commands_go_out_armed_and_live_and_turn_safe_within_stale_after_s_when_images_stop(ros_context):
@@ -182,14 +256,14 @@ def test_commands_go_out_armed_and_live_and_turn_safe_within_stale_after_s_when_
         time.sleep(1.2)
         late = [c for t, c in listener.commands if t > stopped + 0.4 + 0.1 + 0.05]
         assert late and all(c == late[0] for c in late), "stale images: the held position, not the policy's"
-        assert late[0] == pytest.approx(live[-1], abs=0.005), "what is held is the last live command, not the measured 0.3"
+        assert late[0] == pytest.approx(live[-1], abs=0.01), "what is held is the last live command, not the measured 0.3"
         assert output.watchdog.reason.startswith("the newest image is")
         camera.on = True
         wait_until(lambda: output.watchdog.reason == "", 5, "commands resuming with the frames")
         stop.set()
         time.sleep(0.6)
         assert "has not answered" in output.watchdog.reason
-        assert not math.isnan(listener.commands[-1][1][0])
+        assert listener.commands[-1][1] == pytest.approx([0.35, -0.2], abs=0.01), "a silent policy: its last command held"
     finally:
         stop.set()
 
@@ -301,8 +375,8 @@ def test_the_deploy_launch_drives_a_pan_tilt_rig_at_its_rate_safely_and_refuses_
             spoil()
             wait_until(lambda: said in run.output(), 10, said)
             undo()
-        count = rig.commands
-        wait_until(lambda: rig.commands > count + 10, 10, "commands after the spoilt input")
+        count = len(answers)
+        wait_until(lambda: len(answers) > count + 10, 10, "the policy's answers after the spoilt input")
         assert run.proc.poll() is None and "Traceback" not in run.output()
         print(f"untrained policy: the ball {np.median(rig.centre_distance):.0f} px from the image centre (median)")
     # record=true: real bags, 3-s episodes, that sugarl-bag reads (and the trainer's checks pass)

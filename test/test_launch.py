@@ -71,6 +71,10 @@ def test_a_plain_name_sets_a_shared_value_and_a_shared_switch_leaves_a_node_out(
     assert parameters_of(cfg, "policy_node")["checkpoint"] == "/x/agent.pt" and "recorder" not in {n.name for n in cfg.nodes}
     assert parameters_of(cfg, "camera_adapter")["image_topic"] == "/cam/image_raw"
     assert "image_topic" not in parameters_of(cfg, "command_output"), "it times the adapter's own images (frames_topic)"
+    assert parameters_of(cfg, "command_output")["joint_state_topic"] == "/joint_states", \
+        "a position output learns where the head is from ros2_control's JointState, unless told otherwise"
+    _, cfg = load(deploy, ["joint_state_topic=/head/joint_states"])
+    assert {parameters_of(cfg, n)["joint_state_topic"] for n in ("command_output", "camera_adapter")} == {"/head/joint_states"}
     _, cfg = load(deploy, ["record=true"])
     assert "recorder" in {n.name for n in cfg.nodes} and "record" not in parameters_of(cfg, "recorder")
     with pytest.raises(ConfigError, match="--set recrd: neither a key of the launch config"):

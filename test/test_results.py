@@ -126,9 +126,11 @@ def test_section_d_regenerates_the_settings_whose_runs_are_here_and_keeps_the_ot
     are regenerated beside it, and the look diagnostic's runs are in its own table, not among the scores."""
     doc = tmp_path / "docs" / "results.md"
     for seed in (0, 1):
-        _atari_run(tmp_path / "runs", "boxing", 50, "sugarl", seed, "ours", {"mean_return": 3.0 + seed})
+        _atari_run(tmp_path / "runs", "boxing", 50, "sugarl", seed, "ours",
+                   {"mean_return": 3.0 + seed, "object_in_view": {"player": 0.25 + 0.5 * seed, "opponent": 0.1}})
     first = write(tmp_path / "runs" / "results", doc).read_text()
     assert "### fovea50: boxing, fovea 50, no periphery, SUGARL-DQN" in first and "| sugarl | 3.5 (3.0, 4.0) |" in first
+    assert "in view: player/ball/opponent" in first and "| 0.50/-/0.10 |" in first, "the runs' shares of steps in view"
     shutil.rmtree(tmp_path / "runs" / "atari")
     share = [{"player": 0.5, "opponent": 0.2}]
     for seed in (0, 1):

@@ -9,10 +9,12 @@ linear components are dropped and counted. `PanTilt` turns each into a joint com
 3. its change limited to `max_acceleration` x dt;
 4. no faster toward a soft limit [`position_min`, `position_max`] than lets it stop there at
    `max_acceleration`, then integrated from the current position (the newest JointState where one comes,
-   else the last command) and held inside the limits.
+   else the last command) and held inside the limits; a head found outside them is brought back within
+   `max_velocity` and `max_acceleration`, never in one jump.
 
 The safe command (disarmed, stale images, a silent policy): velocity outputs command 0; position outputs
-hold the last commanded position (or, before any, the measured one) and never command 0 rad on their own.
+hold the last commanded position (or, before any, the measured one, even outside the soft limits: a safe
+command never moves the head) and never command 0 rad on their own.
 `Watchdog` says when it applies, whenever any of these holds: it is disarmed; a position output does not know
 where the head is (no JointState yet and no `initial_position`: it would integrate from a guess); the
 newest image is older than `stale_after_s` (by the arrival of the camera adapter's images, `frames_topic`:
@@ -136,7 +138,10 @@ class PanTilt:
         room = np.where(velocity > 0, self.hi - start, start - self.lo).clip(min=0.0)
         limit = stoppable(room, np.asarray(cfg.max_acceleration) * dt, dt)
         velocity = np.clip(velocity, -limit, limit)
-        target = np.clip(start + velocity * dt, self.lo, self.hi)   # never a position outside the soft limits
+        target = np.clip(start + velocity * dt, self.lo, self.hi)   # never a position outside the soft limits ...
+        # ... but a head found outside them comes back within the velocity and acceleration limits, not in a jump
+        reach = np.minimum(np.abs(self.velocity) + step, cfg.max_velocity) * dt
+        target = start + np.clip(target - start, -reach, reach)
         velocity = np.clip((target - start) / dt, -np.asarray(cfg.max_velocity), cfg.max_velocity)   # cut at a limit
         self.position, self.velocity, self.commanded = target, velocity, True
         return JointCommand(target.copy(), velocity.copy())
@@ -147,8 +152,8 @@ class PanTilt:
         self.velocity = np.zeros(JOINTS)
         if self.commanded:
             held = self.position
-        elif self.measured is not None:
-            held = np.clip(self.measured, self.lo, self.hi)
+        elif self.measured is not None:   # where the head is, even outside the soft limits: a safe command never moves it
+            held = self.measured
         else:
             held = None
         return JointCommand(held.copy() if held is not None else None, np.zeros(JOINTS), safe=True)

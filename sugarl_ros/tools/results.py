@@ -440,7 +440,8 @@ PVM_NOTE = {"ours": "Profile ours: the PVM stacks the last 4 canvases, each crop
 def atari_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
     """The SUGARL agents (SUGARL-DQN, SUGARL-SAC) against the baselines on active-vision Atari: every
     `sugarl-atari train` run under `runs/atari/` (its summary: returns per seed, DQN-full- and
-    human-normalised IQM with CIs, KL, gaze maps), the budget against the paper's, the held-out inverse
+    human-normalised IQM with CIs, KL, the shares of greedy steps whose crop showed the player, ball and
+    opponent, gaze maps), the budget against the paper's, the held-out inverse
     error against the blind guess at the end of training, the plain statement of which method scored
     best, and the 2D learning-to-look table of the `look` runs."""
     suite = backends.suite("atari")   # the atari backend's runs without ROS (sugarl-atari)
@@ -473,8 +474,9 @@ def atari_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
                   "runs of this budget; human-normalised: (score - random) / (human - random)). " + PVM_NOTE[first.get("profile", "ours")],
                   "", "| method | " + " | ".join(f"{g} mean (per seed)" for g in games) +
                   " | DQN-full-normalised IQM [95% CI] | human-normalised IQM [95% CI] | KL from uniform |"
+                  " in view: player/ball/opponent (per game) |"
                   " held-out inverse error / blind (end; per game) | training episode length, last 20% (per game) |",
-                  "|---" * (len(games) + 6) + "|"]
+                  "|---" * (len(games) + 7) + "|"]
         best = None
         for method, row in methods.items():
             cells, iqm, kl = suite.method_cells(row, games)
@@ -496,7 +498,8 @@ def atari_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
             inverse = " ; ".join(per_game) if any(e != "-" for e in per_game) else "-"
             lengths = " / ".join(episode_length(folder / g / setting / method) for g in games)
             by_full = cell(row["dqn_normalised_iqm"], row["dqn_ci95"], 3) if "dqn_ci95" in row else "-"
-            lines.append(f"| {method} | " + " | ".join(cells) + f" | {by_full} | {iqm} | {kl:.2f} | {inverse} | {lengths} |")
+            lines.append(f"| {method} | " + " | ".join(cells) + f" | {by_full} | {iqm} | {kl:.2f} | "
+                         f"{suite.in_view_cell(row, games)} | {inverse} | {lengths} |")
         # the paper's measure where the dqn_full runs give it, else the human-normalised one
         point, interval, measure = ("dqn_normalised_iqm", "dqn_ci95", "DQN-full-normalised") \
             if any("dqn_ci95" in row for row in methods.values()) else ("human_normalised_iqm", "ci95", "human-normalised")
