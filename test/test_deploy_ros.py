@@ -150,7 +150,8 @@ def test_the_adapter_takes_pose_k_and_depth_from_the_drivers_topics_or_a_fixed_p
     """pose_source pose: the driver's PoseStamped is the set's pose; camera_info: K scaled to the 84x84 centre crop
     (by hand: fx 500 -> 87.5, cx 320 -> (320 - 80 + 0.5) x 84/480 - 0.5); depth: cropped and resized like the image.
     Then a fixed pose, and an adapter slower than the camera: the frames its newest-only reader overwrote while it
-    worked never reach it, and it counts them from the driver's sequence numbers."""
+    worked never reach it, and it counts them from the driver's sequence numbers. Last, use_sim_time: the sets are
+    stamped on the simulator's /clock."""
     from sensor_msgs.msg import CameraInfo
 
     camera = ros_context.add(FakeCamera(ros_context.context))
@@ -220,6 +221,27 @@ def test_the_adapter_takes_pose_k_and_depth_from_the_drivers_topics_or_a_fixed_p
     assert slots.missed >= 2 * slow.published, f"{slots.missed} frames counted missed in {slow.published} slow sets"
     assert slots.received + slots.missed == slow.sequences[-1] - slow.sequences[0] + 1, \
         "every frame the driver published since the first taken: taken or counted missed"
+    slow.destroy_node()
+    # a simulator's camera: with use_sim_time the sets are stamped on its /clock (here 1000 s on)
+    from rosgraph_msgs.msg import Clock
+
+    clock = driver.create_publisher(Clock, "/clock", 10)
+    sim = [1000.0]
+
+    def tick() -> None:
+        sim[0] += 0.01
+        clock.publish(Clock(clock=ros_io.to_time(int(sim[0] * 1e9))))
+    driver.create_timer(0.01, tick)
+    time.sleep(0.5)   # the slow adapter's last sets delivered
+    with listener.lock:
+        listener.infos.clear()
+    camera.on = True
+    sim_adapter = adapter(ros_context, use_sim_time=True)
+    wait_until(lambda: sim_adapter.published >= 5, 20, "sets on the simulator's clock")
+    with listener.lock:
+        stamps = sorted(listener.infos)
+    assert stamps and all(abs(s / 1e9 - sim[0]) < 5.0 for s in stamps), \
+        f"stamped {stamps[-1] / 1e9:.2f} s, /clock {sim[0]:.2f} s"
 
 
 def test_commands_go_out_armed_and_live_and_turn_safe_within_stale_after_s_when_images_stop(ros_context):
