@@ -280,6 +280,8 @@ def test_commands_go_out_armed_and_live_and_turn_safe_within_stale_after_s_when_
         assert late and all(c == late[0] for c in late), "stale images: the held position, not the policy's"
         assert late[0] == pytest.approx(live[-1], abs=0.01), "what is held is the last live command, not the measured 0.3"
         assert output.watchdog.reason.startswith("the newest image is")
+        wait_until(lambda: listener.diagnostics.get("command_output", {}).get("safe_because", "").startswith(
+            "the newest image is"), 5, "why the command is safe, on /diagnostics")
         camera.on = True
         wait_until(lambda: output.watchdog.reason == "", 5, "commands resuming with the frames")
         stop.set()
