@@ -38,6 +38,7 @@ setup(
             "sugarl-topic = sugarl_ros.tools.topic:main",
             "sugarl-export = sugarl_ros.tools.export:main",
             "sugarl-atari = sugarl_ros.tools.atari:main",
+            "sugarl-sweep = sugarl_ros.tools.sweep:main",
         ],
     },
 )

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import math
 
 import numpy as np
@@ -292,37 +293,23 @@ def test_the_look_diagnostic_compares_the_learned_crop_with_a_random_view_and_th
     assert "fovea30_paper" not in json.loads((tmp_path / "summary.json").read_text()), "look plays no scored game"
 
 
-def test_a_sweep_keeps_finished_runs_resumes_checkpointed_ones_and_starts_the_rest(tmp_path, monkeypatch, capsys):
-    """A stopped sweep goes on where it was: each (game, method, seed) with an eval.json is kept, one with only
-    a checkpoint continues from it, the others start; the summary comes last."""
+def test_sugarl_atari_sweep_is_sugarl_sweep_of_the_atari_suite_and_says_what_each_trial_needs(tmp_path, capsys):
+    """`sugarl-atari sweep` (DESIGN.md's name) is `sugarl-sweep --suite atari`: a finished run of the trial's own
+    config is kept, one with only a checkpoint resumes, the others start (test_sweep.py runs one on Ray)."""
     from sim_bridge.backends import atari_runs as atari
+    from sugarl_ros.tools import atari as command
+    from sugarl_ros.tools import sweep
 
-    def run(game, method, seed):
-        return atari.run_dir(tmp_path, game, 30, 0, method, seed, "paper")
-    done, stopped = run("pong", "look", 0), run("pong", "look", 1)
-    done.mkdir(parents=True)
-    (done / "eval.json").write_text(json.dumps({"random_view": {}}))
-    stopped.mkdir(parents=True)
-    (stopped / "agent.pt").write_bytes(b"")
-    calls = []
-    monkeypatch.setattr(atari, "train", lambda args: calls.append((args.game, args.method, args.seed, args.resume, args.steps)))
-    monkeypatch.setattr(atari, "summary", lambda out: calls.append(("summary", out)))
-    assert atari.main(["sweep", "--games", "pong", "boxing", "--methods", "look", "--seeds", "0", "1", "--fovea", "30",
-                       "--profile", "paper", "--steps", "1000", "--out", str(tmp_path)]) == 0
-    assert calls == [("pong", "look", 1, True, 1000), ("boxing", "look", 0, False, 1000), ("boxing", "look", 1, False, 1000),
-                     ("summary", tmp_path)]
+    grid = ["--games", "pong", "boxing", "--methods", "look", "--seeds", "0", "1", "--fovea", "30", "--profile", "paper",
+            "--steps", "1000", "--storage", str(tmp_path)]
+    trials = {t.key: t for t in atari.sweep_trials(sweep.parse(["--suite", "atari", *grid]), tmp_path, 1)}
+    done, stopped = trials["pong/fovea30_paper/look/seed_0"], trials["pong/fovea30_paper/look/seed_1"]
+    done.run_dir.mkdir(parents=True)
+    (done.run_dir / "config.json").write_text(json.dumps(done.config))
+    (done.run_dir / "eval.json").write_text(json.dumps({"train_wall_s": 60.0}))
+    stopped.run_dir.mkdir(parents=True)
+    (stopped.run_dir / "agent.pt").write_bytes(b"")
+    assert command.main(["sweep", *grid, "--dry-run"]) == 0
     out = capsys.readouterr().out
-    assert "1/4 pong look seed 0: done" in out and "2/4 pong look seed 1: resuming" in out
-    # a look run evaluated before its random view existed is evaluated again from its checkpoint
-    (done / "eval.json").write_text(json.dumps({"mean_return": 0.0}))
-    (done / "agent.pt").write_bytes(b"")
-    calls.clear()
-    atari.main(["sweep", "--games", "pong", "--methods", "look", "--seeds", "0", "--fovea", "30", "--profile", "paper",
-                "--steps", "1000", "--out", str(tmp_path)])
-    assert calls == [("pong", "look", 0, True, 1000), ("summary", tmp_path)]
-    # every point of the grid is checked before the first run: a bad one trains nothing
-    calls.clear()
-    capsys.readouterr()
-    assert atari.main(["sweep", "--games", "pong", "--methods", "sugarl", "single", "--agent-family", "sac", "--seeds", "0",
-                       "--out", str(tmp_path / "bad")]) == 2
-    assert calls == [] and "method single" in capsys.readouterr().err
+    assert re.search(r"pong/fovea30_paper/look/seed_0 +done", out) and re.search(r"pong/fovea30_paper/look/seed_1 +resume", out)
+    assert re.search(r"boxing/fovea30_paper/look/seed_0 +new", out) and "4 trials; to run: 3" in out

@@ -1,5 +1,5 @@
-"""`sugarl-atari train | sweep | eval | summary`: SUGARL-DQN, SUGARL-SAC and their baselines on active-vision Atari, without ROS (the
-atari backend's protocol: `sugarl_ros.core.backends.suite("atari")`).
+"""`sugarl-atari train | eval | summary` (and `sweep`, `sugarl-sweep --suite atari`): SUGARL-DQN, SUGARL-SAC and
+their baselines on active-vision Atari, without ROS (the atari backend's protocol: `sugarl_ros.core.backends.suite("atari")`).
 
 `train` runs one (game, method, seed) in the gymnasium env directly (the same env, agent, PVM and replay
 the nodes use) and writes to `<out>/<game>/<setting>/<method>/seed_<S>/`, the setting
@@ -40,11 +40,10 @@ starts at 8%, epsilon reaches 0.01 at 10%; SUGARL-SAC: learning starts at 2%) un
 `--eps-steps` say otherwise. A SUGARL-SAC run sits in a setting of its own (`fovea<F>..._sac`), where its
 `dqn_full` run (SUGARL-SAC's agent on the whole frame) normalises its scores; `single` is SUGARL-DQN's only.
 
-`sweep --games ... --methods ... --seeds ...` trains every (game, method, seed) of the grid with `train`'s
-options, then writes the summary: a run with its eval.json is kept, one with only a checkpoint resumed, the
-others started, so a stopped sweep (or its OUT copied to another machine) goes on where it was (a `look`
-run evaluated before it had a random view is evaluated again from its checkpoint); every point of the grid
-is checked before the first starts. A resumed run trains to the `--steps` given, its config.json saying so.
+`sugarl-sweep --suite atari --games ... --methods ... --fovea ... --seeds ...` (alias `sugarl-atari sweep`,
+`sugarl_ros.tools.sweep`) runs every (game, method, fovea, seed) of a grid as `train` in a process of its own
+(`sweep_trials`) on Ray: a run whose eval.json is there and whose config.json equals the trial's is kept, one
+with a checkpoint resumed, the others started; a run whose config differs is reported, never reused.
 
 `eval CHECKPOINT ...` (also what `sugarl-eval` runs for a SUGARL-DQN checkpoint, e.g. the trainer's
 `runs/atari_boxing/checkpoints/agent.pt`) plays greedy whole games with each checkpoint's motor policy
@@ -88,6 +87,7 @@ from sugarl_ros.core.metrics import MetricsLog
 from sugarl_ros.core.runs import set_aside
 from sugarl_ros.core.plots import gaze_figure
 from sugarl_ros.core.stats import cell, iqm, iqm_ci
+from sugarl_ros.core.sweep import Trial
 
 DIAGNOSTICS = ("look",)   # methods that play no game (random game actions): in look.json's table, not the scores'
 METHODS = ("sugarl", "sugarl_info", "random", "raster", "static_center", "static_upper_left", "static_bottom_right",
@@ -270,6 +270,14 @@ def in_view_fractions(games: list[dict], key: str = "in_view") -> dict[str, floa
     return {name: sum(g[key].get(name, 0) for g in games) / steps for name in sorted({k for g in games for k in g[key]})}
 
 
+def run_config(args: argparse.Namespace, env_config: AtariConfig, cfg) -> dict:
+    """What a run's config.json records (and what a sweep compares a finished run with): the env and agent
+    configs as run, the family, method, profile, budget and seed, and beta."""
+    return {"env": dataclasses.asdict(env_config), "agent": dataclasses.asdict(cfg), "agent_family": args.agent_family,
+            "method": args.method, "profile": args.profile, "steps": args.steps, "seed": args.seed,
+            "beta": cfg.beta_for(args.game) if cfg.uses_sugarl else 0.0}
+
+
 def train(args: argparse.Namespace) -> Path:
     started = time.monotonic()
     env_config, cfg = configs(args.method, args.game, args.fovea, args.periphery, args.steps, args.learning_starts,
@@ -306,11 +314,7 @@ def train(args: argparse.Namespace) -> Path:
         spaces = AtariSpec().spaces(env_config)
         chosen.check(cfg, spaces)
         agent = chosen.build(cfg, spaces, None, args.seed)
-        (out / "config.json").write_text(json.dumps({"env": dataclasses.asdict(env_config), "agent": dataclasses.asdict(cfg),
-                                                     "agent_family": args.agent_family,
-                                                     "method": args.method, "profile": args.profile,
-                                                     "steps": args.steps, "seed": args.seed,
-                                                     "beta": agent.beta if cfg.uses_sugarl else 0.0}, indent=1))
+        (out / "config.json").write_text(json.dumps(run_config(args, env_config, cfg), indent=1))
     log_update = UpdateMeans(metrics, agent)
     metrics.open("episodes", EPISODE_FIELDS)   # there from the start, also before a game has ended
 
@@ -329,8 +333,13 @@ def train(args: argparse.Namespace) -> Path:
         bar.update(agent.step - bar.n)
         bar.set_postfix(ret=f"{record['return']:.0f}", **{k: f"{v:.2f}" for k, v in agent.schedule_metrics(agent.step).items()})
 
-    run(env, agent, max(0, args.steps - agent.step), agent.replay(args.seed + agent.step), on_episode=on_episode,
-        on_update=updates, refill=refill)
+    try:
+        run(env, agent, max(0, args.steps - agent.step), agent.replay(args.seed + agent.step), on_episode=on_episode,
+            on_update=updates, refill=refill)
+    except KeyboardInterrupt:   # Ctrl-C (a sweep stopping): the run is left where it was, to be resumed
+        agent.save(out / "agent.pt")
+        print(f"[atari] {out}: stopped at agent step {agent.step:,}; its checkpoint is saved (--resume continues it)")
+        raise
     log_update.flush()
     metrics.close()
     bar.close()
@@ -466,7 +475,7 @@ def look_lines(goals: dict) -> list[str]:
         for game, row in games.items():
             if row["skipped"]:
                 notes.append(f"{game}: seeds {', '.join(map(str, row['skipped']))} left out (their eval.json has no random "
-                             "view: rerun `sugarl-atari sweep` to evaluate them again)")
+                             "view: train them again)")
             if "seeds" not in row:
                 continue
             if not row["stratified"]:
@@ -743,29 +752,51 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def sweep(args: argparse.Namespace) -> None:
-    """Every (game, method, seed) of the grid in turn, then `summary`: a run that has its eval.json is kept, one
-    with a checkpoint but none goes on from it (`--resume`; a diagnostic's eval.json from before its random
-    view is evaluated again the same way), the others start. So a sweep that was stopped, on this machine or
-    after copying OUT to another, continues where it was. Every point of the grid is checked before the
-    first run starts (a bad one is a ValueError naming it)."""
-    grid = [(g, m, s) for g in args.games for m in args.methods for s in args.seeds]
-    for game, method, _ in grid:
-        configs(method, game, args.fovea, args.periphery, args.steps, args.learning_starts, args.eps_steps, args.profile,
-                args.sensory_mode, args.agent_family)
-    for k, (game, method, seed) in enumerate(grid, 1):
-        out = run_dir(Path(args.out), game, args.fovea, args.periphery, method, seed, args.profile, args.sensory_mode,
-                      args.agent_family)
-        if (out / "eval.json").exists() and (method not in DIAGNOSTICS or "random_view" in json.loads((out / "eval.json").read_text())):
-            steps = json.loads((out / "config.json").read_text()).get("steps") if (out / "config.json").exists() else None
-            print(f"[atari] {k}/{len(grid)} {game} {method} seed {seed}: done ({out}"
-                  + (f"; {steps:,} steps, not the {args.steps:,} asked: rerun it with train" if steps not in (None, args.steps) else "")
-                  + ")")
-            continue
-        resume = (out / "agent.pt").exists()
-        print(f"[atari] {k}/{len(grid)} {game} {method} seed {seed}: {'resuming' if resume else 'starting'} ({out})")
-        train(argparse.Namespace(**{**vars(args), "game": game, "method": method, "seed": seed, "resume": resume}))
-    summary(Path(args.out))
+TRAIN_OPTIONS = ("periphery", "steps", "sensory_mode", "agent_family", "profile", "learning_starts", "eps_steps",
+                 "eval_episodes", "checkpoint_every")   # what each trial's train command takes from the sweep as it is
+
+
+def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
+    """The grid of `sugarl-sweep --suite atari` (and `sugarl-atari sweep`): games x methods x fovea sizes x
+    seeds, with `train`'s options for every trial."""
+    parser.add_argument("--games", nargs="+", default=["boxing"])
+    parser.add_argument("--methods", nargs="+", default=["sugarl"], choices=METHODS)
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--fovea", nargs="+", type=int, default=[50], help="sides of the foveal crop (the paper: 20 30 50)")
+    train_options = argparse.ArgumentParser(add_help=False)
+    add_run_arguments(train_options)
+    for action in train_options._actions:   # train's own options, as train declares them
+        if action.dest in TRAIN_OPTIONS:
+            parser._add_action(action)
+
+
+def sweep_trials(args: argparse.Namespace, storage: Path, cpus: int) -> list:
+    """Every (game, method, fovea, seed) of the grid as a `sugarl_ros.core.sweep.Trial`: `train` in a process
+    of its own with `cpus` threads, writing under `storage`; its config is what that run's config.json
+    records. Every point is checked before any runs (ValueError names a bad one)."""
+    trials = []
+    for game in args.games:
+        for method in args.methods:
+            for fovea in args.fovea:
+                for seed in args.seeds:
+                    env_config, cfg = configs(method, game, fovea, args.periphery, args.steps, args.learning_starts,
+                                              args.eps_steps, args.profile, args.sensory_mode, args.agent_family)
+                    point = argparse.Namespace(game=game, method=method, fovea=fovea, seed=seed,
+                                               **{k: getattr(args, k) for k in TRAIN_OPTIONS})
+                    out = run_dir(storage, game, fovea, args.periphery, method, seed, args.profile, args.sensory_mode,
+                                  args.agent_family)
+                    command = [sys.executable, "-m", "sim_bridge.backends.atari_runs", "train", "--game", game,
+                               "--method", method, "--seed", str(seed), "--fovea", str(fovea), "--threads", str(cpus),
+                               "--out", str(storage), "--quiet"]
+                    for name in TRAIN_OPTIONS:
+                        if getattr(args, name) is not None:
+                            command += [f"--{name.replace('_', '-')}", str(getattr(args, name))]
+                    trials.append(Trial(key=str(out.relative_to(storage)), run_dir=out, command=tuple(command),
+                                        config=run_config(point, env_config, cfg), steps=args.steps,
+                                        kind=f"{out.parent.parent.name}/{method}",
+                                        implied={f"agent.{k}": v for k, v in type(cfg).IMPLIED.items()},
+                                        labels={"game": game, "method": method, "fovea": fovea, "seed": seed}))
+    return trials
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -778,11 +809,6 @@ def main(argv: list[str] | None = None) -> int:
     add_run_arguments(t)
     t.add_argument("--resume", action="store_true",
                    help="continue the run's checkpoint (the replay refills); without it a rerun is a fresh run")
-    w = sub.add_parser("sweep", help="every (game, method, seed) of a grid, kept, resumed or started; then the summary")
-    w.add_argument("--games", nargs="+", default=["boxing"])
-    w.add_argument("--methods", nargs="+", default=["sugarl"], choices=METHODS)
-    w.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    add_run_arguments(w)
     s = sub.add_parser("summary", help="IQM tables of every evaluated run under OUT")
     s.add_argument("out", nargs="?", default="runs/atari")
     e = sub.add_parser("eval", help="a checkpoint's greedy games with its own view and the scripted ones")
@@ -791,8 +817,6 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "train":
             train(args)
-        elif args.command == "sweep":
-            sweep(args)
         elif args.command == "eval":
             return eval_main(args)
         else:

@@ -41,7 +41,8 @@ def load_state(path: str | os.PathLike) -> dict:
     except FileNotFoundError as exc:
         raise CheckpointError(f"checkpoint {path}: no such file") from exc
     except Exception as exc:
-        raise CheckpointError(f"checkpoint {path} is damaged or not a torch checkpoint: {exc}") from exc
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__   # torch's explanation follows
+        raise CheckpointError(f"checkpoint {path} is damaged or not a torch checkpoint: {first}") from exc
     if not isinstance(state, dict):
         raise CheckpointError(f"checkpoint {path} is not a checkpoint of this project (a {type(state).__name__})")
     return state

@@ -6,7 +6,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import yaml
 
@@ -189,6 +189,9 @@ class DqnConfig:
     the PVM), the defaults are the project's and the atari backend's `paper` profile
     (`sugarl_ros.core.backends.atari.PAPER`) switches each back."""
 
+    # what a config written before a field existed meant (checkpoints and run records of then read so)
+    IMPLIED: ClassVar[dict[str, Any]] = {"inverse_frames": "pair"}
+
     # optimisation
     lr: float = 1e-4                   # Adam learning rate of the Q network and the inverse models
     batch_size: int = 32               # transitions per update
@@ -258,6 +261,9 @@ class SacConfig:
     (SUGARL-DQN's 100k, the paper's; the script's default is 1M); the temperature is the paper's best,
     alpha fixed at 0.2 (its table: auto-tuned alpha scored lower). The PVM, start view
     and the project's improvements follow the atari backend's profile as for SUGARL-DQN."""
+
+    # what a config written before a field existed meant (checkpoints and run records of then read so)
+    IMPLIED: ClassVar[dict[str, Any]] = {"inverse_frames": "pair"}
 
     # optimisation
     q_lr: float = 3e-4                 # Adam learning rate of the twin soft-Q networks (and of the temperature)

@@ -331,7 +331,7 @@ class FovealAgent:
         path = os.fspath(path)
         state = checkpoints.read(path, cls.FORMAT, cls.ACTING_FORMAT, what=cls.ACTING_WHAT)
         try:
-            config = {"inverse_frames": "pair", **state["config"]}   # written before the field: the pair was all there was
+            config = {**cls.config_type.IMPLIED, **state["config"]}   # what a checkpoint of before a field meant
             agent = cls(state["motor"], FoveaGrid(**state["grid"]), state["channels"], cls.config_type(**config),
                         state["game"], device, state["seed"], state.get("backend", "atari"))
             for name in cls.MODULES + cls.OPTIMISERS:

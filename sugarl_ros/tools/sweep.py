@@ -1,0 +1,368 @@
+"""`sugarl-sweep --suite atari ...` (alias `sugarl-atari sweep`): a grid of runs on Ray, locally or on a cluster.
+
+Each point of the grid is a trial (`sugarl_ros.core.sweep.Trial`, made by the suite: `backends.suite(name)
+.sweep_trials`): one run directory of the suite's own train command (`sugarl-atari train`), with the same files
+as a run by hand, run as a Ray task in a process of its own. Before anything runs, every trial's directory
+is read (`core.sweep.state`): a finished one whose recorded config equals the requested one is kept, one
+whose config differs is reported and left alone, one with a checkpoint is resumed, the rest start. So the
+same command after a stop, a crash or on another machine with the same storage goes on where it was, and a
+second identical sweep runs nothing.
+
+- Resources: `--num-cpus` for a local Ray (default: this machine's cores), or `--address` to join a running
+  cluster; each trial takes `--cpus-per-trial` CPUs (its torch and OpenMP threads set to them),
+  `--gpus-per-trial` GPUs and `--memory-per-trial` GB as Ray resources, so Ray never packs more trials on a
+  node than it holds.
+- Storage: run directories are written straight to `--storage` (default runs/<suite>). On a cluster it must
+  be a path every node mounts (NFS, a cluster file system): nothing is synced to the head node.
+- Fault tolerance: a trial whose worker dies (a killed process, a lost node) is retried by Ray up to
+  `--max-retries` times, each retry resuming from the trial's last checkpoint; then it is reported failed
+  with the reason. A trial whose command fails (exit status not 0: a bad checkpoint, an error) is reported
+  failed with the last lines of its log, and the others go on.
+- Progress: a table of the trials (pending, running with their step, done, failed with the reason), printed
+  as it changes; each trial's output goes to `<run dir>.log` beside its run directory.
+- Ctrl-C: the running trials get Ctrl-C, save their checkpoints and stop; the same command resumes them.
+- The end: `<storage>/sweep.json` (every trial's state and outcome) and the suite's summary (Atari: the
+  DQN-full- and human-normalised IQM tables with rliable CIs over runs) of whatever has finished, and the
+  trials still missing.
+- `--dry-run` lists the trials, their state and an estimated cost (the median seconds per step of the
+  finished trials of the same kind in the storage, times the trial's steps), and runs nothing.
+- `--config configs/sweeps/<grid>.yaml` reads these options from a file (its keys are the options' names,
+  e.g. `games`, `fovea`, `num_cpus`); options given on the command line win.
+
+    sugarl-sweep --suite atari --games boxing breakout pong --methods sugarl random raster single dqn_full \\
+        --fovea 30 --seeds 0 1 2 --profile paper --steps 30000
+    sugarl-sweep --config configs/sweeps/atari_paper.yaml --address auto      # the paper's Atari grid on a cluster
+"""
+from __future__ import annotations
+
+import argparse
+import ctypes
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from sugarl_ros.core import backends
+from sugarl_ros.core.sweep import Trial, estimates, state, trial_env
+
+ATTEMPT = "# sugarl-sweep attempt"   # the first line a trial's log gets at each attempt
+
+
+def suites() -> list[str]:
+    """The backends that have runs without ROS, so a sweep (`backends.suite`)."""
+    return [name for name in backends.BACKENDS if backends.backend(name).suite]
+
+
+def build_parser(suite: str | None) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sugarl-sweep", description=__doc__.split("\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--suite", choices=suites(), required=suite is None, default=suite,
+                        help="the benchmark whose train command each trial runs")
+    parser.add_argument("--config", type=Path, help="a sweep file (configs/sweeps/): these options by name")
+    parser.add_argument("--storage", "--out", dest="storage", type=Path,
+                        help="where the run directories go (default runs/<suite>); on a cluster a path every node mounts")
+    parser.add_argument("--address", help="an existing Ray cluster to join ('auto': the one this node belongs to); "
+                                          "default: a local Ray with --num-cpus")
+    parser.add_argument("--num-cpus", type=int, default=os.cpu_count(), help="CPUs of the local Ray (default: all)")
+    parser.add_argument("--cpus-per-trial", type=int, default=1, help="CPUs (and torch threads) each trial gets")
+    parser.add_argument("--gpus-per-trial", type=float, default=0.0, help="GPUs each trial gets (a cluster with GPUs)")
+    parser.add_argument("--memory-per-trial", type=float, default=4.0, help="GB of memory each trial reserves")
+    parser.add_argument("--max-retries", type=int, default=2, help="retries of a trial whose worker died")
+    parser.add_argument("--dry-run", action="store_true", help="list the trials and their estimated cost; run nothing")
+    if suite is not None:
+        backends.suite(suite).add_sweep_arguments(parser)
+    return parser
+
+
+def parse(argv: list[str] | None) -> argparse.Namespace:
+    """The options: a sweep file's, then the command line's over them. ValueError names a bad file or key."""
+    first = argparse.ArgumentParser(add_help=False)
+    first.add_argument("--suite")
+    first.add_argument("--config", type=Path)
+    known, _ = first.parse_known_args(argv)
+    values = {}
+    if known.config is not None:
+        try:
+            values = yaml.safe_load(known.config.read_text()) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise ValueError(f"--config {known.config}: {exc}") from None
+        if not isinstance(values, dict):
+            raise ValueError(f"--config {known.config}: a mapping of option names to values, got {type(values).__name__}")
+    suite = known.suite or values.get("suite")
+    if suite is not None and suite not in suites():
+        raise ValueError(f"suite {suite!r}: one of {', '.join(suites())}")
+    parser = build_parser(suite)
+    dests = {a.dest for a in parser._actions}
+    unknown = sorted(set(values) - dests)
+    if unknown:
+        raise ValueError(f"--config {known.config}: unknown keys {unknown} (known: {sorted(dests - {'help', 'config'})})")
+    parser.set_defaults(**values)
+    args = parser.parse_args(argv)
+    args.storage = args.storage or Path("runs") / args.suite
+    if args.cpus_per_trial < 1 or args.max_retries < 0 or args.memory_per_trial < 0 or args.gpus_per_trial < 0:
+        raise ValueError("--cpus-per-trial must be >= 1, --max-retries, --memory-per-trial and --gpus-per-trial >= 0")
+    return args
+
+
+# --- one trial, in a Ray worker ----------------------------------------------------------------------
+def _die_with_parent() -> None:
+    """In the trial's process, before it runs: die with the worker (Linux), so a killed worker leaves no
+    orphan training on and the retry is the trial's only process."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+def log_path(trial: Trial) -> Path:
+    """The trial's log, beside its run directory (a fresh run may set the directory aside; the log stays)."""
+    return trial.run_dir.with_name(trial.run_dir.name + ".log")
+
+
+def attempts(trial: Trial, sweep_id: str) -> int:
+    """How many times this sweep started the trial (its log's attempt lines)."""
+    try:
+        return sum(line.startswith(ATTEMPT) and sweep_id in line for line in log_path(trial).read_text().splitlines())
+    except OSError:
+        return 0
+
+
+def run_trial(trial: Trial, cpus: int, sweep_id: str) -> dict:
+    """Run the trial's command until it exits (resuming where a checkpoint is); Ctrl-C (a cancelled task)
+    passes to it, which saves its checkpoint. Returns its exit status and whether it resumed."""
+    resume = (trial.run_dir / trial.checkpoint).exists()
+    argv = list(trial.command) + ([trial.resume_flag] if resume else [])
+    log = log_path(trial)
+    log.parent.mkdir(parents=True, exist_ok=True)
+    claim = None
+    domain = None
+    if trial.ros:   # a ROS graph of its own: a free domain of this host
+        from domain_coordinator import domain_id
+        claim = domain_id()
+        domain = claim.__enter__()
+    try:
+        with log.open("a") as out:
+            out.write(f"{ATTEMPT} {sweep_id} on {os.uname().nodename} pid {os.getpid()} "
+                      f"({'resuming' if resume else 'starting'}): {' '.join(argv)}\n")
+            out.flush()
+            proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent,
+                                    env=trial_env(dict(os.environ), cpus, domain))
+            try:
+                code = proc.wait()
+            except KeyboardInterrupt:   # the sweep stops: the trial saves its checkpoint and ends
+                proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(timeout=120)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                raise
+    finally:
+        if claim is not None:
+            claim.__exit__(None, None, None)
+    return {"code": code, "resumed": resume}
+
+
+def failure(path: Path, limit: int = 400) -> str:
+    """Why a trial's command failed, from its log: the last error line ('prog: message', or a traceback's
+    'SomeError: message'), else its last lines."""
+    try:
+        lines = [line for line in path.read_text(errors="replace").splitlines() if line.strip()]
+    except OSError:
+        return "(no log)"
+    said = [line for line in lines if re.match(r"[\w.-]+: ", line) and not line.startswith("#")]
+    text = said[-1] if said else " | ".join(lines[-3:])
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
+# --- the sweep ----------------------------------------------------------------------------------------
+class Board:
+    """Each trial's status (kept, mismatch, pending, running, done, failed) and the table of them."""
+
+    def __init__(self, trials: list[Trial], echo=print) -> None:
+        self.trials = {t.key: t for t in trials}
+        self.status: dict[str, str] = {}
+        self.reason: dict[str, str] = {}
+        self.echo = echo
+        self.started = time.monotonic()
+        self._shown = None
+
+    def set(self, key: str, status: str, reason: str = "") -> None:
+        self.status[key], self.reason[key] = status, reason
+
+    def counts(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for s in self.status.values():
+            out[s] = out.get(s, 0) + 1
+        return out
+
+    def show(self, force: bool = False) -> None:
+        now = {k: (s, self.reason.get(k, "")) for k, s in self.status.items()}
+        if now == self._shown and not force:
+            return
+        self._shown = now
+        counts = ", ".join(f"{n} {s}" for s, n in sorted(self.counts().items()))
+        self.echo(f"[sweep] {len(self.trials)} trials: {counts} ({time.monotonic() - self.started:.0f} s)")
+        for key, (status, reason) in now.items():
+            if status in ("running", "failed", "mismatch"):
+                self.echo(f"  {status:8s} {key}" + (f": {reason}" if reason else ""))
+
+    def table(self) -> str:
+        width = max(len(k) for k in self.trials)
+        return "\n".join(f"  {k:{width}s}  {self.status.get(k, '?'):8s} {self.reason.get(k, '')}" for k in self.trials)
+
+
+def step_of(trial: Trial) -> str:
+    """The newest training step a running trial logged ('' : none yet)."""
+    try:
+        with (trial.run_dir / "episodes.csv").open("rb") as f:
+            f.seek(max(0, f.seek(0, 2) - 200))
+            last = f.read().decode(errors="replace").strip().splitlines()[-1]
+        step = int(last.split(",")[0])
+    except (OSError, ValueError, IndexError):
+        return ""
+    return f"step {step:,}/{trial.steps:,}"
+
+
+def run(trials: list[Trial], args, echo=print) -> dict[str, dict]:
+    """Run what the grid still needs on Ray; returns each trial's outcome {status, reason, attempts}."""
+    board = Board(trials, echo)
+    todo = []
+    for t in trials:
+        s, why = state(t)
+        if s == "done":
+            board.set(t.key, "kept", "")
+        elif s == "mismatch":
+            board.set(t.key, "mismatch", why)
+        else:
+            board.set(t.key, "pending", "resumes" if s == "resume" else "")
+            todo.append(t)
+    sweep_id = f"{os.getpid()}-{time.time():.0f}"
+    if todo:
+        _run_on_ray(todo, args, board, sweep_id)
+    board.show(force=True)
+    return {k: {"status": board.status[k], "reason": board.reason[k], "attempts": attempts(board.trials[k], sweep_id)}
+            for k in board.trials}
+
+
+def _run_on_ray(todo: list[Trial], args, board: Board, sweep_id: str) -> None:
+    import ray
+    from ray.exceptions import RayError, TaskCancelledError
+
+    if not ray.is_initialized():
+        ray.init(address=args.address, num_cpus=None if args.address else args.num_cpus, include_dashboard=False,
+                 log_to_driver=False, configure_logging=False)
+    task = ray.remote(run_trial).options(num_cpus=args.cpus_per_trial, num_gpus=args.gpus_per_trial,
+                                         memory=int(args.memory_per_trial * 1e9) or None,
+                                         max_retries=args.max_retries, retry_exceptions=False)
+    refs = {task.remote(t, args.cpus_per_trial, sweep_id): t for t in todo}
+    pending = list(refs)
+    last_steps = 0.0
+    try:
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1, timeout=2.0)
+            for ref in ready:
+                t = refs[ref]
+                try:
+                    result = ray.get(ref)
+                except TaskCancelledError:
+                    board.set(t.key, "stopped", "cancelled")
+                    continue
+                except RayError as exc:   # its worker died more often than --max-retries allows
+                    board.set(t.key, "failed", f"its worker died {attempts(t, sweep_id)} time(s) (--max-retries "
+                                               f"{args.max_retries}): {type(exc).__name__}")
+                    continue
+                s, _ = state(t)
+                if result["code"] == 0 and s == "done":
+                    board.set(t.key, "done", "resumed" if result["resumed"] else "")
+                else:
+                    board.set(t.key, "failed", f"exit status {result['code']}: {failure(log_path(t))}")
+            for ref in pending:
+                t = refs[ref]
+                if attempts(t, sweep_id) and board.status[t.key] == "pending":
+                    board.set(t.key, "running", "")
+            if time.monotonic() - last_steps > 60:   # a minute on: where the running trials are
+                last_steps = time.monotonic()
+                for ref in pending:
+                    t = refs[ref]
+                    if board.status[t.key] == "running":
+                        board.set(t.key, "running", step_of(t))
+            board.show()
+    except KeyboardInterrupt:
+        board.echo(f"[sweep] Ctrl-C: stopping {len(pending)} trials (each saves its checkpoint); the same command "
+                   "goes on from there")
+        for ref in pending:
+            ray.cancel(ref)
+        ray.wait(pending, num_returns=len(pending), timeout=150)
+        raise
+
+
+def dry_run(trials: list[Trial], args, echo=print) -> None:
+    cost = estimates(trials)
+    todo = 0.0
+    unknown = 0
+    width = max(len(t.key) for t in trials)
+    for t in trials:
+        s, why = state(t)
+        est = cost[t.key]
+        if s in ("resume", "new"):
+            if est is None:
+                unknown += 1
+            else:
+                todo += est * (0.5 if s == "resume" else 1.0)
+        shown = "?" if est is None else f"{est / 60:.0f} min"
+        echo(f"  {t.key:{width}s}  {s:8s} {shown:>8s}  {why if s == 'mismatch' else ''}")
+    slots = max(1, (args.num_cpus or 1) // args.cpus_per_trial)
+    echo(f"[sweep] {len(trials)} trials; to run: {sum(state(t)[0] in ('resume', 'new') for t in trials)}, about "
+         f"{todo / 3600:.1f} CPU-slot hours ({todo / 3600 / slots:.1f} h on {slots} slots)"
+         + (f" besides {unknown} of a kind none has finished yet" if unknown else "")
+         + "; estimates: the finished trials of each kind here (a resumed one counted at half)")
+
+
+def write_report(trials: list[Trial], outcomes: dict[str, dict], args, echo=print) -> None:
+    """sweep.json, the suite's summary of whatever finished, and the trials still missing."""
+    storage = Path(args.storage)
+    storage.mkdir(parents=True, exist_ok=True)
+    missing = [t.key for t in trials if state(t)[0] != "done"]
+    (storage / "sweep.json").write_text(json.dumps({"trials": outcomes, "missing": missing}, indent=1))
+    suite = backends.suite(args.suite)
+    if suite.evaluated(storage):
+        suite.summary(storage, echo=False)
+        if missing:
+            with (storage / "summary.md").open("a") as f:
+                f.write(f"\nMissing from the sweep ({len(missing)} of {len(trials)} trials not finished): "
+                        + ", ".join(missing) + "\n")
+        echo(f"[sweep] summary of the finished trials: {storage / 'summary.md'}")
+    if missing:
+        echo(f"[sweep] {len(missing)} of {len(trials)} trials not finished: " + ", ".join(missing))
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = parse(argv)
+        trials = backends.suite(args.suite).sweep_trials(args, Path(args.storage), args.cpus_per_trial)
+    except ValueError as exc:
+        print(f"sugarl-sweep: {exc}", file=sys.stderr)
+        return 2
+    if not trials:
+        print("sugarl-sweep: the grid is empty", file=sys.stderr)
+        return 2
+    if args.dry_run:
+        dry_run(trials, args)
+        return 0
+    try:
+        outcomes = run(trials, args)
+    except KeyboardInterrupt:
+        return 130
+    write_report(trials, outcomes, args)
+    failed = [k for k, o in outcomes.items() if o["status"] in ("failed", "mismatch")]
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

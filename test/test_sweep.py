@@ -1,0 +1,173 @@
+"""sugarl-sweep: which trials a grid still needs (pure), and a tiny Atari sweep on a local Ray of 2 CPUs that runs
+every trial once, survives a killed worker, reports a failing trial while the rest finish, runs nothing the second
+time, and summarises what finished as a hand computation does."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sugarl_ros.core.sweep import Trial, differences, estimates, plain, state, trial_env
+
+pytestmark = pytest.mark.xdist_group("ray")   # one local Ray for the module's tests (make test's loadgroup)
+
+
+def _trial(tmp_path: Path, key: str = "g/s/m/seed_0", **config) -> Trial:
+    return Trial(key=key, run_dir=tmp_path / key, command=("true",), config={"steps": 100, "agent": {"lr": 1e-4}, **config},
+                 steps=100, kind="s/m")
+
+
+def test_a_trial_is_done_only_with_its_eval_and_its_own_config_and_a_differing_run_is_named_not_reused(tmp_path):
+    t = _trial(tmp_path)
+    assert state(t) == ("new", "")
+    t.run_dir.mkdir(parents=True)
+    (t.run_dir / "agent.pt").write_bytes(b"x")
+    assert state(t)[0] == "resume"
+    (t.run_dir / "config.json").write_text(json.dumps(t.config))
+    (t.run_dir / "eval.json").write_text(json.dumps({"train_wall_s": 50.0}))
+    assert state(t)[0] == "done"
+    (t.run_dir / "config.json").write_text(json.dumps({"steps": 200, "agent": {"lr": 1e-4, "bf16": True}}))
+    kind, why = state(t)
+    assert kind == "mismatch" and "steps 200 (asked 100)" in why and "agent.bf16 True (not asked)" in why
+    assert differences({"a": [1, 2], "b": 0.1}, plain({"a": (1, 2), "b": 0.1})) == [], "as JSON records it"
+    # a record written before a field existed: what it meant then counts, not that the key is missing
+    assert differences({"agent": {}}, {"agent": {"frames": "pair"}}, implied={"agent.frames": "pair"}) == []
+    assert differences({"agent": {}}, {"agent": {"frames": "difference"}}, implied={"agent.frames": "pair"}) == \
+        ["agent.frames 'pair' (asked 'difference')"]
+    # the cost of a trial: the finished ones of its kind, per step, times its steps
+    (t.run_dir / "config.json").write_text(json.dumps(t.config))
+    other = Trial(key="g/s/m/seed_1", run_dir=tmp_path / "g/s/m/seed_1", command=("true",), config={}, steps=300, kind="s/m")
+    assert estimates([t, other]) == {t.key: 50.0, other.key: 150.0}
+    env = trial_env({"PATH": "/bin"}, 2, ros_domain=17)
+    assert env["OMP_NUM_THREADS"] == "2" and env["ROS_DOMAIN_ID"] == "17" and env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert "ROS_DOMAIN_ID" not in trial_env({}, 1)
+
+
+def test_a_sweep_file_gives_the_options_the_command_line_changes_and_a_bad_key_is_named(tmp_path):
+    from sugarl_ros.tools import sweep
+
+    grid = tmp_path / "grid.yaml"
+    grid.write_text("suite: atari\ngames: [boxing, pong]\nfovea: [20, 30]\nseeds: [0]\nsteps: 1000\nprofile: paper\n")
+    args = sweep.parse(["--config", str(grid), "--seeds", "3", "4"])
+    assert (args.games, args.fovea, args.seeds, args.steps, args.profile) == (["boxing", "pong"], [20, 30], [3, 4], 1000, "paper")
+    trials = sweep.backends.suite("atari").sweep_trials(args, tmp_path / "runs", 1)
+    assert len(trials) == 2 * 2 * 2 and trials[0].key == "boxing/fovea20_paper/sugarl/seed_3"
+    grid.write_text("suite: atari\ngamez: [boxing]\n")
+    with pytest.raises(ValueError, match="unknown keys \\['gamez'\\]"):
+        sweep.parse(["--config", str(grid)])
+    assert sweep.main(["--suite", "atari", "--games", "boxing", "--methods", "single", "--agent-family", "sac",
+                       "--storage", str(tmp_path / "bad"), "--dry-run"]) == 2, "every point is checked before any runs"
+
+
+def test_the_paper_grid_file_lists_the_papers_26_games_three_foveae_and_five_seeds(tmp_path, capsys):
+    from sim_bridge.backends.atari_runs import REFERENCE_SCORES
+    from sugarl_ros.tools import sweep
+
+    config = Path(__file__).resolve().parents[1] / "configs" / "sweeps" / "atari_paper.yaml"
+    args = sweep.parse(["--config", str(config), "--storage", str(tmp_path)])
+    assert sorted(args.games) == sorted(REFERENCE_SCORES) and len(args.games) == 26
+    assert (args.fovea, args.seeds, args.steps, args.profile) == ([20, 30, 50], [0, 1, 2, 3, 4], 1_000_000, "paper")
+    assert sweep.main(["--config", str(config), "--storage", str(tmp_path), "--dry-run"]) == 0
+    assert f"{26 * len(args.methods) * 3 * 5} trials" in capsys.readouterr().out
+
+
+def _train_process(run_dir: Path) -> int | None:
+    """The pid of the train process writing `run_dir` (its command names the game, method, seed and storage)."""
+    game, _, method, seed = run_dir.parts[-4:]
+    want = ["--game", game, "--method", method, "--seed", seed.removeprefix("seed_"), "--out", str(run_dir.parents[3])]
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().decode().split("\0")
+        except OSError:
+            continue
+        if "train" in argv and all(any(argv[i:i + 2] == want[j:j + 2] for i in range(len(argv))) for j in range(0, len(want), 2)):
+            return int(pid)
+    return None
+
+
+def _parent(pid: int) -> int:
+    status = Path(f"/proc/{pid}/status").read_text()
+    return int(next(line.split()[1] for line in status.splitlines() if line.startswith("PPid:")))
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    """One local Ray of 2 CPUs for the module (started here, so each sweep joins it)."""
+    import ray
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    yield
+    ray.shutdown()
+
+
+def test_a_tiny_atari_sweep_runs_each_trial_once_through_a_killed_worker_and_a_failing_trial(tmp_path, local_ray, capsys):
+    from sim_bridge.backends.atari_runs import REFERENCE_SCORES
+    from sugarl_ros.tools import sweep
+
+    storage = tmp_path / "atari"
+    grid = ["--suite", "atari", "--games", "boxing", "breakout", "--methods", "random", "raster", "--seeds", "0", "1",
+            "--fovea", "30", "--steps", "400", "--eval-episodes", "1", "--checkpoint-every", "100", "--storage", str(storage),
+            "--memory-per-trial", "0.3"]
+    trials = {t.key: t for t in sweep.backends.suite("atari").sweep_trials(sweep.parse(grid), storage, 1)}
+    assert len(trials) == 8
+    # a trial whose checkpoint is damaged: its own config, a checkpoint that does not load
+    bad = trials["breakout/fovea30/raster/seed_1"]
+    bad.run_dir.mkdir(parents=True)
+    (bad.run_dir / "config.json").write_text(json.dumps(bad.config))
+    (bad.run_dir / "agent.pt").write_bytes(b"not a checkpoint")
+    # the worker of another is killed once its first checkpoint is written
+    victim = trials["boxing/fovea30/random/seed_0"]
+    killed = []
+
+    def kill_its_worker() -> None:
+        end = time.monotonic() + 300
+        while time.monotonic() < end and not killed:
+            pid = _train_process(victim.run_dir) if (victim.run_dir / "agent.pt").exists() else None
+            if pid is not None:
+                worker = _parent(pid)
+                os.kill(worker, signal.SIGKILL)
+                killed.append(worker)
+            time.sleep(0.02)
+    threading.Thread(target=kill_its_worker, daemon=True).start()
+    assert sweep.main(grid) == 1, "a trial failed"
+    out = capsys.readouterr().out
+    report = json.loads((storage / "sweep.json").read_text())["trials"]
+    assert killed, "the victim's worker was killed mid-run"
+    assert {k: o["status"] for k, o in report.items()} == {k: "failed" if k == bad.key else "done" for k in trials}
+    assert "agent.pt" in report[bad.key]["reason"] and bad.key in out, report[bad.key]
+    assert report[victim.key]["attempts"] == 2 and report[victim.key]["reason"] == "resumed"
+    log = sweep.log_path(victim).read_text()
+    assert log.count(sweep.ATTEMPT) == 2 and "(resuming)" in log.split(sweep.ATTEMPT)[2]
+    assert json.loads((victim.run_dir / "eval.json").read_text())["resumed"] is True
+    assert sorted(p.name for p in victim.run_dir.parent.iterdir() if p.is_dir()) == ["seed_0", "seed_1"], "counted once"
+    assert all(o["attempts"] == 1 for k, o in report.items() if k != victim.key)
+    # the damaged run taken away, the same sweep runs that trial alone; once more, it runs nothing
+    import shutil
+
+    shutil.rmtree(bad.run_dir)
+    assert sweep.main(grid) == 0
+    report = json.loads((storage / "sweep.json").read_text())["trials"]
+    assert [k for k, o in report.items() if o["status"] == "done"] == [bad.key]
+    assert all(o["status"] == "kept" for k, o in report.items() if k != bad.key)
+    stamps = {k: (t.run_dir / "eval.json").stat().st_mtime_ns for k, t in trials.items()}
+    assert sweep.main(grid) == 0
+    report = json.loads((storage / "sweep.json").read_text())["trials"]
+    assert all(o["status"] == "kept" and o["attempts"] == 0 for o in report.values()), "a second identical sweep runs nothing"
+    assert stamps == {k: (t.run_dir / "eval.json").stat().st_mtime_ns for k, t in trials.items()}
+    # the summary: per method the IQM over runs x games of the human-normalised scores, as computed by hand
+    summary = json.loads((storage / "summary.json").read_text())["fovea30"]
+    for method in ("random", "raster"):
+        scores = []
+        for game in ("boxing", "breakout"):
+            low, human = REFERENCE_SCORES[game]
+            for seed in (0, 1):
+                mean = np.mean(json.loads((storage / game / "fovea30" / method / f"seed_{seed}" / "eval.json").read_text())["returns"])
+                scores.append((mean - low) / (human - low))
+        middle = sorted(scores)[1:3]   # the IQM of 4 values: the mean of the middle two
+        assert summary[method]["human_normalised_iqm"] == pytest.approx(np.mean(middle), abs=1e-9), method
