@@ -77,6 +77,20 @@ def test_the_paper_grid_file_lists_the_papers_26_games_three_foveae_and_five_see
     assert f"{26 * len(args.methods) * 3 * 5} trials" in capsys.readouterr().out
 
 
+def test_a_launch_config_trial_runs_in_a_ros_domain_of_its_own_on_localhost_with_its_threads(tmp_path):
+    import sys
+
+    from sugarl_ros.tools import sweep
+
+    show = "import os; print('env', *(os.environ.get(k) for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'OMP_NUM_THREADS')))"
+    trials = [Trial(key=f"cfg/seed_{s}", run_dir=tmp_path / f"cfg/seed_{s}", command=(sys.executable, "-c", show), config={},
+                    steps=1, kind="cfg", ros=True) for s in (0, 1)]
+    assert [sweep.run_trial(t, 3, "test") for t in trials] == [{"code": 0, "resumed": False}] * 2
+    said = [sweep.log_path(t).read_text().split("env ")[1].split() for t in trials]
+    assert all(s[1:] == ["LOCALHOST", "3"] for s in said) and all(s[0].isdigit() for s in said)
+    assert sweep.attempts(trials[0], "test") == 1
+
+
 def _train_process(run_dir: Path) -> int | None:
     """The pid of the train process writing `run_dir` (its command names the game, method, seed and storage)."""
     game, _, method, seed = run_dir.parts[-4:]
