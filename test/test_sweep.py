@@ -61,6 +61,13 @@ def test_a_sweep_file_gives_the_options_the_command_line_changes_and_a_bad_key_i
     grid.write_text("suite: atari\ngamez: [boxing]\n")
     with pytest.raises(ValueError, match="unknown keys \\['gamez'\\]"):
         sweep.parse(["--config", str(grid)])
+    grid.write_text("suite: atari\ngames: boxing\nfovea: 30\n")   # one value for a list: a list of one
+    assert (sweep.parse(["--config", str(grid)]).games, sweep.parse(["--config", str(grid)]).fovea) == (["boxing"], [30])
+    grid.write_text("suite: atari\nmethods: [sugarl, sugarll]\n")   # the file's values meet argparse's checks
+    with pytest.raises(ValueError, match="--config"):
+        sweep.parse(["--config", str(grid)])
+    with pytest.raises(ValueError, match="unknown games \\['boxng'\\]"):
+        sweep.backends.suite("atari").sweep_trials(sweep.parse(["--suite", "atari", "--games", "boxng"]), tmp_path, 1)
     assert sweep.main(["--suite", "atari", "--games", "boxing", "--methods", "single", "--agent-family", "sac",
                        "--storage", str(tmp_path / "bad"), "--dry-run"]) == 2, "every point is checked before any runs"
 
@@ -185,3 +192,38 @@ def test_a_tiny_atari_sweep_runs_each_trial_once_through_a_killed_worker_and_a_f
                 scores.append((mean - low) / (human - low))
         middle = sorted(scores)[1:3]   # the IQM of 4 values: the mean of the middle two
         assert summary[method]["human_normalised_iqm"] == pytest.approx(np.mean(middle), abs=1e-9), method
+
+
+def test_ctrl_c_stops_the_trials_with_their_checkpoints_saved_and_the_same_command_finishes_them(tmp_path):
+    """Ctrl-C at the terminal (SIGINT to the sweep's process group): the running trials save a checkpoint where they
+    are and stop, the sweep says so in sweep.json and exits 130; the same command resumes them to the end."""
+    import subprocess
+    import sys
+
+    from sugarl_ros.tools import sweep
+
+    storage = tmp_path / "atari"
+    grid = ["--suite", "atari", "--games", "breakout", "--methods", "random", "--seeds", "0", "1", "--fovea", "30",
+            "--steps", "3000", "--eval-episodes", "1", "--checkpoint-every", "200", "--storage", str(storage),
+            "--memory-per-trial", "0.3", "--num-cpus", "2"]
+    trials = sweep.backends.suite("atari").sweep_trials(sweep.parse(grid), storage, 1)
+    proc = subprocess.Popen([sys.executable, "-m", "sugarl_ros.tools.sweep", *grid], start_new_session=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        end = time.monotonic() + 240
+        while time.monotonic() < end and not all((t.run_dir / "agent.pt").exists() for t in trials):
+            assert proc.poll() is None, proc.stdout.read()
+            time.sleep(0.1)
+        os.killpg(proc.pid, signal.SIGINT)
+        out, _ = proc.communicate(timeout=200)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, out
+    report = json.loads((storage / "sweep.json").read_text())["trials"]
+    assert {o["status"] for o in report.values()} == {"stopped"}, report
+    for t in trials:
+        assert "its checkpoint is saved" in sweep.log_path(t).read_text() and not (t.run_dir / "eval.json").exists()
+    assert sweep.main(grid) == 0
+    report = json.loads((storage / "sweep.json").read_text())["trials"]
+    assert all(o["status"] == "done" and o["reason"] == "resumed" for o in report.values()), report

@@ -67,6 +67,7 @@ import argparse
 import dataclasses
 import json
 import re
+import signal
 import sys
 import time
 from collections import defaultdict
@@ -270,12 +271,43 @@ def in_view_fractions(games: list[dict], key: str = "in_view") -> dict[str, floa
     return {name: sum(g[key].get(name, 0) for g in games) / steps for name in sorted({k for g in games for k in g[key]})}
 
 
+class GracefulStop:
+    """While training: the first Ctrl-C (SIGINT) is noted and raised as KeyboardInterrupt at the next `check`,
+    between steps, so a checkpoint being written is finished first; a second one stops at once."""
+
+    def __init__(self) -> None:
+        self.asked = False
+
+    def _on_sigint(self, signum, frame) -> None:
+        if self.asked:
+            raise KeyboardInterrupt
+        self.asked = True
+
+    def check(self) -> None:
+        if self.asked:
+            raise KeyboardInterrupt
+
+    def __enter__(self):
+        try:
+            self._previous = signal.signal(signal.SIGINT, self._on_sigint)
+        except ValueError:   # not the main thread: Ctrl-C stays as it is
+            self._previous = None
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+
+
 def run_config(args: argparse.Namespace, env_config: AtariConfig, cfg) -> dict:
     """What a run's config.json records (and what a sweep compares a finished run with): the env and agent
     configs as run, the family, method, profile, budget and seed, and beta."""
     return {"env": dataclasses.asdict(env_config), "agent": dataclasses.asdict(cfg), "agent_family": args.agent_family,
             "method": args.method, "profile": args.profile, "steps": args.steps, "seed": args.seed,
-            "beta": cfg.beta_for(args.game) if cfg.uses_sugarl else 0.0}
+            "eval_episodes": args.eval_episodes, "beta": cfg.beta_for(args.game) if cfg.uses_sugarl else 0.0}
+
+
+RECORD_IMPLIED = {"eval_episodes": 10}   # what a config.json written before a key existed meant (the default then)
 
 
 def train(args: argparse.Namespace) -> Path:
@@ -299,11 +331,14 @@ def train(args: argparse.Namespace) -> Path:
     refill = 0
     if resume:   # the agent as checkpointed; the replay starts empty and refills before learning goes on
         agent = chosen.load(out / "agent.pt")   # its own config: the schedule of the run it continues
-        config = json.loads((out / "config.json").read_text()) if (out / "config.json").exists() else {}
+        config = json.loads((out / "config.json").read_text()) if (out / "config.json").exists() \
+            else run_config(args, env_config, agent.cfg)   # a checkpoint without its record: the record as it ran
         if config.get("steps", args.steps) != args.steps:   # the run's budget is what it trains to now
             print(f"[atari] {out}: its budget changes from {config['steps']:,} to {args.steps:,} agent steps "
                   "(the schedule stays the run's own)")
-            (out / "config.json").write_text(json.dumps({**config, "steps": args.steps}, indent=1))
+        # what it trains to and how it is evaluated now
+        config = {**RECORD_IMPLIED, **config, "steps": args.steps, "eval_episodes": args.eval_episodes}
+        (out / "config.json").write_text(json.dumps(config, indent=1))
         for table in ("episodes", "updates"):   # rows written after the checkpoint are done again
             metrics.truncate(table, "step", agent.step)
         # what a fresh run learns from at the start, at most (and no more than the replay holds)
@@ -318,12 +353,15 @@ def train(args: argparse.Namespace) -> Path:
     log_update = UpdateMeans(metrics, agent)
     metrics.open("episodes", EPISODE_FIELDS)   # there from the start, also before a game has ended
 
+    stop = GracefulStop()
+
     def updates(values: dict) -> None:
         log_update(values)
         if agent.step - bar.n >= 500:
             bar.update(agent.step - bar.n)
         if agent.step % args.checkpoint_every < agent.cfg.update_every:
             agent.save(out / "agent.pt")
+        stop.check()
     bar = tqdm(total=args.steps, initial=agent.step, desc=f"{args.game} {args.method} seed {args.seed}", unit="step",
                mininterval=5, disable=args.quiet)
 
@@ -332,10 +370,12 @@ def train(args: argparse.Namespace) -> Path:
                     {"step": agent.step, "return": record["return"], "length": record["steps"]}, agent.step)
         bar.update(agent.step - bar.n)
         bar.set_postfix(ret=f"{record['return']:.0f}", **{k: f"{v:.2f}" for k, v in agent.schedule_metrics(agent.step).items()})
+        stop.check()
 
     try:
-        run(env, agent, max(0, args.steps - agent.step), agent.replay(args.seed + agent.step), on_episode=on_episode,
-            on_update=updates, refill=refill)
+        with stop:
+            run(env, agent, max(0, args.steps - agent.step), agent.replay(args.seed + agent.step), on_episode=on_episode,
+                on_update=updates, refill=refill)
     except KeyboardInterrupt:   # Ctrl-C (a sweep stopping): the run is left where it was, to be resumed
         agent.save(out / "agent.pt")
         print(f"[atari] {out}: stopped at agent step {agent.step:,}; its checkpoint is saved (--resume continues it)")
@@ -475,7 +515,7 @@ def look_lines(goals: dict) -> list[str]:
         for game, row in games.items():
             if row["skipped"]:
                 notes.append(f"{game}: seeds {', '.join(map(str, row['skipped']))} left out (their eval.json has no random "
-                             "view: train them again)")
+                             "view: delete it and sweep again, which evaluates them from their checkpoints)")
             if "seeds" not in row:
                 continue
             if not row["stratified"]:
@@ -774,6 +814,11 @@ def sweep_trials(args: argparse.Namespace, storage: Path, cpus: int) -> list:
     """Every (game, method, fovea, seed) of the grid as a `sugarl_ros.core.sweep.Trial`: `train` in a process
     of its own with `cpus` threads, writing under `storage`; its config is what that run's config.json
     records. Every point is checked before any runs (ValueError names a bad one)."""
+    from ale_py import roms
+
+    unknown = [g for g in args.games if g not in roms.get_all_rom_ids()]
+    if unknown:
+        raise ValueError(f"unknown games {unknown}: ale-py has {', '.join(roms.get_all_rom_ids())}")
     trials = []
     for game in args.games:
         for method in args.methods:
@@ -794,7 +839,7 @@ def sweep_trials(args: argparse.Namespace, storage: Path, cpus: int) -> list:
                     trials.append(Trial(key=str(out.relative_to(storage)), run_dir=out, command=tuple(command),
                                         config=run_config(point, env_config, cfg), steps=args.steps,
                                         kind=f"{out.parent.parent.name}/{method}",
-                                        implied={f"agent.{k}": v for k, v in type(cfg).IMPLIED.items()},
+                                        implied={**RECORD_IMPLIED, **{f"agent.{k}": v for k, v in type(cfg).IMPLIED.items()}},
                                         labels={"game": game, "method": method, "fovea": fovea, "seed": seed}))
     return trials
 

@@ -36,7 +36,6 @@ second identical sweep runs nothing.
 from __future__ import annotations
 
 import argparse
-import ctypes
 import json
 import os
 import re
@@ -98,12 +97,23 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     if suite is not None and suite not in suites():
         raise ValueError(f"suite {suite!r}: one of {', '.join(suites())}")
     parser = build_parser(suite)
-    dests = {a.dest for a in parser._actions}
-    unknown = sorted(set(values) - dests)
+    actions = {a.dest: a for a in parser._actions if a.option_strings}
+    unknown = sorted(set(values) - set(actions) - {"suite"})
     if unknown:
-        raise ValueError(f"--config {known.config}: unknown keys {unknown} (known: {sorted(dests - {'help', 'config'})})")
-    parser.set_defaults(**values)
-    args = parser.parse_args(argv)
+        raise ValueError(f"--config {known.config}: unknown keys {unknown} (known: {sorted(set(actions) - {'help', 'config'})})")
+    tokens = []   # the file's options as if typed first: argparse checks them, and the command line's come after
+    for key, value in values.items():
+        option = next(o for o in actions[key].option_strings if o.startswith("--"))
+        if isinstance(actions[key], argparse._StoreTrueAction):
+            tokens += [option] if value else []
+        else:
+            tokens += [option, *map(str, value if isinstance(value, list) else [value])]
+    try:
+        args = parser.parse_args(tokens + list(sys.argv[1:] if argv is None else argv))
+    except SystemExit as exc:
+        if exc.code and known.config is not None:
+            raise ValueError(f"--config {known.config} or the command line: see argparse's message above") from None
+        raise
     args.storage = args.storage or Path("runs") / args.suite
     if args.cpus_per_trial < 1 or args.max_retries < 0 or args.memory_per_trial < 0 or args.gpus_per_trial < 0:
         raise ValueError("--cpus-per-trial must be >= 1, --max-retries, --memory-per-trial and --gpus-per-trial >= 0")
@@ -111,13 +121,14 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
 
 
 # --- one trial, in a Ray worker ----------------------------------------------------------------------
-def _die_with_parent() -> None:
-    """In the trial's process, before it runs: die with the worker (Linux), so a killed worker leaves no
-    orphan training on and the retry is the trial's only process."""
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG
-    except OSError:
-        pass
+# Runs before the trial's command, in its own process, then execs it: it dies with the worker that started it
+# (Linux's PR_SET_PDEATHSIG survives the exec), so a killed worker leaves no orphan training on and a retry is
+# the trial's only process; and Ctrl-C reaches it (a Ray worker blocks or ignores SIGINT, which a child inherits).
+EXEC = ("import ctypes, os, signal, sys\n"
+        "try:\n    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)\nexcept (OSError, AttributeError):\n    pass\n"
+        "if os.getppid() != int(sys.argv[1]):\n    sys.exit('sugarl-sweep: the worker that started this trial is gone')\n"
+        "signal.pthread_sigmask(signal.SIG_SETMASK, [])\nsignal.signal(signal.SIGINT, signal.SIG_DFL)\n"
+        "os.execv(sys.argv[2], sys.argv[2:])\n")
 
 
 def log_path(trial: Trial) -> Path:
@@ -151,10 +162,15 @@ def run_trial(trial: Trial, cpus: int, sweep_id: str) -> dict:
             out.write(f"{ATTEMPT} {sweep_id} on {os.uname().nodename} pid {os.getpid()} "
                       f"({'resuming' if resume else 'starting'}): {' '.join(argv)}\n")
             out.flush()
-            proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent,
-                                    env=trial_env(dict(os.environ), cpus, domain))
+            proc = subprocess.Popen([sys.executable, "-c", EXEC, str(os.getpid()), *argv], stdout=out,
+                                    stderr=subprocess.STDOUT, env=trial_env(dict(os.environ), cpus, domain))
             try:
-                code = proc.wait()
+                while True:   # in short waits: a cancelled task's KeyboardInterrupt comes between them
+                    try:
+                        code = proc.wait(timeout=0.5)
+                        break
+                    except subprocess.TimeoutExpired:
+                        continue
             except KeyboardInterrupt:   # the sweep stops: the trial saves its checkpoint and ends
                 proc.send_signal(signal.SIGINT)
                 try:
@@ -182,7 +198,10 @@ def failure(path: Path, limit: int = 400) -> str:
 
 # --- the sweep ----------------------------------------------------------------------------------------
 class Board:
-    """Each trial's status (kept, mismatch, pending, running, done, failed) and the table of them."""
+    """Each trial's status (kept, mismatch, pending, running, done, failed, stopped) and the table of them: every
+    trial while the grid is small (FULL_TABLE), else the counts and the trials running, failed or mismatched."""
+
+    FULL_TABLE = 40
 
     def __init__(self, trials: list[Trial], echo=print) -> None:
         self.trials = {t.key: t for t in trials}
@@ -208,13 +227,31 @@ class Board:
         self._shown = now
         counts = ", ".join(f"{n} {s}" for s, n in sorted(self.counts().items()))
         self.echo(f"[sweep] {len(self.trials)} trials: {counts} ({time.monotonic() - self.started:.0f} s)")
-        for key, (status, reason) in now.items():
-            if status in ("running", "failed", "mismatch"):
-                self.echo(f"  {status:8s} {key}" + (f": {reason}" if reason else ""))
+        small = len(self.trials) <= self.FULL_TABLE
+        self.echo(self.table(None if small else ("running", "failed", "mismatch", "stopped")))
 
-    def table(self) -> str:
-        width = max(len(k) for k in self.trials)
-        return "\n".join(f"  {k:{width}s}  {self.status.get(k, '?'):8s} {self.reason.get(k, '')}" for k in self.trials)
+    def table(self, only: tuple[str, ...] | None = None) -> str:
+        """One line a trial (those of the `only` statuses): key, status, reason."""
+        rows = [k for k in self.trials if only is None or self.status.get(k) in only]
+        width = max((len(k) for k in rows), default=0)
+        return "\n".join(f"  {k:{width}s}  {self.status.get(k, '?'):8s} {self.reason.get(k, '')}".rstrip() for k in rows)
+
+
+class Starts:
+    """Which trials this sweep has started, from their logs' attempt lines; a log is read again only when its
+    size changed (a grid of thousands of trials on a network file system)."""
+
+    def __init__(self, sweep_id: str) -> None:
+        self.sweep_id, self.sizes, self.counts = sweep_id, {}, {}
+
+    def __call__(self, trial: Trial) -> int:
+        try:
+            size = log_path(trial).stat().st_size
+        except OSError:
+            return 0
+        if self.sizes.get(trial.key) != size:
+            self.sizes[trial.key], self.counts[trial.key] = size, attempts(trial, self.sweep_id)
+        return self.counts[trial.key]
 
 
 def step_of(trial: Trial) -> str:
@@ -243,26 +280,62 @@ def run(trials: list[Trial], args, echo=print) -> dict[str, dict]:
             board.set(t.key, "pending", "resumes" if s == "resume" else "")
             todo.append(t)
     sweep_id = f"{os.getpid()}-{time.time():.0f}"
-    if todo:
-        _run_on_ray(todo, args, board, sweep_id)
+    finished = _run_on_ray(todo, args, board, sweep_id) if todo else True
     board.show(force=True)
-    return {k: {"status": board.status[k], "reason": board.reason[k], "attempts": attempts(board.trials[k], sweep_id)}
-            for k in board.trials}
+    if len(board.trials) > Board.FULL_TABLE:
+        board.echo(board.table())
+    outcomes = {k: {"status": board.status[k], "reason": board.reason[k], "attempts": attempts(board.trials[k], sweep_id)}
+                for k in board.trials}
+    if not finished:
+        raise Stopped(outcomes)
+    return outcomes
 
 
-def _run_on_ray(todo: list[Trial], args, board: Board, sweep_id: str) -> None:
+class Stopped(KeyboardInterrupt):
+    """Ctrl-C stopped the sweep; `outcomes` is what each trial got to."""
+
+    def __init__(self, outcomes: dict[str, dict]) -> None:
+        super().__init__()
+        self.outcomes = outcomes
+
+
+def check_resources(args, ray) -> None:
+    """ValueError unless some node of the cluster can hold one trial (Ray would leave it pending for ever)."""
+    want = {"CPU": args.cpus_per_trial, "GPU": args.gpus_per_trial, "memory": args.memory_per_trial * 1e9}
+    nodes = [n.get("Resources", {}) for n in ray.nodes() if n.get("Alive")]
+    if not any(all(n.get(k, 0) >= v for k, v in want.items() if v) for n in nodes):
+        most = {k: max((n.get(k, 0) for n in nodes), default=0) for k in want}
+        raise ValueError("no node of the Ray cluster can hold a trial: it asks for "
+                         f"{args.cpus_per_trial} CPUs, {args.gpus_per_trial:g} GPUs, {args.memory_per_trial:g} GB; the "
+                         f"largest node has {most['CPU']:g} CPUs, {most['GPU']:g} GPUs, {most['memory'] / 1e9:.1f} GB")
+
+
+def why_failed(exc, trial: Trial, args, starts) -> str:
+    """A Ray error of a trial's task as its reason."""
+    from ray.exceptions import WorkerCrashedError
+
+    first = (str(exc).strip().splitlines() or [""])[0][:300]
+    if isinstance(exc, WorkerCrashedError):
+        return f"its worker died {starts(trial)} time(s), more than --max-retries {args.max_retries} allows"
+    return f"{type(exc).__name__}: {first}"
+
+
+def _run_on_ray(todo: list[Trial], args, board: Board, sweep_id: str) -> bool:
+    """Run the trials; False where Ctrl-C stopped them (each saved its checkpoint)."""
     import ray
     from ray.exceptions import RayError, TaskCancelledError
 
     if not ray.is_initialized():
         ray.init(address=args.address, num_cpus=None if args.address else args.num_cpus, include_dashboard=False,
                  log_to_driver=False, configure_logging=False)
+    check_resources(args, ray)
     task = ray.remote(run_trial).options(num_cpus=args.cpus_per_trial, num_gpus=args.gpus_per_trial,
                                          memory=int(args.memory_per_trial * 1e9) or None,
                                          max_retries=args.max_retries, retry_exceptions=False)
     refs = {task.remote(t, args.cpus_per_trial, sweep_id): t for t in todo}
     pending = list(refs)
-    last_steps = 0.0
+    starts = Starts(sweep_id)
+    last_steps = last_starts = 0.0
     try:
         while pending:
             ready, pending = ray.wait(pending, num_returns=1, timeout=2.0)
@@ -271,21 +344,24 @@ def _run_on_ray(todo: list[Trial], args, board: Board, sweep_id: str) -> None:
                 try:
                     result = ray.get(ref)
                 except TaskCancelledError:
-                    board.set(t.key, "stopped", "cancelled")
+                    board.set(t.key, "stopped", "Ctrl-C: its checkpoint is kept")
                     continue
-                except RayError as exc:   # its worker died more often than --max-retries allows
-                    board.set(t.key, "failed", f"its worker died {attempts(t, sweep_id)} time(s) (--max-retries "
-                                               f"{args.max_retries}): {type(exc).__name__}")
+                except RayError as exc:
+                    board.set(t.key, "failed", why_failed(exc, t, args, starts))
                     continue
                 s, _ = state(t)
                 if result["code"] == 0 and s == "done":
                     board.set(t.key, "done", "resumed" if result["resumed"] else "")
+                elif result["code"] in (-signal.SIGINT, 128 + signal.SIGINT):   # Ctrl-C reached it first
+                    board.set(t.key, "stopped", "Ctrl-C: its checkpoint is kept")
                 else:
                     board.set(t.key, "failed", f"exit status {result['code']}: {failure(log_path(t))}")
-            for ref in pending:
-                t = refs[ref]
-                if attempts(t, sweep_id) and board.status[t.key] == "pending":
-                    board.set(t.key, "running", "")
+            if time.monotonic() - last_starts > 5:
+                last_starts = time.monotonic()
+                for ref in pending:
+                    t = refs[ref]
+                    if board.status[t.key] == "pending" and starts(t):
+                        board.set(t.key, "running", "")
             if time.monotonic() - last_steps > 60:   # a minute on: where the running trials are
                 last_steps = time.monotonic()
                 for ref in pending:
@@ -299,7 +375,10 @@ def _run_on_ray(todo: list[Trial], args, board: Board, sweep_id: str) -> None:
         for ref in pending:
             ray.cancel(ref)
         ray.wait(pending, num_returns=len(pending), timeout=150)
-        raise
+        for ref in pending:
+            board.set(refs[ref].key, "stopped", "Ctrl-C: its checkpoint is kept")
+        return False
+    return True
 
 
 def dry_run(trials: list[Trial], args, echo=print) -> None:
@@ -328,15 +407,20 @@ def write_report(trials: list[Trial], outcomes: dict[str, dict], args, echo=prin
     """sweep.json, the suite's summary of whatever finished, and the trials still missing."""
     storage = Path(args.storage)
     storage.mkdir(parents=True, exist_ok=True)
-    missing = [t.key for t in trials if state(t)[0] != "done"]
+    states = {t.key: state(t)[0] for t in trials}
+    missing = [k for k, s in states.items() if s != "done"]
+    mismatched = [k for k, s in states.items() if s == "mismatch"]
     (storage / "sweep.json").write_text(json.dumps({"trials": outcomes, "missing": missing}, indent=1))
     suite = backends.suite(args.suite)
     if suite.evaluated(storage):
         suite.summary(storage, echo=False)
-        if missing:
+        if missing:   # the summary is of every finished run in the storage: what the grid lacks is said below it
             with (storage / "summary.md").open("a") as f:
                 f.write(f"\nMissing from the sweep ({len(missing)} of {len(trials)} trials not finished): "
                         + ", ".join(missing) + "\n")
+                if mismatched:
+                    f.write(f"\nOf them, run with another config than the sweep asks (their runs are in the tables "
+                            f"above, under their own config): {', '.join(mismatched)}\n")
         echo(f"[sweep] summary of the finished trials: {storage / 'summary.md'}")
     if missing:
         echo(f"[sweep] {len(missing)} of {len(trials)} trials not finished: " + ", ".join(missing))
@@ -357,8 +441,14 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         outcomes = run(trials, args)
+    except Stopped as stop:   # what finished is reported as ever; the same command goes on
+        write_report(trials, stop.outcomes, args)
+        return 130
     except KeyboardInterrupt:
         return 130
+    except ValueError as exc:   # the cluster cannot hold a trial
+        print(f"sugarl-sweep: {exc}", file=sys.stderr)
+        return 2
     write_report(trials, outcomes, args)
     failed = [k for k, o in outcomes.items() if o["status"] in ("failed", "mismatch")]
     return 1 if failed else 0
