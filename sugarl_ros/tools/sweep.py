@@ -254,16 +254,27 @@ class Starts:
         return self.counts[trial.key]
 
 
-def step_of(trial: Trial) -> str:
-    """The newest training step a running trial logged ('' : none yet)."""
+def last_step(trial: Trial) -> int | None:
+    """The newest training step a trial logged (episodes.csv; None: none yet)."""
     try:
         with (trial.run_dir / "episodes.csv").open("rb") as f:
             f.seek(max(0, f.seek(0, 2) - 200))
             last = f.read().decode(errors="replace").strip().splitlines()[-1]
-        step = int(last.split(",")[0])
+        return int(last.split(",")[0])
     except (OSError, ValueError, IndexError):
-        return ""
-    return f"step {step:,}/{trial.steps:,}"
+        return None
+
+
+def done_share(trial: Trial) -> float:
+    """The share of a trial's steps its log has (0 without one)."""
+    step = last_step(trial)
+    return 0.0 if step is None or trial.steps <= 0 else min(1.0, step / trial.steps)
+
+
+def step_of(trial: Trial) -> str:
+    """Where a running trial is ('' : no step logged yet)."""
+    step = last_step(trial)
+    return "" if step is None else f"step {step:,}/{trial.steps:,}"
 
 
 def run(trials: list[Trial], args, echo=print) -> dict[str, dict]:
@@ -393,14 +404,14 @@ def dry_run(trials: list[Trial], args, echo=print) -> None:
             if est is None:
                 unknown += 1
             else:
-                todo += est * (0.5 if s == "resume" else 1.0)
+                todo += est * (1.0 - done_share(t) if s == "resume" else 1.0)
         shown = "?" if est is None else f"{est / 60:.0f} min"
         echo(f"  {t.key:{width}s}  {s:8s} {shown:>8s}  {why if s == 'mismatch' else ''}")
     slots = max(1, (args.num_cpus or 1) // args.cpus_per_trial)
     echo(f"[sweep] {len(trials)} trials; to run: {sum(state(t)[0] in ('resume', 'new') for t in trials)}, about "
          f"{todo / 3600:.1f} CPU-slot hours ({todo / 3600 / slots:.1f} h on {slots} slots)"
          + (f" besides {unknown} of a kind none has finished yet" if unknown else "")
-         + "; estimates: the finished trials of each kind here (a resumed one counted at half)")
+         + "; estimates: the finished trials of each kind here (a resumed one: what its log has left)")
 
 
 def write_report(trials: list[Trial], outcomes: dict[str, dict], args, echo=print) -> None:
