@@ -127,6 +127,7 @@ def local_ray():
     ray.shutdown()
 
 
+@pytest.mark.slow
 def test_a_tiny_atari_sweep_runs_each_trial_once_through_a_killed_worker_and_a_failing_trial(tmp_path, local_ray, capsys):
     from sim_bridge.backends.atari_runs import REFERENCE_SCORES
     from sugarl_ros.tools import sweep
@@ -194,6 +195,7 @@ def test_a_tiny_atari_sweep_runs_each_trial_once_through_a_killed_worker_and_a_f
         assert summary[method]["human_normalised_iqm"] == pytest.approx(np.mean(middle), abs=1e-9), method
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_the_trials_with_their_checkpoints_saved_and_the_same_command_finishes_them(tmp_path):
     """Ctrl-C at the terminal (SIGINT to the sweep's process group): the running trials save a checkpoint where they
     are and stop, the sweep says so in sweep.json and exits 130; the same command resumes them to the end."""
