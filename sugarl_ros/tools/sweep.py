@@ -128,7 +128,7 @@ EXEC = ("import ctypes, os, signal, sys\n"
         "try:\n    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)\nexcept (OSError, AttributeError):\n    pass\n"
         "if os.getppid() != int(sys.argv[1]):\n    sys.exit('sugarl-sweep: the worker that started this trial is gone')\n"
         "signal.pthread_sigmask(signal.SIG_SETMASK, [])\nsignal.signal(signal.SIGINT, signal.SIG_DFL)\n"
-        "os.execv(sys.argv[2], sys.argv[2:])\n")
+        "os.execvp(sys.argv[2], sys.argv[2:])\n")
 
 
 def log_path(trial: Trial) -> Path:
