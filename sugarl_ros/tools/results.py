@@ -528,10 +528,11 @@ def atari_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
                 shutil.copyfile(gaze, target / f"{g}_{setting}_gaze.png")
                 lines += [f"![where each method looked in {g}](results/atari/{g}_{setting}_gaze.png)", ""]
     looks = json.loads((folder / "look.json").read_text())   # the 2D learning-to-look diagnostic
+    drawn = {(s, g) for s, methods in table.items() for g in next(iter(methods.values()))["games"]}   # with a score table
     for setting, games in looks.items():   # each setting's table, then its gaze maps (one subsection)
         lines += suite.look_lines({setting: games})
         for g in games:
-            if (folder / g / setting / "gaze.png").exists() and setting not in table:   # (else drawn with its table)
+            if (folder / g / setting / "gaze.png").exists() and (setting, g) not in drawn:
                 shutil.copyfile(folder / g / setting / "gaze.png", target / f"{g}_{setting}_gaze.png")
                 lines += [f"![where the look runs looked in {g}](results/atari/{g}_{setting}_gaze.png)", ""]
 
