@@ -839,8 +839,7 @@ def sweep_trials(args: argparse.Namespace, storage: Path, cpus: int) -> list:
                     trials.append(Trial(key=str(out.relative_to(storage)), run_dir=out, command=tuple(command),
                                         config=run_config(point, env_config, cfg), steps=args.steps,
                                         kind=f"{out.parent.parent.name}/{method}",
-                                        implied={**RECORD_IMPLIED, **{f"agent.{k}": v for k, v in type(cfg).IMPLIED.items()}},
-                                        labels={"game": game, "method": method, "fovea": fovea, "seed": seed}))
+                                        implied={**RECORD_IMPLIED, **{f"agent.{k}": v for k, v in type(cfg).IMPLIED.items()}}))
     return trials
 
 

@@ -34,7 +34,6 @@ class Trial:
     checkpoint: str = "agent.pt"      # the run's checkpoint, in run_dir
     ros: bool = False                 # a launch-config trial: a ROS graph of its own (ROS_DOMAIN_ID, localhost discovery)
     implied: dict = field(default_factory=dict)  # dotted key -> what a config recorded before that key existed meant
-    labels: dict = field(default_factory=dict)   # the grid's coordinates (game, method, seed, ...), for tables
 
 
 def plain(value):

@@ -395,12 +395,13 @@ def _run_on_ray(todo: list[Trial], args, board: Board, sweep_id: str) -> bool:
 def dry_run(trials: list[Trial], args, echo=print) -> None:
     cost = estimates(trials)
     todo = 0.0
-    unknown = 0
+    unknown = runs = 0
     width = max(len(t.key) for t in trials)
     for t in trials:
         s, why = state(t)
         est = cost[t.key]
         if s in ("resume", "new"):
+            runs += 1
             if est is None:
                 unknown += 1
             else:
@@ -408,7 +409,7 @@ def dry_run(trials: list[Trial], args, echo=print) -> None:
         shown = "?" if est is None else f"{est / 60:.0f} min"
         echo(f"  {t.key:{width}s}  {s:8s} {shown:>8s}  {why if s == 'mismatch' else ''}")
     slots = max(1, (args.num_cpus or 1) // args.cpus_per_trial)
-    echo(f"[sweep] {len(trials)} trials; to run: {sum(state(t)[0] in ('resume', 'new') for t in trials)}, about "
+    echo(f"[sweep] {len(trials)} trials; to run: {runs}, about "
          f"{todo / 3600:.1f} CPU-slot hours ({todo / 3600 / slots:.1f} h on {slots} slots)"
          + (f" besides {unknown} of a kind none has finished yet" if unknown else "")
          + "; estimates: the finished trials of each kind here (a resumed one: what its log has left)")

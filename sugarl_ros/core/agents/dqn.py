@@ -59,7 +59,7 @@ def pvm_channels(channels: int, cfg: DqnConfig) -> int:
 class NatureStem(nn.Module):
     """Nature DQN's conv stack (32 8x8/4, 64 4x4/2, 64 3x3/1) and Linear 512, ReLU after each, for a square
     input. With `bf16` the convolutions and the Linear run in bfloat16 (autocast: float32 weights, float32
-    accumulation; 1.6x faster at batch 32 on an AVX512-BF16 CPU); the features and everything after them
+    accumulation; 1.5x faster at batch 32 on an AVX512-BF16 CPU, bench/dqn_update.py); the features and everything after them
     are float32."""
 
     width = 512
