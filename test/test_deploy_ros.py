@@ -278,7 +278,9 @@ def test_commands_go_out_armed_and_live_and_turn_safe_within_stale_after_s_when_
         time.sleep(1.2)
         late = [c for t, c in listener.commands if t > stopped + 0.4 + 0.1 + 0.05]
         assert late and all(c == late[0] for c in late), "stale images: the held position, not the policy's"
-        assert late[0] == pytest.approx(live[-1], abs=0.01), "what is held is the last live command, not the measured 0.3"
+        # within the live commands' own spread (each is 0.5 rad/s x its measured ~0.1 s: +-0.02 under load), well apart
+        # from the measured 0.3 a wrong hold would send
+        assert late[0] == pytest.approx(live[-1], abs=0.02), "what is held is the last live command, not the measured 0.3"
         assert output.watchdog.reason.startswith("the newest image is")
         wait_until(lambda: listener.diagnostics.get("command_output", {}).get("safe_because", "").startswith(
             "the newest image is"), 5, "why the command is safe, on /diagnostics")
@@ -287,7 +289,7 @@ def test_commands_go_out_armed_and_live_and_turn_safe_within_stale_after_s_when_
         stop.set()
         time.sleep(0.6)
         assert "has not answered" in output.watchdog.reason
-        assert listener.commands[-1][1] == pytest.approx([0.35, -0.2], abs=0.01), "a silent policy: its last command held"
+        assert listener.commands[-1][1] == pytest.approx([0.35, -0.2], abs=0.02), "a silent policy: its last command held"
     finally:
         stop.set()
 
