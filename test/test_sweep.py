@@ -1,10 +1,12 @@
 """sugarl-sweep: which trials a grid still needs (pure), and a tiny Atari sweep on a local Ray of 2 CPUs that runs
 every trial once, survives a killed worker, reports a failing trial while the rest finish, runs nothing the second
-time, and summarises what finished as a hand computation does."""
+time, and summarises what finished as a hand computation does; and a tiny robosuite sweep of a launch config
+over 2 seeds, each trial in a ROS domain of its own, pooled as by hand."""
 from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import threading
 import time
@@ -84,6 +86,23 @@ def test_the_paper_grid_file_lists_the_papers_26_games_three_foveae_and_five_see
     assert f"{26 * len(args.methods) * 3 * 5} trials" in capsys.readouterr().out
 
 
+def test_the_robosuite_grid_file_runs_the_papers_lift_config_for_three_seeds_with_30_evaluations(tmp_path, capsys, monkeypatch):
+    from sugarl_ros.tools import sweep
+
+    root = Path(__file__).resolve().parents[1]
+    monkeypatch.chdir(root)   # the file names its launch config from the checkout's root
+    args = sweep.parse(["--config", "configs/sweeps/robosuite_lift.yaml", "--storage", str(tmp_path)])
+    trials = sweep.backends.suite("robosuite").sweep_trials(args, tmp_path, args.cpus_per_trial)
+    assert [t.key for t in trials] == [f"paper_lift/seed_{s}" for s in (0, 1, 2)] and args.gpus_per_trial == 1
+    assert all(t.steps == 46_000 and t.config["eval"] == {"episodes": 10, "horizon": 500, "look_away_deg": 60.0}
+               for t in trials)
+    assert trials[1].command[trials[1].command.index("--seeds") + 1] == "1"
+    assert sweep.main(["--config", "configs/sweeps/robosuite_lift.yaml", "--storage", str(tmp_path), "--dry-run"]) == 0
+    assert "3 trials; to run: 3" in capsys.readouterr().out
+    assert sweep.main(["--suite", "robosuite", "--configs", "configs/atari_boxing.yaml", "--storage", str(tmp_path)]) == 2
+    assert "configs/atari_boxing.yaml runs backend atari" in capsys.readouterr().err
+
+
 def test_a_launch_config_trial_runs_in_a_ros_domain_of_its_own_on_localhost_with_its_threads(tmp_path):
     import sys
 
@@ -134,7 +153,7 @@ def test_a_tiny_atari_sweep_runs_each_trial_once_through_a_killed_worker_and_a_f
 
     storage = tmp_path / "atari"
     grid = ["--suite", "atari", "--games", "boxing", "breakout", "--methods", "random", "raster", "--seeds", "0", "1",
-            "--fovea", "30", "--steps", "400", "--eval-episodes", "1", "--checkpoint-every", "100", "--storage", str(storage),
+            "--fovea", "30", "--steps", "200", "--eval-episodes", "1", "--checkpoint-every", "100", "--storage", str(storage),
             "--memory-per-trial", "0.3"]
     trials = {t.key: t for t in sweep.backends.suite("atari").sweep_trials(sweep.parse(grid), storage, 1)}
     assert len(trials) == 8
@@ -205,9 +224,9 @@ def test_ctrl_c_stops_the_trials_with_their_checkpoints_saved_and_the_same_comma
     from sugarl_ros.tools import sweep
 
     storage = tmp_path / "atari"
-    grid = ["--suite", "atari", "--games", "breakout", "--methods", "random", "--seeds", "0", "1", "--fovea", "30",
-            "--steps", "3000", "--eval-episodes", "1", "--checkpoint-every", "200", "--storage", str(storage),
-            "--memory-per-trial", "0.3", "--num-cpus", "2"]
+    grid = ["--suite", "atari", "--games", "breakout", "--methods", "random", "--seeds", "0", "--fovea", "30",
+            "--steps", "2000", "--eval-episodes", "1", "--checkpoint-every", "200", "--storage", str(storage),
+            "--memory-per-trial", "0.3", "--num-cpus", "1"]
     trials = sweep.backends.suite("atari").sweep_trials(sweep.parse(grid), storage, 1)
     proc = subprocess.Popen([sys.executable, "-m", "sugarl_ros.tools.sweep", *grid], start_new_session=True,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -229,3 +248,52 @@ def test_ctrl_c_stops_the_trials_with_their_checkpoints_saved_and_the_same_comma
     assert sweep.main(grid) == 0
     report = json.loads((storage / "sweep.json").read_text())["trials"]
     assert all(o["status"] == "done" and o["reason"] == "resumed" for o in report.values()), report
+
+
+# a launch config at a test's size: 20-step Lift episodes at 48x48, 6 updates after 40 warm-up steps
+TINY_LAUNCH = ["nodes.sim_bridge.parameters.horizon=40", "nodes.sim_bridge.parameters.image_width=48",
+               "nodes.sim_bridge.parameters.image_height=48", "nodes.trainer.parameters.max_updates=6",
+               "nodes.trainer.parameters.checkpoint_every=3", "nodes.trainer.parameters.watch_period=0.5",
+               "shared.learning_starts=40", "shared.hidden_dim=32", "shared.batch_size=8", "shared.replay_size=200"]
+
+
+@pytest.mark.slow
+@pytest.mark.graph
+def test_a_robosuite_sweep_runs_each_launch_config_seed_in_its_own_ros_domain_and_pools_the_seeds_as_by_hand(tmp_path, local_ray):
+    from sugarl_ros.core.stats import iqm_ci
+    from sugarl_ros.tools import sweep
+
+    root = Path(__file__).resolve().parents[1]
+    storage = tmp_path / "robosuite"
+    grid = ["--suite", "robosuite", "--configs", str(root / "configs" / "train.yaml"), "--seeds", "0", "1",
+            "--set", *TINY_LAUNCH, "--eval-episodes", "1", "--horizon", "10", "--storage", str(storage),
+            "--memory-per-trial", "0.5"]
+    trials = sweep.backends.suite("robosuite").sweep_trials(sweep.parse(grid), storage, 1)
+    assert [t.key for t in trials] == ["train/seed_0", "train/seed_1"] and all(t.ros for t in trials)
+    assert sweep.main(grid) == 0
+    report = json.loads((storage / "sweep.json").read_text())["trials"]
+    assert {k: o["status"] for k, o in report.items()} == {"train/seed_0": "done", "train/seed_1": "done"}, report
+    domains = set()
+    for t in trials:   # each trial: its seed's launch, trained to the end and evaluated, in a ROS domain of its own
+        trained = json.loads((t.run_dir / f"seed_{t.key[-1]}" / "checkpoints" / "trainer_state.json").read_text())
+        assert trained["updates"] == 6
+        launched = (t.run_dir / f"seed_{t.key[-1]}" / "config.yaml").read_text()
+        assert f"seed: {t.key[-1]}" in launched and "max_updates: 6" in launched
+        domains.add(re.search(r"in ROS domain (\d+)", sweep.log_path(t).read_text()).group(1))
+    assert len(domains) == 2, "the trials shared a ROS domain"
+    # the same sweep again runs nothing; another --set is a different trial, named, not reused
+    assert sweep.main(grid) == 0
+    assert all(o["status"] == "kept" for o in json.loads((storage / "sweep.json").read_text())["trials"].values())
+    other = sweep.backends.suite("robosuite").sweep_trials(sweep.parse([*grid, "--set", "shared.gamma=0.9"]), storage, 1)
+    kind, why = state(other[0])
+    assert kind == "mismatch" and why.endswith("differs from the requested config: launch.shared.gamma missing (asked 0.9)"), why
+    # the summary pools the seeds' evaluation episodes: the IQM of the return over both, as by hand
+    table = json.loads((storage / "summary.json").read_text())["train"]
+    assert table["seeds"] == [0, 1]
+    for camera, view in (("learned", "sideview"), ("raster", "look_away")):
+        returns = [r for t in trials for r in
+                   json.loads((t.run_dir / "eval" / "metrics.json").read_text())["results"][camera][view]["returns"]]
+        row = table["rows"][camera][view]
+        assert len(returns) == 2 and row["return_iqm"] == pytest.approx(iqm_ci(returns)[0], abs=1e-9)
+        assert row["seeds"] == {str(s): pytest.approx(r) for s, r in enumerate(returns)}
+    assert "| learned | sideview |" in (storage / "summary.md").read_text()

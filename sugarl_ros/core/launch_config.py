@@ -15,6 +15,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import functools
+import json
 import re
 import sys
 from dataclasses import dataclass, field
@@ -282,3 +283,20 @@ def load(path: str, overrides: list[str]) -> tuple[dict, LaunchConfig]:
         for assignment in overrides:
             apply_override(raw, assignment)
     return raw, parse_config(raw, path)
+
+
+def max_updates_of(config: Path, overrides: dict) -> int | None:
+    """The trainer's max_updates in a config after its --set overrides (`load`, as sugarl-launch
+    reads it), for the progress bar; None without a trainer or a limit."""
+    limit = (parameters_of(load(str(config), [f"{k}={v}" for k, v in overrides.items()])[1], "trainer") or {}).get("max_updates")
+    return int(limit or 0) or None
+
+
+def experiment_record(config: Path, overrides: dict, seeds: list[int], episodes: int, horizon: int, look_away_deg: float) -> dict:
+    """What an experiment is (its <out>/config.json): the launch config as its --set overrides resolve it
+    (without runs_dir, name and seed, which the experiment sets for each seed), its seeds and its
+    evaluation. ConfigError (a ValueError) names a config that cannot be read."""
+    raw, _ = load(str(config), [f"{k}={v}" for k, v in overrides.items()])
+    launch = {k: v for k, v in raw.items() if k not in ("runs_dir", "name", "seed")}
+    return json.loads(json.dumps({"launch": launch, "seeds": list(seeds),
+                                  "eval": {"episodes": episodes, "horizon": horizon, "look_away_deg": look_away_deg}}))

@@ -1,9 +1,10 @@
 """The trials of a sweep and what state each is in (pure: no Ray, no ROS; `sugarl_ros.tools.sweep` runs them).
 
-A backend's suite (`backends.suite(name)`, e.g. the atari one) turns a grid into `Trial`s: one run directory
-of its own train command each, with the config that command records (`config.json`). A trial is
+A backend's suite (`backends.suite(name)`: the atari one, or robosuite's launch configs) turns a grid into
+`Trial`s: one run directory of its own train command each, with the config that command records (its
+`record`, `config.json`). A trial is
 
-- done: its `eval.json` exists and its recorded config equals the requested one;
+- done: its `result` (`eval.json`) exists and its recorded config equals the requested one;
 - mismatch: a run is there whose recorded config differs (named key by key); never reused, never overwritten;
 - resume: a checkpoint is there (the train command continues it with `--resume`);
 - new: nothing to continue (a run cut before its first checkpoint starts again; the train command keeps
@@ -32,6 +33,9 @@ class Trial:
     kind: str                         # trials of one kind cost alike per step (for the estimate), e.g. "fovea30_paper/sugarl"
     resume_flag: str = "--resume"     # added to the command where a checkpoint is there
     checkpoint: str = "agent.pt"      # the run's checkpoint, in run_dir
+    record: str = "config.json"       # the config the command recorded, in run_dir (JSON)
+    result: str = "eval.json"         # written last, when the run is evaluated (JSON; its train_wall_s, resumed)
+    progress: str = "episodes.csv"    # a CSV whose last row's first column is the step the run has reached (of steps)
     ros: bool = False                 # a launch-config trial: a ROS graph of its own (ROS_DOMAIN_ID, localhost discovery)
     implied: dict = field(default_factory=dict)  # dotted key -> what a config recorded before that key existed meant
 
@@ -66,7 +70,7 @@ def differences(recorded, requested, prefix: str = "", implied: dict | None = No
 def state(trial: Trial) -> tuple[str, str]:
     """(one of STATES, why) of a trial's run directory as it is now."""
     d = trial.run_dir
-    recorded_path = d / "config.json"
+    recorded_path = d / trial.record
     if recorded_path.exists():
         try:
             recorded = json.loads(recorded_path.read_text())
@@ -76,17 +80,17 @@ def state(trial: Trial) -> tuple[str, str]:
         if diff:
             shown = "; ".join(diff[:4]) + (f"; and {len(diff) - 4} more" if len(diff) > 4 else "")
             return "mismatch", f"{recorded_path} differs from the requested config: {shown}"
-        if (d / "eval.json").exists():
-            return "done", str(d / "eval.json")
+        if (d / trial.result).exists():
+            return "done", str(d / trial.result)
     if (d / trial.checkpoint).exists():
         return "resume", f"continues {d / trial.checkpoint}"
     return "new", ""
 
 
 def wall_seconds(trial: Trial) -> float | None:
-    """The training's wall seconds of a finished trial, as its eval.json records them (None: unknown or resumed)."""
+    """The training's wall seconds of a finished trial, as its result records them (None: unknown or resumed)."""
     try:
-        result = json.loads((trial.run_dir / "eval.json").read_text())
+        result = json.loads((trial.run_dir / trial.result).read_text())
     except (OSError, ValueError):
         return None
     seconds = result.get("train_wall_s")

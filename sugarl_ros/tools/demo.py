@@ -39,7 +39,8 @@ from sugarl_ros.ros.graph import ros_domain
 from sugarl_ros.core.camera import gaze_point
 from sugarl_ros.core.plots import frame_strip, gaze_panels, pyplot
 from sugarl_ros.tools import evaluate
-from sugarl_ros.tools.experiment import collect_and_train, max_updates_of
+from sugarl_ros.core.launch_config import max_updates_of
+from sugarl_ros.tools.experiment import collect_and_train
 from sugarl_ros.core.runs import RunInUse, start_or_resume
 from sugarl_ros.tools.results import TABLE_TOP_Z, baselines, iqm_cell, recorded_episodes
 

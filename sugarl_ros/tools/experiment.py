@@ -7,6 +7,8 @@ stratified-bootstrap 95% CIs over all seeds' evaluation episodes (rliable), and 
 the wall times. Nothing is trained outside the launcher: the same nodes, bags and trainer as any run.
 A rerun is a fresh experiment (the previous one kept as `<out>.1`, ...); `--resume` keeps the seeds
 that finished (their DONE file) and continues the unfinished ones from their checkpoints.
+`<out>/config.json` says what the experiment was asked (`launch_config.experiment_record`: the resolved launch config, seeds
+and evaluation), so a sweep (`sugarl-sweep --suite robosuite`) knows a finished one for its own.
 
     sugarl-experiment configs/look.yaml --seeds 0 1 2 --out runs/look [--resume]
 """
@@ -23,9 +25,10 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from sugarl_ros.core.launch_config import ConfigError, experiment_record, max_updates_of
 from sugarl_ros.ros.graph import ros_domain
 from sugarl_ros.tools import evaluate
-from sugarl_ros.core.runs import RunInUse, start_or_resume
+from sugarl_ros.core.runs import RunInUse, holds_run, start_or_resume
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -74,15 +77,6 @@ def collect_and_train(config: Path, out: Path, overrides: dict, timeout: float, 
                                  timeout, progress=progress, resume=True)
 
 
-def max_updates_of(config: Path, overrides: dict) -> int | None:
-    """The trainer's max_updates in a config after its --set overrides (`launch_config.load`, as sugarl-launch
-    reads it), for the progress bar; None without a trainer or a limit."""
-    from sugarl_ros.core.launch_config import load, parameters_of
-
-    limit = (parameters_of(load(str(config), [f"{k}={v}" for k, v in overrides.items()])[1], "trainer") or {}).get("max_updates")
-    return int(limit or 0) or None
-
-
 def trained_in(run_dir: Path) -> float | None:
     """The collect + train seconds a finished seed's DONE file recorded; None if the seed is not done (no
     checkpoint, no DONE file, or one that does not start with the seconds: then it trains again)."""
@@ -94,10 +88,13 @@ def trained_in(run_dir: Path) -> float | None:
 
 def run(config: Path, seeds: list[int], out: Path, overrides: dict, episodes: int, horizon: int, look_away_deg: float,
         timeout: float, min_fraction: float = 0.0015, resume: bool = False) -> dict:
-    """Train every seed, evaluate them together; returns the summary (also written to <out>/summary.json).
-    A fresh experiment unless `resume` (then finished seeds are kept and unfinished ones continued)."""
+    """Train every seed, evaluate them together; returns the summary (also written to <out>/summary.json,
+    last). A fresh experiment unless `resume` (then finished seeds are kept and unfinished ones continued)."""
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    resumed = resume and holds_run(out)
     print(start_or_resume(out, resume, "experiment"), flush=True)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(experiment_record(config, overrides, seeds, episodes, horizon, look_away_deg), indent=1))
     total = max_updates_of(config, overrides)
     train_s = {}
     for seed in seeds:
@@ -119,6 +116,8 @@ def run(config: Path, seeds: list[int], out: Path, overrides: dict, episodes: in
                "eval_episodes": episodes, "eval_horizon": horizon, "cpu_count": os.cpu_count()}
     previous = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else {}
     summary["train_s"] = {**previous.get("train_s", {}), **summary["train_s"]}
+    # the whole training's wall time, unless part of it ran before (resumed): a sweep's cost estimate
+    summary.update(train_wall_s=round(sum(train_s.values()), 1), resumed=resumed)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary
 
@@ -141,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         summary = run(args.config.resolve(), args.seeds, out, overrides, args.eval_episodes, args.horizon, args.look_away_deg,
                       args.timeout, resume=args.resume)
-    except RunInUse as exc:
+    except (RunInUse, ConfigError) as exc:
         print(f"sugarl-experiment: {exc}", file=sys.stderr)
         return 2
     print(json.dumps(summary, indent=1))

@@ -1,8 +1,9 @@
-"""`sugarl-sweep --suite atari ...` (alias `sugarl-atari sweep`): a grid of runs on Ray, locally or on a cluster.
+"""`sugarl-sweep --suite atari|robosuite ...` (alias `sugarl-atari sweep`): a grid of runs on Ray, locally or on a cluster.
 
 Each point of the grid is a trial (`sugarl_ros.core.sweep.Trial`, made by the suite: `backends.suite(name)
-.sweep_trials`): one run directory of the suite's own train command (`sugarl-atari train`), with the same files
-as a run by hand, run as a Ray task in a process of its own. Before anything runs, every trial's directory
+.sweep_trials`): one run directory of the suite's own train command (atari: `sugarl-atari train`; robosuite:
+`sugarl-experiment` of one launch config and seed, in a ROS domain of its own), with the same files as a run
+by hand, run as a Ray task in a process of its own. Before anything runs, every trial's directory
 is read (`core.sweep.state`): a finished one whose recorded config equals the requested one is kept, one
 whose config differs is reported and left alone, one with a checkpoint is resumed, the rest start. So the
 same command after a stop, a crash or on another machine with the same storage goes on where it was, and a
@@ -22,8 +23,9 @@ second identical sweep runs nothing.
   as it changes; each trial's output goes to `<run dir>.log` beside its run directory.
 - Ctrl-C: the running trials get Ctrl-C, save their checkpoints and stop; the same command resumes them.
 - The end: `<storage>/sweep.json` (every trial's state and outcome) and the suite's summary (Atari: the
-  DQN-full- and human-normalised IQM tables with rliable CIs over runs) of whatever has finished, and the
-  trials still missing.
+  DQN-full- and human-normalised IQM tables with rliable CIs over runs; robosuite: per config, camera policy
+  and start view the IQM of the return over the seeds' episodes) of whatever has finished, and the trials
+  still missing.
 - `--dry-run` lists the trials, their state and an estimated cost (the median seconds per step of the
   finished trials of the same kind in the storage, times the trial's steps), and runs nothing.
 - `--config configs/sweeps/<grid>.yaml` reads these options from a file (its keys are the options' names,
@@ -32,6 +34,7 @@ second identical sweep runs nothing.
     sugarl-sweep --suite atari --games boxing breakout pong --methods sugarl random raster single dqn_full \\
         --fovea 30 --seeds 0 1 2 --profile paper --steps 30000
     sugarl-sweep --config configs/sweeps/atari_paper.yaml --address auto      # the paper's Atari grid on a cluster
+    sugarl-sweep --suite robosuite --configs configs/look.yaml --seeds 0 1 2    # launch configs x seeds
 """
 from __future__ import annotations
 
@@ -54,7 +57,7 @@ ATTEMPT = "# sugarl-sweep attempt"   # the first line a trial's log gets at each
 
 
 def suites() -> list[str]:
-    """The backends that have runs without ROS, so a sweep (`backends.suite`)."""
+    """The backends that have a suite of runs, so a sweep (`backends.suite`)."""
     return [name for name in backends.BACKENDS if backends.backend(name).suite]
 
 
@@ -159,8 +162,9 @@ def run_trial(trial: Trial, cpus: int, sweep_id: str) -> dict:
         domain = claim.__enter__()
     try:
         with log.open("a") as out:
-            out.write(f"{ATTEMPT} {sweep_id} on {os.uname().nodename} pid {os.getpid()} "
-                      f"({'resuming' if resume else 'starting'}): {' '.join(argv)}\n")
+            out.write(f"{ATTEMPT} {sweep_id} on {os.uname().nodename} pid {os.getpid()}"
+                      + ("" if domain is None else f" in ROS domain {domain}")
+                      + f" ({'resuming' if resume else 'starting'}): {' '.join(argv)}\n")
             out.flush()
             proc = subprocess.Popen([sys.executable, "-c", EXEC, str(os.getpid()), *argv], stdout=out,
                                     stderr=subprocess.STDOUT, env=trial_env(dict(os.environ), cpus, domain))
@@ -255,9 +259,9 @@ class Starts:
 
 
 def last_step(trial: Trial) -> int | None:
-    """The newest training step a trial logged (episodes.csv; None: none yet)."""
+    """The newest training step a trial logged (its progress CSV, e.g. episodes.csv; None: none yet)."""
     try:
-        with (trial.run_dir / "episodes.csv").open("rb") as f:
+        with (trial.run_dir / trial.progress).open("rb") as f:
             f.seek(max(0, f.seek(0, 2) - 200))
             last = f.read().decode(errors="replace").strip().splitlines()[-1]
         return int(last.split(",")[0])

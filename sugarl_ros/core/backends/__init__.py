@@ -59,11 +59,12 @@ def runtime(name: str) -> type:
 
 
 def suite(name: str):
-    """The module of backend `name`'s runs without ROS (its `suite`: train, evaluate and summarise a grid of
-    runs, e.g. `sugarl-atari`); ValueError for a backend that has none."""
+    """The module of backend `name`'s grids of runs (its `suite`: a sweep's trials and their summary; atari's
+    runs without ROS, `sugarl-atari`; robosuite's launch configs through `sugarl-experiment`); ValueError for
+    a backend that has none."""
     spec = backend(name)
     if not spec.suite:
-        raise ValueError(f"backend {name} has no runs without ROS")
+        raise ValueError(f"backend {name} has no suite of runs")
     return importlib.import_module(spec.suite)
 
 

@@ -70,6 +70,7 @@ class RobosuiteSpec(BackendSpec):
 
     name, settings_type, runtime = "robosuite", EnvConfig, "sim_bridge.backends.robosuite:RobosuiteBackend"
     eval_views = ("learned", "random", "fixed", "raster")
+    suite = "sim_bridge.backends.robosuite_runs"   # its grids: launch configs x seeds through sugarl-experiment
     description = "a Robosuite task seen through a movable 5-DoF camera (continuous actions)"
 
     def spaces(self, settings: EnvConfig) -> Spaces:

@@ -30,7 +30,7 @@ class BackendSpec:
     name = ""                          # the registry name (`backend`)
     settings_type: type = object       # its settings dataclass
     runtime = ""                       # "module:Class" of its simulator (the sim_bridge half)
-    suite = ""                         # the module of its runs without ROS ('': none), e.g. sugarl-atari's
+    suite = ""                         # the module of its grids of runs for sugarl-sweep ('': none), e.g. sugarl-atari's
     eval_views: tuple[str, ...] = ()   # the evaluation methods by id: "learned" (the agent's own), then the baselines'
     description = ""                   # one line for --help and the README
 
