@@ -291,6 +291,49 @@ def test_sigterm_stops_the_launch_and_whatever_a_node_left_in_its_process_group(
     assert not alive(child), "a child the node left behind outlived the launcher"
 
 
+def test_a_launcher_killed_outright_takes_its_nodes_with_it(tmp_path):
+    """SIGKILL (the OOM killer, a dead sweep worker) gives the launcher no time to stop its nodes: each node
+    gets SIGTERM when it dies (the lifeline every node starts behind), so none runs on unwatched."""
+    proc = launch(tmp_path, {"name": "orphans", "nodes": [stub("idle"), stub("recorder")]})
+    pids_file = tmp_path / "runs" / "orphans" / "pids.json"
+    out, end = "", time.monotonic() + 30
+    while not ("recorder up" in out and "idle up" in out) and time.monotonic() < end:
+        out += proc.stdout.readline()
+    pids = [p for p in yaml.safe_load(pids_file.read_text()).values() if p]
+    assert len(pids) == 2 and all(alive(p) for p in pids), out
+    proc.kill()
+    proc.wait(timeout=10)
+    end = time.monotonic() + 10
+    while any(alive(p) for p in pids) and time.monotonic() < end:
+        time.sleep(0.05)
+    assert not [p for p in pids if alive(p)], "a node outlived its launcher's SIGKILL"
+
+
+def test_an_experiment_killed_outright_stops_its_launch_and_the_launchs_nodes(tmp_path):
+    """sugarl-experiment's launch gets SIGTERM when the experiment dies (a sweep's dead worker, kill -9): it
+    stops its nodes in their order, and nothing of the killed experiment runs on."""
+    from sugarl_ros.core.supervisor import live_launches
+
+    config = write(tmp_path, {"name": "exp", "nodes": [stub("idle"), stub("recorder")]})
+    env = dict(os.environ, PYTHONPATH=f"{TEST_DIR}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    out = tmp_path / "exp"
+    proc = subprocess.Popen([sys.executable, "-m", "sugarl_ros.tools.experiment", str(config), "--seeds", "0", "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, cwd=REPO)
+    pids_file, end = out / "seed_0" / "pids.json", time.monotonic() + 30
+    started = lambda: [p for p in yaml.safe_load(pids_file.read_text()).values() if p] if pids_file.exists() else []  # noqa: E731
+    while time.monotonic() < end and len(started()) < 2:
+        time.sleep(0.05)
+    (launcher,) = [e["pid"] for e in live_launches(out)]
+    nodes = [p for p in yaml.safe_load(pids_file.read_text()).values() if p]
+    proc.kill()
+    proc.wait(timeout=10)
+    end = time.monotonic() + 20
+    while any(alive(p) for p in [launcher, *nodes]) and time.monotonic() < end:
+        time.sleep(0.1)
+    assert not [p for p in [launcher, *nodes] if alive(p)], "the killed experiment's launch or a node runs on"
+    assert "SIGTERM: stopping every node" in (out / "seed_0" / "launch.log").read_text()
+
+
 @pytest.mark.parametrize("args, word", [(["--set", "actors"], "key=value"), (["--only", "learner"], "nothing to start")])
 def test_bad_command_lines_exit_with_2(tmp_path, args, word):
     proc = launch(tmp_path, {"name": "bad", "nodes": [stub("idle")]}, *args)

@@ -131,6 +131,18 @@ def _train_process(run_dir: Path) -> int | None:
     return None
 
 
+def _process_with(*words: str) -> int | None:
+    """The pid of a process whose command line holds every one of `words` (None: none)."""
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().decode()
+        except OSError:
+            continue
+        if int(pid) != os.getpid() and all(w in argv for w in words):
+            return int(pid)
+    return None
+
+
 def _parent(pid: int) -> int:
     status = Path(f"/proc/{pid}/status").read_text()
     return int(next(line.split()[1] for line in status.splitlines() if line.startswith("PPid:")))
@@ -270,9 +282,27 @@ def test_a_robosuite_sweep_runs_each_launch_config_seed_in_its_own_ros_domain_an
             "--memory-per-trial", "0.5"]
     trials = sweep.backends.suite("robosuite").sweep_trials(sweep.parse(grid), storage, 1)
     assert [t.key for t in trials] == ["train/seed_0", "train/seed_1"] and all(t.ros for t in trials)
+    victim = trials[0]   # its worker is killed once the trainer wrote its first checkpoint
+    killed = []
+
+    def kill_its_worker() -> None:
+        end = time.monotonic() + 300
+        while time.monotonic() < end and not killed:
+            if (victim.run_dir / victim.checkpoint).exists():
+                pid = _process_with("sugarl_ros.tools.experiment", str(victim.run_dir))
+                if pid is not None:
+                    os.kill(_parent(pid), signal.SIGKILL)
+                    killed.append(pid)
+            time.sleep(0.05)
+    threading.Thread(target=kill_its_worker, daemon=True).start()
     assert sweep.main(grid) == 0
     report = json.loads((storage / "sweep.json").read_text())["trials"]
+    assert killed, "the victim's worker was killed mid-run"
     assert {k: o["status"] for k, o in report.items()} == {"train/seed_0": "done", "train/seed_1": "done"}, report
+    assert report[victim.key] == {"status": "done", "reason": "resumed", "attempts": 2}
+    assert _process_with(str(victim.run_dir)) is None, "a process of the killed trial (its launch, a node) runs on"
+    first = (victim.run_dir / "seed_0" / "launch.log").read_text().split("resuming the run")[0]
+    assert "SIGTERM: stopping every node" in first and "trainer exited" not in first, "the killed trial's launch ran on"
     domains = set()
     for t in trials:   # each trial: its seed's launch, trained to the end and evaluated, in a ROS domain of its own
         trained = json.loads((t.run_dir / f"seed_{t.key[-1]}" / "checkpoints" / "trainer_state.json").read_text())

@@ -22,6 +22,21 @@ from sugarl_ros.core.launch_config import BAD_CONFIG, EXECUTABLES, LaunchConfig,
 SIGINT_GRACE = 5.0     # s after SIGINT before SIGTERM
 SIGTERM_GRACE = 5.0    # s after SIGTERM before SIGKILL
 
+# Runs in a child before its command, then execs the command: the child gets the signal argv[2] when the
+# thread that started it dies (Linux's PR_SET_PDEATHSIG, kept across exec), so a parent killed outright
+# (SIGKILL, the OOM killer, a dead Ray worker) leaves no orphan running on; and what the parent blocked or
+# ignored (a Ray worker blocks SIGINT) is the default again, so Ctrl-C reaches the command.
+LIFELINE = ("import ctypes, os, signal, sys\n"
+            "try:\n    ctypes.CDLL(None, use_errno=True).prctl(1, int(sys.argv[2]))\nexcept (OSError, AttributeError):\n    pass\n"
+            "if os.getppid() != int(sys.argv[1]):\n    sys.exit('the process that started this one is gone')\n"
+            "signal.pthread_sigmask(signal.SIG_SETMASK, [])\nsignal.signal(signal.SIGINT, signal.SIG_DFL)\n"
+            "os.execvp(sys.argv[3], sys.argv[3:])\n")
+
+
+def tied_to_this_process(argv: list[str], sig: int = signal.SIGKILL) -> list[str]:
+    """`argv` as a command that gets `sig` when this process (the thread starting it) dies (LIFELINE)."""
+    return [sys.executable, "-c", LIFELINE, str(os.getpid()), str(int(sig)), *map(str, argv)]
+
 
 @dataclass
 class Process:
@@ -130,8 +145,10 @@ class Launcher:
         env = dict(os.environ, PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0", RCUTILS_LOGGING_BUFFERED_STREAM="1")
         log = open(proc.log_path, "a", buffering=1)
         log.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} start {proc.retries}: {' '.join(proc.command)}\n")
-        proc.popen = subprocess.Popen(proc.command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                      start_new_session=True, env=env, text=True, errors="replace", bufsize=1)
+        # a launcher killed outright stops its nodes as a SIGTERM does (they end; nothing runs on unwatched)
+        proc.popen = subprocess.Popen(tied_to_this_process(proc.command, signal.SIGTERM), stdout=subprocess.PIPE,
+                                      stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True, env=env,
+                                      text=True, errors="replace", bufsize=1)
         proc.restart_at = None
         thread = threading.Thread(target=self._forward, args=(proc, proc.popen, log), daemon=True)
         thread.start()

@@ -29,6 +29,7 @@ from sugarl_ros.core.launch_config import ConfigError, experiment_record, max_up
 from sugarl_ros.ros.graph import ros_domain
 from sugarl_ros.tools import evaluate
 from sugarl_ros.core.runs import RunInUse, holds_run, start_or_resume
+from sugarl_ros.core.supervisor import live_launches, tied_to_this_process
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -43,7 +44,8 @@ def launch_until_done(config: Path, sets: dict, log: Path, timeout: float, only:
     log.parent.mkdir(parents=True, exist_ok=True)
     start = time.monotonic()
     with open(log, "a") as f:   # a resumed run's log goes on
-        launch = subprocess.Popen(command, stdout=f, stderr=subprocess.STDOUT, cwd=ROOT)
+        # the launch stops (SIGTERM: its nodes in their order) if this process is killed outright
+        launch = subprocess.Popen(tied_to_this_process(command, signal.SIGTERM), stdout=f, stderr=subprocess.STDOUT, cwd=ROOT)
         try:
             while launch.poll() is None:
                 if time.monotonic() - start > timeout:
@@ -86,11 +88,25 @@ def trained_in(run_dir: Path) -> float | None:
         return None
 
 
+def wait_for_stopping_launches(path: Path, timeout: float = 60.0) -> None:
+    """Wait up to `timeout` s for launches still running in `path` to end: one whose experiment was killed
+    (a sweep's dead worker) stops its nodes within its shutdown graces (~20 s). One still running after
+    that is another run's, which start_or_resume refuses (RunInUse)."""
+    end = time.monotonic() + timeout
+    said = False
+    while (live := live_launches(path)) and time.monotonic() < end:
+        if not said:
+            print(f"waiting for the launch still running in {path} (launcher pid {live[0]['pid']}) to stop", flush=True)
+            said = True
+        time.sleep(0.5)
+
+
 def run(config: Path, seeds: list[int], out: Path, overrides: dict, episodes: int, horizon: int, look_away_deg: float,
         timeout: float, min_fraction: float = 0.0015, resume: bool = False) -> dict:
     """Train every seed, evaluate them together; returns the summary (also written to <out>/summary.json,
     last). A fresh experiment unless `resume` (then finished seeds are kept and unfinished ones continued)."""
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    wait_for_stopping_launches(out)
     resumed = resume and holds_run(out)
     print(start_or_resume(out, resume, "experiment"), flush=True)
     out.mkdir(parents=True, exist_ok=True)

@@ -51,6 +51,7 @@ from pathlib import Path
 import yaml
 
 from sugarl_ros.core import backends
+from sugarl_ros.core.supervisor import tied_to_this_process
 from sugarl_ros.core.sweep import Trial, estimates, state, trial_env
 
 ATTEMPT = "# sugarl-sweep attempt"   # the first line a trial's log gets at each attempt
@@ -124,16 +125,6 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
 
 
 # --- one trial, in a Ray worker ----------------------------------------------------------------------
-# Runs before the trial's command, in its own process, then execs it: it dies with the worker that started it
-# (Linux's PR_SET_PDEATHSIG survives the exec), so a killed worker leaves no orphan training on and a retry is
-# the trial's only process; and Ctrl-C reaches it (a Ray worker blocks or ignores SIGINT, which a child inherits).
-EXEC = ("import ctypes, os, signal, sys\n"
-        "try:\n    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)\nexcept (OSError, AttributeError):\n    pass\n"
-        "if os.getppid() != int(sys.argv[1]):\n    sys.exit('sugarl-sweep: the worker that started this trial is gone')\n"
-        "signal.pthread_sigmask(signal.SIG_SETMASK, [])\nsignal.signal(signal.SIGINT, signal.SIG_DFL)\n"
-        "os.execvp(sys.argv[2], sys.argv[2:])\n")
-
-
 def log_path(trial: Trial) -> Path:
     """The trial's log, beside its run directory (a fresh run may set the directory aside; the log stays)."""
     return trial.run_dir.with_name(trial.run_dir.name + ".log")
@@ -145,6 +136,14 @@ def attempts(trial: Trial, sweep_id: str) -> int:
         return sum(line.startswith(ATTEMPT) and sweep_id in line for line in log_path(trial).read_text().splitlines())
     except OSError:
         return 0
+
+
+def _ends_mid_line(path: Path) -> bool:
+    try:
+        with path.open("rb") as f:
+            return f.seek(0, 2) > 0 and f.seek(-1, 2) >= 0 and f.read(1) != b"\n"
+    except OSError:
+        return False
 
 
 def run_trial(trial: Trial, cpus: int, sweep_id: str) -> dict:
@@ -162,12 +161,16 @@ def run_trial(trial: Trial, cpus: int, sweep_id: str) -> dict:
         domain = claim.__enter__()
     try:
         with log.open("a") as out:
+            if _ends_mid_line(log):   # a killed attempt's last line (a progress bar's) has no newline
+                out.write("\n")
             out.write(f"{ATTEMPT} {sweep_id} on {os.uname().nodename} pid {os.getpid()}"
                       + ("" if domain is None else f" in ROS domain {domain}")
                       + f" ({'resuming' if resume else 'starting'}): {' '.join(argv)}\n")
             out.flush()
-            proc = subprocess.Popen([sys.executable, "-c", EXEC, str(os.getpid()), *argv], stdout=out,
-                                    stderr=subprocess.STDOUT, env=trial_env(dict(os.environ), cpus, domain))
+            # it dies with the worker that started it, so a killed worker leaves no orphan training on and a
+            # retry is the trial's only process; and Ctrl-C reaches it (a Ray worker blocks SIGINT)
+            proc = subprocess.Popen(tied_to_this_process(argv), stdout=out, stderr=subprocess.STDOUT,
+                                    env=trial_env(dict(os.environ), cpus, domain))
             try:
                 while True:   # in short waits: a cancelled task's KeyboardInterrupt comes between them
                     try:
