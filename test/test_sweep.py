@@ -227,8 +227,10 @@ def test_a_tiny_atari_sweep_runs_each_trial_once_through_a_killed_worker_and_a_f
 
 
 @pytest.mark.slow
-def test_ctrl_c_stops_the_trials_with_their_checkpoints_saved_and_the_same_command_finishes_them(tmp_path):
-    """Ctrl-C at the terminal (SIGINT to the sweep's process group): the running trials save a checkpoint where they
+@pytest.mark.parametrize("stop", ["ctrl-c", "sigterm"])
+def test_ctrl_c_stops_the_trials_with_their_checkpoints_saved_and_the_same_command_finishes_them(tmp_path, stop):
+    """Ctrl-C at the terminal (SIGINT to the sweep's process group), or SIGTERM to the sweep alone (a cluster
+    scheduler's stop: the trials hear of it from the sweep): the running trials save a checkpoint where they
     are and stop, the sweep says so in sweep.json and exits 130; the same command resumes them to the end."""
     import subprocess
     import sys
@@ -247,7 +249,10 @@ def test_ctrl_c_stops_the_trials_with_their_checkpoints_saved_and_the_same_comma
         while time.monotonic() < end and not all((t.run_dir / "agent.pt").exists() for t in trials):
             assert proc.poll() is None, proc.stdout.read()
             time.sleep(0.1)
-        os.killpg(proc.pid, signal.SIGINT)
+        if stop == "ctrl-c":
+            os.killpg(proc.pid, signal.SIGINT)
+        else:
+            os.kill(proc.pid, signal.SIGTERM)
         out, _ = proc.communicate(timeout=200)
     finally:
         if proc.poll() is None:

@@ -21,7 +21,8 @@ second identical sweep runs nothing.
   failed with the last lines of its log, and the others go on.
 - Progress: a table of the trials (pending, running with their step, done, failed with the reason), printed
   as it changes; each trial's output goes to `<run dir>.log` beside its run directory.
-- Ctrl-C: the running trials get Ctrl-C, save their checkpoints and stop; the same command resumes them.
+- Ctrl-C, or SIGTERM to the sweep (a scheduler's stop): the running trials get Ctrl-C, save their checkpoints
+  and stop; the same command resumes them.
 - The end: `<storage>/sweep.json` (every trial's state and outcome) and the suite's summary (Atari: the
   DQN-full- and human-normalised IQM tables with rliable CIs over runs; robosuite: per config, camera policy
   and start view the IQM of the return over the seeds' episodes) of whatever has finished, and the trials
@@ -346,6 +347,11 @@ def _run_on_ray(todo: list[Trial], args, board: Board, sweep_id: str) -> bool:
     if not ray.is_initialized():
         ray.init(address=args.address, num_cpus=None if args.address else args.num_cpus, include_dashboard=False,
                  log_to_driver=False, configure_logging=False)
+    # SIGTERM (a cluster scheduler's stop at a job's time limit, `kill`) stops the sweep as Ctrl-C does, and
+    # SIGINT does so even where a shell started the sweep with it ignored (a background job); after ray.init,
+    # whose crash handler would otherwise take SIGTERM (main puts the previous handlers back)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.default_int_handler)
     check_resources(args, ray)
     task = ray.remote(run_trial).options(num_cpus=args.cpus_per_trial, num_gpus=args.gpus_per_trial,
                                          memory=int(args.memory_per_trial * 1e9) or None,
@@ -458,6 +464,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.dry_run:
         dry_run(trials, args)
         return 0
+    before = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         outcomes = run(trials, args)
     except Stopped as stop:   # what finished is reported as ever; the same command goes on
@@ -468,6 +475,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:   # the cluster cannot hold a trial
         print(f"sugarl-sweep: {exc}", file=sys.stderr)
         return 2
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
     write_report(trials, outcomes, args)
     failed = [k for k, o in outcomes.items() if o["status"] in ("failed", "mismatch")]
     return 1 if failed else 0
