@@ -40,7 +40,7 @@ from test_layers import modules
 REGISTRY_PACKAGES = ("sugarl_ros.core.backends", "sim_bridge.backends", "sugarl_ros.core.agents")
 INTERFACES = {"sugarl_ros.core.backends", "sugarl_ros.core.backends.spec", "sim_bridge.backends", "sim_bridge.backends.base",
               "sugarl_ros.core.agents", "sugarl_ros.core.agents.base"}
-ENVS = ("sim_bridge.env", "sim_bridge.atari_env", "sim_bridge.render")   # the simulators a backend's runtime wraps
+ENVS = ("sim_bridge.env", "sim_bridge.atari_env", "sim_bridge.dmc_env", "sim_bridge.render")   # the simulators a backend's runtime wraps
 NAMES = set(backends.BACKENDS) | set(agents.FAMILIES)
 
 

@@ -40,6 +40,20 @@ MOVE_SETS = {"compass": tuple(range(9)), "grid": (0, 1, 2, 3, 4), "grid_no_stay"
 STAY = -1   # no sensory command (a bridge step without one): the crop stays where it is, in either mode
 
 
+class FrameChannels:
+    """The image channels of a foveal env's config (its `grayscale` and `frame_history` fields)."""
+
+    @property
+    def channels(self) -> int:
+        """Colour channels of one frame (1 grey, 3 RGB)."""
+        return 1 if self.grayscale else 3
+
+    @property
+    def image_channels(self) -> int:
+        """Channels of an observation's image: each of the `frame_history` frames' colour channels."""
+        return self.channels * self.frame_history
+
+
 @dataclass(frozen=True)
 class FoveaGrid:
     """Where a `fovea` x `fovea` crop of a `frame` x `frame` image may go, and the sensory options."""

@@ -15,7 +15,7 @@ from functools import lru_cache
 import numpy as np
 
 from sugarl_ros.core.backends.spec import BackendSpec
-from sugarl_ros.core.fovea import FoveaGrid, option_to_twist
+from sugarl_ros.core.fovea import FoveaGrid, FrameChannels, option_to_twist
 from sugarl_ros.core.spaces import Discrete, Spaces
 
 MAX_NOOPS = 30
@@ -24,7 +24,7 @@ FRAME_RATE = 60.0   # emulator frames per second of game time (NTSC)
 
 
 @dataclass(frozen=True)
-class AtariConfig:
+class AtariConfig(FrameChannels):
     """Everything that defines an active-vision Atari episode; defaults are the paper's main setting."""
 
     game: str = "boxing"                # an ale-py ROM id (ale_py.roms.get_all_rom_ids())
@@ -65,16 +65,6 @@ class AtariConfig:
     def grid(self) -> FoveaGrid:
         return FoveaGrid(self.frame_size, self.fovea, self.sensory_mode, self.cells, self.move_pixels, self.relative_moves,
                          self.frame_history, self.start_view)
-
-    @property
-    def channels(self) -> int:
-        """Colour channels of one frame (1 grey, 3 RGB)."""
-        return 1 if self.grayscale else 3
-
-    @property
-    def image_channels(self) -> int:
-        """Channels of an observation's image: each of the `frame_history` frames' colour channels."""
-        return self.channels * self.frame_history
 
     @property
     def step_duration(self) -> float:
