@@ -295,7 +295,7 @@ def test_the_look_diagnostic_compares_the_learned_crop_with_a_random_view_and_th
 
 def test_sugarl_atari_sweep_is_sugarl_sweep_of_the_atari_suite_and_says_what_each_trial_needs(tmp_path, capsys):
     """`sugarl-atari sweep` (DESIGN.md's name) is `sugarl-sweep --suite atari`: a finished run of the trial's own
-    config is kept, one with only a checkpoint resumes, the others start (test_sweep.py runs one on Ray)."""
+    config is kept, one with a checkpoint beside its record resumes, the others start (test_sweep.py runs one on Ray)."""
     from sim_bridge.backends import atari_runs as atari
     from sugarl_ros.tools import atari as command
     from sugarl_ros.tools import sweep
@@ -307,7 +307,8 @@ def test_sugarl_atari_sweep_is_sugarl_sweep_of_the_atari_suite_and_says_what_eac
     done.run_dir.mkdir(parents=True)
     (done.run_dir / "config.json").write_text(json.dumps(done.config))
     (done.run_dir / "eval.json").write_text(json.dumps({"train_wall_s": 60.0}))
-    stopped.run_dir.mkdir(parents=True)
+    stopped.run_dir.mkdir(parents=True)   # a run cut after a checkpoint: its record (written first) and the checkpoint
+    (stopped.run_dir / "config.json").write_text(json.dumps(stopped.config))
     (stopped.run_dir / "agent.pt").write_bytes(b"")
     assert command.main(["sweep", *grid, "--dry-run"]) == 0
     out = capsys.readouterr().out

@@ -29,9 +29,9 @@ def test_a_trial_is_done_only_with_its_eval_and_its_own_config_and_a_differing_r
     t = _trial(tmp_path)
     assert state(t) == ("new", "")
     t.run_dir.mkdir(parents=True)
+    (t.run_dir / "config.json").write_text(json.dumps(t.config))
     (t.run_dir / "agent.pt").write_bytes(b"x")
     assert state(t)[0] == "resume"
-    (t.run_dir / "config.json").write_text(json.dumps(t.config))
     (t.run_dir / "eval.json").write_text(json.dumps({"train_wall_s": 50.0}))
     assert state(t)[0] == "done"
     (t.run_dir / "config.json").write_text(json.dumps({"steps": 200, "agent": {"lr": 1e-4, "bf16": True}}))
@@ -101,6 +101,39 @@ def test_the_robosuite_grid_file_runs_the_papers_lift_config_for_three_seeds_wit
     assert "3 trials; to run: 3" in capsys.readouterr().out
     assert sweep.main(["--suite", "robosuite", "--configs", "configs/atari_boxing.yaml", "--storage", str(tmp_path)]) == 2
     assert "configs/atari_boxing.yaml runs backend atari" in capsys.readouterr().err
+
+
+def test_a_checkpoint_without_its_record_is_never_continued_and_nan_equals_nan(tmp_path):
+    t = _trial(tmp_path)
+    t.run_dir.mkdir(parents=True)
+    (t.run_dir / "agent.pt").write_bytes(b"a run from elsewhere")
+    kind, why = state(t)
+    assert kind == "mismatch" and "without its record" in why
+    assert differences({"x": float("nan")}, {"x": float("nan")}) == [] and differences({"x": 1.0}, {"x": float("nan")})
+
+
+def test_a_grid_that_names_a_trial_twice_is_refused_and_storage_is_made_absolute(tmp_path, capsys, monkeypatch):
+    from sugarl_ros.tools import sweep
+
+    monkeypatch.chdir(tmp_path)
+    assert sweep.parse(["--suite", "atari", "--storage", "here"]).storage == tmp_path / "here"
+    assert sweep.main(["--suite", "atari", "--games", "boxing", "--seeds", "0", "0", "--dry-run"]) == 2
+    assert "gives trial boxing/fovea50/sugarl/seed_0 twice" in capsys.readouterr().err
+    grid = tmp_path / "grid.yaml"   # a mapping of overrides, and an empty list: no option
+    grid.write_text("suite: robosuite\nconfigs: [configs/look.yaml]\nset: {shared.gamma: 0.9}\nseeds: []\n")
+    args = sweep.parse(["--config", str(grid)])
+    assert args.set == ["shared.gamma=0.9"] and args.seeds == [0, 1, 2]
+
+
+def test_an_experiment_resumes_only_what_it_was_asked(tmp_path):
+    from sugarl_ros.core.launch_config import ConfigError, experiment_record
+    from sugarl_ros.tools.experiment import check_same_experiment
+
+    config = Path(__file__).resolve().parents[1] / "configs" / "look.yaml"
+    (tmp_path / "config.json").write_text(json.dumps(experiment_record(config, {}, [0], 3, 200, 60.0)))
+    check_same_experiment(tmp_path, experiment_record(config, {}, [0, 1], 3, 200, 60.0))   # more seeds: the same
+    with pytest.raises(ConfigError, match="ran another config .*launch.shared.gamma"):
+        check_same_experiment(tmp_path, experiment_record(config, {"shared.gamma": "0.9"}, [0], 3, 200, 60.0))
 
 
 def test_a_launch_config_trial_runs_in_a_ros_domain_of_its_own_on_localhost_with_its_threads(tmp_path):
@@ -277,7 +310,6 @@ TINY_LAUNCH = ["nodes.sim_bridge.parameters.horizon=40", "nodes.sim_bridge.param
 @pytest.mark.slow
 @pytest.mark.graph
 def test_a_robosuite_sweep_runs_each_launch_config_seed_in_its_own_ros_domain_and_pools_the_seeds_as_by_hand(tmp_path, local_ray):
-    from sugarl_ros.core.stats import iqm_ci
     from sugarl_ros.tools import sweep
 
     root = Path(__file__).resolve().parents[1]
@@ -293,7 +325,7 @@ def test_a_robosuite_sweep_runs_each_launch_config_seed_in_its_own_ros_domain_an
     def kill_its_worker() -> None:
         end = time.monotonic() + 300
         while time.monotonic() < end and not killed:
-            if (victim.run_dir / victim.checkpoint).exists():
+            if (victim.run_dir / victim.checkpoint).exists() and not (victim.run_dir / "seed_0" / "DONE").exists():
                 pid = _process_with("sugarl_ros.tools.experiment", str(victim.run_dir))
                 if pid is not None:
                     os.kill(_parent(pid), signal.SIGKILL)
@@ -314,7 +346,11 @@ def test_a_robosuite_sweep_runs_each_launch_config_seed_in_its_own_ros_domain_an
         assert trained["updates"] == 6
         launched = (t.run_dir / f"seed_{t.key[-1]}" / "config.yaml").read_text()
         assert f"seed: {t.key[-1]}" in launched and "max_updates: 6" in launched
-        domains.add(re.search(r"in ROS domain (\d+)", sweep.log_path(t).read_text()).group(1))
+        log = sweep.log_path(t).read_text()
+        claimed = re.findall(r"attempt .* in ROS domain (\d+)", log)
+        used = re.findall(r"collect \+ train in ROS domain (\d+)", log)   # what the experiment's launch ran in
+        assert used and all(u == c for u, c in zip(used, claimed)), log[-2000:]
+        domains.add(claimed[-1])
     assert len(domains) == 2, "the trials shared a ROS domain"
     # the same sweep again runs nothing; another --set is a different trial, named, not reused
     assert sweep.main(grid) == 0
@@ -329,6 +365,6 @@ def test_a_robosuite_sweep_runs_each_launch_config_seed_in_its_own_ros_domain_an
         returns = [r for t in trials for r in
                    json.loads((t.run_dir / "eval" / "metrics.json").read_text())["results"][camera][view]["returns"]]
         row = table["rows"][camera][view]
-        assert len(returns) == 2 and row["return_iqm"] == pytest.approx(iqm_ci(returns)[0], abs=1e-9)
+        assert len(returns) == 2 and row["return_iqm"] == pytest.approx(np.mean(returns), abs=1e-9)   # the IQM of 2: their mean
         assert row["seeds"] == {str(s): pytest.approx(r) for s, r in enumerate(returns)}
     assert "| learned | sideview |" in (storage / "summary.md").read_text()

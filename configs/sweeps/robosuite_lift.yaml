@@ -13,4 +13,5 @@ horizon: 500
 cpus_per_trial: 4
 gpus_per_trial: 1
 memory_per_trial: 16.0   # GB: 100k 84x84 RGB transitions in the replay (2.1 GB) and the bags' reader beside torch
-storage: runs/robosuite
+timeout: 172800          # s a trial's collect + train may take (48 h; the default, 2 h, is a CPU demo's)
+storage: runs/robosuite  # on a cluster: --storage /a/path/every/node/mounts

@@ -27,6 +27,15 @@ from sugarl_ros.core.launch_config import experiment_record, load, max_updates_o
 from sugarl_ros.core.sweep import Trial
 
 SEED_DIR = re.compile(r"seed_(\d+)")   # a trial's directory (a set-aside earlier run is seed_<K>.<N>)
+ROOT = Path(__file__).resolve().parents[2]   # the checkout: where a launch config's relative paths start
+
+
+def config_path(config: Path) -> Path:
+    """A launch config as given (from the working directory), else from the checkout's root; ValueError if neither."""
+    for path in (Path(config), ROOT / config):
+        if path.is_file():
+            return path.resolve()
+    raise ValueError(f"launch config {config}: no such file here or under {ROOT}")
 
 
 def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
@@ -50,7 +59,7 @@ def sweep_trials(args, storage: Path, cpus: int) -> list[Trial]:
     overrides = dict(s.split("=", 1) for s in args.set)
     trials = []
     for config in args.configs:
-        path = Path(config).resolve()
+        path = config_path(config)
         _, cfg = load(str(path), list(args.set))   # ConfigError (a ValueError) names the file and the key
         backend = (parameters_of(cfg, "sim_bridge") or {}).get("backend", "robosuite")
         if backend != "robosuite":
@@ -59,10 +68,14 @@ def sweep_trials(args, storage: Path, cpus: int) -> list[Trial]:
         sets = [a for s in args.set for a in ("--set", s)]
         for seed in args.seeds:
             run_dir = Path(storage) / path.stem / f"seed_{seed}"
+            # --resume always: it continues whatever the launch got to (bags before any checkpoint too), after
+            # waiting for a killed attempt's launch to stop, and starts fresh where nothing is there
             command = (sys.executable, "-m", "sugarl_ros.tools.experiment", str(path), "--seeds", str(seed),
                        "--out", str(run_dir), *sets, "--eval-episodes", str(args.eval_episodes), "--horizon",
-                       str(args.horizon), "--look-away-deg", str(args.look_away_deg), "--timeout", str(args.timeout))
+                       str(args.horizon), "--look-away-deg", str(args.look_away_deg), "--timeout", str(args.timeout),
+                       "--resume")
             trials.append(Trial(key=f"{path.stem}/seed_{seed}", run_dir=run_dir, command=command, steps=updates,
+                                resume_flag=None,
                                 config=experiment_record(path, overrides, [seed], args.eval_episodes, args.horizon, args.look_away_deg),
                                 kind=path.stem, checkpoint=f"seed_{seed}/checkpoints/agent.pt", result="summary.json",
                                 progress=f"seed_{seed}/checkpoints/metrics/updates.csv", ros=True))
@@ -85,6 +98,8 @@ def pooled_rows(reports: dict[int, dict]) -> dict[str, dict[str, dict]]:
     out: dict[str, dict[str, dict]] = {}
     for camera, by_view in first.items():
         for view in by_view:
+            if not all(view in r["results"].get(camera, {}) for r in reports.values()):
+                continue   # a row some seed's evaluation lacks
             per_seed = {s: r["results"][camera][view] for s, r in sorted(reports.items())}
             row = pooled(list(per_seed.values()))
             iqm, ci = iqm_ci(row["returns"])
@@ -96,13 +111,29 @@ def pooled_rows(reports: dict[int, dict]) -> dict[str, dict[str, dict]]:
     return out
 
 
+def groups(storage: Path) -> dict[str, dict[int, dict]]:
+    """The finished seeds' metrics, by config: a config name, or `name (config k)` where seeds of one name ran
+    different resolved configs (their records differ beyond the seed), so no row pools different runs."""
+    by_record: dict[tuple[str, str], dict[int, dict]] = defaultdict(dict)
+    for path in evaluated(storage):
+        seed_dir = path.parents[1]
+        try:
+            record = json.loads((seed_dir / "config.json").read_text())
+        except (OSError, ValueError):
+            record = {}
+        same = json.dumps({k: v for k, v in record.items() if k != "seeds"}, sort_keys=True)
+        by_record[(seed_dir.parent.name, same)][int(SEED_DIR.fullmatch(seed_dir.name).group(1))] = json.loads(path.read_text())
+    out = {}
+    for (name, same), seeds in sorted(by_record.items()):
+        variants = sorted(s for n, s in by_record if n == name)
+        out[name if len(variants) == 1 else f"{name} (config {variants.index(same) + 1} of {len(variants)})"] = seeds
+    return out
+
+
 def summary(storage: Path, echo: bool = True) -> dict:
     """<storage>/summary.json and summary.md: each config's finished seeds pooled (`pooled_rows`)."""
     storage = Path(storage)
-    reports: dict[str, dict[int, dict]] = defaultdict(dict)
-    for path in evaluated(storage):
-        seed_dir = path.parents[1]
-        reports[seed_dir.parent.name][int(SEED_DIR.fullmatch(seed_dir.name).group(1))] = json.loads(path.read_text())
+    reports = groups(storage)
     table = {name: {"seeds": sorted(by_seed), "rows": pooled_rows(by_seed),
                     "episodes": next(iter(by_seed.values()))["episodes"], "horizon": next(iter(by_seed.values()))["horizon"]}
              for name, by_seed in sorted(reports.items())}

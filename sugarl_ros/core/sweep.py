@@ -6,7 +6,8 @@ A backend's suite (`backends.suite(name)`: the atari one, or robosuite's launch 
 
 - done: its `result` (`eval.json`) exists and its recorded config equals the requested one;
 - mismatch: a run is there whose recorded config differs (named key by key); never reused, never overwritten;
-- resume: a checkpoint is there (the train command continues it with `--resume`);
+- resume: a checkpoint is there beside the record (the train command continues it with `--resume`); a
+  checkpoint without a record is a mismatch (a run not known to be this trial's is never continued);
 - new: nothing to continue (a run cut before its first checkpoint starts again; the train command keeps
   what was there beside it).
 """
@@ -31,7 +32,7 @@ class Trial:
     config: dict                      # what config.json must say for the run to count as this trial
     steps: int                        # agent steps of training (the cost estimate scales with it)
     kind: str                         # trials of one kind cost alike per step (for the estimate), e.g. "fovea30_paper/sugarl"
-    resume_flag: str = "--resume"     # added to the command where a checkpoint is there
+    resume_flag: str | None = "--resume"  # added to the command where a checkpoint is there (None: the command resumes itself)
     checkpoint: str = "agent.pt"      # the run's checkpoint, in run_dir
     record: str = "config.json"       # the config the command recorded, in run_dir (JSON)
     result: str = "eval.json"         # written last, when the run is evaluated (JSON; its train_wall_s, resumed)
@@ -63,7 +64,8 @@ def differences(recorded, requested, prefix: str = "", implied: dict | None = No
                 out += differences(recorded[key], requested[key], name, implied)
         return out
     same = recorded == requested or (isinstance(recorded, float) and isinstance(requested, float)
-                                     and math.isclose(recorded, requested, rel_tol=1e-12, abs_tol=1e-12))
+                                     and (math.isclose(recorded, requested, rel_tol=1e-12, abs_tol=1e-12)
+                                          or math.isnan(recorded) and math.isnan(requested)))
     return [] if same else [f"{prefix} {recorded!r} (asked {requested!r})"]
 
 
@@ -82,6 +84,8 @@ def state(trial: Trial) -> tuple[str, str]:
             return "mismatch", f"{recorded_path} differs from the requested config: {shown}"
         if (d / trial.result).exists():
             return "done", str(d / trial.result)
+    elif (d / trial.checkpoint).exists():
+        return "mismatch", f"{d / trial.checkpoint} is there without its record {recorded_path}: not known to be this trial's"
     if (d / trial.checkpoint).exists():
         return "resume", f"continues {d / trial.checkpoint}"
     return "new", ""

@@ -101,16 +101,39 @@ def wait_for_stopping_launches(path: Path, timeout: float = 60.0) -> None:
         time.sleep(0.5)
 
 
+def check_same_experiment(out: Path, record: dict) -> None:
+    """ConfigError unless the experiment in `out` was asked the same (its config.json equals `record` but for
+    the seeds, which a resume may add to): --resume never continues another experiment's runs as this one's.
+    An experiment from before config.json was written has none, and is continued as before."""
+    from sugarl_ros.core.sweep import differences
+
+    path = out / "config.json"
+    if not path.exists():
+        return
+    try:
+        recorded = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"--resume: {path} cannot be read ({exc}), so the runs in {out} are not known to be this "
+                          "experiment's; resume without --resume for a fresh one (the old one is kept beside it)") from None
+    diff = differences({k: v for k, v in recorded.items() if k != "seeds"}, {k: v for k, v in record.items() if k != "seeds"})
+    if diff:
+        raise ConfigError(f"--resume: the experiment in {out} ran another config ({'; '.join(diff[:4])}); run without "
+                          "--resume for a fresh one (the old one is kept beside it), or give it another --out")
+
+
 def run(config: Path, seeds: list[int], out: Path, overrides: dict, episodes: int, horizon: int, look_away_deg: float,
         timeout: float, min_fraction: float = 0.0015, resume: bool = False) -> dict:
     """Train every seed, evaluate them together; returns the summary (also written to <out>/summary.json,
     last). A fresh experiment unless `resume` (then finished seeds are kept and unfinished ones continued)."""
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    record = experiment_record(config, overrides, seeds, episodes, horizon, look_away_deg)
     wait_for_stopping_launches(out)
     resumed = resume and holds_run(out)
+    if resumed:
+        check_same_experiment(out, record)
     print(start_or_resume(out, resume, "experiment"), flush=True)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(experiment_record(config, overrides, seeds, episodes, horizon, look_away_deg), indent=1))
+    (out / "config.json").write_text(json.dumps(record, indent=1))
     total = max_updates_of(config, overrides)
     train_s = {}
     for seed in seeds:
@@ -120,7 +143,8 @@ def run(config: Path, seeds: list[int], out: Path, overrides: dict, episodes: in
             train_s[seed] = recorded
             print(f"{run_dir}: trained already in {recorded:.0f} s (kept by --resume; without it the experiment starts fresh)")
             continue
-        with ros_domain():   # the caller's ROS_DOMAIN_ID, else one no other process on this machine uses
+        with ros_domain() as domain:   # the caller's ROS_DOMAIN_ID, else one no other process on this machine uses
+            print(f"seed {seed}: collect + train in ROS domain {domain}", flush=True)
             train_s[seed] = collect_and_train(config, run_dir, {**overrides, "seed": seed}, timeout, total, resume=resume)
         (run_dir / "DONE").write_text(f"{train_s[seed]:.1f} s\n")
     start = time.monotonic()

@@ -109,9 +109,11 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     tokens = []   # the file's options as if typed first: argparse checks them, and the command line's come after
     for key, value in values.items():
         option = next(o for o in actions[key].option_strings if o.startswith("--"))
+        if isinstance(value, dict):   # a mapping (e.g. `set: {shared.gamma: 0.9}`) is its KEY=VALUE items
+            value = [f"{k}={v}" for k, v in value.items()]
         if isinstance(actions[key], argparse._StoreTrueAction):
             tokens += [option] if value else []
-        else:
+        elif value != []:   # an empty list is the option not given
             tokens += [option, *map(str, value if isinstance(value, list) else [value])]
     try:
         args = parser.parse_args(tokens + list(sys.argv[1:] if argv is None else argv))
@@ -119,7 +121,8 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
         if exc.code and known.config is not None:
             raise ValueError(f"--config {known.config} or the command line: see argparse's message above") from None
         raise
-    args.storage = args.storage or Path("runs") / args.suite
+    # absolute: a trial's worker may start anywhere (on a cluster, where its `ray start` ran)
+    args.storage = Path(args.storage or Path("runs") / args.suite).resolve()
     if args.cpus_per_trial < 1 or args.max_retries < 0 or args.memory_per_trial < 0 or args.gpus_per_trial < 0:
         raise ValueError("--cpus-per-trial must be >= 1, --max-retries, --memory-per-trial and --gpus-per-trial >= 0")
     return args
@@ -151,7 +154,7 @@ def run_trial(trial: Trial, cpus: int, sweep_id: str) -> dict:
     """Run the trial's command until it exits (resuming where a checkpoint is); Ctrl-C (a cancelled task)
     passes to it, which saves its checkpoint. Returns its exit status and whether it resumed."""
     resume = (trial.run_dir / trial.checkpoint).exists()
-    argv = list(trial.command) + ([trial.resume_flag] if resume else [])
+    argv = list(trial.command) + ([trial.resume_flag] if resume and trial.resume_flag else [])
     log = log_path(trial)
     log.parent.mkdir(parents=True, exist_ok=True)
     claim = None
@@ -318,6 +321,19 @@ class Stopped(KeyboardInterrupt):
         self.outcomes = outcomes
 
 
+def check_unique(trials: list[Trial]) -> None:
+    """ValueError naming a trial the grid gives twice (a repeated seed, two configs of one name): two tasks
+    would write one run directory."""
+    seen: dict[str, Trial] = {}
+    for t in trials:
+        if t.key in seen:
+            same = seen[t.key].command == t.command
+            raise ValueError(f"the grid gives trial {t.key} twice" + ("" if same else
+                             f" with different commands ({' '.join(seen[t.key].command[:4])} ... and "
+                             f"{' '.join(t.command[:4])} ...): give the configs different names"))
+        seen[t.key] = t
+
+
 def check_resources(args, ray) -> None:
     """ValueError unless some node of the cluster can hold one trial (Ray would leave it pending for ever)."""
     want = {"CPU": args.cpus_per_trial, "GPU": args.gpus_per_trial, "memory": args.memory_per_trial * 1e9}
@@ -455,6 +471,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = parse(argv)
         trials = backends.suite(args.suite).sweep_trials(args, Path(args.storage), args.cpus_per_trial)
+        check_unique(trials)
     except ValueError as exc:
         print(f"sugarl-sweep: {exc}", file=sys.stderr)
         return 2
