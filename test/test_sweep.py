@@ -271,9 +271,10 @@ def test_ctrl_c_stops_the_trials_with_their_checkpoints_saved_and_the_same_comma
     from sugarl_ros.tools import sweep
 
     storage = tmp_path / "atari"
-    grid = ["--suite", "atari", "--games", "breakout", "--methods", "random", "--seeds", "0", "--fovea", "30",
+    seeds = ["0"] if stop == "ctrl-c" else ["0", "1"]   # SIGTERM: two trials at once, both stopped and resumed
+    grid = ["--suite", "atari", "--games", "breakout", "--methods", "random", "--seeds", *seeds, "--fovea", "30",
             "--steps", "2000", "--eval-episodes", "1", "--checkpoint-every", "200", "--storage", str(storage),
-            "--memory-per-trial", "0.3", "--num-cpus", "1"]
+            "--memory-per-trial", "0.3", "--num-cpus", str(len(seeds))]
     trials = sweep.backends.suite("atari").sweep_trials(sweep.parse(grid), storage, 1)
     proc = subprocess.Popen([sys.executable, "-m", "sugarl_ros.tools.sweep", *grid], start_new_session=True,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
