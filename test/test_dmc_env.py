@@ -101,3 +101,47 @@ def test_the_papers_six_tasks_load_render_and_step_with_the_reference_codes_beta
             assert env.render().std() > 0, f"{task}: a blank render"
         finally:
             env.close()
+
+
+def test_sugarl_drq_learns_on_the_dmc_envs_9_channel_canvases_and_its_checkpoint_keeps_their_depth(tmp_path):
+    """SUGARL-DrQ through its family on what the DMC env shows (3 RGB frames a canvas: 9 channels, 2 continuous
+    sensory values): it acts, stores, updates every part (critic, actor, inverse models) and round-trips."""
+    import torch
+
+    from sugarl_ros.core.agents import family
+    from sugarl_ros.core.config import AgentConfig
+    from sugarl_ros.core.pvm import PVMBuffer
+    from sugarl_ros.core.spaces import Box, Spaces
+
+    env = ActiveDmcEnv(DmcConfig(frame_size=32, fovea=16), seed=0)
+    drq = family("drq")
+    cfg = AgentConfig(hidden_dim=32, feature_dim=16, batch_size=8, replay_size=200, learning_starts=10, n_step=2,
+                      frame_stack=2, inverse_stabilise=False, bf16=False)
+    spaces = Spaces("robosuite", Box(1), Box(2), env.config.image_channels, 32, "cartpole-swingup", 2)
+    drq.check(cfg, spaces)
+    agent = drq.build(cfg, spaces, "cpu", seed=0)
+    replay = drq.replay(agent, seed=0)
+    pvm = PVMBuffer(cfg.frame_stack, cfg.pvm_mode)
+    obs, _ = env.reset(seed=0)
+    pvm.add(0, env.canvas(obs), None, np.eye(4))
+    replay.add_first(env.canvas(obs))
+    before = {k: v.clone() for k, v in agent.inverse.state_dict().items()}
+    metrics = []
+    for _ in range(30):
+        observation = pvm.observation()
+        assert observation.shape[0] == 9 * cfg.frame_stack
+        motor, sensory = agent.act(observation)
+        obs, reward, terminated, truncated, _ = env.step({"motor": motor, "sensory": sensory})
+        replay.add_step(motor, sensory, reward, env.canvas(obs), terminated, truncated)
+        pvm.add(0, env.canvas(obs), None, np.eye(4))
+        if agent.updates_due() and len(replay) > cfg.batch_size:
+            metrics.append(agent.update(replay.sample()))
+    env.close()
+    assert metrics and all(np.isfinite(m["critic_loss"]) and np.isfinite(m["inverse_loss"]) for m in metrics)
+    assert any(not torch.equal(before[k], v) for k, v in agent.inverse.state_dict().items()), "the inverse models learned"
+    agent.save(tmp_path / "agent.pt")
+    again = drq.load(tmp_path / "agent.pt", "cpu")
+    assert again.channels == 9 and drq.spaces_of(again).channels == 9
+    with torch.no_grad():
+        x = torch.as_tensor(pvm.observation())[None]
+        assert torch.equal(again.actor(again.encoder(x))[1], agent.actor(agent.encoder(x))[1])

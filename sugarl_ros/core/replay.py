@@ -125,11 +125,11 @@ class ReplayBuffer:
 
     @classmethod
     def for_agent(cls, cfg: AgentConfig, frame_shape: tuple[int, int], motor_dim: int,
-                  seed: int | None = None, sensory_dim: int = 5) -> "ReplayBuffer":
+                  seed: int | None = None, sensory_dim: int = 5, channels: int = 3) -> "ReplayBuffer":
         """The replay a SUGARL-DrQ agent with this config learns from (geometry stored for the reproject modes)."""
         return cls(cfg.replay_size, frame_shape, motor_dim, sensory_dim, frame_stack=cfg.frame_stack, n_step=cfg.n_step,
                    store_geometry=cfg.pvm_mode.startswith("reproject"), seed=seed, batch_size=cfg.batch_size,
-                   store_poses=cfg.inverse_stabilise)
+                   store_poses=cfg.inverse_stabilise, channels=channels)
 
     @property
     def nbytes(self) -> int:

@@ -109,9 +109,10 @@ class SugarlAgent:
 
     def __init__(self, motor_dim: int, image_size: int, cfg: AgentConfig = AgentConfig(), task: str = "Lift",
                  device: str | None = None, intrinsics: np.ndarray | None = None, action_repeat: int = 2,
-                 seed: int = 0, sensory_dim: int = SENSORY_DIM, backend: str = "robosuite") -> None:
+                 seed: int = 0, sensory_dim: int = SENSORY_DIM, backend: str = "robosuite", channels: int = 3) -> None:
         self.cfg, self.task, self.motor_dim, self.image_size = cfg, task, motor_dim, image_size
         self.sensory_dim, self.backend = int(sensory_dim), backend
+        self.channels = int(channels)   # of one frame (3: an RGB camera; a 2D backend's frame history: more)
         self.action_repeat, self.seed = action_repeat, seed
         self.intrinsics = None if intrinsics is None else np.asarray(intrinsics, np.float64)
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
@@ -135,15 +136,16 @@ class SugarlAgent:
     def _build(self) -> None:
         cfg = self.cfg
         if cfg.pvm_mode.endswith("lstm"):
-            encoder = LSTMEncoder(cfg.frame_stack, self.image_size, cfg.lstm_neck, cfg.lstm_hidden, self.bf16)
+            encoder = LSTMEncoder(cfg.frame_stack, self.image_size, cfg.lstm_neck, cfg.lstm_hidden, self.bf16, self.channels)
         else:
-            encoder = Encoder(3 if cfg.pvm_mode == "max" else 3 * cfg.frame_stack, self.image_size, self.bf16)
+            c = self.channels
+            encoder = Encoder(c if cfg.pvm_mode == "max" else c * cfg.frame_stack, self.image_size, self.bf16)
         self.encoder = encoder
         hidden = self.bf16_hidden
         self.actor = Actor(encoder.repr_dim, self.motor_dim, self.sensory_dim, cfg, hidden)
         self.critic = Critic(encoder.repr_dim, self.motor_dim, self.sensory_dim, cfg, hidden)
         self.critic_target = Critic(encoder.repr_dim, self.motor_dim, self.sensory_dim, cfg, hidden)
-        self.inverse = InverseModels(self.motor_dim, self.image_size, encoder.repr_dim, cfg, self.bf16, hidden)
+        self.inverse = InverseModels(self.motor_dim, self.image_size, encoder.repr_dim, cfg, self.bf16, hidden, self.channels)
         for name in ("encoder", "actor", "critic", "inverse"):
             getattr(self, name).apply(weight_init)
         self.critic_target.load_state_dict(self.critic.state_dict())
@@ -275,7 +277,7 @@ class SugarlAgent:
         frame_index = ends[:, :, None] + np.arange(b)[None, None]                # (N, K, B) into history + window
         history_and_window = np.concatenate([batch.obs_slots[:, : b - 1], batch.seq_slots], axis=1)
         slots = history_and_window[np.arange(size)[:, None, None], frame_index].transpose(1, 0, 2)  # (K, N, B)
-        frames = torch.as_tensor(batch.gather_frames(slots)).flatten(0, 1)      # (K N, B, 3, H, W): the one gather
+        frames = torch.as_tensor(batch.gather_frames(slots)).flatten(0, 1)      # (K N, B, C, H, W): the one gather
         depths = poses = k = None
         if self.cfg.pvm_mode.startswith("reproject"):
             if self.intrinsics is None:
@@ -299,7 +301,7 @@ class SugarlAgent:
         features of consecutive training windows (already shifted, aligned per sample)."""
         if self.inverse.own_encoder:
             pair_slots = np.stack([batch.seq_slots[:, :steps], batch.seq_slots[:, 1:steps + 1]], axis=-1).transpose(1, 0, 2)
-            pairs = self.to_device(batch.gather_frames(pair_slots))   # (steps, N, 2, 3, H, W)
+            pairs = self.to_device(batch.gather_frames(pair_slots))   # (steps, N, 2, C, H, W)
             if self.cfg.inverse_stabilise:   # o_t turned into o_t+1's orientation: the pair shows what the scene did
                 if self.intrinsics is None:
                     raise ValueError("inverse_stabilise needs the camera intrinsics: SugarlAgent(..., intrinsics=K)")
@@ -474,7 +476,7 @@ class SugarlAgent:
         """Everything a resumed run needs: modules, optimisers, counters, config and RNG states."""
         state = {name: getattr(self, name).state_dict() for name in self.MODULES + self.OPTIMISERS}
         state.update(config=asdict(self.cfg), task=self.task, motor_dim=self.motor_dim, image_size=self.image_size,
-                     sensory_dim=self.sensory_dim, backend=self.backend,
+                     sensory_dim=self.sensory_dim, backend=self.backend, channels=self.channels,
                      intrinsics=None if self.intrinsics is None else torch.as_tensor(self.intrinsics),
                      action_repeat=self.action_repeat, seed=self.seed, step=self.step, updates=self.updates,
                      rng={"torch": self.generator.get_state(), "numpy": self.rng.bit_generator.state},
@@ -496,7 +498,7 @@ class SugarlAgent:
         policies act on current weights (`load_policy_weights` reads it; `load_agent` refuses it)."""
         state = {"encoder": self.encoder.state_dict(), "actor": self.actor.state_dict(), "config": asdict(self.cfg),
                  "task": self.task, "motor_dim": self.motor_dim, "image_size": self.image_size,
-                 "sensory_dim": self.sensory_dim, "backend": self.backend, "step": self.step,
+                 "sensory_dim": self.sensory_dim, "backend": self.backend, "channels": self.channels, "step": self.step,
                  "updates": self.updates, "format": ACTING_FORMAT}
         checkpoints.write(state, path)
 
@@ -515,7 +517,8 @@ def load_policy_weights(agent: SugarlAgent, path: str | os.PathLike) -> int:
     try:
         differ = checkpoints.differences(state["config"], agent.cfg, OBSERVATION_FIELDS)
         state.setdefault("sensory_dim", SENSORY_DIM)   # checkpoints written before it was saved: the 5-DoF camera's
-        differ += [f"{k} {state[k]} (this agent: {getattr(agent, k)})" for k in ("motor_dim", "image_size", "sensory_dim")
+        state.setdefault("channels", 3)                # and its RGB frames
+        differ += [f"{k} {state[k]} (this agent: {getattr(agent, k)})" for k in ("motor_dim", "image_size", "sensory_dim", "channels")
                    if state[k] != getattr(agent, k)]
         if differ:
             raise CheckpointError(f"checkpoint {path} was trained for other observations: {', '.join(differ)}")
@@ -535,7 +538,7 @@ def load_agent(path: str | os.PathLike, device: str | None = None, replay=None) 
         k = state.get("intrinsics")
         agent = SugarlAgent(state["motor_dim"], state["image_size"], cfg, state["task"], device,
                             None if k is None else k.numpy(), state["action_repeat"], state["seed"],
-                            state.get("sensory_dim", SENSORY_DIM), state.get("backend", "robosuite"))
+                            state.get("sensory_dim", SENSORY_DIM), state.get("backend", "robosuite"), state.get("channels", 3))
         for name in SugarlAgent.MODULES + SugarlAgent.OPTIMISERS:
             getattr(agent, name).load_state_dict(state[name])
         agent.generator.set_state(state["rng"]["torch"])
@@ -565,9 +568,9 @@ class DrqFamily(AgentFamily):
         if not (isinstance(spaces.motor, Box) and isinstance(spaces.sensory, Box)):
             raise ValueError(f"agent_family drq (SUGARL-DrQ) needs continuous motor and sensory actions; backend "
                              f"{spaces.backend}'s are {spaces.motor.describe()} and {spaces.sensory.describe()}")
-        if spaces.channels != 3:
-            raise ValueError(f"agent_family drq (SUGARL-DrQ) learns on rgb8 images (3 channels); backend {spaces.backend}'s "
-                             f"have {spaces.channels}")
+        if cfg.inverse_stabilise and spaces.channels != 3:
+            raise ValueError(f"inverse_stabilise turns RGB camera frames (3 channels); backend {spaces.backend}'s have "
+                             f"{spaces.channels}")
         if cfg.sensory_policy == "raster" and spaces.sensory.size != SENSORY_DIM:
             raise ValueError(f"sensory_policy raster sweeps a 5-DoF camera; backend {spaces.backend}'s sensory action is "
                              f"{spaces.sensory.describe()}")
@@ -575,13 +578,13 @@ class DrqFamily(AgentFamily):
     def build(self, cfg: AgentConfig, spaces: Spaces, device: str | None, seed: int,
               intrinsics: np.ndarray | None = None) -> SugarlAgent:
         return SugarlAgent(spaces.motor.size, spaces.size, cfg, spaces.task, device, intrinsics, spaces.action_repeat, seed,
-                           spaces.sensory.size, spaces.backend)
+                           spaces.sensory.size, spaces.backend, spaces.channels)
 
     def replay(self, agent: SugarlAgent, seed: int | None):
         from sugarl_ros.core.replay import ReplayBuffer
 
         return ReplayBuffer.for_agent(agent.cfg, (agent.image_size, agent.image_size), agent.motor_dim, seed=seed,
-                                      sensory_dim=agent.sensory_dim)
+                                      sensory_dim=agent.sensory_dim, channels=agent.channels)
 
     def fit(self, cfg: AgentConfig, spaces: Spaces):
         import dataclasses
@@ -596,7 +599,7 @@ class DrqFamily(AgentFamily):
         return load_policy_weights(agent, path)
 
     def spaces_of(self, agent: SugarlAgent) -> Spaces:
-        return Spaces(agent.backend, Box(agent.motor_dim), Box(agent.sensory_dim), 3, agent.image_size, agent.task,
+        return Spaces(agent.backend, Box(agent.motor_dim), Box(agent.sensory_dim), agent.channels, agent.image_size, agent.task,
                       agent.action_repeat)
 
     def first_update(self, cfg: AgentConfig) -> int:
@@ -615,7 +618,7 @@ class DrqFamily(AgentFamily):
         stamps = [o.stamp for e in episodes.episodes for o in e]     # replay slot i holds observation i
         cfg = dataclasses.replace(agent.cfg, replay_size=max(len(stamps) + 1, agent.cfg.frame_stack + agent.cfg.n_step + 1))
         replay = ReplayBuffer.for_agent(cfg, (agent.image_size, agent.image_size), agent.motor_dim, seed=0,
-                                        sensory_dim=agent.sensory_dim)
+                                        sensory_dim=agent.sensory_dim, channels=agent.channels)
         fill_replay(replay, episodes)
         valid = replay.valid_indices()
         chunks = np.array_split(valid, max(1, -(-len(valid) // batch_size)))

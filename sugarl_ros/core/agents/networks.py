@@ -165,18 +165,18 @@ class LSTMEncoder(nn.Module):
     """PVM `lstm`: the conv encoder on each frame, a small neck (Linear + LayerNorm + tanh to `neck`
     features per frame), then an LSTM over the B frames (oldest first); its last output is the feature."""
 
-    def __init__(self, frames: int, image_size: int, neck: int, hidden: int, bf16: bool = False) -> None:
+    def __init__(self, frames: int, image_size: int, neck: int, hidden: int, bf16: bool = False, channels: int = 3) -> None:
         super().__init__()
-        self.frames = frames
-        self.conv = Encoder(3, image_size, bf16)
+        self.frames, self.channels = frames, channels
+        self.conv = Encoder(channels, image_size, bf16)
         self.neck = trunk(self.conv.repr_dim, neck)
         self.lstm = nn.LSTM(neck, hidden, batch_first=True)
         self.repr_dim = hidden
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """obs (N, 3B, H, W): the B frames' channels, oldest first."""
+        """obs (N, CB, H, W): the B frames' C channels each, oldest first."""
         n = obs.shape[0]
-        per_frame = self.neck(self.conv(obs.reshape(n * self.frames, 3, *obs.shape[-2:])))
+        per_frame = self.neck(self.conv(obs.reshape(n * self.frames, self.channels, *obs.shape[-2:])))
         out, _ = self.lstm(per_frame.reshape(n, self.frames, -1))
         return out[:, -1]
 
@@ -273,12 +273,12 @@ class InverseModel(nn.Module):
     """
 
     def __init__(self, motor_dim: int, image_size: int, repr_dim: int, cfg: AgentConfig, bf16: bool = False,
-                 bf16_hidden: bool = False) -> None:
+                 bf16_hidden: bool = False, channels: int = 3) -> None:
         super().__init__()
         self.own_encoder, self.bf16_hidden = cfg.inverse_input == "own_encoder", bf16_hidden
         self.pool = self.own_encoder and cfg.inverse_readout == "pool"
         if self.own_encoder:
-            self.encoder = Encoder(6, image_size, bf16, difference=cfg.inverse_frames == "difference")
+            self.encoder = Encoder(2 * channels, image_size, bf16, difference=cfg.inverse_frames == "difference")
             self.trunk = trunk(2 * 32 if self.pool else self.encoder.repr_dim, cfg.feature_dim)
             self.head = mlp(cfg.feature_dim, cfg.hidden_dim, motor_dim)
         else:
@@ -297,7 +297,7 @@ class InverseModel(nn.Module):
             return torch.tanh(self.head(self.trunk[1:](joined)))
 
     def pairs(self, frames: torch.Tensor) -> torch.Tensor:
-        """own_encoder on frame pairs already joined: (N,6,H,W) uint8, o_t's channels then o_{t+1}'s.
+        """own_encoder on frame pairs already joined: (N,2C,H,W) uint8, o_t's channels then o_{t+1}'s.
         With `inverse_frames: difference` the encoder reads o_{t+1} / 255 - 0.5 and (o_{t+1} - o_t) / 255
         instead: the same information, but the motion is there from the first convolution rather than
         something to discover (done on the first convolution's weights: no copy of the frames)."""
@@ -333,9 +333,9 @@ class InverseModels(nn.Module):
     """
 
     def __init__(self, motor_dim: int, image_size: int, repr_dim: int, cfg: AgentConfig, bf16: bool = False,
-                 bf16_hidden: bool = False) -> None:
+                 bf16_hidden: bool = False, channels: int = 3) -> None:
         super().__init__()
-        self.models = nn.ModuleList([InverseModel(motor_dim, image_size, repr_dim, cfg, bf16, bf16_hidden)
+        self.models = nn.ModuleList([InverseModel(motor_dim, image_size, repr_dim, cfg, bf16, bf16_hidden, channels)
                                      for _ in range(2 if cfg.sugarl_heldout else 1)])
         self.own_encoder = self.models[0].own_encoder
         self.margin = cfg.informative_margin
