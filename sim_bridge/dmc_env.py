@@ -36,7 +36,8 @@ class ActiveDmcEnv(gym.Env):
     rendered frames (oldest first; zeros before an episode's first); "position": (2,) int64 (row, col) of its
     top-left pixel}. `canvas(obs)` is the frame-sized image a PVM fuses: the crop at its position on zeros.
     Reward: the task's reward summed over the step's control steps (in [0, action_repeat]).
-    Episode end: truncated at the task's time limit (1,000 control steps: 500 agent steps at action repeat 2);
+    Episode end: truncated at the task's time limit (1,000 control steps: 500 agent steps at action repeat 2;
+    `episode_control_steps`: fewer);
     terminated where the task's discount is 0 (none of the paper's six tasks does that).
     Info: "raw_reward" (the same reward), "position", "move" (the move applied: its index into fovea.MOVES),
     "move_name", "control_steps" (of the episode so far).
@@ -118,6 +119,8 @@ class ActiveDmcEnv(gym.Env):
             reward += float(time_step.reward or 0.0)
             self.control_steps += 1
             last, discount = time_step.last(), float(time_step.discount if time_step.discount is not None else 1.0)
+            if self.control_steps >= self.config.episode_control_steps:   # a shorter episode than the task's
+                last = True
             if last:
                 break
         self._push(self._render(), new_episode=False)

@@ -145,3 +145,27 @@ def test_sugarl_drq_learns_on_the_dmc_envs_9_channel_canvases_and_its_checkpoint
     with torch.no_grad():
         x = torch.as_tensor(pvm.observation())[None]
         assert torch.equal(again.actor(again.encoder(x))[1], agent.actor(agent.encoder(x))[1])
+
+
+def test_the_loop_without_ros_plays_and_trains_sugarl_drq_on_dmc_episodes_recording_the_moves_applied():
+    """`core.agents.loop.run` (SUGARL-DQN's loop, now every family's) on the DMC env: 20-step episodes
+    (40 control steps), SUGARL-DrQ learning from its replay, each record's options the moves applied."""
+    from sugarl_ros.core.agents import family
+    from sugarl_ros.core.agents.loop import run
+    from sugarl_ros.core.config import AgentConfig
+    from sugarl_ros.core.spaces import Box, Spaces
+
+    env = ActiveDmcEnv(DmcConfig(frame_size=32, fovea=16, episode_control_steps=40), seed=0)
+    cfg = AgentConfig(hidden_dim=32, feature_dim=16, batch_size=8, replay_size=200, learning_starts=15, n_step=2,
+                      frame_stack=2, inverse_stabilise=False, bf16=False)
+    drq = family("drq")
+    agent = drq.build(cfg, Spaces("robosuite", Box(1), Box(2), env.config.image_channels, 32, "cartpole-swingup", 2),
+                      "cpu", seed=0)
+    updates = []
+    episodes = run(env, agent, 50, drq.replay(agent, seed=0), on_update=updates.append)
+    env.close()
+    assert [e["steps"] for e in episodes] == [20, 20] and agent.step == 50
+    assert len(updates) == agent.updates == (50 - 15) // cfg.update_every + 1
+    moves = {m for e in episodes for m in e["options"]}
+    assert moves <= set(range(9)) and len(moves) > 1, "the uniform warm-up's sensory actions make several moves"
+    assert all(e["seen"].sum() == 16 * 16 * (e["steps"] + 1) for e in episodes)

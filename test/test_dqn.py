@@ -223,7 +223,7 @@ def test_a_resumed_run_refills_its_empty_replay_before_it_learns_again_and_its_s
     """`sugarl-atari train --resume` starts from a checkpoint with an empty replay: the updates that fall due
     before it holds `refill` steps are skipped (a few fresh transitions would be learnt over and over), the
     ones after run on the schedule's steps, and Q's target copies stay where a run without the stop has them."""
-    from sugarl_ros.core.agents.dqn import run
+    from sugarl_ros.core.agents.loop import run
 
     cfg = DqnConfig(batch_size=8, update_every=2, learning_starts=100, target_update=40, frame_stack=2, beta=0.5,
                     replay_size=1000, bf16=False)

@@ -71,7 +71,8 @@ def dqn_look_run(seed: int, precision: dict, quit_action: bool = False, reward: 
     """SUGARL-DQN on FovealMotion for 1,000 steps: the share of greedy steps looking at the one cell that
     shows the motor action, the held-out inverse error over the blind guess's (last 200 updates), and the
     greedy games' mean length (a quit action ends them early)."""
-    from sugarl_ros.core.agents.dqn import SugarlDqnAgent, run
+    from sugarl_ros.core.agents.dqn import SugarlDqnAgent
+    from sugarl_ros.core.agents.loop import run
     from sugarl_ros.core.config import DqnConfig
     from sugarl_ros.core.fovea import option_histogram
 
@@ -97,7 +98,7 @@ def sac_look_run(seed: int, precision: dict, steps: int = 600) -> dict:
     """SUGARL-SAC on FovealMotion for 600 steps (learning from step 300): the share of greedy evaluation steps
     (the actor's most probable option) at the one cell that shows the motor action, and the held-out inverse error over the
     blind guess's (last 200 updates)."""
-    from sugarl_ros.core.agents.dqn import run
+    from sugarl_ros.core.agents.loop import run
     from sugarl_ros.core.agents.sac import SugarlSacAgent
     from sugarl_ros.core.config import SacConfig
     from sugarl_ros.core.fovea import option_histogram

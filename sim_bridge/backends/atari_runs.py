@@ -80,7 +80,8 @@ from tqdm import tqdm
 from sim_bridge.atari_env import ActiveAtariEnv, AtariConfig
 from sim_bridge.atari_objects import OBJECTS as OBJECT_NAMES
 from sugarl_ros.core.agents import FAMILIES, family, family_of, family_of_checkpoint
-from sugarl_ros.core.agents.dqn import FovealAgent, run
+from sugarl_ros.core.agents.dqn import FovealAgent
+from sugarl_ros.core.agents.loop import run
 from sugarl_ros.core.backends.atari import PROFILES, AtariSpec
 from sugarl_ros.core.backends.atari import profile as atari_profile
 from sugarl_ros.core.fovea import SENSORY_MODES, option_histogram

@@ -53,10 +53,11 @@ class DmcConfig(FrameChannels):
     frame_history: int = 3              # frames one observation shows, all cut at the newest crop position (reference: 3)
     start_view: str = "upper_left"      # crop position at each reset: upper_left (the reference's (0, 0)) | center | bottom_right
     move_pixels: int = 0                # pixels per crop move along each axis; 0: (frame_size - fovea) // 4 (the reference's)
+    episode_control_steps: int = 1000   # control steps an episode, at most the task's own limit (the paper's: 1,000)
 
     def __post_init__(self) -> None:
         split_task(self.task)
-        for name in ("frame_size", "action_repeat", "frame_history", "fovea"):
+        for name in ("frame_size", "action_repeat", "frame_history", "fovea", "episode_control_steps"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
