@@ -262,8 +262,8 @@ def test_a_tiny_atari_sweep_runs_each_trial_once_through_a_killed_worker_and_a_f
 @pytest.mark.slow
 @pytest.mark.parametrize("stop", ["ctrl-c", "sigterm"])
 def test_ctrl_c_stops_the_trials_with_their_checkpoints_saved_and_the_same_command_finishes_them(tmp_path, stop):
-    """Ctrl-C at the terminal (SIGINT to the sweep's process group), or SIGTERM to the sweep alone (a cluster
-    scheduler's stop: the trials hear of it from the sweep): the running trials save a checkpoint where they
+    """Ctrl-C at the terminal (SIGINT to the sweep's process group), or SIGTERM to the sweep alone, started as a
+    background job (a cluster scheduler's stop: the trials hear of it from the sweep): the running trials save a checkpoint where they
     are and stop, the sweep says so in sweep.json and exits 130; the same command resumes them to the end."""
     import subprocess
     import sys
@@ -276,7 +276,10 @@ def test_ctrl_c_stops_the_trials_with_their_checkpoints_saved_and_the_same_comma
             "--steps", "2000", "--eval-episodes", "1", "--checkpoint-every", "200", "--storage", str(storage),
             "--memory-per-trial", "0.3", "--num-cpus", str(len(seeds))]
     trials = sweep.backends.suite("atari").sweep_trials(sweep.parse(grid), storage, 1)
-    proc = subprocess.Popen([sys.executable, "-m", "sugarl_ros.tools.sweep", *grid], start_new_session=True,
+    # the SIGTERM case as a scheduler's background job: started with SIGINT ignored (as `sweep &` in a script),
+    # which a local Ray's workers would inherit, and a worker ignoring SIGINT cannot be interrupted by a cancel
+    background = ["bash", "-c", 'trap "" INT; exec "$0" "$@"'] if stop == "sigterm" else []
+    proc = subprocess.Popen([*background, sys.executable, "-m", "sugarl_ros.tools.sweep", *grid], start_new_session=True,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         end = time.monotonic() + 240

@@ -360,14 +360,16 @@ def _run_on_ray(todo: list[Trial], args, board: Board, sweep_id: str) -> bool:
     import ray
     from ray.exceptions import RayError, TaskCancelledError
 
+    # Ctrl-C (SIGINT) stops the sweep even where a shell started it with SIGINT ignored (a background job), and
+    # before ray.init: a local Ray's processes, the workers among them, would inherit the ignored SIGINT, and a
+    # worker that ignores it cannot be interrupted by a cancel (its trial would be killed unsaved). SIGTERM (a
+    # cluster scheduler's stop at a job's time limit, `kill`) does the same, set after ray.init, whose crash
+    # handler would otherwise take it. main puts the previous handlers back.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     if not ray.is_initialized():
         ray.init(address=args.address, num_cpus=None if args.address else args.num_cpus, include_dashboard=False,
                  log_to_driver=False, configure_logging=False)
-    # SIGTERM (a cluster scheduler's stop at a job's time limit, `kill`) stops the sweep as Ctrl-C does, and
-    # SIGINT does so even where a shell started the sweep with it ignored (a background job); after ray.init,
-    # whose crash handler would otherwise take SIGTERM (main puts the previous handlers back)
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     check_resources(args, ray)
     task = ray.remote(run_trial).options(num_cpus=args.cpus_per_trial, num_gpus=args.gpus_per_trial,
                                          memory=int(args.memory_per_trial * 1e9) or None,
