@@ -539,11 +539,11 @@ def atari_section(lines: list[str], runs: Path, doc: Path = DOC) -> None:
 
 def episode_length(method_dir: Path) -> str:
     """The mean length of a method's training episodes (a lost life ends one) over the last 20% of each
-    run's steps, over its seeds: where a lost life ends the episode, SUGARL's never-positive r_sugarl pays
-    for short ones ('-' without episodes.csv)."""
+    finished run's steps (its eval.json there, as the table's scores), over its seeds: where a lost life ends
+    the episode, SUGARL's never-positive r_sugarl pays for short ones ('-' without a finished run)."""
     means = []
     for path in (d / "episodes.csv" for d in backends.suite("atari").seed_dirs(method_dir)):
-        if not path.exists():
+        if not (path.exists() and (path.parent / "eval.json").exists()):
             continue
         rows = [(int(float(r["step"])), int(float(r["length"]))) for r in csv.DictReader(path.open())]
         if rows:
