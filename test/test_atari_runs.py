@@ -76,10 +76,13 @@ def test_sugarl_atari_trains_evaluates_and_summarises_each_method_with_its_views
     # the training episode length column: each seed's episodes in its last 20% of steps, then over the seeds
     from sugarl_ros.tools.results import episode_length
 
-    for seed, rows in ((0, [(10, 10), (50, 40), (90, 40), (100, 10)]), (1, [(100, 100), (240, 40), (250, 10)])):
+    for seed, rows in ((0, [(10, 10), (50, 40), (90, 40), (100, 10)]), (1, [(100, 100), (240, 40), (250, 10)]),
+                       (2, [(10, 500)])):   # seed 2 unfinished (no eval.json): not in the column, as not in the scores
         (tmp_path / "lengths" / f"seed_{seed}").mkdir(parents=True)
         with (tmp_path / "lengths" / f"seed_{seed}" / "episodes.csv").open("w", newline="") as f:
             csv.writer(f).writerows([("step", "return", "length")] + [(step, 0.0, n) for step, n in rows])
+        if seed < 2:
+            (tmp_path / "lengths" / f"seed_{seed}" / "eval.json").write_text("{}")
     assert episode_length(tmp_path / "lengths") == f"{np.mean([(40 + 10) / 2, (40 + 10) / 2]):.1f}"
     assert (tmp_path / "docs" / "results" / "atari" / "boxing_fovea50_gaze.png").exists()
     # --resume continues the checkpoint (a kill loses at most --checkpoint-every steps); a rerun is a fresh run
