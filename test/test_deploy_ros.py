@@ -208,9 +208,11 @@ def test_the_adapter_takes_pose_k_and_depth_from_the_drivers_topics_or_a_fixed_p
     listener.poses.clear()
     slow = ros_context.add(Slow(context=ros_context.context, parameter_overrides=[
         Parameter("image_topic", value="/cam/fast/image_raw"), Parameter("fixed_xyz", value=[0.5, 0.0, 1.0])]))
+    # the feed starts once the slow adapter's subscription has met it (discovery on a loaded machine is slow)
+    wait_until(lambda: frames.get_subscription_count() >= 1, 30, "the slow adapter's subscription")
     threading.Thread(target=feed, daemon=True).start()
     try:
-        wait_until(lambda: slow.published >= 8, 20, "the slow adapter's sets")
+        wait_until(lambda: slow.published >= 8, 40, "the slow adapter's sets")
     finally:
         stop.set()
     with listener.lock:
